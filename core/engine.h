@@ -1,0 +1,98 @@
+// The Engine: turns measurements into fixes. Epoch assembly (TWR exchanges of one tag and time),
+// ranging, the single-epoch solver with outlier rejection, the tracker per moving tag, the static
+// estimator per item, zone membership and zone statistics. The server, the evaluation tool and the
+// benchmarks all drive this one class.
+//
+// No I/O, no clock, no threads: `now` (the receive clock, s) comes in with every call. Not thread
+// safe: the server owns one Engine on its pipeline worker.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/fix.h"
+#include "core/measurement.h"
+#include "core/site.h"
+#include "core/solution.h"
+#include "core/stats.h"
+#include "core/types.h"
+
+namespace rtls::core {
+
+enum class TwrFormula { kSingleSided, kSymmetric, kAsymmetric };  // "ss", "sds", "ads"
+
+struct EngineOptions {
+  TwrFormula twr_formula = TwrFormula::kAsymmetric;
+  double twr_window = 0.05;      // s of receive time before a TWR epoch closes by itself
+  SolverOptions solver;          // single-epoch solver (robust rejection on by default, see .cc)
+  bool tracking = true;          // run a tracker for agv / person / unknown tags
+  double zone_margin = 0.3;      // m: enter a zone when inside by this much, exit when outside by it
+  double live_window = 60.0;     // s of measurement time for the zones' live statistics
+  bool strict_tags = false;      // reject reports of tags the site does not list
+};
+
+// A static item's latest estimate (CONTRACT.md `item`).
+struct ItemEstimate {
+  Vec3 pos = Vec3::Zero();
+  double sigma = 0.0;  // m, horizontal 1-sigma (sqrt of the covariance's mean eigenvalue)
+  double since = 0.0;  // s, start of the current dwell
+  std::string shelf;   // "" when none is near
+  std::string zone;    // "" when none
+};
+
+struct ZoneEvent {
+  std::string tag;
+  std::string zone;
+  bool enter = true;
+  double t = 0.0;
+};
+
+struct ZoneStats {
+  double predicted_rmse = 0.0;  // Cramer-Rao bound over the zone, m
+  double predicted_cep95 = 0.0;
+  ErrorStats measured;          // reference tags (and other fixes with known truth) in the zone
+  double fixes_per_s = 0.0;     // live: last live_window
+  double residual_rms = 0.0;
+  double outlier_share = 0.0;
+};
+
+// What one Push produced.
+struct EngineOutput {
+  std::vector<Fix> fixes;
+  std::vector<ZoneEvent> events;
+};
+
+class Engine {
+ public:
+  explicit Engine(Site site, EngineOptions options = {});
+  ~Engine();
+  Engine(const Engine&) = delete;
+  Engine& operator=(const Engine&) = delete;
+
+  // Validates one measurement against the site (known anchors, finite values) and feeds it.
+  // A measurement that is refused changes nothing; the Status names the field ("ranges[2].anchor").
+  Status Push(const Measurement& m, double now, EngineOutput* out);
+  // Closes the TWR epochs whose window has passed by `now`; call it every few tens of ms.
+  void Tick(double now, EngineOutput* out);
+
+  const Site& site() const;
+  const EngineOptions& options() const;
+  // The latest fix of every tag that has one, and of one tag.
+  std::vector<Fix> Latest() const;
+  const Fix* Latest(const std::string& tag) const;
+  // Kind of a tag known to the site or seen in reports.
+  TagKind KindOf(const std::string& tag) const;
+  std::vector<std::string> Tags() const;  // every tag listed or seen, sorted
+  std::optional<ItemEstimate> Item(const std::string& tag) const;
+  // Statistics of zone `zone_id` at measurement time `t_now`.
+  ZoneStats Stats(const std::string& zone_id, double t_now) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rtls::core

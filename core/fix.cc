@@ -1,0 +1,14 @@
+#include "core/fix.h"
+
+namespace rtls::core {
+
+const char* FixSourceName(FixSource source) {
+  switch (source) {
+    case FixSource::kRanges: return "ranges";
+    case FixSource::kTwr: return "twr";
+    case FixSource::kTdoa: return "tdoa";
+  }
+  return "ranges";
+}
+
+}  // namespace rtls::core

@@ -1,0 +1,30 @@
+// A position fix: what the Engine produces for a tag at one time, the one struct every layer shares
+// (CONTRACT.md section 3, "A Fix"). db/ stores it, server/ encodes it, tools/ evaluate it.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "core/types.h"
+
+namespace rtls::core {
+
+enum class FixSource { kRanges, kTwr, kTdoa };
+
+// "ranges", "twr", "tdoa": the names the contract uses for `source`.
+const char* FixSourceName(FixSource source);
+
+struct Fix {
+  std::string tag;
+  double t = 0.0;                // measurement time, s since the UNIX epoch
+  Vec3 pos = Vec3::Zero();       // site frame, metres
+  Mat3 cov = Mat3::Zero();       // position covariance, m^2 (the contract exposes xx, xy, yy)
+  std::string zone;              // id of the zone the fix is in, "" when none
+  int anchors = 0;               // anchors used in the solution
+  std::vector<std::string> rejected;  // anchors dropped as outliers
+  double residual = 0.0;         // RMS of the used measurements' residuals, metres
+  FixSource source = FixSource::kRanges;
+  bool filtered = false;         // true when the tracker (not the single-epoch solver) produced it
+};
+
+}  // namespace rtls::core

@@ -1,0 +1,67 @@
+// What the anchors report, in core types: one struct per contract report type (CONTRACT.md section 2).
+// The server's codec validates the wire JSON and produces these; the simulator produces them too.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <variant>
+#include <vector>
+
+namespace rtls::core {
+
+// One distance from a tag to an anchor, already computed by the hardware (metres).
+struct Range {
+  std::string anchor;
+  double d = 0.0;
+  std::optional<double> rssi;     // received power, dBm
+  std::optional<double> fp_rssi;  // first-path power, dBm; rssi - fp_rssi > ~6 dB hints NLOS
+};
+
+// `ranges`: one epoch of distances from one tag.
+struct RangeEpoch {
+  std::string tag;
+  double t = 0.0;  // measurement time, s since the UNIX epoch
+  std::vector<Range> ranges;
+};
+
+enum class TimeUnit { kSeconds, kDwTicks };
+
+// `twr`: the raw intervals of one (double-sided) two-way-ranging exchange, as the seeds' T1..T4.
+// ra = initiator round trip, db = responder reply delay, rb = responder round trip, da = initiator
+// reply delay. Without rb/da the exchange is single-sided.
+struct TwrExchange {
+  std::string tag;
+  std::string anchor;
+  double t = 0.0;
+  TimeUnit unit = TimeUnit::kSeconds;
+  double ra = 0.0;
+  double db = 0.0;
+  std::optional<double> rb;
+  std::optional<double> da;
+};
+
+struct TdoaArrival {
+  std::string anchor;
+  double toa = 0.0;  // s, in the anchors' common clock
+};
+
+// A range difference dd = |p - b| - |p - a| (metres).
+struct TdoaPair {
+  std::string a;
+  std::string b;
+  double dd = 0.0;
+};
+
+// `tdoa`: one blink of a tag, as arrival times or as range differences (one of the two is filled).
+struct TdoaBlink {
+  std::string tag;
+  double t = 0.0;
+  std::optional<std::uint32_t> seq;
+  std::vector<TdoaArrival> arrivals;
+  std::vector<TdoaPair> pairs;
+};
+
+using Measurement = std::variant<RangeEpoch, TwrExchange, TdoaBlink>;
+
+}  // namespace rtls::core

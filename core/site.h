@@ -1,0 +1,72 @@
+// The site model (CONTRACT.md section 1): anchors, shelves, aisles, zones, tags, radio settings.
+// Parsed from the site file's text by ParseSite (site.cc); geometry queries live in site_geometry.h.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/types.h"
+
+namespace rtls::core {
+
+struct Anchor {
+  std::string id;
+  Vec3 pos = Vec3::Zero();
+  double bias = 0.0;  // range bias (antenna delay) in metres, subtracted from measured ranges
+};
+
+struct Shelf {
+  std::string id;
+  std::vector<Vec2> polygon;  // footprint, any orientation, not self-intersecting
+  double height = 0.0;        // the prism spans z in [0, height]
+};
+
+struct Aisle {
+  std::string id;
+  std::vector<Vec2> polyline;  // centre line
+  double width = 0.0;
+};
+
+struct Zone {
+  std::string id;
+  std::string name;
+  std::vector<Vec2> polygon;
+};
+
+enum class TagKind { kAgv, kItem, kPerson, kReference, kUnknown };
+const char* TagKindName(TagKind kind);  // "agv", "item", "person", "reference", "unknown"
+
+struct TagInfo {
+  std::string id;
+  TagKind kind = TagKind::kUnknown;
+  std::optional<double> height;  // solved in 2D at this height when set
+  std::optional<Vec3> pos;       // surveyed position of a reference tag
+};
+
+enum class RadioMode { kTwr, kTdoa };
+
+struct Radio {
+  RadioMode mode = RadioMode::kTwr;
+  double range_sigma = 0.05;  // m, one range's standard deviation
+  double tdoa_sigma = 0.05;   // m, one range difference's standard deviation
+};
+
+struct Site {
+  std::string name;
+  Vec2 bounds_min = Vec2::Zero();
+  Vec2 bounds_max = Vec2::Zero();
+  double tag_height = 1.0;
+  std::vector<Anchor> anchors;
+  std::vector<Shelf> shelves;
+  std::vector<Aisle> aisles;
+  std::vector<Zone> zones;
+  std::vector<TagInfo> tags;
+  Radio radio;
+
+  // Index into anchors / tags by id, or -1.
+  int AnchorIndex(const std::string& id) const;
+  const TagInfo* FindTag(const std::string& id) const;
+};
+
+}  // namespace rtls::core

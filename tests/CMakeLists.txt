@@ -1,0 +1,33 @@
+# One executable per *_test.cc, in a folder per layer that mirrors the source tree.
+include(GoogleTest)
+
+add_library(rtls_test_util INTERFACE)
+target_include_directories(rtls_test_util INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(rtls_test_util INTERFACE
+  RTLS_SHARED_DIR="${RTLS_SHARED_DIR}" RTLS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+function(rtls_add_tests layer lib)
+  file(GLOB _tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cc)
+  foreach(_src ${_tests})
+    get_filename_component(_name ${_src} NAME_WE)
+    set(_target ${layer}_${_name})
+    add_executable(${_target} ${_src})
+    target_link_libraries(${_target} PRIVATE ${lib} rtls_test_util rtls_warnings GTest::gtest_main
+                          Threads::Threads)
+    gtest_discover_tests(${_target} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${layer})
+  endforeach()
+endfunction()
+
+rtls_add_tests(core rtls_core)
+if(TARGET rtls_sim)
+  rtls_add_tests(sim rtls_sim)
+endif()
+if(TARGET rtls_db)
+  rtls_add_tests(db rtls_db)
+endif()
+if(TARGET rtls_server_lib)
+  rtls_add_tests(server rtls_server_lib)
+endif()
+if(TARGET rtls_eval)
+  rtls_add_tests(tools rtls_eval)
+endif()

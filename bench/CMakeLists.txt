@@ -1,0 +1,10 @@
+# One Google Benchmark program per *_bench.cc; they print figures, nothing asserts a time.
+file(GLOB _benches CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cc)
+foreach(_src ${_benches})
+  get_filename_component(_name ${_src} NAME_WE)
+  add_executable(${_name} ${_src})
+  target_link_libraries(${_name} PRIVATE rtls_core rtls_warnings benchmark::benchmark)
+  if(TARGET rtls_sim)
+    target_link_libraries(${_name} PRIVATE rtls_sim)
+  endif()
+endforeach()

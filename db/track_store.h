@@ -1,0 +1,141 @@
+// Storage of fixes, tags and items behind a small interface (STYLE.md: the track-store seam).
+// SqliteTrackStore is the embedded default; a PostgreSQL backend can implement TrackStore later.
+// Times are seconds since the UNIX epoch (measurement time `t`, the server's receive time `recv_t`);
+// positions are site-frame metres.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/fix.h"
+#include "core/types.h"
+#include "db/error.h"
+
+namespace rtls::db {
+
+struct TagRecord {
+  std::string id;
+  std::string kind = "unknown";  // core::TagKindName words: agv, item, person, reference, unknown
+  double first_seen = 0.0;       // t of the tag's first stored fix (0 when it has none yet)
+  double last_seen = 0.0;        // t of its latest stored fix
+};
+
+// A static item's latest estimate (CONTRACT.md `item`), one row per tag, replaced on each update.
+struct ItemRecord {
+  std::string tag;
+  core::Vec3 pos = core::Vec3::Zero();
+  double sigma = 0.0;    // m, horizontal 1-sigma
+  double since = 0.0;    // s, start of the current dwell
+  std::string shelf;     // "" when none
+  std::string zone;      // "" when none
+  double updated = 0.0;  // s, when this estimate was made
+};
+
+// One anchor report as received (only stored when the server enables raw reports).
+struct RawReport {
+  double recv_t = 0.0;
+  std::string tag;
+  double t = 0.0;
+  std::string type;  // "ranges", "twr", "tdoa"
+  std::string body;  // the report's JSON text
+};
+
+// What one transaction writes. A fix whose (tag, t) is already stored replaces it (a later fix of
+// the same time wins, e.g. the filtered one over the raw one). Tags of the fixes are created with
+// kind "unknown" where absent and their first/last_seen widened; `tags` sets kinds explicitly.
+struct WriteBatch {
+  std::vector<core::Fix> fixes;
+  double recv_t = 0.0;  // receive time of the fixes; 0: the writer stamps its own wall clock
+  std::vector<TagRecord> tags;    // kind upserts; first/last_seen of these are ignored
+  std::vector<ItemRecord> items;  // upserts by tag
+  std::vector<RawReport> raw;
+  std::size_t rows() const { return fixes.size() + tags.size() + items.size() + raw.size(); }
+};
+
+struct TrackPage {
+  std::vector<core::Fix> points;  // ordered by t
+  std::optional<double> next;     // pass as `from` to continue; none when the range is exhausted
+};
+
+// Visitor of a scan: return false to stop. The Fix is reused between calls (copy what you keep).
+using FixVisitor = std::function<bool(const core::Fix& fix)>;
+
+// Thread safety of every implementation: the write methods (Write, DeleteOlderThan) are called by
+// one thread at a time (the TrackWriter's); the read methods may be called from any number of
+// threads concurrently with the writer and with each other. Every method throws DbError.
+class TrackStore {
+ public:
+  virtual ~TrackStore() = default;
+
+  // Writes the whole batch in one transaction: all of it or (on error, thrown) none of it.
+  virtual void Write(const WriteBatch& batch) = 0;
+  // Deletes at most `max_rows` fixes (and raw reports) with t < `cutoff`, in one short
+  // transaction; returns how many it deleted (< max_rows: nothing older is left).
+  virtual std::int64_t DeleteOlderThan(double cutoff, std::int64_t max_rows) = 0;
+
+  // Fixes of `tag` with from <= t <= to, ordered by t, at most `limit` (>= 1).
+  virtual TrackPage Track(const std::string& tag, double from, double to, int limit) = 0;
+  // Every known tag, ordered by id.
+  virtual std::vector<TagRecord> Tags() = 0;
+  virtual std::optional<TagRecord> Tag(const std::string& id) = 0;
+  // Every item estimate, ordered by tag.
+  virtual std::vector<ItemRecord> Items() = 0;
+  virtual std::optional<ItemRecord> Item(const std::string& tag) = 0;
+  // The latest stored fix of every tag that has one, ordered by tag (restart recovery).
+  virtual std::vector<core::Fix> LatestFixes() = 0;
+  // Visits the fixes of `tags` (every tag when empty) with from <= t <= to, ordered by tag then t,
+  // one row at a time (nothing is loaded whole). Returns the number visited; stops early when the
+  // visitor returns false.
+  virtual std::int64_t ScanTracks(const std::vector<std::string>& tags, double from, double to,
+                                  const FixVisitor& visit) = 0;
+  // Number of stored fixes (a count(*): for tests and metrics, not for a hot path).
+  virtual std::int64_t CountFixes() = 0;
+};
+
+struct SqliteOptions {
+  bool read_only = false;        // open for queries only; writes then fail with SQLITE_READONLY
+  int busy_timeout_ms = 5000;    // how long a statement waits on a lock before SQLITE_BUSY
+  bool quick_check = true;       // PRAGMA quick_check when opening an existing file
+  int read_connections = 4;      // pool size; more concurrent readers wait for a free one
+  std::int64_t cache_kib = 16384;  // page cache per connection
+};
+
+// SQLite, WAL journal, synchronous=NORMAL (a committed transaction survives a process crash; the
+// last ones may be lost on power loss). Creates the file and schema when absent and runs
+// migrations at open. One write connection (guarded by a mutex) and a pool of read connections.
+class SqliteTrackStore final : public TrackStore {
+ public:
+  // Opens or creates `path` (":memory:" is refused: readers need a shared file). Throws DbError,
+  // also when quick_check finds corruption or the file's schema is newer than this build's.
+  explicit SqliteTrackStore(const std::string& path, SqliteOptions options = {});
+  ~SqliteTrackStore() override;
+  SqliteTrackStore(const SqliteTrackStore&) = delete;
+  SqliteTrackStore& operator=(const SqliteTrackStore&) = delete;
+
+  void Write(const WriteBatch& batch) override;
+  std::int64_t DeleteOlderThan(double cutoff, std::int64_t max_rows) override;
+  TrackPage Track(const std::string& tag, double from, double to, int limit) override;
+  std::vector<TagRecord> Tags() override;
+  std::optional<TagRecord> Tag(const std::string& id) override;
+  std::vector<ItemRecord> Items() override;
+  std::optional<ItemRecord> Item(const std::string& tag) override;
+  std::vector<core::Fix> LatestFixes() override;
+  std::int64_t ScanTracks(const std::vector<std::string>& tags, double from, double to,
+                          const FixVisitor& visit) override;
+  std::int64_t CountFixes() override;
+
+  const std::string& path() const;
+  // The schema version this build writes, and the file's (equal after a successful open).
+  static int CurrentSchemaVersion();
+  int SchemaVersion();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rtls::db

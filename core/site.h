@@ -4,6 +4,7 @@
 
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/types.h"
@@ -36,6 +37,8 @@ struct Zone {
 
 enum class TagKind { kAgv, kItem, kPerson, kReference, kUnknown };
 const char* TagKindName(TagKind kind);  // "agv", "item", "person", "reference", "unknown"
+// The kind named `name` ("agv", "item", "person", "reference", "unknown"), or nullopt.
+std::optional<TagKind> TagKindFromName(std::string_view name);
 
 struct TagInfo {
   std::string id;
@@ -45,6 +48,7 @@ struct TagInfo {
 };
 
 enum class RadioMode { kTwr, kTdoa };
+const char* RadioModeName(RadioMode mode);  // "twr", "tdoa"
 
 struct Radio {
   RadioMode mode = RadioMode::kTwr;
@@ -68,5 +72,23 @@ struct Site {
   int AnchorIndex(const std::string& id) const;
   const TagInfo* FindTag(const std::string& id) const;
 };
+
+// True for the contract's ids: 1-64 characters of [A-Za-z0-9._:-].
+bool IsValidId(std::string_view id);
+
+// Parses the site file's text (CONTRACT.md section 1) into `site` and validates it (ValidateSite).
+// On error `site` is left unchanged and the message starts with the JSON path of the bad value,
+// e.g. "anchors[2].pos: expected 3 numbers". Unknown keys are ignored (forward compatible).
+// Never throws for bad input.
+Status ParseSite(std::string_view json_text, Site* site);
+
+// Semantic checks of a site built in code or edited at run time (the paths index the vectors as
+// the file would): ids valid and unique per kind, finite numbers, bounds min < max, >= 3 anchors,
+// polygons >= 3 points, polylines >= 2 points, widths and heights > 0, reference tags with `pos`.
+Status ValidateSite(const Site& site);
+
+// The site in the file's schema (what GET /api/v1/site returns); ParseSite(SiteToJson(s)) == s.
+// Compact JSON; `indent` >= 0 pretty-prints with that many spaces.
+std::string SiteToJson(const Site& site, int indent = -1);
 
 }  // namespace rtls::core

@@ -452,8 +452,12 @@ function drawCdf(canvas, s) {
   } else {
     ctx.fillStyle = '#8593a6'; ctx.fillText('no measured errors yet', padL + 10 * dpr, padT + 14 * dpr);
   }
-  ctx.fillStyle = '#3ea6ff'; ctx.fillText('measured', padL + 8 * dpr, padT + 12 * dpr);
-  ctx.fillStyle = '#8593a6'; ctx.fillText('- - predicted', padL + 62 * dpr, padT + 12 * dpr);
+  // Legend in the lower right, where a CDF is already near 1.
+  const lx = X(0.115);
+  ctx.fillStyle = '#3ea6ff'; ctx.fillRect(lx, Y(0.3) - 3 * dpr, 14 * dpr, 2 * dpr);
+  ctx.fillText('measured', lx + 18 * dpr, Y(0.3));
+  ctx.fillStyle = '#8593a6'; ctx.fillRect(lx, Y(0.12) - 3 * dpr, 5 * dpr, 1.5 * dpr); ctx.fillRect(lx + 9 * dpr, Y(0.12) - 3 * dpr, 5 * dpr, 1.5 * dpr);
+  ctx.fillText('predicted (CRB)', lx + 18 * dpr, Y(0.12));
 }
 
 async function refreshZones() {

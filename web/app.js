@@ -213,6 +213,11 @@ function ingest(fixes, now) {
     const prev = e.fix;
     if (prev && f.t < prev.t) continue;  // late duplicate
     e.fix = f;
+    // Resting tags (items, references) report often without moving: redraw only a visible change.
+    if (!e.trailLine && prev && e.marker._map && Math.abs(f.x - prev.x) < 0.005 && Math.abs(f.y - prev.y) < 0.005) {
+      countFix(f, now);
+      continue;
+    }
     if (e.trailLine) {
       e.trail.push([f.x, f.y, f.t]);
       const cut = f.t - TRAIL_SECONDS;
@@ -229,10 +234,13 @@ function ingest(fixes, now) {
       }
     }
     state.dirty.add(f.tag);
-    state.fixTimes.push(now);
-    if (f.zone) { let a = state.zoneFixTimes.get(f.zone); if (!a) state.zoneFixTimes.set(f.zone, (a = [])); a.push(now); }
-    if (state.selected === f.tag) selectionDirty = true;
+    countFix(f, now);
   }
+}
+function countFix(f, now) {
+  state.fixTimes.push(now);
+  if (f.zone) { let a = state.zoneFixTimes.get(f.zone); if (!a) state.zoneFixTimes.set(f.zone, (a = [])); a.push(now); }
+  if (state.selected === f.tag) selectionDirty = true;
 }
 
 function drawTag(e) {
@@ -240,6 +248,7 @@ function drawTag(e) {
   const pos = ll(f.x, f.y);
   if (!e.marker._map) e.marker.addTo(layers.live);
   e.marker.setLatLng(pos);
+  if (highlight && state.selected === e.id) highlight.setLatLng(pos);
   if (e.trailLine) {
     e.trailLine.setLatLngs(e.trail.map(([x, y]) => ll(x, y)));
     if (Array.isArray(f.cov) && f.cov.length === 3) e.ellipse.setLatLngs(ellipsePoints(f.x, f.y, f.cov));
@@ -378,7 +387,9 @@ function renderZones(zones) {
       });
       list.appendChild(card);
     }
-    const s = z.stats || {}, p = s.predicted || {}, m = s.measured || {}, lv = s.live || {}, w = m.within || {};
+    const s = z.stats || {}, p = s.predicted || {}, lv = s.live || {};
+    // n = 0: no reference fix yet, every measured figure is a placeholder 0.
+    const m = s.measured && s.measured.n !== 0 ? s.measured : {}, w = m.within || {};
     const times = state.zoneFixTimes.get(z.id) || [];
     let k = 0; while (k < times.length && times[k] < now - 10000) k++;
     if (k) times.splice(0, k);
@@ -441,7 +452,7 @@ function drawCdf(canvas, s) {
     for (let i = 0; i <= 60; i++) { const e = (xmax * i) / 60; const q = rayleighCdf(e, pr); i ? ctx.lineTo(X(e), Y(q)) : ctx.moveTo(X(e), Y(q)); }
     ctx.stroke(); ctx.setLineDash([]);
   }
-  const mc = measuredCdf(s.measured);
+  const mc = s.measured && s.measured.n !== 0 ? measuredCdf(s.measured) : null;
   if (mc) {
     ctx.strokeStyle = '#3ea6ff'; ctx.lineWidth = 2 * dpr;
     ctx.beginPath();
@@ -450,7 +461,7 @@ function drawCdf(canvas, s) {
     if (last[0] < xmax) ctx.lineTo(X(xmax), Y(last[1]));
     ctx.stroke();
   } else {
-    ctx.fillStyle = '#8593a6'; ctx.fillText('no measured errors yet', padL + 10 * dpr, padT + 14 * dpr);
+    ctx.fillStyle = '#8593a6'; ctx.fillText('no measured errors yet', X(0.06), Y(0.62));
   }
   // Legend in the lower right, where a CDF is already near 1.
   const lx = X(0.115);
@@ -570,7 +581,10 @@ async function selectTag(id, pan = false) {
   setRange(300);
   const e = state.tags.get(id);
   e?.marker.getElement()?.querySelector('.veh')?.classList.add('selected');
-  if (pan && e?.fix) map.panTo(ll(e.fix.x, e.fix.y));
+  if (e?.fix) {
+    highlight = L.circleMarker(ll(e.fix.x, e.fix.y), { pane: 'live', radius: 13, color: '#3ea6ff', weight: 2.5, fill: false, interactive: false, className: 'sel-ring' }).addTo(map);
+    if (pan) map.panTo(ll(e.fix.x, e.fix.y));
+  }
   renderSelection();
   const fetchInfo = async () => {
     try {

@@ -1,0 +1,26 @@
+# rtls_server_lib: codec, settings, pipeline, REST (cpp-httplib), WebSocket (Boost.Beast), Server.
+# rtls-server: main.cc on top. httplib's and Beast's headers stay inside the .cc files (pimpl).
+find_package(PkgConfig REQUIRED)
+# Debian ships cpp-httplib compiled (libcpp-httplib.so), so CPPHTTPLIB_* macros have no effect on
+# it: every tunable is set at run time instead (http_server.cc).
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# Beast is header-only in Boost 1.74 (it needs Boost.System's headers only). No Beast/Asio config
+# macros here: the tests' WebSocket client includes the same headers, and one program must see one
+# configuration.
+find_package(Boost REQUIRED)
+
+file(GLOB RTLS_SERVER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+list(REMOVE_ITEM RTLS_SERVER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
+add_library(rtls_server_lib STATIC ${RTLS_SERVER_SOURCES})
+target_include_directories(rtls_server_lib PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(rtls_server_lib
+  PUBLIC rtls_core rtls_db rtls_sim Threads::Threads
+  PRIVATE nlohmann_json::nlohmann_json PkgConfig::HTTPLIB Boost::headers rtls_warnings)
+# The web page's folder in the source tree: the default web_root when the settings name none and no
+# web/ folder sits next to the binary.
+target_compile_definitions(rtls_server_lib PRIVATE
+  RTLS_WEB_ROOT="${CMAKE_SOURCE_DIR}/web" RTLS_VERSION="${PROJECT_VERSION}")
+
+add_executable(rtls-server main.cc)
+target_link_libraries(rtls-server PRIVATE rtls_server_lib rtls_warnings)
+install(TARGETS rtls-server RUNTIME DESTINATION bin)

@@ -1,0 +1,64 @@
+#include "server/ingest.h"
+
+#include <chrono>
+#include <utility>
+
+namespace rtls::server {
+namespace {
+
+double WallNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+}  // namespace
+
+IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
+  const double recv = WallNow();
+  metrics_->ingest_bodies.fetch_add(1, std::memory_order_relaxed);
+  DecodeResult decoded = DecodeReports(body, ndjson, context_);
+  IngestReply reply;
+  switch (decoded.error) {
+    case DecodeError::kNone:
+      break;
+    case DecodeError::kNotJson:
+      metrics_->ingest_bad_body.fetch_add(1, std::memory_order_relaxed);
+      return {400, ErrorJson(decoded.message, "invalid_json"), 0};
+    case DecodeError::kNotReports:
+      metrics_->ingest_bad_body.fetch_add(1, std::memory_order_relaxed);
+      return {400, ErrorJson(decoded.message, "invalid_body"), 0};
+    case DecodeError::kTooLarge:
+      metrics_->ingest_bad_body.fetch_add(1, std::memory_order_relaxed);
+      return {413, ErrorJson(decoded.message, "too_large"), 0};
+    case DecodeError::kTooManyReports:
+      metrics_->ingest_bad_body.fetch_add(1, std::memory_order_relaxed);
+      return {413, ErrorJson(decoded.message, "too_many_reports"), 0};
+  }
+  const std::size_t accepted = decoded.measurements.size();
+  if (accepted > 0) {
+    const SubmitResult result =
+        pipeline_->Submit(std::move(decoded.measurements), recv, std::move(decoded.raw));
+    if (result != SubmitResult::kQueued) {
+      metrics_->ingest_overloaded.fetch_add(1, std::memory_order_relaxed);
+      metrics_->reports_refused_overload.fetch_add(static_cast<std::int64_t>(decoded.total),
+                                                   std::memory_order_relaxed);
+      const char* why = result == SubmitResult::kQueueFull ? "the engine queue is full"
+                        : result == SubmitResult::kStoreFull
+                            ? "the track store is behind or failing"
+                            : "the server is stopping";
+      return {503,
+              ErrorJson(std::string("overloaded: ") + why + "; nothing of this body was accepted, retry it",
+                        "overloaded"),
+              1};
+    }
+  }
+  metrics_->reports_received.fetch_add(static_cast<std::int64_t>(decoded.total),
+                                       std::memory_order_relaxed);
+  metrics_->reports_accepted.fetch_add(static_cast<std::int64_t>(accepted), std::memory_order_relaxed);
+  metrics_->reports_rejected.fetch_add(static_cast<std::int64_t>(decoded.rejected.size()),
+                                       std::memory_order_relaxed);
+  reply.status = 202;
+  reply.body = IngestReplyJson(accepted, decoded.rejected);
+  return reply;
+}
+
+}  // namespace rtls::server

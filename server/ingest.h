@@ -1,0 +1,37 @@
+// One ingest body (an HTTP POST or a /ws/ingest frame) -> decoded reports -> the pipeline, and the
+// reply: 202 {"accepted","rejected"}, 400/413 {"error","code"}, or 503 when the pipeline has no room
+// (the whole body is refused then, so a client retries it as a whole). The one measurement sink of
+// every ingest source. Thread safe (runs on the connection threads).
+#pragma once
+
+#include <string>
+#include <string_view>
+
+#include "server/codec.h"
+#include "server/metrics.h"
+#include "server/pipeline.h"
+
+namespace rtls::server {
+
+struct IngestReply {
+  int status = 202;
+  std::string body;      // JSON
+  int retry_after_s = 0;  // > 0 with 503
+};
+
+class Ingestor {
+ public:
+  // `pipeline` and `metrics` must outlive the ingestor; `context.site` too.
+  Ingestor(Pipeline* pipeline, Metrics* metrics, DecodeContext context)
+      : pipeline_(pipeline), metrics_(metrics), context_(context) {}
+
+  IngestReply Handle(std::string_view body, bool ndjson) const;
+  const DecodeContext& context() const { return context_; }
+
+ private:
+  Pipeline* pipeline_;
+  Metrics* metrics_;
+  DecodeContext context_;
+};
+
+}  // namespace rtls::server

@@ -1,0 +1,336 @@
+#include "server/pipeline.h"
+
+#include <algorithm>
+#include <atomic>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <map>
+#include <mutex>
+#include <set>
+#include <thread>
+#include <utility>
+#include <variant>
+
+namespace rtls::server {
+namespace {
+
+double WallNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+const std::string& TagOf(const core::Measurement& m) {
+  return std::visit([](const auto& v) -> const std::string& { return v.tag; }, m);
+}
+
+double TimeOf(const core::Measurement& m) {
+  return std::visit([](const auto& v) { return v.t; }, m);
+}
+
+const char* TypeOf(const core::Measurement& m) {
+  switch (m.index()) {
+    case 0: return "ranges";
+    case 1: return "twr";
+    default: return "tdoa";
+  }
+}
+
+}  // namespace
+
+struct Pipeline::Impl {
+  struct Entry {
+    core::Measurement m;
+    double recv = 0.0;
+    std::string raw;  // "" unless raw reports are stored
+  };
+
+  Impl(core::Site s, core::EngineOptions engine_options, PipelineOptions o, db::TrackWriter* w,
+       Metrics* mt)
+      : site(s), engine(std::move(s), engine_options), options(o), writer(w), metrics(mt) {}
+
+  const core::Site site;  // a copy for readers: the engine's own is only touched by the worker
+  core::Engine engine;    // worker thread only
+  const PipelineOptions options;
+  db::TrackWriter* const writer;
+  Metrics* const metrics;
+  OutputSink sink;
+
+  // Queue, guarded by `mu`.
+  mutable std::mutex mu;
+  std::condition_variable cv;
+  std::deque<Entry> queue;
+  std::vector<std::function<void(const core::Engine&)>> queries;
+  bool stopping = false;
+  bool started = false;
+  std::thread worker;
+
+  // Snapshot for the readers, guarded by `snap_mu`; written by the worker only.
+  mutable std::mutex snap_mu;
+  std::map<std::string, core::Fix> latest;
+  std::map<std::string, core::TagKind> kinds;
+  double latest_t = 0.0;
+
+  // Worker state.
+  std::set<std::string> kinds_written;  // tags whose kind the db has been given
+
+  void Run() {
+    std::vector<Entry> batch;
+    std::vector<std::function<void(const core::Engine&)>> pending_queries;
+    auto last_tick = std::chrono::steady_clock::now();
+    while (true) {
+      bool stop_now = false;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait_for(lock, options.tick_interval,
+                    [&] { return !queue.empty() || !queries.empty() || stopping; });
+        // Take at most a bounded slice so that queries and ticks are not starved by a flood.
+        const std::size_t n = std::min<std::size_t>(queue.size(), 4096);
+        batch.clear();
+        for (std::size_t i = 0; i < n; ++i) {
+          batch.push_back(std::move(queue.front()));
+          queue.pop_front();
+        }
+        pending_queries.swap(queries);
+        stop_now = stopping && queue.empty();
+      }
+      core::EngineOutput out;
+      db::WriteBatch raw_batch;
+      for (const Entry& e : batch) {
+        const core::Status status = engine.Push(e.m, e.recv, &out);
+        if (!status.ok()) metrics->engine_refused.fetch_add(1, std::memory_order_relaxed);
+        if (!e.raw.empty()) {
+          raw_batch.raw.push_back({e.recv, TagOf(e.m), TimeOf(e.m), TypeOf(e.m), e.raw});
+        }
+      }
+      const auto now_steady = std::chrono::steady_clock::now();
+      if (now_steady - last_tick >= options.tick_interval || stop_now) {
+        // On stop, close every open TWR epoch: a time beyond any window.
+        const double now = stop_now ? WallNow() + engine.options().twr_window + 3600.0 : WallNow();
+        engine.Tick(now, &out);
+        last_tick = now_steady;
+      }
+      Emit(&out, std::move(raw_batch), stop_now);
+      for (auto& q : pending_queries) q(engine);
+      pending_queries.clear();
+      if (stop_now) break;
+    }
+    // Queries that arrived during the last pass still get an answer.
+    std::lock_guard<std::mutex> lock(mu);
+    for (auto& q : queries) q(engine);
+    queries.clear();
+  }
+
+  void Emit(core::EngineOutput* out, db::WriteBatch batch, bool stopping_now) {
+    if (out->fixes.empty() && out->events.empty() && batch.raw.empty()) return;
+    metrics->fixes.fetch_add(static_cast<std::int64_t>(out->fixes.size()), std::memory_order_relaxed);
+    metrics->zone_events.fetch_add(static_cast<std::int64_t>(out->events.size()),
+                                   std::memory_order_relaxed);
+    {
+      std::lock_guard<std::mutex> lock(snap_mu);
+      for (const core::Fix& f : out->fixes) {
+        auto it = latest.find(f.tag);
+        if (it == latest.end() || it->second.t <= f.t) latest[f.tag] = f;
+        latest_t = std::max(latest_t, f.t);
+        if (kinds.find(f.tag) == kinds.end()) kinds[f.tag] = engine.KindOf(f.tag);
+      }
+    }
+    if (writer != nullptr) {
+      for (const core::Fix& f : out->fixes) {
+        const core::TagKind kind = engine.KindOf(f.tag);
+        if (kinds_written.insert(f.tag).second) {
+          db::TagRecord rec;
+          rec.id = f.tag;
+          rec.kind = core::TagKindName(kind);
+          batch.tags.push_back(std::move(rec));
+        }
+        if (kind == core::TagKind::kItem) {
+          if (const auto item = engine.Item(f.tag)) {
+            db::ItemRecord rec;
+            rec.tag = f.tag;
+            rec.pos = item->pos;
+            rec.sigma = item->sigma;
+            rec.since = item->since;
+            rec.shelf = item->shelf;
+            rec.zone = item->zone;
+            rec.updated = f.t;
+            batch.items.push_back(std::move(rec));
+          }
+        }
+      }
+      batch.fixes = out->fixes;
+      batch.recv_t = WallNow();
+      if (batch.rows() > 0) Hand(std::move(batch), stopping_now);
+    }
+    if (sink) sink(*out);
+  }
+
+  // Hands a batch to the writer, waiting while its queue is full: the engine queue then fills
+  // and ingest answers 503, which is the backpressure chain (never a silent drop).
+  void Hand(db::WriteBatch batch, bool stopping_now) {
+    const auto deadline = std::chrono::steady_clock::now() + options.stop_timeout;
+    while (!writer->TryEnqueue(batch)) {
+      metrics->writer_retries.fetch_add(1, std::memory_order_relaxed);
+      bool give_up = false;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        give_up = (stopping || stopping_now) && std::chrono::steady_clock::now() > deadline;
+      }
+      if (give_up) {
+        std::fprintf(stderr, "rtls-server: db writer stayed full at stop; %zu rows not stored\n",
+                     batch.rows());
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
+};
+
+Pipeline::Pipeline(core::Site site, core::EngineOptions engine_options, PipelineOptions options,
+                   db::TrackWriter* writer, Metrics* metrics)
+    : impl_(std::make_unique<Impl>(std::move(site), engine_options, options, writer, metrics)) {}
+
+Pipeline::~Pipeline() { Stop(); }
+
+void Pipeline::Restore(const std::vector<core::Fix>& latest, const std::vector<db::TagRecord>& tags) {
+  std::lock_guard<std::mutex> lock(impl_->snap_mu);
+  for (const db::TagRecord& t : tags) {
+    impl_->kinds[t.id] = core::TagKindFromName(t.kind).value_or(core::TagKind::kUnknown);
+    impl_->kinds_written.insert(t.id);
+  }
+  for (const core::Fix& f : latest) {
+    impl_->latest[f.tag] = f;
+    impl_->latest_t = std::max(impl_->latest_t, f.t);
+    if (impl_->kinds.find(f.tag) == impl_->kinds.end()) {
+      impl_->kinds[f.tag] = core::TagKind::kUnknown;
+    }
+  }
+}
+
+void Pipeline::SetOutputSink(OutputSink sink) { impl_->sink = std::move(sink); }
+
+void Pipeline::Start() {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  if (impl_->started) return;
+  impl_->started = true;
+  impl_->worker = std::thread([this] { impl_->Run(); });
+}
+
+void Pipeline::Stop() {
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    if (impl_->stopping && !impl_->worker.joinable()) return;
+    impl_->stopping = true;
+  }
+  impl_->cv.notify_all();
+  if (impl_->worker.joinable()) impl_->worker.join();
+}
+
+SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_time,
+                              std::vector<std::string> raw) {
+  if (impl_->writer != nullptr) {
+    const db::StoreHealth health = impl_->writer->health();
+    const db::TrackWriterStats stats = impl_->writer->stats();
+    // Room for at least this batch's fixes (about one per report) in the db queue.
+    if (!health.ok || stats.queue_rows + batch.size() > stats.queue_capacity) {
+      return SubmitResult::kStoreFull;
+    }
+  }
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    if (impl_->stopping || !impl_->started) return SubmitResult::kStopped;
+    if (impl_->queue.size() + batch.size() > impl_->options.queue_capacity) {
+      return SubmitResult::kQueueFull;
+    }
+    for (std::size_t i = 0; i < batch.size(); ++i) {
+      Impl::Entry e{std::move(batch[i]), recv_time, {}};
+      if (i < raw.size()) e.raw = std::move(raw[i]);
+      impl_->queue.push_back(std::move(e));
+    }
+  }
+  impl_->cv.notify_one();
+  return SubmitResult::kQueued;
+}
+
+bool Pipeline::Post(std::function<void(const core::Engine&)> query) {
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    if (!impl_->started || !impl_->worker.joinable()) return false;
+    impl_->queries.push_back(std::move(query));
+  }
+  impl_->cv.notify_one();
+  return true;
+}
+
+std::vector<core::Fix> Pipeline::LatestFixes() const {
+  std::lock_guard<std::mutex> lock(impl_->snap_mu);
+  std::vector<core::Fix> out;
+  out.reserve(impl_->latest.size());
+  for (const auto& [tag, fix] : impl_->latest) out.push_back(fix);
+  return out;
+}
+
+std::optional<core::Fix> Pipeline::LatestFix(const std::string& tag) const {
+  std::lock_guard<std::mutex> lock(impl_->snap_mu);
+  const auto it = impl_->latest.find(tag);
+  if (it == impl_->latest.end()) return std::nullopt;
+  return it->second;
+}
+
+std::vector<TagSummary> Pipeline::Tags() const {
+  std::map<std::string, TagSummary> by_id;
+  for (const core::TagInfo& t : impl_->site.tags) by_id[t.id] = TagSummary{t.id, t.kind, {}};
+  std::lock_guard<std::mutex> lock(impl_->snap_mu);
+  for (const auto& [id, kind] : impl_->kinds) {
+    auto it = by_id.find(id);
+    if (it == by_id.end()) by_id[id] = TagSummary{id, kind, {}};
+  }
+  for (const auto& [id, fix] : impl_->latest) by_id[id].last = fix;
+  std::vector<TagSummary> out;
+  out.reserve(by_id.size());
+  for (auto& [id, summary] : by_id) {
+    summary.id = id;
+    out.push_back(std::move(summary));
+  }
+  return out;
+}
+
+std::optional<TagSummary> Pipeline::Tag(const std::string& id) const {
+  TagSummary summary;
+  summary.id = id;
+  bool known = false;
+  if (const core::TagInfo* info = impl_->site.FindTag(id)) {
+    summary.kind = info->kind;
+    known = true;
+  }
+  std::lock_guard<std::mutex> lock(impl_->snap_mu);
+  if (!known) {
+    const auto it = impl_->kinds.find(id);
+    if (it != impl_->kinds.end()) {
+      summary.kind = it->second;
+      known = true;
+    }
+  }
+  const auto it = impl_->latest.find(id);
+  if (it != impl_->latest.end()) {
+    summary.last = it->second;
+    known = true;
+  }
+  if (!known) return std::nullopt;
+  return summary;
+}
+
+double Pipeline::LatestTime() const {
+  std::lock_guard<std::mutex> lock(impl_->snap_mu);
+  return impl_->latest_t;
+}
+
+std::size_t Pipeline::queue_depth() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->queue.size();
+}
+
+std::size_t Pipeline::queue_capacity() const { return impl_->options.queue_capacity; }
+
+const core::Site& Pipeline::site() const { return impl_->site; }
+
+}  // namespace rtls::server

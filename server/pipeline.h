@@ -1,0 +1,109 @@
+// The ingest pipeline: decoded measurements from any source (HTTP, WebSocket, the simulator) go
+// through one bounded queue to one Engine worker thread; its fixes go to the db TrackWriter, to the
+// live sink (the WebSocket hub) and to the latest-fix snapshot that the REST reads use.
+//
+// Backpressure, never silent loss: Submit refuses a whole batch (the server answers 503) when the
+// engine queue or the db queue has no room; once Submit returned kQueued the batch is processed, and
+// Stop() drains the queue and hands every fix to the writer before returning.
+//
+// Thread safety: every public method may be called from any thread, except Start/Stop (one owner).
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <functional>
+#include <future>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/engine.h"
+#include "core/fix.h"
+#include "core/measurement.h"
+#include "core/site.h"
+#include "db/track_store.h"
+#include "db/track_writer.h"
+#include "server/metrics.h"
+
+namespace rtls::server {
+
+struct PipelineOptions {
+  std::size_t queue_capacity = 100000;  // measurements waiting for the engine
+  std::chrono::milliseconds tick_interval{20};  // Engine::Tick period
+  // Stop() gives up handing fixes to a writer that stays full after this (counted, logged).
+  std::chrono::milliseconds stop_timeout{15000};
+};
+
+enum class SubmitResult {
+  kQueued,     // every measurement of the batch will be processed
+  kQueueFull,  // the engine queue has no room for the batch: 503
+  kStoreFull,  // the db writer's queue is full or the store is failing: 503
+  kStopped,    // the pipeline is stopping: 503
+};
+
+struct TagSummary {
+  std::string id;
+  core::TagKind kind = core::TagKind::kUnknown;
+  std::optional<core::Fix> last;
+};
+
+class Pipeline {
+ public:
+  // Called on the worker thread with every batch of output (keep it short: it holds the worker).
+  using OutputSink = std::function<void(const core::EngineOutput& output)>;
+
+  // `writer` (may be null: no storage) and `metrics` must outlive the pipeline.
+  Pipeline(core::Site site, core::EngineOptions engine_options, PipelineOptions options,
+           db::TrackWriter* writer, Metrics* metrics);
+  ~Pipeline();  // Stop()
+  Pipeline(const Pipeline&) = delete;
+  Pipeline& operator=(const Pipeline&) = delete;
+
+  // Seeds the latest-fix snapshot (restart: the store's latest fixes and tag kinds). Before Start.
+  void Restore(const std::vector<core::Fix>& latest, const std::vector<db::TagRecord>& tags);
+  // Set before Start.
+  void SetOutputSink(OutputSink sink);
+  void Start();
+  // Refuses new batches, processes every queued one, closes open TWR epochs, hands all fixes to
+  // the writer (the caller then stops the writer to commit them). Idempotent.
+  void Stop();
+
+  // Queues the batch (all or nothing). `recv_time` is the receive clock, s since the UNIX epoch.
+  // `raw` (optional, same length as `batch`) is each report's JSON text for store_raw_reports.
+  SubmitResult Submit(std::vector<core::Measurement> batch, double recv_time,
+                      std::vector<std::string> raw = {});
+
+  // Latest fix of every tag (ordered by tag), of one tag, and every tag listed or seen.
+  std::vector<core::Fix> LatestFixes() const;
+  std::optional<core::Fix> LatestFix(const std::string& tag) const;
+  std::vector<TagSummary> Tags() const;
+  std::optional<TagSummary> Tag(const std::string& id) const;
+  // The latest measurement time among the fixes (the zones' "now" for live statistics); 0: none.
+  double LatestTime() const;
+
+  // Runs `fn` on the worker thread with the engine, between measurements, and returns its value;
+  // nullopt when the worker did not get to it within `timeout` or is stopped. `fn` may outlive the
+  // call (after a timeout), so it must own what it captures (capture by value).
+  template <typename R>
+  std::optional<R> Query(std::function<R(const core::Engine&)> fn,
+                         std::chrono::milliseconds timeout) {
+    auto task = std::make_shared<std::packaged_task<R(const core::Engine&)>>(std::move(fn));
+    std::future<R> result = task->get_future();
+    if (!Post([task](const core::Engine& engine) { (*task)(engine); })) return std::nullopt;
+    if (result.wait_for(timeout) != std::future_status::ready) return std::nullopt;
+    return result.get();
+  }
+
+  std::size_t queue_depth() const;
+  std::size_t queue_capacity() const;
+  const core::Site& site() const;  // immutable after construction
+
+ private:
+  bool Post(std::function<void(const core::Engine&)> query);
+
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rtls::server

@@ -1,0 +1,275 @@
+#include "server/settings.h"
+
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <utility>
+
+#include <nlohmann/json.hpp>
+
+#include "core/fix_json.h"
+
+namespace rtls::server {
+namespace {
+
+using nlohmann::json;
+
+// Reads the keys of one JSON object, remembering which were read so that the rest can be refused.
+// The first error wins; later reads are no-ops.
+class ObjectReader {
+ public:
+  ObjectReader(const json& obj, std::string prefix, std::string* error)
+      : obj_(obj), prefix_(std::move(prefix)), error_(error) {}
+
+  bool Has(const char* key) const { return obj_.contains(key); }
+
+  // A nested object; nullptr (and no error) when absent.
+  const json* Object(const char* key) {
+    const json* v = Find(key);
+    if (v == nullptr) return nullptr;
+    if (!v->is_object()) {
+      Fail(key, "expected an object");
+      return nullptr;
+    }
+    return v;
+  }
+
+  void Bool(const char* key, bool* out) {
+    const json* v = Find(key);
+    if (v == nullptr) return;
+    if (!v->is_boolean()) return Fail(key, "expected true or false");
+    *out = v->get<bool>();
+  }
+
+  void String(const char* key, std::string* out) {
+    const json* v = Find(key);
+    if (v == nullptr) return;
+    if (!v->is_string()) return Fail(key, "expected a string");
+    *out = v->get<std::string>();
+  }
+
+  void Number(const char* key, double min, double max, double* out) {
+    const json* v = Find(key);
+    if (v == nullptr) return;
+    if (!v->is_number() || !std::isfinite(v->get<double>())) return Fail(key, "expected a number");
+    const double d = v->get<double>();
+    if (d < min || d > max) return Fail(key, "expected a number in [" + Num(min) + ", " + Num(max) + "]");
+    *out = d;
+  }
+
+  template <typename Int>
+  void Integer(const char* key, std::int64_t min, std::int64_t max, Int* out) {
+    const json* v = Find(key);
+    if (v == nullptr) return;
+    if (!v->is_number_integer()) return Fail(key, "expected an integer");
+    const std::int64_t i = v->get<std::int64_t>();
+    if (i < min || i > max) {
+      return Fail(key, "expected an integer in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+    }
+    *out = static_cast<Int>(i);
+  }
+
+  template <typename Enum>
+  void Choice(const char* key, const std::vector<std::pair<const char*, Enum>>& choices, Enum* out) {
+    const json* v = Find(key);
+    if (v == nullptr) return;
+    std::string names;
+    for (const auto& [name, value] : choices) {
+      if (v->is_string() && v->get<std::string>() == name) {
+        *out = value;
+        return;
+      }
+      names += (names.empty() ? "" : ", ") + std::string(name);
+    }
+    Fail(key, "expected one of " + names);
+  }
+
+  void StringList(const char* key, std::vector<std::string>* out) {
+    const json* v = Find(key);
+    if (v == nullptr) return;
+    if (!v->is_array()) return Fail(key, "expected an array of strings");
+    std::vector<std::string> list;
+    for (std::size_t i = 0; i < v->size(); ++i) {
+      if (!(*v)[i].is_string()) {
+        return Fail((std::string(key) + "[" + std::to_string(i) + "]").c_str(), "expected a string");
+      }
+      list.push_back((*v)[i].get<std::string>());
+    }
+    *out = std::move(list);
+  }
+
+  // Refuses every key that was not read (keys starting with "_" are comments).
+  void RefuseUnknown() {
+    for (auto it = obj_.begin(); it != obj_.end(); ++it) {
+      if (!it.key().empty() && it.key()[0] == '_') continue;
+      if (read_.count(it.key()) == 0) Fail(it.key().c_str(), "unknown key (see config/server.md)");
+    }
+  }
+
+  std::string Path(const char* key) const { return prefix_.empty() ? key : prefix_ + "." + key; }
+
+ private:
+  const json* Find(const char* key) {
+    read_.insert(key);
+    const auto it = obj_.find(key);
+    if (it == obj_.end() || !error_->empty()) return nullptr;
+    return &*it;
+  }
+
+  void Fail(const char* key, const std::string& reason) {
+    if (error_->empty()) *error_ = "settings: " + Path(key) + ": " + reason;
+  }
+
+  static std::string Num(double v) {
+    std::string s;
+    core::AppendJsonNumber(v, &s);
+    return s;
+  }
+
+  const json& obj_;
+  std::string prefix_;
+  std::string* error_;
+  std::set<std::string> read_;
+};
+
+constexpr std::int64_t kBig = std::numeric_limits<std::int32_t>::max();
+
+void ReadSolver(const json& obj, std::string* error, core::SolverOptions* s) {
+  ObjectReader r(obj, "solver", error);
+  r.Integer("max_iterations", 1, 1000, &s->max_iterations);
+  r.Number("step_tolerance_m", 0.0, 1.0, &s->step_tolerance);
+  r.Choice<core::RobustLoss>("loss",
+                             {{"none", core::RobustLoss::kNone},
+                              {"huber", core::RobustLoss::kHuber},
+                              {"cauchy", core::RobustLoss::kCauchy}},
+                             &s->loss);
+  r.Number("loss_scale_sigma", 0.01, 100.0, &s->loss_scale);
+  r.Choice<core::OutlierRejection>("rejection",
+                                   {{"none", core::OutlierRejection::kNone},
+                                    {"enumerate", core::OutlierRejection::kEnumerate},
+                                    {"ransac", core::OutlierRejection::kRansac},
+                                    {"auto", core::OutlierRejection::kAuto}},
+                                   &s->rejection);
+  r.Number("outlier_sigma", 0.1, 100.0, &s->outlier_sigma);
+  r.Integer("max_rejected", -1, core::kMaxAnchorsPerEpoch, &s->max_rejected);
+  r.Number("coverage_margin_m", 0.0, 1e6, &s->coverage_margin);
+  r.Integer("seed", 0, std::numeric_limits<std::int64_t>::max(), &s->seed);
+  r.RefuseUnknown();
+}
+
+void ReadAll(const json& doc, std::string* error, Settings* s) {
+  ObjectReader r(doc, "", error);
+  if (const json* tokens = r.Object("tokens")) {
+    ObjectReader t(*tokens, "tokens", error);
+    t.String("ingest", &s->tokens.ingest);
+    t.String("read", &s->tokens.read);
+    t.String("admin", &s->tokens.admin);
+    t.RefuseUnknown();
+  }
+  r.Integer("flush_interval_ms", 1, 600000, &s->flush_interval_ms);
+  r.Integer("batch_rows", 1, 1000000, &s->batch_rows);
+  r.Integer("engine_queue_capacity", 1, 100000000, &s->engine_queue_capacity);
+  r.Integer("writer_queue_capacity", 1, 100000000, &s->writer_queue_capacity);
+  r.Integer("tick_interval_ms", 1, 10000, &s->tick_interval_ms);
+  r.Choice<core::TwrFormula>("twr_formula",
+                             {{"ads", core::TwrFormula::kAsymmetric},
+                              {"sds", core::TwrFormula::kSymmetric},
+                              {"ss", core::TwrFormula::kSingleSided}},
+                             &s->engine.twr_formula);
+  double twr_window_ms = s->engine.twr_window * 1000.0;
+  r.Number("twr_window_ms", 0.0, 60000.0, &twr_window_ms);
+  s->engine.twr_window = twr_window_ms / 1000.0;
+  if (const json* solver = r.Object("solver")) ReadSolver(*solver, error, &s->engine.solver);
+  r.Bool("tracking", &s->engine.tracking);
+  r.Bool("strict_tags", &s->engine.strict_tags);
+  r.Number("zone_margin_m", 0.0, 100.0, &s->engine.zone_margin);
+  r.Number("live_window_s", 1.0, 86400.0, &s->engine.live_window);
+  r.Number("retention_days", 0.0, 36500.0, &s->retention_days);
+  r.Bool("store_raw_reports", &s->store_raw_reports);
+  if (const json* http = r.Object("http")) {
+    ObjectReader h(*http, "http", error);
+    h.Integer("threads", 1, 1024, &s->http.threads);
+    h.Integer("keep_alive_timeout_s", 1, 3600, &s->http.keep_alive_timeout_s);
+    h.Integer("keep_alive_max_count", 1, 1000000, &s->http.keep_alive_max_count);
+    h.Integer("read_timeout_s", 1, 3600, &s->http.read_timeout_s);
+    h.Integer("write_timeout_s", 1, 3600, &s->http.write_timeout_s);
+    h.String("bind", &s->http.bind);
+    h.RefuseUnknown();
+  }
+  if (const json* ws = r.Object("ws")) {
+    ObjectReader w(*ws, "ws", error);
+    w.Integer("threads", 1, 64, &s->ws.threads);
+    w.Integer("send_queue_messages", 1, 1000000, &s->ws.send_queue_messages);
+    w.Integer("batch_ms", 1, 10000, &s->ws.batch_ms);
+    w.Integer("ping_interval_s", 1, 3600, &s->ws.ping_interval_s);
+    w.RefuseUnknown();
+  }
+  if (const json* limits = r.Object("limits")) {
+    ObjectReader l(*limits, "limits", error);
+    l.Integer("max_body_bytes", 1, kBig, &s->limits.max_body_bytes);
+    l.Integer("max_reports_per_body", 1, kBig, &s->limits.max_reports);
+    l.Integer("max_entries_per_report", 1, core::kMaxAnchorsPerEpoch, &s->limits.max_entries);
+    l.RefuseUnknown();
+  }
+  r.StringList("cors_origins", &s->cors_origins);
+  r.String("web_root", &s->web_root);
+  if (const json* sim = r.Object("simulate")) {
+    ObjectReader m(*sim, "simulate", error);
+    m.Number("rate_hz", 0.01, 1000.0, &s->simulate.rate_hz);
+    m.Integer("seed", 0, std::numeric_limits<std::int64_t>::max(), &s->simulate.seed);
+    m.RefuseUnknown();
+  }
+  r.RefuseUnknown();
+}
+
+}  // namespace
+
+core::Status ParseSettings(std::string_view json_text, Settings* settings) {
+  const json doc = json::parse(json_text.begin(), json_text.end(), nullptr, false);
+  if (doc.is_discarded()) return core::Status::Error("settings: not valid JSON");
+  if (!doc.is_object()) return core::Status::Error("settings: expected a JSON object");
+  Settings parsed = *settings;
+  std::string error;
+  ReadAll(doc, &error, &parsed);
+  if (!error.empty()) return core::Status::Error(error);
+  *settings = std::move(parsed);
+  return core::Status::Ok();
+}
+
+core::Status LoadSettingsFile(const std::string& path, Settings* settings) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return core::Status::Error(path + ": cannot open the settings file");
+  std::stringstream text;
+  text << in.rdbuf();
+  const core::Status status = ParseSettings(text.str(), settings);
+  if (!status.ok()) return core::Status::Error(path + ": " + status.message());
+  return status;
+}
+
+const char* TwrFormulaName(core::TwrFormula formula) {
+  switch (formula) {
+    case core::TwrFormula::kAsymmetric: return "ads";
+    case core::TwrFormula::kSymmetric: return "sds";
+    case core::TwrFormula::kSingleSided: return "ss";
+  }
+  return "ads";
+}
+
+std::string SolverOptionsJson(const core::SolverOptions& s) {
+  static const char* const kLoss[] = {"none", "huber", "cauchy"};
+  static const char* const kRejection[] = {"none", "enumerate", "ransac", "auto"};
+  json j = {{"max_iterations", s.max_iterations},
+            {"step_tolerance_m", s.step_tolerance},
+            {"loss", kLoss[static_cast<int>(s.loss)]},
+            {"loss_scale_sigma", s.loss_scale},
+            {"rejection", kRejection[static_cast<int>(s.rejection)]},
+            {"outlier_sigma", s.outlier_sigma},
+            {"max_rejected", s.max_rejected},
+            {"coverage_margin_m", s.coverage_margin},
+            {"seed", s.seed}};
+  return j.dump();
+}
+
+}  // namespace rtls::server

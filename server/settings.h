@@ -1,0 +1,75 @@
+// Server settings (`--config FILE`, CONTRACT.md section 0): tokens, flush interval, queue capacities,
+// engine and solver options, retention, HTTP/WebSocket tuning, limits. Every key is documented in
+// config/server.md; config/server.json lists them all with their defaults. Unknown keys are refused
+// with the key named (a typo must not silently fall back to a default); keys that start with "_"
+// are comments and ignored.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/engine.h"
+#include "core/types.h"
+#include "server/codec.h"
+
+namespace rtls::server {
+
+struct Tokens {
+  std::string ingest;  // POST /api/v1/reports, /ws/ingest; "" = open
+  std::string read;    // every GET of /api/v1 and /metrics, /ws/live; "" = open
+  std::string admin;   // changes (site, anchors); also accepted wherever read or ingest is
+};
+
+struct HttpSettings {
+  int threads = 16;                // worker threads; each keep-alive connection holds one
+  int keep_alive_timeout_s = 2;    // idle keep-alive connections are closed after this
+  int keep_alive_max_count = 100;  // requests per connection before it is closed
+  int read_timeout_s = 5;          // slow clients (slowloris) are cut after this
+  int write_timeout_s = 5;
+  std::string bind = "0.0.0.0";    // address both ports listen on
+};
+
+struct WsSettings {
+  int threads = 1;                   // io_context threads
+  std::size_t send_queue_messages = 256;  // per live client; a client beyond it is dropped
+  int batch_ms = 100;                // live fixes are batched at most this often
+  int ping_interval_s = 30;
+};
+
+struct SimulateSettings {
+  double rate_hz = 10.0;  // reports per tag per second under --simulate
+  std::uint64_t seed = 1;
+};
+
+struct Settings {
+  Tokens tokens;
+  int flush_interval_ms = 200;              // db commit interval (CONTRACT.md section 7)
+  std::size_t batch_rows = 1000;            // db rows per transaction at most
+  std::size_t engine_queue_capacity = 100000;  // measurements waiting for the engine; then 503
+  std::size_t writer_queue_capacity = 200000;  // fix rows waiting for the db; then 503
+  int tick_interval_ms = 20;                // engine Tick period (closes TWR epochs)
+  core::EngineOptions engine;               // twr formula, twr window, solver, tracking, margins
+  double retention_days = 0.0;              // 0 keeps everything
+  bool store_raw_reports = false;
+  HttpSettings http;
+  WsSettings ws;
+  IngestLimits limits;
+  std::vector<std::string> cors_origins;    // empty: no CORS headers; "*" allows any origin
+  std::string web_root;                     // "" = the built-in default (see server.h)
+  SimulateSettings simulate;
+};
+
+// Parses the settings file's text; on error `settings` is unchanged and the message names the key
+// ("settings: solver.loss: expected one of none, huber, cauchy").
+core::Status ParseSettings(std::string_view json_text, Settings* settings);
+// Reads and parses `path`; the message also names the file.
+core::Status LoadSettingsFile(const std::string& path, Settings* settings);
+
+const char* TwrFormulaName(core::TwrFormula formula);  // "ads", "sds", "ss"
+// The solver options as the settings file writes them (for GET /api/v1/config).
+std::string SolverOptionsJson(const core::SolverOptions& solver);
+
+}  // namespace rtls::server

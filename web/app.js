@@ -200,10 +200,34 @@ function tagEntry(id) {
       : { radius: 3.5, color: '#0e131a', weight: 1, fillColor: color, fillOpacity: 0.95 };
     e.marker = L.circleMarker(ll(0, 0), { ...opts, renderer: liveRenderer });
   }
+  if (kind === 'unknown') refreshKindsSoon();
   e.marker.on('click', () => selectTag(id));
   e.marker.bindTooltip(esc(id), { direction: 'top', offset: [0, -6] });
   state.tags.set(id, e);
   return e;
+}
+
+// A tag that the site does not list: ask the server for its kind, then redraw it as that kind.
+let kindsTimer = null;
+function refreshKindsSoon() {
+  if (kindsTimer) return;
+  kindsTimer = setTimeout(async () => {
+    try {
+      const tags = await api('api/v1/tags');
+      for (const t of tags) {
+        if (!t.kind || t.kind === 'unknown') continue;
+        state.kinds.set(t.id, t.kind);
+        const e = state.tags.get(t.id);
+        if (e && e.kind !== t.kind) {
+          for (const l of [e.marker, e.trailLine, e.ellipse]) l?.remove();
+          state.tags.delete(t.id);
+          if (e.fix) ingest([e.fix], performance.now());
+        }
+      }
+      fillSearchList();
+    } catch (err) { console.warn(err); }
+    kindsTimer = null;
+  }, 2000);
 }
 
 function ingest(fixes, now) {
@@ -564,6 +588,10 @@ $('search').addEventListener('change', () => {
   if (state.kinds.has(q) || state.tags.has(q)) selectTag(q, true);
 });
 $('sel-close').addEventListener('click', () => selectTag(null));
+document.addEventListener('keydown', (ev) => {
+  if (ev.key === 'Escape' && state.selected && document.activeElement?.tagName !== 'INPUT') selectTag(null);
+  if (ev.key === '/' && document.activeElement?.tagName !== 'INPUT') { ev.preventDefault(); $('search').focus(); }
+});
 
 let highlight = null, infoTimer = null;
 async function selectTag(id, pan = false) {

@@ -19,6 +19,9 @@ const opt = (name, def) => { const i = args.indexOf(name); return i >= 0 ? args[
 const httpPortArg = Number(opt('--port', 0));
 const wsPortArg = Number(opt('--ws-port', 0));
 const token = opt('--token', '');
+const nAgv = Number(opt('--agvs', 4));       // more of each for load checks of the page
+const nItems = Number(opt('--items', 24));
+const itemEvery = Number(opt('--item-every', 10));  // an item reports every N ticks of 100 ms
 
 // ---- a small seeded site -------------------------------------------------------------------------
 let seed = 42;
@@ -42,14 +45,15 @@ site.aisles.push({ id: 'A07', polyline: [[30, 1], [30, 39]], width: 3.5 });
 site.zones.push({ id: 'Z1', name: 'West racks', polygon: [[0, 0], [30, 0], [30, 40], [0, 40]] });
 site.zones.push({ id: 'Z2', name: 'East racks', polygon: [[30, 0], [60, 0], [60, 34], [30, 34]] });
 site.zones.push({ id: 'Z3', name: 'Dock', polygon: [[30, 34], [60, 34], [60, 40], [30, 40]] });
-for (let i = 1; i <= 4; i++) site.tags.push({ id: `agv-${i}`, kind: 'agv', height: 0.6 });
+for (let i = 1; i <= nAgv; i++) site.tags.push({ id: `agv-${i}`, kind: 'agv', height: 0.6 });
 site.tags.push({ id: 'person-1', kind: 'person', height: 1.2 });
 const itemPos = {};
-for (let i = 1; i <= 24; i++) {
+// Items spread along the shelves, a few per shelf.
+for (let i = 1; i <= nItems; i++) {
   const s = site.shelves[(i - 1) % site.shelves.length];
   const id = `pallet-${String(i).padStart(4, '0')}`;
   site.tags.push({ id, kind: 'item' });
-  itemPos[id] = { x: s.polygon[0][0] + 2 + ((i * 7) % 20), y: s.polygon[0][1] + 0.6, shelf: s.id };
+  itemPos[id] = { x: s.polygon[0][0] + 1 + ((i * 7.3) % 21), y: s.polygon[0][1] + 0.6, shelf: s.id };
 }
 site.tags.push({ id: 'ref-1', kind: 'reference', pos: [15, 10.5, 1.0] });
 site.tags.push({ id: 'ref-2', kind: 'reference', pos: [45, 28.5, 1.0] });
@@ -93,11 +97,11 @@ const record = (f) => {
   latest.set(f.tag, f); pending.push(f);
 };
 const step = (t) => {
-  for (let i = 1; i <= 4; i++) { const [x, y] = agvPath(i - 1, t - t0); record(makeFix(`agv-${i}`, t, x, y, 0.6, 0.03)); }
+  for (let i = 1; i <= nAgv; i++) { const [x, y] = agvPath((i - 1) % 5, t - t0 + 7 * i); record(makeFix(`agv-${i}`, t, x, y, 0.6, 0.03)); }
   const px = 30 + 8 * Math.sin((t - t0) / 9), py = 20 + 12 * Math.cos((t - t0) / 13);
   record(makeFix('person-1', t, px, py, 1.2, 0.05));
+  if (tick % itemEvery === 0) for (const [id, p] of Object.entries(itemPos)) record(makeFix(id, t, p.x, p.y, 1.0, 0.02));
   if (tick % 10 === 0) {
-    for (const [id, p] of Object.entries(itemPos)) record(makeFix(id, t, p.x, p.y, 1.0, 0.02));
     record(makeFix('ref-1', t, 15, 10.5, 1.0, 0.025));
     record(makeFix('ref-2', t, 45, 28.5, 1.0, 0.03));
   }

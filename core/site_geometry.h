@@ -117,6 +117,7 @@ class LosIndex {
     Vec2 min = Vec2::Zero();
     Vec2 max = Vec2::Zero();
     double height = 0.0;
+    int site_index = 0;  // into site.shelves (shelves without area or height are left out)
   };
   template <typename Visit>
   void ForCandidates(const Vec3& a, const Vec3& b, Visit visit) const;

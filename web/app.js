@@ -462,13 +462,14 @@ function drawCdf(canvas, s) {
   ctx.strokeStyle = '#263243'; ctx.fillStyle = '#8593a6'; ctx.lineWidth = 1;
   for (const e of [0, 0.05, 0.1, 0.15, 0.2]) {
     ctx.beginPath(); ctx.moveTo(X(e), padT); ctx.lineTo(X(e), H - padB); ctx.stroke();
-    ctx.fillText(`${Math.round(e * 100)}`, X(e) - 6, H - 4 * dpr);
+    const label = e === xmax ? `${Math.round(e * 100)} cm` : `${Math.round(e * 100)}`;
+    const w = ctx.measureText(label).width;
+    ctx.fillText(label, e === xmax ? W - padR - w : X(e) - w / 2, H - 4 * dpr);
   }
   for (const p of [0, 0.5, 0.95]) {
     ctx.beginPath(); ctx.moveTo(padL, Y(p)); ctx.lineTo(W - padR, Y(p)); ctx.stroke();
     ctx.fillText(p === 0.95 ? '95%' : `${p * 100}%`, 2 * dpr, Y(p) + 4 * dpr);
   }
-  ctx.fillText('error (cm)', W - padR - 58 * dpr, H - 4 * dpr);
   const pr = s.predicted?.rmse;
   if (pr > 0) {
     ctx.strokeStyle = '#8593a6'; ctx.setLineDash([5 * dpr, 4 * dpr]); ctx.lineWidth = 1.5 * dpr;

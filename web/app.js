@@ -3,9 +3,9 @@
 // step; Leaflet comes from web/node_modules (served by rtls-server), so nothing is fetched from a CDN.
 // Map units are metres in the site's frame with y up: L.CRS.Simple, and a LatLng is (y, x).
 import * as L from './node_modules/leaflet/dist/leaflet-src.esm.js';
+import { K95, HEAT_RANGE, covAxes, ellipseXY, rayleighCdf, measuredCdf, crbRmse, heatColor } from './geometry.js';
 
 // ---- settings and small helpers -------------------------------------------------------------------
-const K95 = Math.sqrt(5.991464547);  // 2D chi-square 95 % quantile: the ellipse is the 95 % region (2.45 sigma)
 const TRAIL_SECONDS = 20;
 const TRAIL_MAX_POINTS = 120;
 const STALE_SECONDS = 10;            // a moving tag without a fix for this long is drawn faded
@@ -33,23 +33,6 @@ async function api(path) {
     throw new Error(`${path}: ${why}`);
   }
   return r.json();
-}
-
-// Eigen-decomposition of the 2x2 covariance [xx, xy, yy]: semi-axes (1 sigma) and the major axis angle.
-function covAxes(cov) {
-  const [a, b, c] = cov;
-  const tr = (a + c) / 2, det = Math.sqrt(Math.max(0, ((a - c) / 2) ** 2 + b * b));
-  const l1 = Math.max(0, tr + det), l2 = Math.max(0, tr - det);
-  return { major: Math.sqrt(l1), minor: Math.sqrt(l2), angle: 0.5 * Math.atan2(2 * b, a - c) };
-}
-function ellipsePoints(x, y, cov, n = 28) {
-  const { major, minor, angle } = covAxes(cov);
-  const ca = Math.cos(angle), sa = Math.sin(angle), pts = new Array(n);
-  for (let i = 0; i < n; i++) {
-    const th = (2 * Math.PI * i) / n, u = K95 * major * Math.cos(th), v = K95 * minor * Math.sin(th);
-    pts[i] = ll(x + u * ca - v * sa, y + u * sa + v * ca);
-  }
-  return pts;
 }
 
 // ---- state ----------------------------------------------------------------------------------------
@@ -275,7 +258,7 @@ function drawTag(e) {
   if (highlight && state.selected === e.id) highlight.setLatLng(pos);
   if (e.trailLine) {
     e.trailLine.setLatLngs(e.trail.map(([x, y]) => ll(x, y)));
-    if (Array.isArray(f.cov) && f.cov.length === 3) e.ellipse.setLatLngs(ellipsePoints(f.x, f.y, f.cov));
+    if (Array.isArray(f.cov) && f.cov.length === 3) e.ellipse.setLatLngs(ellipseXY(f.x, f.y, f.cov).map(([x, y]) => ll(x, y)));
     const el = e.marker.getElement();
     if (el) {
       if (e.heading != null) { const g = el.querySelector('.hdg'); if (g) g.setAttribute('transform', `rotate(${(-e.heading * 180) / Math.PI} 11 11)`); }
@@ -432,26 +415,6 @@ function renderZones(zones) {
   }
 }
 
-// Circular Gaussian error with total RMSE r: P(e <= x) = 1 - exp(-x^2 / r^2) (Rayleigh).
-function rayleighCdf(x, r) { return r > 0 ? 1 - Math.exp(-(x * x) / (r * r)) : null; }
-
-// The measured CDF: the server's own curve where it gives one (stats.measured.cdf as [[e, p], ...] or
-// {e: [...], p: [...]}), else a piecewise-linear curve through the quantiles it reports.
-function measuredCdf(m) {
-  if (!m) return null;
-  const c = m.cdf;
-  if (Array.isArray(c) && c.length > 1) return c.map(([e, p]) => [e, p]);
-  if (c && Array.isArray(c.e) && Array.isArray(c.p)) return c.e.map((e, i) => [e, c.p[i]]);
-  const pts = [[0, 0]];
-  if (Number.isFinite(m.cep50)) pts.push([m.cep50, 0.5]);
-  if (Number.isFinite(m.cep95)) pts.push([m.cep95, 0.95]);
-  for (const [k, v] of Object.entries(m.within || {})) if (Number.isFinite(Number(k)) && Number.isFinite(v)) pts.push([Number(k), v]);
-  if (pts.length < 3) return null;
-  pts.sort((a, b) => a[0] - b[0] || a[1] - b[1]);
-  for (let i = 1; i < pts.length; i++) pts[i][1] = Math.max(pts[i][1], pts[i - 1][1]);  // keep it monotone
-  return pts;
-}
-
 function drawCdf(canvas, s) {
   const ctx = canvas.getContext('2d'), W = canvas.width, H = canvas.height, dpr = 2;
   const padL = 30 * dpr, padR = 8 * dpr, padT = 8 * dpr, padB = 18 * dpr;
@@ -501,40 +464,6 @@ async function refreshZones() {
 }
 
 // ---- predicted-accuracy heatmap (Cramer-Rao bound, computed here from the site) ----------------------
-// TOA (twr): FIM = sum_i g_i g_i^T / sigma^2 over anchors in range, g_i = d r_i / d(x, y) = (p - a_i)_xy / r_i
-// with r_i the 3D distance at the tag height. TDOA: the same with the unknown emission time eliminated,
-// FIM = (G^T G - (G^T 1)(1^T G) / N) / sigma^2. RMSE = sqrt(trace(FIM^-1)).
-const HEAT_RANGE = 50;  // m, an anchor counts as in range within this horizontal distance (radio.max_range if given)
-function crbRmse(site, x, y, maxRange) {
-  const h = site.tag_height ?? 1.0, radio = site.radio || {};
-  const tdoa = radio.mode === 'tdoa';
-  const sigma = tdoa ? (radio.tdoa_sigma || 0.05) : (radio.range_sigma || 0.05);
-  let sxx = 0, sxy = 0, syy = 0, gx = 0, gy = 0, n = 0;
-  for (const a of site.anchors) {
-    const dx = x - a.pos[0], dy = y - a.pos[1], dz = h - (a.pos[2] ?? h);
-    if (dx * dx + dy * dy > maxRange * maxRange) continue;
-    const r = Math.sqrt(dx * dx + dy * dy + dz * dz) || 1e-6;
-    const ux = dx / r, uy = dy / r;
-    sxx += ux * ux; sxy += ux * uy; syy += uy * uy; gx += ux; gy += uy; n++;
-  }
-  if (n < 3 || (tdoa && n < 4)) return Infinity;
-  if (tdoa) { sxx -= (gx * gx) / n; sxy -= (gx * gy) / n; syy -= (gy * gy) / n; }
-  const det = sxx * syy - sxy * sxy;
-  if (det <= 1e-9) return Infinity;
-  return sigma * Math.sqrt((sxx + syy) / det);
-}
-function heatColor(v) {  // 0 .. 15 cm, green -> yellow -> red
-  const stops = [[0, [26, 152, 80]], [0.03, [145, 207, 96]], [0.075, [254, 224, 139]], [0.1125, [252, 141, 89]], [0.15, [215, 48, 39]]];
-  if (!Number.isFinite(v)) return [90, 20, 30];
-  if (v >= 0.15) return stops[4][1];
-  for (let i = 1; i < stops.length; i++) {
-    if (v <= stops[i][0]) {
-      const [a, ca] = stops[i - 1], [b, cb] = stops[i], f = (v - a) / (b - a);
-      return ca.map((c, k) => Math.round(c + f * (cb[k] - c)));
-    }
-  }
-  return stops[4][1];
-}
 function buildHeatmap(site) {
   const [x0, y0] = site.bounds.min, [x1, y1] = site.bounds.max;
   const cell = Math.max(0.25, Math.max(x1 - x0, y1 - y0) / 320);
@@ -557,7 +486,7 @@ function buildHeatmap(site) {
   const overlay = L.imageOverlay(c.toDataURL(), L.latLngBounds(ll(x0, y1 - ny * cell), ll(x0 + nx * cell, y1)), {
     pane: 'heat', opacity: 0.55, interactive: false, className: 'heatmap',
   });
-  const mode = site.radio?.mode === 'tdoa' ? `TDOA, σ ${cm(site.radio?.tdoa_sigma || 0.05)} cm` : `TOA, σ ${cm(site.radio?.range_sigma || 0.05)} cm`;
+  const mode = site.radio?.mode === 'tdoa' ? `TDOA, range-difference σ ${cm(site.radio?.tdoa_sigma || 0.05)} cm` : `TOA, σ ${cm(site.radio?.range_sigma || 0.05)} cm`;
   $('heat-note').textContent = `${mode}, anchors within ${range} m; best ${cm(best)} cm, worst ${cm(worst)} cm`;
   return overlay;
 }

@@ -17,6 +17,12 @@ function(rtls_web_test name)
   set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300 LABELS web RESOURCE_LOCK chromium)
 endfunction()
 
+# The page's pure geometry (ellipse, CDFs, Cramer-Rao heatmap) under node's test runner: needs node only.
+if(RTLS_NODE)
+  add_test(NAME web_geometry COMMAND ${RTLS_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/geometry_test.mjs)
+  set_tests_properties(web_geometry PROPERTIES LABELS web TIMEOUT 60)
+endif()
+
 # Against the contract fixture (tests/web/fixture_server.mjs): deterministic, needs no C++ target.
 rtls_web_test(web_map_fixture --fixture --out ${_web_out}/fixture)
 

@@ -386,8 +386,10 @@ try {
 
   await check('nothing was fetched from outside the server, and the page threw no error', async () => {
     assert(foreign.length === 0, `requests to other hosts: ${foreign.slice(0, 5).join(', ')}`);
-    // Expected: the refused handshakes while the fixture drops the feed, and the token page's first 401.
-    const errs = pageErrors.filter((e) => !/401 \(Unauthorized\)/.test(e) && !/WebSocket connection to .* failed/.test(e));
+    // Expected: the refused handshakes while the fixture drops the feed, the token page's first 401, and a
+    // 503 "engine busy, retry" the page retries by itself.
+    const errs = pageErrors.filter((e) => !/401 \(Unauthorized\)/.test(e) && !/WebSocket connection to .* failed/.test(e) &&
+      !/status of 503/.test(e));
     assert(errs.length === 0, `page errors: ${errs.slice(0, 5).join(' | ')}`);
   });
 

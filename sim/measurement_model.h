@@ -14,7 +14,6 @@
 #pragma once
 
 #include <cstdint>
-#include <random>
 #include <string>
 #include <vector>
 
@@ -22,6 +21,7 @@
 #include "core/site.h"
 #include "core/site_geometry.h"
 #include "core/types.h"
+#include "sim/random.h"
 
 namespace rtls::sim {
 
@@ -104,7 +104,7 @@ class MeasurementModel {
   ReportType type_ = ReportType::kRanges;
   double range_sigma_ = 0.05;
   double tdoa_sigma_ = 0.05;
-  std::mt19937_64 rng_;
+  Random rng_;
   std::vector<double> anchor_offsets_;  // per anchor, from the seed alone (shared by all tags)
   std::vector<Link> links_;
 };

@@ -1,0 +1,603 @@
+#include "core/toa_solver.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+namespace rtls::core {
+namespace {
+
+constexpr int kMax = kMaxAnchorsPerEpoch;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kCollinearRatio = 0.01;  // 2D: spread across / along the anchors' best line
+constexpr double kCoplanarRatio = 0.02;   // 3D: spread off / along the anchors' best plane
+constexpr double kMaxCondition = 1e10;    // of J^T W J at the solution
+constexpr double kMirrorTie = 1.0;        // chi-square units: costs closer than this are a tie
+
+template <int D>
+using VecD = Eigen::Matrix<double, D, 1>;
+template <int D>
+using MatD = Eigen::Matrix<double, D, D>;
+
+// One epoch's observations in solver form: coordinates shifted by the first anchor (keeps the
+// squares of the linear start well conditioned for far-away site origins), weights 1 / sigma^2.
+// 2D stores the squared height offset of each anchor in dz2.
+template <int D>
+struct Problem {
+  int n = 0;
+  VecD<D> a[kMax];
+  double d[kMax];
+  double w[kMax];
+  double sigma[kMax];
+  double dz2[kMax];
+  Vec3 shift = Vec3::Zero();
+  double height = 0.0;  // 2D only, shifted
+};
+
+// Chi-square 99 % quantile by Wilson-Hilferty (within 1 % for dof >= 1).
+double ChiSquare99(int dof) {
+  if (dof <= 0) return 0.0;
+  const double v = dof;
+  const double t = 1.0 - 2.0 / (9.0 * v) + 2.3263478740 * std::sqrt(2.0 / (9.0 * v));
+  return v * t * t * t;
+}
+
+int PopCount(std::uint32_t m) { return __builtin_popcount(m); }
+
+template <int D>
+bool Prepare(const RangeObservation* obs, int n, double height, Problem<D>* pr, SolveStatus* why) {
+  if (obs == nullptr || n < 0 || n > kMax || !std::isfinite(height)) {
+    *why = SolveStatus::kInvalidInput;
+    return false;
+  }
+  pr->n = n;
+  if (n > 0) pr->shift = obs[0].anchor;
+  if (D == 2) pr->shift.z() = 0.0;
+  pr->height = height;
+  for (int i = 0; i < n; ++i) {
+    const RangeObservation& o = obs[i];
+    if (!o.anchor.allFinite() || !std::isfinite(o.range) || !std::isfinite(o.sigma) ||
+        !(o.sigma > 0.0)) {
+      *why = SolveStatus::kInvalidInput;
+      return false;
+    }
+    const Vec3 a = o.anchor - pr->shift;
+    pr->a[i] = a.template head<D>();
+    const double s = o.nlos_hint ? o.sigma * kNlosHintSigmaFactor : o.sigma;
+    pr->sigma[i] = s;
+    pr->w[i] = 1.0 / (s * s);
+    pr->d[i] = o.range;
+    const double dz = height - a.z();
+    pr->dz2[i] = D == 2 ? dz * dz : 0.0;
+  }
+  if (n < D + 1) {
+    *why = SolveStatus::kTooFewAnchors;
+    return false;
+  }
+  return true;
+}
+
+// Smallest and largest eigenvalues of a symmetric DxD matrix, and the smallest's eigenvector.
+template <int D>
+void Extremes(const MatD<D>& m, double* lo, double* hi, VecD<D>* lo_vec) {
+  Eigen::SelfAdjointEigenSolver<MatD<D>> es;
+  es.computeDirect(m);
+  *lo = es.eigenvalues()(0);
+  *hi = es.eigenvalues()(D - 1);
+  if (lo_vec) *lo_vec = es.eigenvectors().col(0);
+}
+
+// Anchors of the observations not in `mask` span the unknowns: not collinear (2D) / coplanar (3D).
+// Also returns their centroid and the normal of their best line / plane.
+template <int D>
+bool GeometryOk(const Problem<D>& pr, std::uint32_t mask, VecD<D>* centroid, VecD<D>* normal) {
+  VecD<D> sum = VecD<D>::Zero();
+  MatD<D> sq = MatD<D>::Zero();
+  int m = 0;
+  for (int i = 0; i < pr.n; ++i) {
+    if (mask >> i & 1u) continue;
+    sum += pr.a[i];
+    sq.noalias() += pr.a[i] * pr.a[i].transpose();
+    ++m;
+  }
+  if (m < D + 1) return false;
+  const VecD<D> c = sum / m;
+  const MatD<D> scatter = sq / m - c * c.transpose();
+  double lo = 0.0, hi = 0.0;
+  VecD<D> nv;
+  Extremes<D>(scatter, &lo, &hi, &nv);
+  if (centroid) *centroid = c;
+  if (normal) *normal = nv;
+  const double ratio = D == 2 ? kCollinearRatio : kCoplanarRatio;
+  return hi > 0.0 && lo > ratio * ratio * hi;
+}
+
+// Weighted linear least squares on the observations not in `mask` (see the header).
+template <int D>
+bool LinearStart(const Problem<D>& pr, std::uint32_t mask, VecD<D>* p) {
+  double vs = 0.0, bs = 0.0;
+  VecD<D> as = VecD<D>::Zero(), ab = VecD<D>::Zero();
+  MatD<D> aa = MatD<D>::Zero();
+  for (int i = 0; i < pr.n; ++i) {
+    if (mask >> i & 1u) continue;
+    const double di = pr.d[i];
+    const double v = pr.w[i] / std::max(di * di, 1.0);
+    const VecD<D>& a = pr.a[i];
+    const double b = di * di - pr.dz2[i] - a.squaredNorm();
+    vs += v;
+    bs += v * b;
+    as += v * a;
+    ab += (v * b) * a;
+    aa.noalias() += v * a * a.transpose();
+  }
+  if (!(vs > 0.0)) return false;
+  const MatD<D> c = aa - as * as.transpose() / vs;
+  const VecD<D> q = ab - as * (bs / vs);
+  double det = c.determinant();
+  if (!(std::abs(det) > 1e-300)) return false;
+  const VecD<D> sol = -0.5 * (c.inverse() * q);
+  if (!sol.allFinite()) return false;
+  *p = sol;
+  return true;
+}
+
+template <int D>
+struct Fit {
+  VecD<D> p = VecD<D>::Zero();
+  MatD<D> h = MatD<D>::Zero();  // J^T W J at p (undamped)
+  double cost = kInf;           // sum of w r^2 (with the extra weights)
+  double res[kMax];             // r_i = d_i - |p - a_i| for every observation (masked ones too)
+  int iterations = 0;
+  bool converged = false;
+};
+
+// Residuals, cost and normal equations at p over the observations not in `mask`; residuals of the
+// masked ones are computed too (the robust tests need them). `extra` are IRLS weights or null.
+template <int D>
+double Accumulate(const Problem<D>& pr, std::uint32_t mask, const double* extra, const VecD<D>& p,
+                  MatD<D>* h, VecD<D>* g, double* res) {
+  MatD<D> hh = MatD<D>::Zero();
+  VecD<D> gg = VecD<D>::Zero();
+  double cost = 0.0;
+  for (int i = 0; i < pr.n; ++i) {
+    const VecD<D> diff = p - pr.a[i];
+    const double dist = std::sqrt(diff.squaredNorm() + pr.dz2[i]);
+    const double r = pr.d[i] - dist;
+    res[i] = r;
+    if (mask >> i & 1u) continue;
+    const double w = extra ? pr.w[i] * extra[i] : pr.w[i];
+    const VecD<D> j = dist > 1e-9 ? VecD<D>(diff / dist) : VecD<D>::Zero();
+    hh.noalias() += w * j * j.transpose();
+    gg += (w * r) * j;
+    cost += w * r * r;
+  }
+  *h = hh;
+  *g = gg;
+  return cost;
+}
+
+template <int D>
+double CostAt(const Problem<D>& pr, std::uint32_t mask, const VecD<D>& p) {
+  double cost = 0.0;
+  for (int i = 0; i < pr.n; ++i) {
+    if (mask >> i & 1u) continue;
+    const double r = pr.d[i] - std::sqrt((p - pr.a[i]).squaredNorm() + pr.dz2[i]);
+    cost += pr.w[i] * r * r;
+  }
+  return cost;
+}
+
+// Gauss-Newton from p0; LM damping after a step that raised the cost. False on a numerical failure.
+template <int D>
+bool GaussNewton(const Problem<D>& pr, std::uint32_t mask, const double* extra, const VecD<D>& p0,
+                 const SolverOptions& opt, Fit<D>* fit) {
+  double buf[kMax];
+  VecD<D> p = p0;
+  MatD<D> h;
+  VecD<D> g, best_g = VecD<D>::Zero();
+  double lambda = 0.0;
+  fit->cost = kInf;
+  fit->converged = false;
+  const int max_it = std::max(1, opt.max_iterations);
+  int it = 0;
+  for (; it < max_it; ++it) {
+    const double cost = Accumulate<D>(pr, mask, extra, p, &h, &g, buf);
+    if (!std::isfinite(cost)) return false;
+    if (cost > fit->cost * (1.0 + 1e-12)) {
+      // The last step raised the cost: back to the best point, with more damping.
+      p = fit->p;
+      h = fit->h;
+      g = best_g;
+      lambda = lambda == 0.0 ? 1e-3 : lambda * 10.0;
+    } else {
+      fit->p = p;
+      fit->h = h;
+      best_g = g;
+      fit->cost = cost;
+      std::copy(buf, buf + pr.n, fit->res);
+      lambda = lambda > 1e-9 ? lambda * 0.1 : 0.0;
+    }
+    MatD<D> a = h;
+    if (lambda > 0.0) a.diagonal() *= (1.0 + lambda);
+    const double det = a.determinant();
+    if (!(std::abs(det) > 1e-300)) return false;
+    const VecD<D> step = a.inverse() * g;
+    if (!step.allFinite()) return false;
+    p += step;
+    if (step.norm() < opt.step_tolerance) {
+      fit->p = p;  // the last step is below tolerance: keep its point, h and res are still valid
+      fit->converged = true;
+      ++it;
+      break;
+    }
+  }
+  fit->iterations = it;
+  return true;
+}
+
+template <int D>
+Vec3 ToSite(const Problem<D>& pr, const VecD<D>& p) {
+  Vec3 out;
+  if constexpr (D == 2) {
+    out = Vec3(p.x() + pr.shift.x(), p.y() + pr.shift.y(), pr.height);
+  } else {
+    out = p + pr.shift;
+  }
+  return out;
+}
+
+// The fit passes the outlier test: cost within the chi-square 99 % quantile and no kept residual
+// beyond outlier_sigma; dropped ones not grossly short (NLOS only lengthens ranges).
+template <int D>
+bool Consistent(const Problem<D>& pr, std::uint32_t mask, const Fit<D>& fit,
+                const SolverOptions& opt) {
+  const int used = pr.n - PopCount(mask);
+  if (fit.cost > ChiSquare99(used - D)) return false;
+  for (int i = 0; i < pr.n; ++i) {
+    const double z = fit.res[i] / pr.sigma[i];
+    if (mask >> i & 1u) {
+      if (z < -2.0 * opt.outlier_sigma) return false;
+    } else if (std::abs(z) > opt.outlier_sigma) {
+      return false;
+    }
+  }
+  return true;
+}
+
+// Linear start on the unmasked observations (or p0 when given) then Gauss-Newton.
+template <int D>
+bool FitSubset(const Problem<D>& pr, std::uint32_t mask, const VecD<D>* p0,
+               const SolverOptions& opt, Fit<D>* fit) {
+  VecD<D> start;
+  if (p0) {
+    start = *p0;
+  } else if (!LinearStart<D>(pr, mask, &start)) {
+    return false;
+  }
+  return GaussNewton<D>(pr, mask, nullptr, start, opt, fit);
+}
+
+std::uint64_t SplitMix(std::uint64_t* state) {
+  std::uint64_t z = (*state += 0x9E3779B97F4A7C15ull);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+// Largest number of observations the robust path may drop.
+int MaxDrop(int n, int dims, const SolverOptions& opt) {
+  int k = opt.max_rejected < 0 ? n - (dims + 2) : std::min(opt.max_rejected, n - (dims + 1));
+  return std::max(0, k);
+}
+
+template <int D>
+double PerDof(const Fit<D>& fit, int used) {
+  return fit.cost / std::max(1, used - D);
+}
+
+// Drops 1..k observations; the first count with a consistent subset wins (least cost).
+template <int D>
+bool Enumerate(const Problem<D>& pr, const SolverOptions& opt, Fit<D>* best, std::uint32_t* mask,
+               double* best_per_dof) {
+  const int n = pr.n;
+  const int kmax = MaxDrop(n, D, opt);
+  Fit<D> fit;
+  for (int k = 1; k <= kmax; ++k) {
+    bool found = false;
+    double found_cost = kInf;
+    // Gosper's hack: every n-bit mask with k bits set.
+    std::uint32_t m = (1u << k) - 1u;
+    const std::uint64_t limit = 1ull << n;
+    while (m < limit) {
+      if (FitSubset<D>(pr, m, nullptr, opt, &fit)) {
+        const int used = n - k;
+        if (Consistent<D>(pr, m, fit, opt)) {
+          if (fit.cost < found_cost) {
+            found = true;
+            found_cost = fit.cost;
+            *best = fit;
+            *mask = m;
+          }
+        } else if (!found && PerDof<D>(fit, used) < *best_per_dof) {
+          *best_per_dof = PerDof<D>(fit, used);
+          *best = fit;
+          *mask = m;
+        }
+      }
+      const std::uint32_t c = m & (~m + 1u);
+      const std::uint32_t r = m + c;
+      if (r == 0u) break;
+      m = (((r ^ m) >> 2) / c) | r;
+    }
+    if (found) return true;
+  }
+  return false;
+}
+
+// Seeded minimal subsets, MSAC score, refit on the consensus until it settles.
+template <int D>
+bool Ransac(const Problem<D>& pr, const SolverOptions& opt, Fit<D>* best, std::uint32_t* mask,
+            double* best_per_dof) {
+  const int n = pr.n;
+  const int m = D + 1;
+  const int kmax = MaxDrop(n, D, opt);
+  const std::uint32_t all = n == 32 ? 0xFFFFFFFFu : ((1u << n) - 1u);
+  std::uint64_t state = opt.seed;
+  const double t2 = opt.outlier_sigma * opt.outlier_sigma;
+  double best_score = kInf;
+  std::uint32_t best_inliers = 0;
+  int iterations = 64;
+  for (int it = 0; it < iterations; ++it) {
+    std::uint32_t pick = 0;
+    while (PopCount(pick) < m) pick |= 1u << (SplitMix(&state) % static_cast<std::uint64_t>(n));
+    const std::uint32_t sub_mask = all & ~pick;
+    if (!GeometryOk<D>(pr, sub_mask, nullptr, nullptr)) continue;
+    VecD<D> p;
+    if (!LinearStart<D>(pr, sub_mask, &p)) continue;
+    double score = 0.0;
+    std::uint32_t inliers = 0;
+    int count = 0;
+    for (int i = 0; i < n; ++i) {
+      const double r = pr.d[i] - std::sqrt((p - pr.a[i]).squaredNorm() + pr.dz2[i]);
+      const double z2 = r * r * pr.w[i];
+      // The minimal fit is noisy: a loose (2x) gate for the consensus, the true one at the refit.
+      if (z2 < 4.0 * t2) {
+        inliers |= 1u << i;
+        ++count;
+        score += z2;
+      } else {
+        score += 4.0 * t2;
+      }
+    }
+    if (score < best_score && count >= n - kmax) {
+      best_score = score;
+      best_inliers = inliers;
+      // Adaptive count for 99 % confidence of one clean sample.
+      const double eps = static_cast<double>(count) / n;
+      const double pclean = std::pow(eps, m);
+      if (pclean > 0.999999) {
+        iterations = it + 1;
+      } else if (pclean > 0.0) {
+        const double need = std::log(0.01) / std::log(1.0 - pclean);
+        iterations = std::min(iterations, std::max(it + 1, static_cast<int>(std::ceil(need))));
+      }
+    }
+  }
+  if (best_inliers == 0) return false;
+  std::uint32_t cur = all & ~best_inliers;
+  Fit<D> fit;
+  for (int round = 0; round < 4; ++round) {
+    if (!FitSubset<D>(pr, cur, nullptr, opt, &fit)) return false;
+    std::uint32_t next = 0;
+    for (int i = 0; i < n; ++i) {
+      const double z = fit.res[i] / pr.sigma[i];
+      if (std::abs(z) > opt.outlier_sigma) next |= 1u << i;
+    }
+    if (PopCount(next) > kmax || next == cur) break;
+    cur = next;
+  }
+  const int used = n - PopCount(cur);
+  if (Consistent<D>(pr, cur, fit, opt) || PerDof<D>(fit, used) < *best_per_dof) {
+    *best = fit;
+    *mask = cur;
+    *best_per_dof = PerDof<D>(fit, used);
+    return true;
+  }
+  return false;
+}
+
+// Huber / Cauchy by iteratively reweighted refits of the kept observations.
+template <int D>
+void Irls(const Problem<D>& pr, std::uint32_t mask, const SolverOptions& opt, Fit<D>* fit) {
+  double extra[kMax];
+  const double k = opt.loss_scale > 0.0 ? opt.loss_scale : 1.5;
+  for (int round = 0; round < 5; ++round) {
+    for (int i = 0; i < pr.n; ++i) {
+      const double u = std::abs(fit->res[i]) / pr.sigma[i];
+      if (opt.loss == RobustLoss::kHuber) {
+        extra[i] = u <= k ? 1.0 : k / u;
+      } else {
+        extra[i] = 1.0 / (1.0 + (u / k) * (u / k));
+      }
+    }
+    Fit<D> next;
+    if (!GaussNewton<D>(pr, mask, extra, fit->p, opt, &next)) return;
+    const double moved = (next.p - fit->p).norm();
+    *fit = next;
+    if (moved < opt.step_tolerance) break;
+  }
+}
+
+// Convex hull of the used anchors' xy (Andrew's monotone chain) and how far p lies outside it.
+double OutsideHull(const RangeObservation* obs, int n, std::uint32_t mask, const Vec3& p) {
+  Vec2 pts[kMax];
+  int m = 0;
+  for (int i = 0; i < n; ++i) {
+    if (!(mask >> i & 1u)) pts[m++] = obs[i].anchor.head<2>();
+  }
+  std::sort(pts, pts + m, [](const Vec2& a, const Vec2& b) {
+    return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y());
+  });
+  Vec2 hull[2 * kMax];
+  int h = 0;
+  auto cross = [](const Vec2& o, const Vec2& a, const Vec2& b) {
+    return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
+  };
+  for (int i = 0; i < m; ++i) {
+    while (h >= 2 && cross(hull[h - 2], hull[h - 1], pts[i]) <= 0.0) --h;
+    hull[h++] = pts[i];
+  }
+  for (int i = m - 2, lower = h + 1; i >= 0; --i) {
+    while (h >= lower && cross(hull[h - 2], hull[h - 1], pts[i]) <= 0.0) --h;
+    hull[h++] = pts[i];
+  }
+  --h;  // the last point repeats the first
+  if (h < 3) return 0.0;
+  // Counter-clockwise hull: the largest outward distance to an edge's line (0 when inside).
+  const Vec2 q = p.head<2>();
+  double out = 0.0;
+  for (int i = 0; i < h; ++i) {
+    const Vec2 e = hull[(i + 1) % h] - hull[i];
+    const double len = e.norm();
+    if (len <= 0.0) continue;
+    out = std::max(out, -cross(hull[i], hull[(i + 1) % h], q) / len);
+  }
+  return out;
+}
+
+template <int D>
+Solution Solve(const RangeObservation* obs, int n, double height, const SolverOptions& opt,
+               const Vec3* initial) {
+  Solution sol;
+  Problem<D> pr;
+  SolveStatus why = SolveStatus::kInvalidInput;
+  if (!Prepare<D>(obs, n, height, &pr, &why)) {
+    sol.status = why;
+    return sol;
+  }
+  if (initial && !initial->allFinite()) return sol;  // kInvalidInput
+  const std::uint32_t none = 0;
+  VecD<D> centroid, normal;
+  if (!GeometryOk<D>(pr, none, &centroid, &normal)) {
+    sol.status = SolveStatus::kDegenerateGeometry;
+    return sol;
+  }
+
+  Fit<D> best;
+  VecD<D> start;
+  if (initial) {
+    start = (*initial - pr.shift).template head<D>();
+  } else if (!LinearStart<D>(pr, none, &start)) {
+    sol.status = SolveStatus::kDegenerateGeometry;
+    return sol;
+  }
+  if (!GaussNewton<D>(pr, none, nullptr, start, opt, &best)) {
+    sol.status = SolveStatus::kDegenerateGeometry;
+    return sol;
+  }
+  if constexpr (D == 3) {
+    // The reflection in the anchors' best plane (see the header): refine it when not clearly worse.
+    const VecD<D> mirror = best.p - 2.0 * (best.p - centroid).dot(normal) * normal;
+    const double floor_cost = std::max(best.cost, static_cast<double>(n - D));
+    if ((mirror - best.p).norm() > 1e-3 && CostAt<D>(pr, none, mirror) < 10.0 * floor_cost) {
+      Fit<D> other;
+      if (GaussNewton<D>(pr, none, nullptr, mirror, opt, &other) && other.converged &&
+          (other.p - best.p).norm() > 1e-3) {
+        const bool tie = std::abs(other.cost - best.cost) < kMirrorTie;
+        if (tie ? other.p.z() < best.p.z() : other.cost < best.cost) best = other;
+      }
+    }
+  }
+
+  std::uint32_t mask = 0;
+  if (opt.rejection != OutlierRejection::kNone && !Consistent<D>(pr, none, best, opt)) {
+    double best_per_dof = PerDof<D>(best, n);
+    Fit<D> robust = best;
+    std::uint32_t robust_mask = 0;
+    bool enumerate = opt.rejection == OutlierRejection::kEnumerate ||
+                     (opt.rejection == OutlierRejection::kAuto && n <= 8);
+    if (enumerate) {
+      Enumerate<D>(pr, opt, &robust, &robust_mask, &best_per_dof);
+    } else {
+      Ransac<D>(pr, opt, &robust, &robust_mask, &best_per_dof);
+    }
+    best = robust;
+    mask = robust_mask;
+  }
+  if (opt.loss != RobustLoss::kNone) Irls<D>(pr, mask, opt, &best);
+
+  // Covariance and conditioning at the solution.
+  double lo = 0.0, hi = 0.0;
+  Extremes<D>(best.h, &lo, &hi, nullptr);
+  if (!(lo > 0.0) || hi > kMaxCondition * lo) {
+    sol.status = SolveStatus::kDegenerateGeometry;
+    return sol;
+  }
+  const MatD<D> cov = best.h.inverse();
+  sol.pos = ToSite<D>(pr, best.p);
+  sol.cov = Mat3::Zero();
+  sol.cov.template topLeftCorner<D, D>() = cov;
+  sol.rejected = mask;
+  sol.used = n - PopCount(mask);
+  double ss = 0.0;
+  for (int i = 0; i < n; ++i) {
+    if (!(mask >> i & 1u)) ss += best.res[i] * best.res[i];
+  }
+  sol.residual_rms = std::sqrt(ss / std::max(1, sol.used));
+  sol.iterations = best.iterations;
+  sol.status = best.converged ? SolveStatus::kOk : SolveStatus::kNotConverged;
+  if (sol.ok() && opt.coverage_margin > 0.0 &&
+      OutsideHull(obs, n, mask, sol.pos) > opt.coverage_margin) {
+    sol.status = SolveStatus::kOutsideCoverage;
+  }
+  return sol;
+}
+
+template <int D>
+Solution SolveLinear(const RangeObservation* obs, int n, double height) {
+  Solution sol;
+  Problem<D> pr;
+  SolveStatus why = SolveStatus::kInvalidInput;
+  if (!Prepare<D>(obs, n, height, &pr, &why)) {
+    sol.status = why;
+    return sol;
+  }
+  VecD<D> p;
+  if (!GeometryOk<D>(pr, 0, nullptr, nullptr) || !LinearStart<D>(pr, 0, &p)) {
+    sol.status = SolveStatus::kDegenerateGeometry;
+    return sol;
+  }
+  sol.pos = ToSite<D>(pr, p);
+  sol.used = n;
+  sol.status = SolveStatus::kOk;
+  return sol;
+}
+
+}  // namespace
+
+Solution SolveToa2D(const RangeObservation* obs, int n, double height, const SolverOptions& options,
+                    const Vec3* initial) {
+  return Solve<2>(obs, n, height, options, initial);
+}
+
+Solution SolveToa3D(const RangeObservation* obs, int n, const SolverOptions& options,
+                    const Vec3* initial) {
+  return Solve<3>(obs, n, 0.0, options, initial);
+}
+
+Solution SolveToaLinear2D(const RangeObservation* obs, int n, double height) {
+  return SolveLinear<2>(obs, n, height);
+}
+
+Solution SolveToaLinear3D(const RangeObservation* obs, int n) { return SolveLinear<3>(obs, n, 0.0); }
+
+double ToaResidual(const RangeObservation& obs, const Vec3& p, Vec3* jacobian) {
+  const Vec3 diff = p - obs.anchor;
+  const double dist = diff.norm();
+  if (jacobian) *jacobian = dist > 0.0 ? Vec3(-diff / dist) : Vec3::Zero();
+  return obs.range - dist;
+}
+
+}  // namespace rtls::core

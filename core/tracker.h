@@ -1,12 +1,11 @@
 // Kalman tracker of one moving tag (AGV, person): constant-velocity model with white-acceleration
 // process noise, updated by single-epoch fixes (position + covariance) or directly by raw ranges.
 //
-//   state      x = [p, v], p, v in the site frame (2D: x, y at a known height; 3D: x, y, z), m and
-//   m/s motion     p' = p + v dt, v' = v + w, w continuous white acceleration of PSD q =
-//   accel_sigma^2:
-//              Q(dt) = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I]   (Bar-Shalom's CWNA model)
-//   fix        z = p + n, n ~ N(0, R) with R the fix's covariance
-//   range      d = |p - a| + n, n ~ N(0, sigma^2); EKF with H = [(p - a)^T / |p - a|, 0]
+//   state   x = [p, v] in the site frame, m and m/s (2D: x, y at a known height; 3D: x, y, z)
+//   motion  p' = p + v dt, v' = v + w, w white acceleration of PSD q = accel_sigma^2:
+//           Q(dt) = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I]   (Bar-Shalom's CWNA model)
+//   fix     z = p + n, n ~ N(0, R) with R the fix's covariance
+//   range   d = |p - a| + n, n ~ N(0, sigma^2); EKF with H = [(p - a)^T / |p - a|, 0]
 //
 // Every update is gated on its normalised innovation squared (NIS, chi-square with the
 // measurement's dimension as degrees of freedom); a fix that would need an implausible speed is

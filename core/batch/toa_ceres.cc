@@ -24,7 +24,7 @@ bool ValidObservations(const RangeObservation* obs, int n) {
 }
 
 double EffectiveSigma(const RangeObservation& o) {
-  return o.nlos_hint ? o.sigma * kNlosSigmaFactor : o.sigma;
+  return o.nlos_hint ? o.sigma * kNlosHintSigmaFactor : o.sigma;
 }
 
 // Solves the (dims x dims) weighted normal equations of the differenced circle equations.

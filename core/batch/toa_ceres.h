@@ -2,7 +2,8 @@
 // (core/toa_solver.h) is tested against, and the building blocks the batch problems share.
 //   model:  d_i = |p - a_i| + n_i,  n_i ~ N(0, sigma_i^2)   (core/batch/range_cost.h)
 // Levenberg-Marquardt (dense QR) to tight tolerances, optional Huber / Cauchy loss in units of sigma.
-// No outlier rejection here: SolverOptions::rejection is ignored (the fast path owns that).
+// No outlier rejection here: SolverOptions::rejection is ignored (the fast path owns that). A range
+// with nlos_hint counts with kNlosHintSigmaFactor (core/toa_solver.h) times its sigma, as there.
 // This header stays free of Ceres so that callers do not parse its headers.
 #pragma once
 
@@ -13,9 +14,6 @@
 #include "core/types.h"
 
 namespace rtls::core {
-
-// A range whose receiver hinted NLOS counts with this many times its sigma.
-inline constexpr double kNlosSigmaFactor = 3.0;
 
 // Solves x, y with z fixed at `height`; `initial` (optional) replaces the linear start.
 // Bits of Solution::rejected are never set. Needs n >= 3.

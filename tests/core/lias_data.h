@@ -1,0 +1,174 @@
+// Loader for the LIAS-CUHKSZ planar TWR recording (../shared/data/lias-planar-twr, see its README):
+// the UWB rows, the motion-capture rows, and the truth of each tag interpolated to a given time.
+// Tests only (reads files); a tracker replay test reuses it.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <limits>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/types.h"
+
+namespace rtls::testing::lias {
+
+using core::Vec3;
+
+inline constexpr int kAnchors = 8;
+inline constexpr int kTags = 3;
+inline constexpr const char* kDynamicFastUwb = "lias-planar-twr/dynamic_fast/UWB_dynamic_exp_fast.csv";
+inline constexpr const char* kDynamicFastMocap =
+    "lias-planar-twr/dynamic_fast/motion_capture_dynamic_exp_fast_every2nd.csv";
+
+// Surveyed anchors (m), from the recording's README.
+inline const std::array<Vec3, kAnchors>& Anchors() {
+  static const std::array<Vec3, kAnchors> anchors = {
+      Vec3(-3.4203, 3.0053, 1.0442), Vec3(0.0016, 3.0110, 1.0446),  Vec3(3.6056, 2.9795, 1.0463),
+      Vec3(3.6011, -0.0008, 1.0422), Vec3(3.5674, -3.0087, 1.0443), Vec3(-0.0072, -2.9652, 1.0444),
+      Vec3(-3.4673, -2.9587, 1.0445), Vec3(-3.4858, -0.0098, 1.0457)};
+  return anchors;
+}
+
+// The tags' lever arms in the trolley (motion-capture body) frame, m.
+inline const std::array<Vec3, kTags>& TagLeverArms() {
+  static const std::array<Vec3, kTags> arms = {Vec3(-0.0689, -0.1423, 0.0011),
+                                               Vec3(-0.0750, 0.1402, 0.0016),
+                                               Vec3(0.2034, 0.1451, -0.0008)};
+  return arms;
+}
+
+// "YYYY-mm-dd H:MM:SS.fff" -> seconds since that day's midnight (the runs do not cross midnight).
+// NaN when it does not parse.
+inline double ParseTime(const std::string& s) {
+  const auto space = s.find(' ');
+  if (space == std::string::npos) return std::numeric_limits<double>::quiet_NaN();
+  int h = 0, m = 0;
+  double sec = 0.0;
+  char c1 = 0, c2 = 0;
+  std::istringstream in(s.substr(space + 1));
+  if (!(in >> h >> c1 >> m >> c2 >> sec) || c1 != ':' || c2 != ':') {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  return h * 3600.0 + m * 60.0 + sec;
+}
+
+inline std::vector<std::string> SplitCsv(const std::string& line) {
+  std::vector<std::string> cells;
+  std::string cell;
+  std::istringstream in(line);
+  while (std::getline(in, cell, ',')) cells.push_back(cell);
+  if (!line.empty() && line.back() == ',') cells.emplace_back();
+  return cells;
+}
+
+struct UwbRow {
+  double t = 0.0;                        // s since midnight
+  std::array<double, kAnchors * kTags> d;  // m; NaN where the cell was empty
+  double Range(int anchor, int tag) const { return d[static_cast<std::size_t>(anchor * kTags + tag)]; }
+};
+
+// Rows in file order; empty when the file cannot be read.
+inline std::vector<UwbRow> LoadUwb(const std::string& path) {
+  std::vector<UwbRow> rows;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    const auto cells = SplitCsv(line);
+    if (cells.empty()) continue;
+    UwbRow row;
+    row.t = ParseTime(cells[0]);
+    if (!std::isfinite(row.t)) continue;
+    for (std::size_t k = 0; k < row.d.size(); ++k) {
+      const std::string& c = k + 1 < cells.size() ? cells[k + 1] : std::string();
+      char* end = nullptr;
+      const double v = c.empty() ? 0.0 : std::strtod(c.c_str(), &end);
+      row.d[k] = (c.empty() || end == c.c_str()) ? std::numeric_limits<double>::quiet_NaN() : v;
+    }
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// The recording's README reads the 4 rotation columns as (qw, qx, qy, qz); the ranges fit better as
+// (qx, qy, qz, qw) (lias_replay_test measures both).
+enum class QuatOrder { kXyzw, kWxyz };
+
+struct MocapRow {
+  double t = 0.0;
+  Vec3 centroid = Vec3::Zero();
+  std::array<double, 4> q{};  // the 4 columns as written
+};
+
+inline std::vector<MocapRow> LoadMocap(const std::string& path) {
+  std::vector<MocapRow> rows;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    const auto cells = SplitCsv(line);
+    if (cells.size() < 8) continue;
+    MocapRow row;
+    row.t = ParseTime(cells[0]);
+    if (!std::isfinite(row.t)) continue;  // the header
+    double v[7];
+    bool ok = true;
+    for (int k = 0; k < 7; ++k) {
+      char* end = nullptr;
+      v[k] = std::strtod(cells[static_cast<std::size_t>(k + 1)].c_str(), &end);
+      ok = ok && end != cells[static_cast<std::size_t>(k + 1)].c_str();
+    }
+    if (!ok) continue;
+    row.centroid = Vec3(v[0], v[1], v[2]);
+    row.q = {v[3], v[4], v[5], v[6]};
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// Tag positions from the motion capture at any time inside it: centroid interpolated linearly,
+// orientation by slerp, then centroid + R * lever arm.
+class Truth {
+ public:
+  Truth(std::vector<MocapRow> rows, QuatOrder order) : rows_(std::move(rows)) {
+    for (const auto& r : rows_) {
+      Eigen::Quaterniond q = order == QuatOrder::kXyzw ? Eigen::Quaterniond(r.q[3], r.q[0], r.q[1], r.q[2])
+                                                       : Eigen::Quaterniond(r.q[0], r.q[1], r.q[2], r.q[3]);
+      q.normalize();
+      quats_.push_back(q);
+    }
+  }
+
+  bool empty() const { return rows_.empty(); }
+  double begin_time() const { return rows_.front().t; }
+  double end_time() const { return rows_.back().t; }
+
+  // nullopt outside the capture or across a gap longer than `max_gap` s.
+  std::optional<Vec3> TagAt(double t, int tag, double max_gap = 0.1) const {
+    if (rows_.size() < 2 || t < rows_.front().t || t > rows_.back().t) return std::nullopt;
+    const auto it = std::lower_bound(rows_.begin(), rows_.end(), t,
+                                     [](const MocapRow& r, double x) { return r.t < x; });
+    std::size_t hi = static_cast<std::size_t>(it - rows_.begin());
+    if (hi == 0) hi = 1;
+    const std::size_t lo = hi - 1;
+    const double dt = rows_[hi].t - rows_[lo].t;
+    if (dt > max_gap || dt <= 0.0) return std::nullopt;
+    const double f = (t - rows_[lo].t) / dt;
+    const Vec3 c = (1.0 - f) * rows_[lo].centroid + f * rows_[hi].centroid;
+    const Eigen::Quaterniond q = quats_[lo].slerp(f, quats_[hi]);
+    return c + q * TagLeverArms()[static_cast<std::size_t>(tag)];
+  }
+
+ private:
+  std::vector<MocapRow> rows_;
+  std::vector<Eigen::Quaterniond> quats_;
+};
+
+}  // namespace rtls::testing::lias

@@ -3,7 +3,8 @@
 // hand-written WebSocket upgrade (RFC 6455, text frames only). Used by the browser tests for
 // determinism and for the page's own development; the same tests also run against the real server.
 //
-//   node tests/web/fixture_server.mjs [--port N] [--ws-port N] [--token T]
+//   node tests/web/fixture_server.mjs [--port N] [--ws-port N] [--token T] [--site FILE]
+//     [--agvs N] [--items N] [--item-every TICKS] (the last three for the built-in site)
 // prints "http port N" and "ws port N" on stdout, like the server. Test hooks (fixture only):
 //   POST /fixture/ws-drop?for=SECONDS  closes every live socket and refuses new ones for that long.
 import http from 'node:http';
@@ -28,35 +29,34 @@ let seed = 42;
 const rand = () => { seed = (seed * 1664525 + 1013904223) >>> 0; return seed / 4294967296; };
 const gauss = () => Math.sqrt(-2 * Math.log(rand() + 1e-12)) * Math.cos(2 * Math.PI * rand());
 
-const site = {
-  name: 'fixture-warehouse', bounds: { min: [0, 0], max: [60, 40] }, tag_height: 1.0,
-  anchors: [], shelves: [], aisles: [], zones: [], tags: [],
-  radio: { mode: 'twr', range_sigma: 0.03, tdoa_sigma: 0.05 },
-};
-[[0, 0], [30, 0], [60, 0], [0, 20], [60, 20], [0, 40], [30, 40], [60, 40], [20, 20], [40, 20]].forEach((p, i) =>
-  site.anchors.push({ id: `BS${i + 1}`, pos: [p[0], p[1], 6.0] }));
-for (let r = 0; r < 6; r++) {
-  const y = 4 + r * 6;
-  site.shelves.push({ id: `R${String(2 * r + 1).padStart(2, '0')}`, polygon: [[4, y], [27, y], [27, y + 1.2], [4, y + 1.2]], height: 4.5 });
-  site.shelves.push({ id: `R${String(2 * r + 2).padStart(2, '0')}`, polygon: [[33, y], [56, y], [56, y + 1.2], [33, y + 1.2]], height: 4.5 });
-  site.aisles.push({ id: `A${String(r + 1).padStart(2, '0')}`, polyline: [[3, y - 1.5], [57, y - 1.5]], width: 2.8 });
+// The built-in site, or --site FILE (e.g. config/demo-warehouse.json) to see a real floor plan move.
+const siteFile = opt('--site', '');
+const site = siteFile ? JSON.parse(fs.readFileSync(siteFile, 'utf8')) : builtinSite();
+function builtinSite() {
+  const site = {
+    name: 'fixture-warehouse', bounds: { min: [0, 0], max: [60, 40] }, tag_height: 1.0,
+    anchors: [], shelves: [], aisles: [], zones: [], tags: [],
+    radio: { mode: 'twr', range_sigma: 0.03, tdoa_sigma: 0.05 },
+  };
+  [[0, 0], [30, 0], [60, 0], [0, 20], [60, 20], [0, 40], [30, 40], [60, 40], [20, 20], [40, 20]].forEach((p, i) =>
+    site.anchors.push({ id: `BS${i + 1}`, pos: [p[0], p[1], 6.0] }));
+  for (let r = 0; r < 6; r++) {
+    const y = 4 + r * 6;
+    site.shelves.push({ id: `R${String(2 * r + 1).padStart(2, '0')}`, polygon: [[4, y], [27, y], [27, y + 1.2], [4, y + 1.2]], height: 4.5 });
+    site.shelves.push({ id: `R${String(2 * r + 2).padStart(2, '0')}`, polygon: [[33, y], [56, y], [56, y + 1.2], [33, y + 1.2]], height: 4.5 });
+    site.aisles.push({ id: `A${String(r + 1).padStart(2, '0')}`, polyline: [[3, y - 1.5], [57, y - 1.5]], width: 2.8 });
+  }
+  site.aisles.push({ id: 'A07', polyline: [[30, 1], [30, 39]], width: 3.5 });
+  site.zones.push({ id: 'Z1', name: 'West racks', polygon: [[0, 0], [30, 0], [30, 40], [0, 40]] });
+  site.zones.push({ id: 'Z2', name: 'East racks', polygon: [[30, 0], [60, 0], [60, 34], [30, 34]] });
+  site.zones.push({ id: 'Z3', name: 'Dock', polygon: [[30, 34], [60, 34], [60, 40], [30, 40]] });
+  for (let i = 1; i <= nAgv; i++) site.tags.push({ id: `agv-${i}`, kind: 'agv', height: 0.6 });
+  site.tags.push({ id: 'person-1', kind: 'person', height: 1.2 });
+  for (let i = 1; i <= nItems; i++) site.tags.push({ id: `pallet-${String(i).padStart(4, '0')}`, kind: 'item' });
+  site.tags.push({ id: 'ref-1', kind: 'reference', pos: [15, 10.5, 1.0] });
+  site.tags.push({ id: 'ref-2', kind: 'reference', pos: [45, 28.5, 1.0] });
+  return site;
 }
-site.aisles.push({ id: 'A07', polyline: [[30, 1], [30, 39]], width: 3.5 });
-site.zones.push({ id: 'Z1', name: 'West racks', polygon: [[0, 0], [30, 0], [30, 40], [0, 40]] });
-site.zones.push({ id: 'Z2', name: 'East racks', polygon: [[30, 0], [60, 0], [60, 34], [30, 34]] });
-site.zones.push({ id: 'Z3', name: 'Dock', polygon: [[30, 34], [60, 34], [60, 40], [30, 40]] });
-for (let i = 1; i <= nAgv; i++) site.tags.push({ id: `agv-${i}`, kind: 'agv', height: 0.6 });
-site.tags.push({ id: 'person-1', kind: 'person', height: 1.2 });
-const itemPos = {};
-// Items spread along the shelves, a few per shelf.
-for (let i = 1; i <= nItems; i++) {
-  const s = site.shelves[(i - 1) % site.shelves.length];
-  const id = `pallet-${String(i).padStart(4, '0')}`;
-  site.tags.push({ id, kind: 'item' });
-  itemPos[id] = { x: s.polygon[0][0] + 1 + ((i * 7.3) % 21), y: s.polygon[0][1] + 0.6, shelf: s.id };
-}
-site.tags.push({ id: 'ref-1', kind: 'reference', pos: [15, 10.5, 1.0] });
-site.tags.push({ id: 'ref-2', kind: 'reference', pos: [45, 28.5, 1.0] });
 const zoneOf = (x, y) => {
   for (const z of site.zones) {
     const p = z.polygon;
@@ -79,15 +79,51 @@ const makeFix = (tag, t, x, y, z, s) => ({
   rejected: rand() < 0.2 ? ['BS' + (1 + Math.floor(rand() * 10))] : [], residual: +(0.01 + 0.02 * rand()).toFixed(4),
   source: 'ranges', filtered: true,
 });
-const agvPath = (i, t) => {
-  // A loop round the aisles: along y=aisle, across x=30, back along the next aisle.
-  const loop = [[3, 2.5 + 6 * i], [57, 2.5 + 6 * i], [57, 8.5 + 6 * i], [3, 8.5 + 6 * i]];
-  const segs = loop.map((p, k) => { const q = loop[(k + 1) % 4]; return { p, q, len: Math.hypot(q[0] - p[0], q[1] - p[1]) }; });
-  const total = segs.reduce((a, s) => a + s.len, 0);
-  let d = ((((t * (1.2 + 0.2 * i)) + i * 17) % total) + total) % total;
-  for (const s of segs) { if (d <= s.len) { const f = d / s.len; return [s.p[0] + f * (s.q[0] - s.p[0]), s.p[1] + f * (s.q[1] - s.p[1])]; } d -= s.len; }
-  return loop[0];
+// Motion: moving tags go round a closed route at their own speed; the rest stand still.
+const routes = new Map();  // id -> {pts, len: [segment lengths], total, speed, offset, z, sigma}
+const resting = new Map(); // id -> {x, y, z, shelf, sigma, every}
+const makeRoute = (pts, speed, offset, z, sigma) => {
+  const len = pts.map((p, k) => { const q = pts[(k + 1) % pts.length]; return Math.hypot(q[0] - p[0], q[1] - p[1]); });
+  return { pts, len, total: len.reduce((a, b) => a + b, 0) || 1, speed, offset, z, sigma };
 };
+const pingPong = (pl) => pl.concat(pl.slice(1, -1).reverse());
+const along = (r, t) => {
+  let d = ((((t * r.speed) + r.offset) % r.total) + r.total) % r.total;
+  for (let k = 0; k < r.pts.length; k++) {
+    const p = r.pts[k], q = r.pts[(k + 1) % r.pts.length];
+    if (d <= r.len[k]) { const f = r.len[k] ? d / r.len[k] : 0; return [p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1])]; }
+    d -= r.len[k];
+  }
+  return r.pts[0];
+};
+{
+  let agv = 0, person = 0, item = 0;
+  const shelves = site.shelves || [], aisles = site.aisles || [];
+  const [bx0, by0] = site.bounds.min, [bx1, by1] = site.bounds.max;
+  for (const t of site.tags) {
+    if (t.kind === 'agv' || t.kind === 'person') {
+      const k = t.kind === 'agv' ? agv++ : person++;
+      let pts;
+      if (!siteFile && t.kind === 'agv') { const i = k % 5; pts = [[3, 2.5 + 6 * i], [57, 2.5 + 6 * i], [57, 8.5 + 6 * i], [3, 8.5 + 6 * i]]; }
+      else if (!siteFile) pts = Array.from({ length: 36 }, (_, a) => [30 + 8 * Math.sin(a / 5.73), 20 + 12 * Math.cos(a / 5.73)]);
+      else if (aisles.length) pts = pingPong(aisles[(t.kind === 'agv' ? k : 3 * k + 1) % aisles.length].polyline);
+      else pts = [[bx0 + 2, by0 + 2], [bx1 - 2, by0 + 2], [bx1 - 2, by1 - 2], [bx0 + 2, by1 - 2]];
+      routes.set(t.id, makeRoute(pts, t.kind === 'agv' ? 1.2 + 0.1 * (k % 5) : 0.8, 17 * k, t.height ?? 1.0, t.kind === 'agv' ? 0.03 : 0.05));
+    } else if (t.kind === 'reference' && t.pos) {
+      resting.set(t.id, { x: t.pos[0], y: t.pos[1], z: t.pos[2] ?? 1.0, shelf: null, sigma: 0.025, every: 10 });
+    } else if (shelves.length) {
+      // Items spread along the shelves: a point on the shelf's long axis, mid-depth.
+      const sh = shelves[item % shelves.length], f = 0.05 + 0.9 * ((item * 0.37) % 1);
+      const xs = sh.polygon.map((p) => p[0]), ys = sh.polygon.map((p) => p[1]);
+      const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+      const [x, y] = x1 - x0 >= y1 - y0 ? [x0 + f * (x1 - x0), (y0 + y1) / 2] : [(x0 + x1) / 2, y0 + f * (y1 - y0)];
+      resting.set(t.id, { x, y, z: 1.0, shelf: sh.id, sigma: 0.02, every: itemEvery });
+      item++;
+    } else {
+      resting.set(t.id, { x: (bx0 + bx1) / 2, y: (by0 + by1) / 2, z: 1.0, shelf: null, sigma: 0.02, every: itemEvery });
+    }
+  }
+}
 let tick = 0;
 const pending = [];
 const record = (f) => {
@@ -97,14 +133,8 @@ const record = (f) => {
   latest.set(f.tag, f); pending.push(f);
 };
 const step = (t) => {
-  for (let i = 1; i <= nAgv; i++) { const [x, y] = agvPath((i - 1) % 5, t - t0 + 7 * i); record(makeFix(`agv-${i}`, t, x, y, 0.6, 0.03)); }
-  const px = 30 + 8 * Math.sin((t - t0) / 9), py = 20 + 12 * Math.cos((t - t0) / 13);
-  record(makeFix('person-1', t, px, py, 1.2, 0.05));
-  if (tick % itemEvery === 0) for (const [id, p] of Object.entries(itemPos)) record(makeFix(id, t, p.x, p.y, 1.0, 0.02));
-  if (tick % 10 === 0) {
-    record(makeFix('ref-1', t, 15, 10.5, 1.0, 0.025));
-    record(makeFix('ref-2', t, 45, 28.5, 1.0, 0.03));
-  }
+  for (const [id, r] of routes) { const [x, y] = along(r, t - t0); record(makeFix(id, t, x, y, r.z, r.sigma)); }
+  for (const [id, p] of resting) if (tick % p.every === 0) record(makeFix(id, t, p.x, p.y, p.z, p.sigma));
   tick++;
 };
 // Back-fill two minutes so that a history is there at once.
@@ -157,7 +187,8 @@ const server = http.createServer((req, res) => {
     const id = m[1];
     if (!history.has(id)) return err(res, 404, `no tag ${id}`, 'not_found');
     const out = { id, kind: kindOf(id), last: latest.get(id) };
-    if (out.kind === 'item') out.item = { pos: [itemPos[id].x, itemPos[id].y, 1.0], sigma: 0.012, since: t0 - 120, shelf: itemPos[id].shelf, zone: zoneOf(itemPos[id].x, itemPos[id].y) };
+    const p = resting.get(id);
+    if (out.kind === 'item' && p) out.item = { pos: [p.x, p.y, p.z], sigma: 0.012, since: t0 - 120, shelf: p.shelf, zone: zoneOf(p.x, p.y) };
     return send(res, 200, out);
   }
   m = p.match(/^\/api\/v1\/tags\/([A-Za-z0-9._:-]+)\/track$/);

@@ -126,7 +126,13 @@ const along = (r, t) => {
 }
 let tick = 0;
 const pending = [];
+const zoneEvents = [];
 const record = (f) => {
+  const before = latest.get(f.tag);
+  if (before && before.zone !== f.zone) {
+    if (before.zone) zoneEvents.push({ type: 'zone', tag: f.tag, zone: before.zone, event: 'exit', t: f.t });
+    if (f.zone) zoneEvents.push({ type: 'zone', tag: f.tag, zone: f.zone, event: 'enter', t: f.t });
+  }
   if (!history.has(f.tag)) history.set(f.tag, []);
   const h = history.get(f.tag); h.push(f);
   if (h.length > 20000) h.splice(0, h.length - 20000);
@@ -140,6 +146,7 @@ const step = (t) => {
 // Back-fill two minutes so that a history is there at once.
 for (let t = t0 - 120; t < t0; t += 0.1) step(t);
 pending.length = 0;
+zoneEvents.length = 0;
 
 const zoneStats = (z, k) => ({
   predicted: { rmse: 0.03 + 0.01 * k, cep95: 0.06 + 0.02 * k },
@@ -262,7 +269,8 @@ wsServer.on('upgrade', (req, socket) => {
 setInterval(() => {
   step(Date.now() / 1000);
   const msg = frame(JSON.stringify({ type: 'fixes', fixes: pending.splice(0) }));
-  for (const c of wsClients) c.write(msg);
+  const events = zoneEvents.splice(0).map((e) => frame(JSON.stringify(e)));
+  for (const c of wsClients) { c.write(msg); for (const e of events) c.write(e); }
 }, 100);
 setInterval(() => { for (const c of wsClients) c.write(frame('{"type":"ping"}')); }, 30000);
 

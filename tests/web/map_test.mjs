@@ -355,6 +355,13 @@ try {
   }
 
   if (fixture) {
+    await check('zone enter/exit events from the feed are listed', async () => {
+      await page.waitForSelector('#event-list li', { timeout: 45000 });
+      const t = await page.textContent('#event-list li');
+      assert(/(entered|left) /.test(t), `event reads "${t}"`);
+      return t.trim();
+    });
+
     await check('a dropped feed is shown plainly and reconnects by itself', async () => {
       const r = await fetch(`${base}/fixture/ws-drop?for=3`, { method: 'POST' });
       assert(r.ok, 'fixture refused ws-drop');

@@ -20,9 +20,8 @@ AuthResult Authorizer::Check(Access access, std::string_view token) const {
   const std::string& needed = access == Access::kRead     ? tokens_.read
                               : access == Access::kIngest ? tokens_.ingest
                                                           : tokens_.admin;
-  // An unset read or ingest token leaves that access open; admin access needs the admin token
-  // always (without one configured, changes are refused).
-  if (needed.empty() && access != Access::kAdmin) return AuthResult::kOk;
+  // An unset token leaves that kind of access open (a server without tokens is an open server).
+  if (needed.empty()) return AuthResult::kOk;
   if (token.empty()) return AuthResult::kMissing;
   // Evaluate every comparison so that the time does not tell which token matched.
   const bool is_needed = !needed.empty() && ConstantTimeEquals(token, needed);

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/fix_json.h"
+#include "core/ranging.h"
 
 namespace rtls::server {
 namespace {
@@ -194,16 +195,16 @@ class ReportDecoder {
     if (twr->rb.has_value() != twr->da.has_value()) {
       return Fail(twr->rb ? "da" : "rb", "missing (rb and da come together: double-sided)");
     }
-    for (const auto& [name, v] : {std::pair<const char*, double>{"ra", twr->ra},
-                                  {"db", twr->db},
-                                  {"rb", twr->rb.value_or(0.0)},
-                                  {"da", twr->da.value_or(0.0)}}) {
-      if (v < 0.0) return Fail(name, "expected an interval >= 0");
-    }
-    // A round trip shorter than the reply delay would be a negative time of flight.
-    if (twr->ra < twr->db) return Fail("ra", "round trip ra shorter than the reply delay db");
-    if (twr->rb && *twr->rb < *twr->da) {
-      return Fail("rb", "round trip rb shorter than the reply delay da");
+    // Core's ranging is the authority on what an exchange means (counter wrap, clock offsets).
+    const core::TwrRange range = core::ComputeTwrRange(*twr, context_.twr_formula);
+    if (!range.ok()) {
+      std::string message = range.status.message();
+      if (message.rfind("twr.", 0) == 0) message.erase(0, 4);
+      const std::size_t colon = message.find(": ");
+      if (colon != std::string::npos && colon < 16) {
+        return Fail(message.substr(0, colon), message.substr(colon + 2));
+      }
+      return Fail("", message);
     }
     return true;
   }

@@ -50,6 +50,9 @@ struct DecodeContext {
   const core::Site* site = nullptr;
   bool strict_tags = false;
   bool keep_raw = false;  // fill DecodeResult::raw (store_raw_reports)
+  // TWR exchanges are checked with core's ranging (the engine's formula), so that one the engine
+  // would refuse is rejected in the reply, with core's reason.
+  core::TwrFormula twr_formula = core::TwrFormula::kAsymmetric;
   IngestLimits limits;
 };
 

@@ -1,1 +1,132 @@
-int main() { return 0; }
+// rtls-server --site FILE [--db FILE] [--port N] [--ws-port N] [--config FILE] [--simulate]
+// (CONTRACT.md section 0). Exit status: 0 after a clean stop, 1 when the server cannot start,
+// 2 for a bad command line.
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <optional>
+#include <pthread.h>
+#include <string>
+
+#include "server/server.h"
+
+namespace {
+
+constexpr const char* kUsage =
+    "usage: rtls-server --site FILE [--db FILE] [--port N] [--ws-port N] [--config FILE] "
+    "[--simulate]\n"
+    "  --site FILE     the site file (anchors, shelves, zones, tags; required)\n"
+    "  --db FILE       the SQLite track store (default rtls.db)\n"
+    "  --port N        HTTP port (default 8080; 0 takes a free port)\n"
+    "  --ws-port N     WebSocket port (default HTTP port + 1; 0 takes a free port)\n"
+    "  --config FILE   server settings (see config/server.md)\n"
+    "  --simulate      feed the server from the built-in simulator of the site's tags\n";
+
+int UsageError(const std::string& message) {
+  std::fprintf(stderr, "rtls-server: %s\n%s", message.c_str(), kUsage);
+  return 2;
+}
+
+std::optional<int> ParsePort(const std::string& text) {
+  if (text.empty() || text.size() > 5) return std::nullopt;
+  int value = 0;
+  for (char c : text) {
+    if (c < '0' || c > '9') return std::nullopt;
+    value = value * 10 + (c - '0');
+  }
+  if (value > 65535) return std::nullopt;
+  return value;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  rtls::server::ServerOptions options;
+  bool have_site = false;
+  bool have_db = false;
+  bool have_port = false;
+  bool have_config = false;
+  for (int i = 1; i < argc; ++i) {
+    std::string arg = argv[i];
+    std::optional<std::string> inline_value;
+    const std::size_t eq = arg.find('=');
+    if (arg.rfind("--", 0) == 0 && eq != std::string::npos) {
+      inline_value = arg.substr(eq + 1);
+      arg = arg.substr(0, eq);
+    }
+    if (arg == "-h" || arg == "--help") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (arg == "--simulate") {
+      if (inline_value) return UsageError("--simulate takes no value");
+      options.simulate = true;
+      continue;
+    }
+    const bool takes_value = arg == "--site" || arg == "--db" || arg == "--port" ||
+                             arg == "--ws-port" || arg == "--config";
+    if (!takes_value) return UsageError("unknown argument \"" + arg + "\"");
+    std::string value;
+    if (inline_value) {
+      value = *inline_value;
+    } else {
+      if (i + 1 >= argc) return UsageError(arg + ": missing its value");
+      value = argv[++i];
+    }
+    if (value.empty()) return UsageError(arg + ": empty value");
+    if (arg == "--site") {
+      if (have_site) return UsageError("--site given twice");
+      options.site_path = value;
+      have_site = true;
+    } else if (arg == "--db") {
+      if (have_db) return UsageError("--db given twice");
+      options.db_path = value;
+      have_db = true;
+    } else if (arg == "--config") {
+      if (have_config) return UsageError("--config given twice");
+      options.config_path = value;
+      have_config = true;
+    } else {
+      const std::optional<int> port = ParsePort(value);
+      if (!port) return UsageError(arg + ": expected a port number 0..65535, got \"" + value + "\"");
+      if (arg == "--port") {
+        if (have_port) return UsageError("--port given twice");
+        options.http_port = *port;
+        have_port = true;
+      } else {
+        if (options.ws_port) return UsageError("--ws-port given twice");
+        options.ws_port = *port;
+      }
+    }
+  }
+  if (!have_site) return UsageError("--site FILE is required");
+  if (options.ws_port && *options.ws_port != 0 && *options.ws_port == options.http_port) {
+    return UsageError("--ws-port: must differ from --port (WebSocket is served on its own port)");
+  }
+  if (!options.ws_port && options.http_port == 65535) {
+    return UsageError("--port 65535: the default WebSocket port (+1) does not exist; give --ws-port");
+  }
+
+  // Every thread the server starts inherits this mask, so SIGINT/SIGTERM reach sigwait below only.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  rtls::server::Server server;
+  const rtls::core::Status status = server.Start(options);
+  if (!status.ok()) {
+    std::fprintf(stderr, "rtls-server: %s\n", status.message().c_str());
+    return 1;
+  }
+  int received = 0;
+  sigwait(&signals, &received);
+  std::fprintf(stderr, "rtls-server: %s received, stopping (flushing accepted reports)\n",
+               received == SIGINT ? "SIGINT" : "SIGTERM");
+  server.Stop();
+  std::fprintf(stderr, "rtls-server: stopped cleanly\n");
+  return 0;
+}

@@ -62,6 +62,9 @@ struct Pipeline::Impl {
   std::vector<std::function<void(const core::Engine&)>> queries;
   bool stopping = false;
   bool started = false;
+  std::uint64_t submitted = 0;  // measurements queued so far
+  std::uint64_t processed = 0;  // measurements pushed and emitted so far
+  std::condition_variable processed_cv;
   std::thread worker;
 
   // Snapshot for the readers, guarded by `snap_mu`; written by the worker only.
@@ -110,6 +113,11 @@ struct Pipeline::Impl {
         last_tick = now_steady;
       }
       Emit(&out, std::move(raw_batch), stop_now);
+      if (!batch.empty()) {
+        std::lock_guard<std::mutex> lock(mu);
+        processed += batch.size();
+      }
+      processed_cv.notify_all();
       for (auto& q : pending_queries) q(engine);
       pending_queries.clear();
       if (stop_now) break;
@@ -246,6 +254,7 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
       if (i < raw.size()) e.raw = std::move(raw[i]);
       impl_->queue.push_back(std::move(e));
     }
+    impl_->submitted += batch.size();
   }
   impl_->cv.notify_one();
   return SubmitResult::kQueued;
@@ -322,6 +331,12 @@ std::optional<TagSummary> Pipeline::Tag(const std::string& id) const {
 double Pipeline::LatestTime() const {
   std::lock_guard<std::mutex> lock(impl_->snap_mu);
   return impl_->latest_t;
+}
+
+bool Pipeline::WaitProcessed(std::chrono::milliseconds timeout) {
+  std::unique_lock<std::mutex> lock(impl_->mu);
+  const std::uint64_t target = impl_->submitted;
+  return impl_->processed_cv.wait_for(lock, timeout, [&] { return impl_->processed >= target; });
 }
 
 std::size_t Pipeline::queue_depth() const {

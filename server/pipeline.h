@@ -95,6 +95,10 @@ class Pipeline {
     return result.get();
   }
 
+  // Blocks until every measurement submitted before the call has been pushed to the engine and its
+  // fixes handed on (to the writer and the sink), or `timeout` passes; true when done.
+  bool WaitProcessed(std::chrono::milliseconds timeout);
+
   std::size_t queue_depth() const;
   std::size_t queue_capacity() const;
   const core::Site& site() const;  // immutable after construction

@@ -183,6 +183,14 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
   s->engine.twr_window = twr_window_ms / 1000.0;
   if (const json* solver = r.Object("solver")) ReadSolver(*solver, error, &s->engine.solver);
   r.Bool("tracking", &s->engine.tracking);
+  if (const json* tracker = r.Object("tracker")) {
+    ObjectReader t(*tracker, "tracker", error);
+    t.Number("accel_sigma_mps2", 0.001, 100.0, &s->engine.tracker.accel_sigma);
+    t.Number("max_speed_mps", 0.01, 1000.0, &s->engine.tracker.max_speed);
+    t.Number("max_gap_s", 0.01, 3600.0, &s->engine.tracker.max_gap);
+    t.RefuseUnknown();
+  }
+  r.Bool("lane_constraint", &s->engine.lane_constraint);
   r.Bool("strict_tags", &s->engine.strict_tags);
   r.Number("zone_margin_m", 0.0, 100.0, &s->engine.zone_margin);
   r.Number("live_window_s", 1.0, 86400.0, &s->engine.live_window);
@@ -246,15 +254,6 @@ core::Status LoadSettingsFile(const std::string& path, Settings* settings) {
   const core::Status status = ParseSettings(text.str(), settings);
   if (!status.ok()) return core::Status::Error(path + ": " + status.message());
   return status;
-}
-
-const char* TwrFormulaName(core::TwrFormula formula) {
-  switch (formula) {
-    case core::TwrFormula::kAsymmetric: return "ads";
-    case core::TwrFormula::kSymmetric: return "sds";
-    case core::TwrFormula::kSingleSided: return "ss";
-  }
-  return "ads";
 }
 
 std::string SolverOptionsJson(const core::SolverOptions& s) {

@@ -68,7 +68,6 @@ core::Status ParseSettings(std::string_view json_text, Settings* settings);
 // Reads and parses `path`; the message also names the file.
 core::Status LoadSettingsFile(const std::string& path, Settings* settings);
 
-const char* TwrFormulaName(core::TwrFormula formula);  // "ads", "sds", "ss"
 // The solver options as the settings file writes them (for GET /api/v1/config).
 std::string SolverOptionsJson(const core::SolverOptions& solver);
 

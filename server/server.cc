@@ -1,0 +1,264 @@
+#include "server/server.h"
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdio>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <sys/stat.h>
+#include <thread>
+#include <unistd.h>
+#include <utility>
+#include <vector>
+
+#include "db/error.h"
+#include "db/track_store.h"
+#include "db/track_writer.h"
+#include "server/auth.h"
+#include "server/http_server.h"
+#include "server/ingest.h"
+#include "server/pipeline.h"
+#include "server/ws_server.h"
+#include "sim/simulator.h"
+
+#ifndef RTLS_WEB_ROOT
+#define RTLS_WEB_ROOT "web"
+#endif
+
+namespace rtls::server {
+namespace {
+
+double WallNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+bool IsDir(const std::string& path) {
+  struct stat st {};
+  return stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+core::Status ReadFile(const std::string& path, std::string* out) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return core::Status::Error(path + ": cannot open");
+  std::stringstream text;
+  text << in.rdbuf();
+  *out = text.str();
+  return core::Status::Ok();
+}
+
+}  // namespace
+
+std::string DefaultWebRoot() {
+  char buf[4096];
+  const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
+  if (n > 0) {
+    std::string exe(buf, static_cast<std::size_t>(n));
+    const std::string dir = exe.substr(0, exe.find_last_of('/'));
+    if (IsDir(dir + "/web")) return dir + "/web";
+    if (IsDir(dir + "/../share/rtls/web")) return dir + "/../share/rtls/web";
+  }
+  return RTLS_WEB_ROOT;
+}
+
+struct Server::Impl {
+  Settings settings;
+  Metrics metrics;
+  std::unique_ptr<db::SqliteTrackStore> store;
+  std::unique_ptr<db::TrackWriter> writer;
+  std::unique_ptr<Pipeline> pipeline;
+  std::unique_ptr<Authorizer> auth;
+  std::unique_ptr<Ingestor> ingestor;
+  std::unique_ptr<WsServer> ws;
+  std::unique_ptr<HttpServer> http;
+
+  std::thread sim_thread;
+  std::mutex sim_mu;
+  std::condition_variable sim_cv;
+  bool sim_stop = false;
+  bool running = false;
+
+  // Steps the simulator in real time and submits its reports as if ingested; reports the pipeline
+  // refuses (full) are retried, never skipped.
+  void RunSimulator(const core::Site& site) {
+    sim::SimOptions options;
+    options.seed = settings.simulate.seed;
+    options.rate_hz = settings.simulate.rate_hz;
+    options.start_time = WallNow();
+    sim::Simulator simulator(site, options);
+    std::vector<sim::SimReport> reports;
+    std::vector<core::Measurement> pending;
+    while (true) {
+      {
+        std::unique_lock<std::mutex> lock(sim_mu);
+        if (sim_cv.wait_for(lock, std::chrono::milliseconds(50), [&] { return sim_stop; })) return;
+      }
+      if (pending.empty()) {
+        reports.clear();
+        simulator.Step(WallNow(), &reports);
+        for (sim::SimReport& r : reports) pending.push_back(std::move(r.m));
+      }
+      if (pending.empty()) continue;
+      const std::size_t n = pending.size();
+      if (pipeline->Submit(pending, WallNow()) == SubmitResult::kQueued) {
+        metrics.sim_reports.fetch_add(static_cast<std::int64_t>(n), std::memory_order_relaxed);
+        pending.clear();
+      }
+    }
+  }
+};
+
+Server::Server() : impl_(std::make_unique<Impl>()) {}
+
+Server::~Server() { Stop(); }
+
+core::Status Server::Start(const ServerOptions& options) {
+  if (impl_->running) return core::Status::Error("server: already running");
+  Impl& s = *impl_;
+
+  // Settings.
+  s.settings = options.settings.value_or(Settings{});
+  if (!options.config_path.empty()) {
+    const core::Status status = LoadSettingsFile(options.config_path, &s.settings);
+    if (!status.ok()) return status;
+  }
+
+  // Site.
+  core::Site site;
+  if (options.site) {
+    site = *options.site;
+    const core::Status valid = core::ValidateSite(site);
+    if (!valid.ok()) return core::Status::Error("site: " + valid.message());
+  } else {
+    if (options.site_path.empty()) return core::Status::Error("--site: a site file is required");
+    std::string text;
+    const core::Status read = ReadFile(options.site_path, &text);
+    if (!read.ok()) return core::Status::Error("--site " + read.message());
+    const core::Status parsed = core::ParseSite(text, &site);
+    if (!parsed.ok()) return core::Status::Error(options.site_path + ": " + parsed.message());
+  }
+
+  // Storage.
+  try {
+    s.store = std::make_unique<db::SqliteTrackStore>(options.db_path);
+  } catch (const db::DbError& e) {
+    return core::Status::Error("--db " + options.db_path + ": " + e.what());
+  }
+  db::TrackWriterOptions writer_options;
+  writer_options.flush_interval = std::chrono::milliseconds(s.settings.flush_interval_ms);
+  writer_options.batch_rows = s.settings.batch_rows;
+  writer_options.queue_capacity = s.settings.writer_queue_capacity;
+  writer_options.retention_days = s.settings.retention_days;
+  s.writer = std::make_unique<db::TrackWriter>(s.store.get(), writer_options);
+
+  // Pipeline, seeded with what the store already has (a restart keeps /positions).
+  PipelineOptions pipeline_options;
+  pipeline_options.queue_capacity = s.settings.engine_queue_capacity;
+  pipeline_options.tick_interval = std::chrono::milliseconds(s.settings.tick_interval_ms);
+  s.pipeline = std::make_unique<Pipeline>(site, s.settings.engine, pipeline_options, s.writer.get(),
+                                          &s.metrics);
+  try {
+    s.pipeline->Restore(s.store->LatestFixes(), s.store->Tags());
+  } catch (const db::DbError& e) {
+    s.pipeline.reset();
+    s.writer.reset();
+    s.store.reset();
+    return core::Status::Error("--db " + options.db_path + ": " + e.what());
+  }
+
+  s.auth = std::make_unique<Authorizer>(s.settings.tokens);
+  DecodeContext decode;
+  decode.site = &s.pipeline->site();
+  decode.strict_tags = s.settings.engine.strict_tags;
+  decode.keep_raw = s.settings.store_raw_reports;
+  decode.twr_formula = s.settings.engine.twr_formula;
+  decode.limits = s.settings.limits;
+  s.ingestor = std::make_unique<Ingestor>(s.pipeline.get(), &s.metrics, decode);
+
+  // WebSocket port: the HTTP port + 1 by default (a free one when the HTTP port is free).
+  WsServerOptions ws_options;
+  ws_options.bind = s.settings.http.bind;
+  ws_options.port = options.ws_port.value_or(options.http_port == 0 ? 0 : options.http_port + 1);
+  ws_options.ws = s.settings.ws;
+  ws_options.max_frame_bytes = s.settings.limits.max_body_bytes;
+  s.ws = std::make_unique<WsServer>(ws_options, s.auth.get(), s.ingestor.get(), s.pipeline.get(),
+                                    &s.metrics);
+  WsServer* ws = s.ws.get();
+  s.pipeline->SetOutputSink([ws](const core::EngineOutput& out) { ws->Publish(out); });
+
+  HttpContext http;
+  http.settings = &s.settings;
+  http.pipeline = s.pipeline.get();
+  http.ingestor = s.ingestor.get();
+  http.auth = s.auth.get();
+  http.metrics = &s.metrics;
+  http.store = s.store.get();
+  http.writer = s.writer.get();
+  http.ws_port = [ws] { return ws->port(); };
+  http.web_root = s.settings.web_root.empty() ? DefaultWebRoot() : s.settings.web_root;
+  s.http = std::make_unique<HttpServer>(http, s.settings.http.bind, options.http_port);
+
+  s.pipeline->Start();
+  s.running = true;  // from here on Stop() unwinds whatever started
+  core::Status status = s.ws->Start();
+  if (status.ok()) status = s.http->Start();
+  if (!status.ok()) {
+    Stop();
+    return status;
+  }
+  if (options.simulate) {
+    const core::Site& sim_site = s.pipeline->site();
+    s.sim_thread = std::thread([&s, &sim_site] { s.RunSimulator(sim_site); });
+  }
+  if (!options.quiet) {
+    std::printf("rtls-server: site \"%s\" (%zu anchors, %zu tags, %zu zones), db %s\n",
+                site.name.c_str(), site.anchors.size(), site.tags.size(), site.zones.size(),
+                options.db_path.c_str());
+    std::printf("rtls-server: HTTP on port %d, WebSocket on port %d (/ws/live, /ws/ingest)%s\n",
+                s.http->port(), s.ws->port(), options.simulate ? ", simulating" : "");
+    std::printf("rtls-server: open http://localhost:%d/\n", s.http->port());
+    std::fflush(stdout);
+  }
+  return core::Status::Ok();
+}
+
+void Server::Stop() {
+  Impl& s = *impl_;
+  if (!s.running) return;
+  s.running = false;
+  {
+    std::lock_guard<std::mutex> lock(s.sim_mu);
+    s.sim_stop = true;
+  }
+  s.sim_cv.notify_all();
+  if (s.sim_thread.joinable()) s.sim_thread.join();
+  // Stop the doors first (no new reports), then drain: engine queue, then the writer's queue.
+  if (s.http) s.http->Stop();
+  if (s.ws) s.ws->Stop();
+  if (s.pipeline) s.pipeline->Stop();
+  if (s.writer) s.writer->Stop();
+  s.http.reset();
+  s.ws.reset();
+  s.ingestor.reset();
+  s.pipeline.reset();
+  s.writer.reset();
+  s.store.reset();
+}
+
+int Server::http_port() const { return impl_->http ? impl_->http->port() : 0; }
+int Server::ws_port() const { return impl_->ws ? impl_->ws->port() : 0; }
+const Settings& Server::settings() const { return impl_->settings; }
+Metrics& Server::metrics() { return impl_->metrics; }
+
+bool Server::WaitIdle(int timeout_ms) {
+  if (!impl_->pipeline) return false;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  if (!impl_->pipeline->WaitProcessed(std::chrono::milliseconds(timeout_ms))) return false;
+  const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+      deadline - std::chrono::steady_clock::now());
+  if (left.count() <= 0) return false;
+  return impl_->writer->Flush(left);
+}
+
+}  // namespace rtls::server

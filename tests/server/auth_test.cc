@@ -1,0 +1,54 @@
+// Bearer tokens: which token opens which access, and the header parsing.
+#include "server/auth.h"
+
+#include <gtest/gtest.h>
+
+namespace rtls::server {
+namespace {
+
+TEST(Auth, AServerWithoutTokensIsOpen) {
+  const Authorizer auth(Tokens{});
+  EXPECT_EQ(auth.Check(Access::kRead, ""), AuthResult::kOk);
+  EXPECT_EQ(auth.Check(Access::kIngest, ""), AuthResult::kOk);
+  EXPECT_EQ(auth.Check(Access::kAdmin, ""), AuthResult::kOk);
+}
+
+TEST(Auth, EachAccessNeedsItsOwnTokenAndTheAdminTokenOpensAll) {
+  const Authorizer auth(Tokens{"in", "rd", "ad"});
+  EXPECT_EQ(auth.Check(Access::kIngest, ""), AuthResult::kMissing);
+  EXPECT_EQ(auth.Check(Access::kIngest, "in"), AuthResult::kOk);
+  EXPECT_EQ(auth.Check(Access::kIngest, "rd"), AuthResult::kWrongKind);
+  EXPECT_EQ(auth.Check(Access::kIngest, "nope"), AuthResult::kInvalid);
+  EXPECT_EQ(auth.Check(Access::kRead, "rd"), AuthResult::kOk);
+  EXPECT_EQ(auth.Check(Access::kRead, "in"), AuthResult::kWrongKind);
+  EXPECT_EQ(auth.Check(Access::kRead, "ad"), AuthResult::kOk);
+  EXPECT_EQ(auth.Check(Access::kAdmin, "rd"), AuthResult::kWrongKind);
+  EXPECT_EQ(auth.Check(Access::kAdmin, "ad"), AuthResult::kOk);
+  EXPECT_EQ(AuthStatus(AuthResult::kMissing), 401);
+  EXPECT_EQ(AuthStatus(AuthResult::kInvalid), 401);
+  EXPECT_EQ(AuthStatus(AuthResult::kWrongKind), 403);
+}
+
+TEST(Auth, OnlyTheConfiguredKindsAreGuarded) {
+  const Authorizer auth(Tokens{"in", "", ""});
+  EXPECT_EQ(auth.Check(Access::kRead, ""), AuthResult::kOk);
+  EXPECT_EQ(auth.Check(Access::kIngest, ""), AuthResult::kMissing);
+}
+
+TEST(Auth, ReadsTheBearerTokenOfAnAuthorizationHeader) {
+  EXPECT_EQ(BearerToken("Bearer abc"), "abc");
+  EXPECT_EQ(BearerToken("bearer  abc "), "abc");
+  EXPECT_EQ(BearerToken("Basic abc"), "");
+  EXPECT_EQ(BearerToken("Bearer "), "");
+  EXPECT_EQ(BearerToken(""), "");
+}
+
+TEST(Auth, ComparesTokensExactly) {
+  EXPECT_TRUE(ConstantTimeEquals("secret", "secret"));
+  EXPECT_FALSE(ConstantTimeEquals("secret", "secreT"));
+  EXPECT_FALSE(ConstantTimeEquals("secret", "secret2"));
+  EXPECT_FALSE(ConstantTimeEquals("", "x"));
+}
+
+}  // namespace
+}  // namespace rtls::server

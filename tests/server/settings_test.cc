@@ -1,0 +1,78 @@
+// Server settings: the documented file parses to its defaults, keys override, typos are refused.
+#include "server/settings.h"
+
+#include <gtest/gtest.h>
+
+#include "test_util.h"
+
+namespace rtls::server {
+namespace {
+
+TEST(Settings, TheDocumentedFileParsesAndMatchesTheDefaults) {
+  Settings s;
+  const core::Status status = LoadSettingsFile(testing::SourceFile("config/server.json"), &s);
+  ASSERT_TRUE(status.ok()) << status.message();
+  const Settings defaults;
+  EXPECT_EQ(s.flush_interval_ms, defaults.flush_interval_ms);
+  EXPECT_EQ(s.batch_rows, defaults.batch_rows);
+  EXPECT_EQ(s.engine_queue_capacity, defaults.engine_queue_capacity);
+  EXPECT_EQ(s.engine.twr_formula, defaults.engine.twr_formula);
+  EXPECT_DOUBLE_EQ(s.engine.twr_window, defaults.engine.twr_window);
+  EXPECT_EQ(s.engine.solver.rejection, defaults.engine.solver.rejection);
+  EXPECT_EQ(s.engine.solver.max_iterations, defaults.engine.solver.max_iterations);
+  EXPECT_EQ(s.http.threads, defaults.http.threads);
+  EXPECT_EQ(s.limits.max_body_bytes, defaults.limits.max_body_bytes);
+  EXPECT_EQ(s.ws.batch_ms, defaults.ws.batch_ms);
+  EXPECT_TRUE(s.cors_origins.empty());
+}
+
+TEST(Settings, KeysOverrideTheDefaults) {
+  Settings s;
+  const core::Status status = ParseSettings(
+      R"({"tokens":{"ingest":"i","read":"r"},"twr_formula":"sds","twr_window_ms":80,
+          "solver":{"loss":"huber","rejection":"ransac"},"strict_tags":true,
+          "http":{"threads":4},"limits":{"max_reports_per_body":5},"cors_origins":["*"],
+          "_comment":"ignored"})",
+      &s);
+  ASSERT_TRUE(status.ok()) << status.message();
+  EXPECT_EQ(s.tokens.ingest, "i");
+  EXPECT_EQ(s.tokens.read, "r");
+  EXPECT_EQ(s.engine.twr_formula, core::TwrFormula::kSymmetric);
+  EXPECT_DOUBLE_EQ(s.engine.twr_window, 0.08);
+  EXPECT_EQ(s.engine.solver.loss, core::RobustLoss::kHuber);
+  EXPECT_EQ(s.engine.solver.rejection, core::OutlierRejection::kRansac);
+  EXPECT_TRUE(s.engine.strict_tags);
+  EXPECT_EQ(s.http.threads, 4);
+  EXPECT_EQ(s.limits.max_reports, 5u);
+  EXPECT_EQ(s.cors_origins.size(), 1u);
+}
+
+TEST(Settings, AnUnknownKeyIsRefusedNamingItsPath) {
+  Settings s;
+  core::Status status = ParseSettings(R"({"flush_interval":100})", &s);
+  EXPECT_EQ(status.message(), "settings: flush_interval: unknown key (see config/server.md)");
+  status = ParseSettings(R"({"solver":{"los":"huber"}})", &s);
+  EXPECT_EQ(status.message(), "settings: solver.los: unknown key (see config/server.md)");
+}
+
+TEST(Settings, ABadValueIsRefusedNamingItsKeyAndLeavesTheSettingsUnchanged) {
+  Settings s;
+  core::Status status = ParseSettings(R"({"batch_rows":10,"twr_formula":"fast"})", &s);
+  EXPECT_EQ(status.message(), "settings: twr_formula: expected one of ads, sds, ss");
+  EXPECT_EQ(s.batch_rows, Settings().batch_rows);
+  status = ParseSettings(R"({"http":{"threads":0}})", &s);
+  EXPECT_EQ(status.message(), "settings: http.threads: expected an integer in [1, 1024]");
+  status = ParseSettings(R"({"tokens":{"read":5}})", &s);
+  EXPECT_EQ(status.message(), "settings: tokens.read: expected a string");
+  EXPECT_FALSE(ParseSettings("{", &s).ok());
+  EXPECT_FALSE(ParseSettings("[]", &s).ok());
+}
+
+TEST(Settings, AMissingFileIsNamed) {
+  Settings s;
+  const core::Status status = LoadSettingsFile("/nonexistent/server.json", &s);
+  EXPECT_NE(status.message().find("/nonexistent/server.json"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace rtls::server

@@ -25,7 +25,7 @@ constexpr double kMaxVariance = 1e6;
 constexpr long kAutoEnumerateBudget = 256;
 constexpr long kEnumerateBudget = 4096;
 constexpr int kRansacMaxIterations = 200;
-constexpr int kRansacMinIterations = 16;
+constexpr int kRansacMinIterations = 32;
 
 int Bits(Mask m) {
   int c = 0;
@@ -476,7 +476,10 @@ bool FitSubset(const M& m, Mask used, const SolverOptions& o, const Vec3* initia
     return false;
   }
   *out = Refine(m, used, x0, o);
-  return out->x.allFinite() && std::isfinite(out->cost);
+  if (!out->x.allFinite() || !std::isfinite(out->cost)) return false;
+  // A subset whose geometry leaves the fix undetermined is no candidate.
+  const Eigen::LDLT<Eigen::Matrix<double, M::kParams, M::kParams>> ldlt(out->info);
+  return ldlt.info() == Eigen::Success && ldlt.rcond() > kMinRcond;
 }
 
 // Every used observation within `thr` sigmas; for arrivals no dropped one earlier than -thr sigmas.
@@ -535,22 +538,26 @@ bool Ransac(const M& m, int min_keep, const SolverOptions& o, Mask* out_used, Fi
     if (!FitSubset(m, sample, o, nullptr, &f)) continue;
     Mask inliers = 0;
     double chi2 = 0.0;
+    bool early = false;
     for (int i = 0; i < n; ++i) {
       const double u = m.Residual(i, f.x, nullptr) / m.sigma(i);
       if (std::abs(u) <= o.outlier_sigma) {
         inliers |= Mask{1} << i;
         chi2 += u * u;
+      } else if (M::kDelayOnly && u < -o.outlier_sigma) {
+        early = true;  // an arrival before the hypothesis allows: the sample holds a delayed one
       }
     }
-    if ((inliers & sample) != sample) continue;
+    if (early || (inliers & sample) != sample) continue;
     const int count = Bits(inliers);
     if (count > best_count || (count == best_count && chi2 < best_chi2)) {
       best_count = count;
       best_chi2 = chi2;
       best_mask = inliers;
-      // Enough samples for a 99 % chance of one all-inlier draw at the current inlier share.
-      const double w = static_cast<double>(count) / static_cast<double>(n);
-      const double p_good = std::pow(w, s);
+      // Enough samples for a 99 % chance of one all-inlier draw (without replacement) at the
+      // current inlier count.
+      const double p_good =
+          static_cast<double>(Choose(count, s)) / static_cast<double>(Choose(n, s));
       if (p_good >= 1.0 - 1e-12) {
         iterations = std::min(iterations, std::max(kRansacMinIterations, it + 1));
       } else if (p_good > 0.0) {

@@ -36,9 +36,14 @@ void AppendJsonNumber(double v, std::string* out) {
     out->append("null");  // JSON has no NaN or infinity
     return;
   }
-  char buf[32];
-  // Shortest round-trip text: valid JSON ("1e-05" included), exact on read-back.
-  const auto res = std::to_chars(buf, buf + sizeof buf, v);
+  // Shortest round-trip text, exact on read-back. Plain decimals in the range positions,
+  // covariances and times live in (0.0009, not 9e-04); exponents outside it, where plain would be
+  // long (both are valid JSON).
+  char buf[64];
+  const double a = std::fabs(v);
+  const bool plain = a == 0.0 || (a >= 1e-7 && a < 1e17);
+  const auto res = plain ? std::to_chars(buf, buf + sizeof buf, v, std::chars_format::fixed)
+                         : std::to_chars(buf, buf + sizeof buf, v);
   out->append(buf, res.ptr);
 }
 

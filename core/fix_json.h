@@ -3,7 +3,8 @@
 //   {"tag":"agv-1","t":1765600000.125,"x":12.31,"y":7.02,"z":0.6,"cov":[0.0009,0.0001,0.0011],
 //    "zone":"Z1","anchors":5,"rejected":["BS4"],"residual":0.021,"source":"ranges","filtered":true}
 // Numbers are the shortest text that reads back to the same double (std::to_chars), so t keeps its
-// microseconds on 1.7e9; a non-finite number is written as null. "zone" is null when the fix is in
+// microseconds on 1.7e9: plain decimals for 1e-7 <= |v| < 1e17, exponent form outside; a
+// non-finite number is written as null. "zone" is null when the fix is in
 // no zone. A hand-written appender, not a DOM: it is on the hot path of the live feed and export.
 #pragma once
 

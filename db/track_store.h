@@ -71,8 +71,9 @@ class TrackStore {
  public:
   virtual ~TrackStore() = default;
 
-  // Writes the whole batch in one transaction: all of it or (on error, thrown) none of it.
-  virtual void Write(const WriteBatch& batch) = 0;
+  // Writes the `count` batches in one transaction: all of them or (on error, thrown) none.
+  virtual void Write(const WriteBatch* batches, std::size_t count) = 0;
+  void Write(const WriteBatch& batch) { Write(&batch, 1); }
   // Deletes at most `max_rows` fixes (and raw reports) with t < `cutoff`, in one short
   // transaction; returns how many it deleted (< max_rows: nothing older is left).
   virtual std::int64_t DeleteOlderThan(double cutoff, std::int64_t max_rows) = 0;
@@ -88,8 +89,9 @@ class TrackStore {
   // The latest stored fix of every tag that has one, ordered by tag (restart recovery).
   virtual std::vector<core::Fix> LatestFixes() = 0;
   // Visits the fixes of `tags` (every tag when empty) with from <= t <= to, ordered by tag then t,
-  // one row at a time (nothing is loaded whole). Returns the number visited; stops early when the
-  // visitor returns false.
+  // one row at a time (nothing is loaded whole; SQLite reads pages of 4096 rows and holds no
+  // connection while the visitor runs). Returns the number visited; stops early when the visitor
+  // returns false. Rows written during a scan may or may not be seen.
   virtual std::int64_t ScanTracks(const std::vector<std::string>& tags, double from, double to,
                                   const FixVisitor& visit) = 0;
   // Number of stored fixes (a count(*): for tests and metrics, not for a hot path).
@@ -116,7 +118,8 @@ class SqliteTrackStore final : public TrackStore {
   SqliteTrackStore(const SqliteTrackStore&) = delete;
   SqliteTrackStore& operator=(const SqliteTrackStore&) = delete;
 
-  void Write(const WriteBatch& batch) override;
+  using TrackStore::Write;
+  void Write(const WriteBatch* batches, std::size_t count) override;
   std::int64_t DeleteOlderThan(double cutoff, std::int64_t max_rows) override;
   TrackPage Track(const std::string& tag, double from, double to, int limit) override;
   std::vector<TagRecord> Tags() override;

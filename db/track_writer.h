@@ -3,8 +3,11 @@
 // tracks in the background.
 //
 // Durability contract (CONTRACT.md section 7): a batch TryEnqueue accepted is committed within
-// `flush_interval` while the store works; Stop() (and the destructor) write everything accepted
+// `flush_interval` while the store works (the writer takes it when 3/4 of the interval has passed,
+// leaving a quarter for the transaction); Stop() (and the destructor) write everything accepted
 // before returning, giving up only after `stop_timeout` of failures (counted in rows_dropped).
+// On errors the rows stay queued and the write is retried with a doubling backoff; health() says
+// what failed until a write succeeds again.
 #pragma once
 
 #include <chrono>

@@ -1,0 +1,20 @@
+# rtls_db: schema and migrations, the batched track writer, queries and export, over SQLite.
+# SQLite stays PRIVATE: db/'s public headers only forward-declare its types.
+find_package(SQLite3 REQUIRED)
+
+add_library(rtls_db STATIC
+  export.cc
+  schema.cc
+  sqlite.cc
+  sqlite_track_store.cc
+  track_writer.cc)
+target_link_libraries(rtls_db
+  PUBLIC rtls_core Threads::Threads
+  PRIVATE SQLite::SQLite3 rtls_warnings)
+
+# The storage benchmark is a plain program (it prints rows/s and ms; nothing asserts a time). It is
+# defined here rather than in bench/, whose glob links only core and sim.
+if(RTLS_BUILD_BENCH)
+  add_executable(db_bench bench/db_bench.cc)
+  target_link_libraries(db_bench PRIVATE rtls_db rtls_warnings)
+endif()

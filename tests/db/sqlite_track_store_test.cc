@@ -1,0 +1,271 @@
+#include "db/track_store.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <thread>
+
+#include "db_test_util.h"
+
+namespace rtls::db {
+namespace {
+
+using testing::ExpectSameFix;
+using testing::SampleFix;
+using testing::TempDir;
+
+constexpr double kT0 = 1765600000.125;
+
+WriteBatch Batch(std::vector<core::Fix> fixes, double recv_t = kT0 + 1.0) {
+  WriteBatch b;
+  b.fixes = std::move(fixes);
+  b.recv_t = recv_t;
+  return b;
+}
+
+TEST(SqliteTrackStore, EveryFieldOfAFixRoundTrips) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  std::vector<core::Fix> fixes;
+  for (int i = 0; i < 12; ++i) fixes.push_back(SampleFix("agv-1", kT0 + 0.1 * i, i));
+  store.Write(Batch(fixes));
+  const TrackPage page = store.Track("agv-1", kT0, kT0 + 100, 100);
+  ASSERT_EQ(page.points.size(), fixes.size());
+  for (std::size_t i = 0; i < fixes.size(); ++i) ExpectSameFix(page.points[i], fixes[i]);
+  EXPECT_FALSE(page.next.has_value());
+}
+
+TEST(SqliteTrackStore, TimeKeepsItsMicrosecondsOnUnixEpochSeconds) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  // 1.7e9 s with 1e-6 s steps: doubles hold ~2.4e-7 s there, the REAL column keeps all 64 bits.
+  store.Write(Batch({SampleFix("a", 1765600000.000001), SampleFix("a", 1765600000.000002)}));
+  const TrackPage page = store.Track("a", 0, 2e9, 10);
+  ASSERT_EQ(page.points.size(), 2u);
+  EXPECT_EQ(page.points[0].t, 1765600000.000001);
+  EXPECT_EQ(page.points[1].t, 1765600000.000002);
+}
+
+TEST(SqliteTrackStore, NanValuesReadBackAsNanInsteadOfFailingTheBatch) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  core::Fix f = SampleFix("a", kT0);
+  f.residual = std::numeric_limits<double>::quiet_NaN();
+  f.cov(2, 2) = std::numeric_limits<double>::quiet_NaN();
+  store.Write(Batch({f}));
+  const TrackPage page = store.Track("a", 0, 2e9, 10);
+  ASSERT_EQ(page.points.size(), 1u);
+  EXPECT_TRUE(std::isnan(page.points[0].residual));
+  EXPECT_TRUE(std::isnan(page.points[0].cov(2, 2)));
+  EXPECT_EQ(page.points[0].pos, f.pos);
+}
+
+TEST(SqliteTrackStore, PagesCoverTheRangeExactlyOnceInTimeOrder) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  std::vector<core::Fix> fixes;
+  // Written out of order, and with another tag in between, to show ordering and filtering.
+  for (int i = 99; i >= 0; --i) {
+    fixes.push_back(SampleFix("agv-1", kT0 + 0.1 * i, i));
+    fixes.push_back(SampleFix("agv-2", kT0 + 0.1 * i, i));
+  }
+  store.Write(Batch(fixes));
+  // [kT0 + 1.0, kT0 + 8.95] holds i = 10..89: 80 points, pages of 30 -> 30, 30, 20.
+  const double from = kT0 + 0.1 * 10, to = kT0 + 8.95;
+  std::vector<double> seen;
+  double cursor = from;
+  int pages = 0;
+  for (;;) {
+    const TrackPage page = store.Track("agv-1", cursor, to, 30);
+    ++pages;
+    for (const core::Fix& f : page.points) {
+      EXPECT_EQ(f.tag, "agv-1");
+      seen.push_back(f.t);
+    }
+    if (!page.next) break;
+    EXPECT_GT(*page.next, page.points.back().t);
+    cursor = *page.next;
+    ASSERT_LT(pages, 10);
+  }
+  EXPECT_EQ(pages, 3);
+  ASSERT_EQ(seen.size(), 80u);
+  for (int k = 0; k < 80; ++k) EXPECT_EQ(seen[k], kT0 + 0.1 * (k + 10));
+}
+
+TEST(SqliteTrackStore, APageThatEndsExactlyAtTheRangesEndHasNoNext) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  store.Write(Batch({SampleFix("a", kT0), SampleFix("a", kT0 + 1), SampleFix("a", kT0 + 2)}));
+  EXPECT_FALSE(store.Track("a", kT0, kT0 + 2, 3).next.has_value());
+  const TrackPage page = store.Track("a", kT0, kT0 + 2, 2);
+  ASSERT_TRUE(page.next.has_value());
+  EXPECT_EQ(*page.next, kT0 + 2);
+}
+
+TEST(SqliteTrackStore, ALaterFixOfTheSameTimeReplacesTheEarlierOne) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  core::Fix raw = SampleFix("a", kT0, 1);
+  raw.filtered = false;
+  core::Fix filtered = raw;
+  filtered.filtered = true;
+  filtered.pos.x() += 0.5;
+  store.Write(Batch({raw}));
+  store.Write(Batch({filtered}));
+  // And twice in one batch: the last one wins there too.
+  core::Fix again = filtered;
+  again.residual = 0.5;
+  store.Write(Batch({filtered, again}));
+  const TrackPage page = store.Track("a", 0, 2e9, 10);
+  ASSERT_EQ(page.points.size(), 1u);
+  ExpectSameFix(page.points[0], again);
+  EXPECT_EQ(store.CountFixes(), 1);
+}
+
+TEST(SqliteTrackStore, TagsAreCreatedFromFixesAndKeepTheirFirstAndLastTime) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  store.Write(Batch({SampleFix("b", kT0 + 5), SampleFix("a", kT0 + 2), SampleFix("b", kT0 + 3)}));
+  WriteBatch kinds;
+  kinds.tags.push_back(TagRecord{"b", "agv", 0, 0});
+  kinds.fixes.push_back(SampleFix("b", kT0 + 1));  // earlier than any: widens first_seen
+  store.Write(kinds);
+  const std::vector<TagRecord> tags = store.Tags();
+  ASSERT_EQ(tags.size(), 2u);
+  EXPECT_EQ(tags[0].id, "a");
+  EXPECT_EQ(tags[0].kind, "unknown");
+  EXPECT_EQ(tags[0].first_seen, kT0 + 2);
+  EXPECT_EQ(tags[0].last_seen, kT0 + 2);
+  EXPECT_EQ(tags[1].id, "b");
+  EXPECT_EQ(tags[1].kind, "agv");
+  EXPECT_EQ(tags[1].first_seen, kT0 + 1);
+  EXPECT_EQ(tags[1].last_seen, kT0 + 5);
+  ASSERT_TRUE(store.Tag("b").has_value());
+  EXPECT_EQ(store.Tag("b")->kind, "agv");
+  EXPECT_FALSE(store.Tag("nobody").has_value());
+}
+
+TEST(SqliteTrackStore, ItemsAreReplacedByTheirLatestEstimate) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  WriteBatch b;
+  b.items.push_back(ItemRecord{"pallet-1", core::Vec3(1, 2, 0.5), 0.04, kT0, "R01", "Z1", kT0});
+  b.items.push_back(ItemRecord{"pallet-2", core::Vec3(3, 4, 0.5), 0.05, kT0, "", "", kT0});
+  store.Write(b);
+  WriteBatch update;
+  update.items.push_back(
+      ItemRecord{"pallet-1", core::Vec3(1.1, 2, 0.5), 0.03, kT0 + 9, "R02", "", kT0 + 10});
+  store.Write(update);
+  const std::vector<ItemRecord> items = store.Items();
+  ASSERT_EQ(items.size(), 2u);
+  EXPECT_EQ(items[0].tag, "pallet-1");
+  EXPECT_EQ(items[0].pos, core::Vec3(1.1, 2, 0.5));
+  EXPECT_EQ(items[0].sigma, 0.03);
+  EXPECT_EQ(items[0].since, kT0 + 9);
+  EXPECT_EQ(items[0].shelf, "R02");
+  EXPECT_EQ(items[0].zone, "");
+  EXPECT_EQ(items[0].updated, kT0 + 10);
+  EXPECT_EQ(items[1].shelf, "");
+  ASSERT_TRUE(store.Item("pallet-2").has_value());
+  EXPECT_EQ(store.Item("pallet-2")->sigma, 0.05);
+  EXPECT_FALSE(store.Item("pallet-3").has_value());
+}
+
+TEST(SqliteTrackStore, LatestFixesGiveTheNewestFixOfEveryTagForRestartRecovery) {
+  TempDir dir;
+  const std::string path = dir.File("t.db");
+  {
+    SqliteTrackStore store(path);
+    store.Write(Batch({SampleFix("a", kT0 + 1, 1), SampleFix("a", kT0 + 3, 3),
+                       SampleFix("a", kT0 + 2, 2), SampleFix("b", kT0 + 7, 7)}));
+  }
+  SqliteTrackStore reopened(path);
+  const std::vector<core::Fix> latest = reopened.LatestFixes();
+  ASSERT_EQ(latest.size(), 2u);
+  ExpectSameFix(latest[0], SampleFix("a", kT0 + 3, 3));
+  ExpectSameFix(latest[1], SampleFix("b", kT0 + 7, 7));
+}
+
+TEST(SqliteTrackStore, DeleteOlderThanRemovesOnlyOldFixesInBoundedChunks) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  std::vector<core::Fix> fixes;
+  for (int i = 0; i < 50; ++i) {
+    fixes.push_back(SampleFix("a", kT0 + i));
+    fixes.push_back(SampleFix("b", kT0 + i));
+  }
+  WriteBatch b = Batch(fixes);
+  b.raw.push_back(RawReport{kT0 + 10, "a", kT0 + 10, "ranges", "{}"});
+  store.Write(b);
+  // Cutoff kT0 + 20: t = kT0 .. kT0 + 19 of both tags are old, 40 rows (and the raw report).
+  EXPECT_EQ(store.DeleteOlderThan(kT0 + 20, 15), 15);
+  EXPECT_EQ(store.DeleteOlderThan(kT0 + 20, 15), 15);
+  EXPECT_EQ(store.DeleteOlderThan(kT0 + 20, 15), 11);  // 10 fixes + 1 raw report
+  EXPECT_EQ(store.DeleteOlderThan(kT0 + 20, 15), 0);
+  EXPECT_EQ(store.CountFixes(), 60);
+  EXPECT_EQ(store.Track("a", 0, 2e9, 1000).points.front().t, kT0 + 20);
+  EXPECT_EQ(store.Track("b", 0, 2e9, 1000).points.front().t, kT0 + 20);
+}
+
+TEST(SqliteTrackStore, ScanVisitsTheChosenTagsByTagThenTimeAndStopsWhenAsked) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  store.Write(Batch({SampleFix("c", kT0 + 1), SampleFix("a", kT0 + 2), SampleFix("a", kT0 + 1),
+                     SampleFix("b", kT0 + 1), SampleFix("c", kT0 + 0.5)}));
+  std::vector<std::pair<std::string, double>> seen;
+  const auto collect = [&](const core::Fix& f) {
+    seen.emplace_back(f.tag, f.t);
+    return true;
+  };
+  EXPECT_EQ(store.ScanTracks({}, 0, 2e9, collect), 5);
+  const std::vector<std::pair<std::string, double>> all = {
+      {"a", kT0 + 1}, {"a", kT0 + 2}, {"b", kT0 + 1}, {"c", kT0 + 0.5}, {"c", kT0 + 1}};
+  EXPECT_EQ(seen, all);
+  seen.clear();
+  EXPECT_EQ(store.ScanTracks({"c", "a", "c"}, kT0 + 0.9, kT0 + 1.5, collect), 2);
+  // Tags sorted and deduplicated; only t in [kT0 + 0.9, kT0 + 1.5]: a at +1 and c at +1.
+  const std::vector<std::pair<std::string, double>> some = {{"a", kT0 + 1}, {"c", kT0 + 1}};
+  EXPECT_EQ(seen, some);
+  int n = 0;
+  EXPECT_EQ(store.ScanTracks({}, 0, 2e9, [&](const core::Fix&) { return ++n < 2; }), 2);
+}
+
+TEST(SqliteTrackStore, ReadersRunBesideTheWriterWithoutErrors) {
+  TempDir dir;
+  SqliteTrackStore store(dir.File("t.db"));
+  std::atomic<bool> done{false};
+  std::atomic<int> reads{0};
+  std::atomic<int> failures{0};
+  std::thread reader([&] {
+    while (!done.load()) {
+      try {
+        const TrackPage page = store.Track("a", 0, 2e9, 50);
+        if (page.points.size() > 50) failures++;
+        store.LatestFixes();
+        reads++;
+      } catch (const DbError&) {
+        failures++;
+      }
+    }
+  });
+  for (int b = 0; b < 50; ++b) {
+    std::vector<core::Fix> fixes;
+    for (int i = 0; i < 100; ++i) fixes.push_back(SampleFix("a", kT0 + b * 100 + i));
+    store.Write(Batch(fixes));
+  }
+  testing::WaitFor([&] { return reads.load() > 0; });
+  done = true;
+  reader.join();
+  EXPECT_EQ(failures.load(), 0);
+  EXPECT_GT(reads.load(), 0);
+  EXPECT_EQ(store.CountFixes(), 5000);
+}
+
+TEST(SqliteTrackStore, AnInMemoryDatabaseIsRefusedBecauseReadersNeedAFile) {
+  EXPECT_THROW(SqliteTrackStore(":memory:"), DbError);
+}
+
+}  // namespace
+}  // namespace rtls::db

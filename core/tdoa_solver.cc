@@ -482,17 +482,24 @@ bool FitSubset(const M& m, Mask used, const SolverOptions& o, const Vec3* initia
   return ldlt.info() == Eigen::Success && ldlt.rcond() > kMinRcond;
 }
 
-// Every used observation within `thr` sigmas; for arrivals no dropped one earlier than -thr sigmas.
-// `chi2` gets the sum of the used ones' squared normalised residuals.
+// Every used observation's standardised residual r_i / (sigma_i sqrt(1 - h_ii)) within `thr`, h_ii
+// the fit's leverage of it (a fit pulls towards each observation, shrinking its own residual by
+// 1 - h_ii, so the raw residual would hide a bias of a few sigmas); for arrivals, no dropped one
+// earlier than -thr sigmas. `chi2` gets the sum of the used ones' squared normalised residuals.
 template <class M>
-bool Consistent(const M& m, Mask used, const typename M::Params& x, double thr, double* chi2) {
+bool Consistent(const M& m, Mask used, const FitResult<M>& f, double thr, double* chi2) {
+  const Eigen::LDLT<Eigen::Matrix<double, M::kParams, M::kParams>> ldlt(f.info);
   double sum = 0.0;
   bool ok = true;
+  typename M::Params j;
   for (int i = 0; i < m.size(); ++i) {
-    const double u = m.Residual(i, x, nullptr) / m.sigma(i);
+    const double s = m.sigma(i);
+    const double u = m.Residual(i, f.x, &j) / s;
     if (Has(used, i)) {
       sum += u * u;
-      if (std::abs(u) > thr) ok = false;
+      const double h = j.dot(ldlt.solve(j)) / (s * s);
+      const double shrink = std::sqrt(std::max(1.0 - h, 1e-2));
+      if (std::abs(u) > thr * shrink) ok = false;
     } else if (M::kDelayOnly && u < -thr) {
       ok = false;
     }
@@ -657,7 +664,7 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
   if (o.max_rejected >= 0) k_max = std::min(k_max, o.max_rejected);
   double chi2 = 0.0;
   if (o.rejection == OutlierRejection::kNone || k_max <= 0 ||
-      (full_ok && Consistent(m, all, full.x, o.outlier_sigma, &chi2))) {
+      (full_ok && Consistent(m, all, full, o.outlier_sigma, &chi2))) {
     return full_ok ? Finish(m, all, full, o) : Failed(SolveStatus::kDegenerateGeometry);
   }
 
@@ -690,7 +697,7 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
         FitResult<M> f;
         if (FitSubset(m, used, o, initial, &f)) {
           double c2 = 0.0;
-          const bool ok = Consistent(m, used, f.x, o.outlier_sigma, &c2);
+          const bool ok = Consistent(m, used, f, o.outlier_sigma, &c2);
           if (ok && c2 < best_chi2) {
             best_chi2 = c2;
             best = f;
@@ -723,7 +730,7 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
     const int keep = std::max(min_keep, n - std::max(k_max, 0));
     if (Ransac(m, keep, o, &used, &f)) {
       double c2 = 0.0;
-      if (Consistent(m, used, f.x, o.outlier_sigma, &c2) || !have_fallback) {
+      if (Consistent(m, used, f, o.outlier_sigma, &c2) || !have_fallback) {
         return Finish(m, used, f, o);
       }
       fallback = f;

@@ -229,8 +229,10 @@ TEST(TdoaMonteCarlo, QuarterNlosWithEightAnchorsStaysNearTheLosBound) {
   const NlosResult r = RunNlos(8, 0.25, OutlierRejection::kAuto, 2000, 11);
   Print("8 anchors, 25 % NLOS, kAuto", r);
   EXPECT_EQ(r.failed, 0);
+  // Seen (seed 11): 96.4 % within 0.5 m, 93.0 % within 0.15 m, CEP50 0.044 m.
   EXPECT_GE(r.stats.within[1].second, 0.95);
-  EXPECT_LE(r.stats.cep50, 2.0 * r.los_crb);
+  EXPECT_GE(r.stats.within[0].second, 0.90);
+  EXPECT_LE(r.stats.cep50, 1.25 * r.los_crb);
 }
 
 TEST(TdoaMonteCarlo, TwoNlosArrivalsOfEightKeepTheRmseWithinTwiceTheLosBound) {
@@ -239,7 +241,8 @@ TEST(TdoaMonteCarlo, TwoNlosArrivalsOfEightKeepTheRmseWithinTwiceTheLosBound) {
   const NlosResult r = RunNlos(8, 0.0, OutlierRejection::kAuto, 2000, 14, 2);
   Print("8 anchors, 2 NLOS, kAuto", r);
   EXPECT_EQ(r.failed, 0);
-  EXPECT_LE(r.stats.rmse, 2.0 * r.los_crb);
+  // Seen (seed 14): RMSE 0.065 m against the 8-anchor LOS bound 0.042 m, all 2000 within 0.5 m.
+  EXPECT_LE(r.stats.rmse, 1.75 * r.los_crb);
   EXPECT_GE(r.stats.within[1].second, 0.998);  // seen: 1998 of 2000
 }
 
@@ -247,6 +250,8 @@ TEST(TdoaMonteCarlo, QuarterNlosWithSixAnchorsIsReported) {
   const NlosResult r = RunNlos(6, 0.25, OutlierRejection::kAuto, 2000, 12);
   Print("6 anchors, 25 % NLOS, kAuto", r);
   EXPECT_EQ(r.failed, 0);
+  // Three or more of six NLOS (17 % of blinks) leave no redundant LOS set, and the default keeps at
+  // least four arrivals. Seen (seed 12): 82.7 % within 0.5 m.
   EXPECT_GE(r.stats.within[1].second, 0.80);
 }
 

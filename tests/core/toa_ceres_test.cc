@@ -128,11 +128,6 @@ TEST(ToaCeres, CoverageMarginRefusesAFixFarOutsideTheAnchors) {
   EXPECT_EQ(SolveToaCeres2D(obs.data(), 8, 1.0, options).status, SolveStatus::kOutsideCoverage);
 }
 
-// The fast path (core/toa_solver.cc) is being written beside this; switched on once it links.
-#ifndef RTLS_TOA_FAST_PATH
-#define RTLS_TOA_FAST_PATH 0
-#endif
-#if RTLS_TOA_FAST_PATH
 TEST(ToaCeres, AgreesWithTheEigenFastPathOnRandomLosEpochs) {
   // The fast path and this reference minimise the same cost; on LOS epochs (sigma 5 cm, tags
   // anywhere in the hall, 4-8 anchors) both must land within 1 mm of each other.
@@ -169,7 +164,6 @@ TEST(ToaCeres, AgreesWithTheEigenFastPathOnRandomLosEpochs) {
   EXPECT_LT(worst_2d, 1e-3);
   EXPECT_LT(worst_3d, 1e-3);
 }
-#endif
 
 }  // namespace
 }  // namespace rtls::core

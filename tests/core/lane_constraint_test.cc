@@ -167,6 +167,48 @@ TEST(LaneConstraint, DoesNotDragAVehicleDrivingOffCentreInsideTheAisle) {
   EXPECT_NEAR(lane.mean_lateral_error, 0.0, 0.02);
 }
 
+TEST(LaneConstraint, IsReleasedAtATurnOfTheCentreLine) {
+  // An L-shaped aisle (0, 0) -> (20, 0) -> (20, 20); the AGV follows it at 1 m/s with a 1 m radius
+  // corner. Constrained on both legs, never within end_margin (1 m, along the line) of the corner.
+  Site site;
+  Aisle aisle;
+  aisle.id = "L";
+  aisle.polyline = {Vec2(0, 0), Vec2(20, 0), Vec2(20, 20)};
+  aisle.width = 2.8;
+  site.aisles.push_back(aisle);
+  auto truth = [](double t) {
+    const double s = 1.0 + t;  // arc length from (1, 0)
+    const double r = 1.0, corner_start = 19.0, arc = 0.5 * M_PI * r;
+    if (s <= corner_start) return Vec2(s, 0.0);
+    if (s <= corner_start + arc) {
+      const double a = (s - corner_start) / r;
+      return Vec2(corner_start + r * std::sin(a), r * (1.0 - std::cos(a)));
+    }
+    return Vec2(20.0, 1.0 + (s - corner_start - arc));
+  };
+  Tracker tracker;
+  LaneConstraint constraint(&site, GuidedAgv());
+  std::mt19937_64 rng(17);
+  std::normal_distribution<double> gauss(0.0, 0.1);
+  Mat3 cov = Mat3::Identity() * 0.01;
+  int first_leg = 0, second_leg = 0, near_corner = 0;
+  for (int k = 0; k <= 370; ++k) {
+    const double t = 0.1 * k;
+    const Vec2 p = truth(t);
+    if (!Applied(tracker.UpdateFix(t, Vec3(p.x() + gauss(rng), p.y() + gauss(rng), 1.0), cov))) {
+      continue;
+    }
+    if (constraint.Apply(t, &tracker).state != LaneState::kConstrained) continue;
+    const Vec2 e = tracker.position().head<2>();
+    if ((e - Vec2(20, 0)).norm() < 1.0) ++near_corner;
+    if (e.x() < 19.0) ++first_leg;
+    if (e.y() > 1.0) ++second_leg;
+  }
+  EXPECT_GT(first_leg, 100);
+  EXPECT_GT(second_leg, 100);
+  EXPECT_EQ(near_corner, 0);
+}
+
 TEST(LaneConstraint, ReleasesAVehicleStandingStill) {
   const Site site = OneAisleSite();
   Tracker tracker;

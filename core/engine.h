@@ -14,20 +14,32 @@
 #include <vector>
 
 #include "core/fix.h"
+#include "core/lane_constraint.h"
 #include "core/measurement.h"
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/solution.h"
 #include "core/stats.h"
+#include "core/tracker.h"
 #include "core/types.h"
 
 namespace rtls::core {
 
+// The single-epoch solver as the Engine runs it: outliers (NLOS) identified and dropped.
+inline SolverOptions DefaultEngineSolverOptions() {
+  SolverOptions o;
+  o.rejection = OutlierRejection::kAuto;
+  return o;
+}
+
 struct EngineOptions {
   TwrFormula twr_formula = TwrFormula::kAsymmetric;
   double twr_window = 0.05;      // s of receive time before a TWR epoch closes by itself
-  SolverOptions solver;          // single-epoch solver (robust rejection on by default, see .cc)
+  SolverOptions solver = DefaultEngineSolverOptions();
   bool tracking = true;          // run a tracker for agv / person / unknown tags
+  TrackerOptions tracker;        // its height is set per tag
+  bool lane_constraint = true;   // AGVs: soft constraint to the aisle they drive along
+  LaneOptions lane;
   double zone_margin = 0.3;      // m: enter a zone when inside by this much, exit when outside by it
   double live_window = 60.0;     // s of measurement time for the zones' live statistics
   bool strict_tags = false;      // reject reports of tags the site does not list
@@ -76,6 +88,8 @@ class Engine {
   Status Push(const Measurement& m, double now, EngineOutput* out);
   // Closes the TWR epochs whose window has passed by `now`; call it every few tens of ms.
   void Tick(double now, EngineOutput* out);
+  // Closes every open epoch now (at a clean stop).
+  void Flush(EngineOutput* out);
 
   const Site& site() const;
   const EngineOptions& options() const;

@@ -1,0 +1,544 @@
+// The Engine: measurement -> epoch -> single-epoch solve (robust) -> tracker / item estimator ->
+// zone membership and statistics -> Fix. See engine.h for the contract.
+#include "core/engine.h"
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <functional>
+#include <unordered_map>
+#include <utility>
+
+#include "core/bounds.h"
+#include "core/lane_constraint.h"
+#include "core/ranging.h"
+#include "core/site_geometry.h"
+#include "core/static_item.h"
+#include "core/tdoa_solver.h"
+#include "core/toa_solver.h"
+#include "core/tracker.h"
+
+namespace rtls::core {
+namespace {
+
+// The DW1000's NLOS hint: total received power well above the first path's (about 6 dB or more)
+// means the strongest path was not the direct one.
+constexpr double kNlosHintDb = 6.0;
+// Reference-tag errors kept per zone for the measured statistics (a sliding sample).
+constexpr size_t kMeasuredSamples = 20000;
+
+bool Finite(double v) { return std::isfinite(v); }
+
+std::string Field(const char* array, size_t i, const char* member) {
+  return std::string(array) + "[" + std::to_string(i) + "]." + member;
+}
+
+struct PendingTwr {
+  bool open = false;
+  double t = 0.0;
+  double opened = 0.0;  // receive time of its first exchange
+  std::vector<int> anchors;
+  std::vector<double> distances;
+};
+
+struct TagState {
+  std::string id;
+  TagKind kind = TagKind::kUnknown;
+  const TagInfo* info = nullptr;  // nullptr for tags the site does not list
+  bool has_fix = false;
+  Fix last;
+  std::unique_ptr<Tracker> tracker;
+  std::unique_ptr<LaneConstraint> lane;
+  std::unique_ptr<StaticItemEstimator> item;
+  PendingTwr twr;
+  int zone = -1;  // zone index with hysteresis, -1 outside every zone
+};
+
+struct LiveSample {
+  double t = 0.0;
+  double residual = 0.0;
+  bool outlier = false;
+};
+
+struct ZoneState {
+  double predicted_rmse = 0.0;
+  double predicted_cep95 = 0.0;
+  std::deque<double> measured;  // horizontal errors of reference fixes, newest last
+  std::deque<LiveSample> live;  // fixes of the last live_window, in arrival order
+};
+
+}  // namespace
+
+struct Engine::Impl {
+  Site site;
+  EngineOptions options;
+  std::unordered_map<std::string, int> anchor_index;
+  std::unordered_map<std::string, TagState> tags;
+  std::vector<ZoneState> zones;
+  bool anchors_allow_3d = false;
+  // Scratch buffers, reused so that a steady stream allocates nothing per epoch.
+  std::vector<RangeObservation> range_obs;
+  std::vector<int> obs_anchor;
+  std::vector<ArrivalObservation> arrival_obs;
+  std::vector<PairObservation> pair_obs;
+
+  Impl(Site s, EngineOptions o) : site(std::move(s)), options(std::move(o)) {
+    for (size_t i = 0; i < site.anchors.size(); ++i) {
+      anchor_index.emplace(site.anchors[i].id, static_cast<int>(i));
+    }
+    // 3D needs anchors spread in height: with every anchor on the ceiling the height of a tag is
+    // the mirror-ambiguous, badly conditioned direction.
+    double zmin = 1e300, zmax = -1e300;
+    for (const Anchor& a : site.anchors) {
+      zmin = std::min(zmin, a.pos.z());
+      zmax = std::max(zmax, a.pos.z());
+    }
+    anchors_allow_3d = site.anchors.size() >= 5 && zmax - zmin >= 1.5;
+
+    zones.resize(site.zones.size());
+    std::vector<Vec3> anchor_pos;
+    anchor_pos.reserve(site.anchors.size());
+    for (const Anchor& a : site.anchors) anchor_pos.push_back(a.pos);
+    for (size_t z = 0; z < site.zones.size(); ++z) {
+      GridOptions grid;
+      grid.step = 1.0;
+      grid.height = site.tag_height;
+      const bool tdoa = site.radio.mode == RadioMode::kTdoa;
+      grid.model = tdoa ? BoundModel::kTdoa : BoundModel::kToa;
+      grid.sigma = tdoa ? site.radio.tdoa_sigma / std::sqrt(2.0) : site.radio.range_sigma;
+      const AccuracyGrid g = PredictAccuracyGrid(anchor_pos, site.zones[z].polygon, grid);
+      zones[z].predicted_rmse = g.mean_rmse;
+      zones[z].predicted_cep95 = g.mean_cep95;
+    }
+    for (const TagInfo& info : site.tags) {
+      TagState& state = CreateTag(info.id);
+      (void)state;
+    }
+  }
+
+  TagState& CreateTag(const std::string& id) {
+    auto [it, inserted] = tags.try_emplace(id);
+    TagState& s = it->second;
+    if (!inserted) return s;
+    s.id = id;
+    s.info = site.FindTag(id);
+    s.kind = s.info ? s.info->kind : TagKind::kUnknown;
+    s.last.tag = id;
+    if (options.tracking &&
+        (s.kind == TagKind::kAgv || s.kind == TagKind::kPerson || s.kind == TagKind::kUnknown)) {
+      TrackerOptions to = options.tracker;
+      to.height = TagHeight(s);
+      s.tracker = std::make_unique<Tracker>(to);
+      if (s.kind == TagKind::kAgv && !site.aisles.empty() && options.lane_constraint) {
+        s.lane = std::make_unique<LaneConstraint>(&site, options.lane);
+      }
+    }
+    if (s.kind == TagKind::kItem) {
+      StaticItemOptions io;
+      io.height = TagHeight(s);
+      io.seed = std::hash<std::string>()(id);
+      s.item = std::make_unique<StaticItemEstimator>(io);
+    }
+    return s;
+  }
+
+  double TagHeight(const TagState& s) const {
+    return s.info && s.info->height ? *s.info->height : site.tag_height;
+  }
+  // A tag with a listed height is solved in 2D at it; others in 3D where the anchors allow.
+  bool Solve3D(const TagState& s) const {
+    return anchors_allow_3d && !(s.info && s.info->height);
+  }
+
+  Status FindTag(const std::string& id, TagState** out) {
+    auto it = tags.find(id);
+    if (it != tags.end()) {
+      *out = &it->second;
+      return Status::Ok();
+    }
+    if (options.strict_tags) {
+      return Status::Error("tag: '" + id + "' is not listed in the site (strict_tags)");
+    }
+    *out = &CreateTag(id);
+    return Status::Ok();
+  }
+
+  Status AnchorOf(const std::string& id, const std::string& field, int* index) const {
+    auto it = anchor_index.find(id);
+    if (it == anchor_index.end()) return Status::Error(field + ": unknown anchor '" + id + "'");
+    *index = it->second;
+    return Status::Ok();
+  }
+
+  // --- Measurements ---
+
+  Status PushRanges(const RangeEpoch& e, double now, EngineOutput* out) {
+    if (!Finite(e.t)) return Status::Error("t: expected a finite number");
+    range_obs.clear();
+    obs_anchor.clear();
+    const double sigma = site.radio.range_sigma;
+    for (size_t i = 0; i < e.ranges.size(); ++i) {
+      const Range& r = e.ranges[i];
+      int a = -1;
+      if (Status st = AnchorOf(r.anchor, Field("ranges", i, "anchor"), &a); !st) return st;
+      if (!Finite(r.d) || r.d < 0.0) {
+        return Status::Error(Field("ranges", i, "d") + ": expected a finite distance >= 0");
+      }
+      if (std::find(obs_anchor.begin(), obs_anchor.end(), a) != obs_anchor.end()) {
+        return Status::Error(Field("ranges", i, "anchor") + ": anchor '" + r.anchor +
+                             "' appears twice in one epoch");
+      }
+      if (range_obs.size() >= static_cast<size_t>(kMaxAnchorsPerEpoch)) {
+        return Status::Error("ranges: more than " + std::to_string(kMaxAnchorsPerEpoch) +
+                             " anchors in one epoch");
+      }
+      RangeObservation o;
+      o.anchor = site.anchors[static_cast<size_t>(a)].pos;
+      o.range = r.d - site.anchors[static_cast<size_t>(a)].bias;
+      o.sigma = sigma;
+      o.nlos_hint = r.rssi && r.fp_rssi && (*r.rssi - *r.fp_rssi) > kNlosHintDb;
+      range_obs.push_back(o);
+      obs_anchor.push_back(a);
+    }
+    TagState* tag = nullptr;
+    if (Status st = FindTag(e.tag, &tag); !st) return st;
+    (void)now;
+    SolveRanges(*tag, e.t, FixSource::kRanges, out);
+    return Status::Ok();
+  }
+
+  Status PushTwr(const TwrExchange& x, double now, EngineOutput* out) {
+    if (!Finite(x.t)) return Status::Error("t: expected a finite number");
+    int a = -1;
+    if (Status st = AnchorOf(x.anchor, "anchor", &a); !st) return st;
+    const TwrRange range =
+        ComputeTwrRange(x, options.twr_formula, site.anchors[static_cast<size_t>(a)].bias);
+    if (!range.ok()) return range.status;
+    TagState* tag = nullptr;
+    if (Status st = FindTag(x.tag, &tag); !st) return st;
+    PendingTwr& p = tag->twr;
+    if (p.open && p.t != x.t) CloseTwr(*tag, out);
+    if (!p.open) {
+      p.open = true;
+      p.t = x.t;
+      p.opened = now;
+      p.anchors.clear();
+      p.distances.clear();
+    }
+    auto it = std::find(p.anchors.begin(), p.anchors.end(), a);
+    if (it != p.anchors.end()) {
+      // A repeated exchange with the same anchor in one epoch: the later one wins.
+      p.distances[static_cast<size_t>(it - p.anchors.begin())] = range.distance;
+    } else if (p.anchors.size() < static_cast<size_t>(kMaxAnchorsPerEpoch)) {
+      p.anchors.push_back(a);
+      p.distances.push_back(range.distance);
+    }
+    return Status::Ok();
+  }
+
+  void CloseTwr(TagState& tag, EngineOutput* out) {
+    PendingTwr& p = tag.twr;
+    if (!p.open) return;
+    p.open = false;
+    range_obs.clear();
+    obs_anchor.clear();
+    for (size_t i = 0; i < p.anchors.size(); ++i) {
+      RangeObservation o;
+      o.anchor = site.anchors[static_cast<size_t>(p.anchors[i])].pos;
+      o.range = p.distances[i];
+      o.sigma = site.radio.range_sigma;
+      range_obs.push_back(o);
+      obs_anchor.push_back(p.anchors[i]);
+    }
+    SolveRanges(tag, p.t, FixSource::kTwr, out);
+  }
+
+  Status PushTdoa(const TdoaBlink& b, EngineOutput* out) {
+    if (!Finite(b.t)) return Status::Error("t: expected a finite number");
+    if (b.arrivals.empty() == b.pairs.empty()) {
+      return Status::Error("arrivals: a tdoa report carries either arrivals or pairs");
+    }
+    obs_anchor.clear();
+    arrival_obs.clear();
+    pair_obs.clear();
+    const double sigma = site.radio.tdoa_sigma;
+    for (size_t i = 0; i < b.arrivals.size(); ++i) {
+      const TdoaArrival& r = b.arrivals[i];
+      int a = -1;
+      if (Status st = AnchorOf(r.anchor, Field("arrivals", i, "anchor"), &a); !st) return st;
+      if (!Finite(r.toa)) return Status::Error(Field("arrivals", i, "toa") + ": expected a finite number");
+      if (std::find(obs_anchor.begin(), obs_anchor.end(), a) != obs_anchor.end()) {
+        return Status::Error(Field("arrivals", i, "anchor") + ": anchor '" + r.anchor +
+                             "' appears twice in one blink");
+      }
+      if (arrival_obs.size() >= static_cast<size_t>(kMaxAnchorsPerEpoch)) {
+        return Status::Error("arrivals: more than " + std::to_string(kMaxAnchorsPerEpoch) +
+                             " anchors in one blink");
+      }
+      const Anchor& anchor = site.anchors[static_cast<size_t>(a)];
+      ArrivalObservation o;
+      o.anchor = anchor.pos;
+      o.toa = r.toa - anchor.bias / kSpeedOfLight;
+      // The site's tdoa_sigma is one difference's; each of its two arrivals carries 1/sqrt(2).
+      o.sigma = sigma / std::sqrt(2.0);
+      arrival_obs.push_back(o);
+      obs_anchor.push_back(a);
+    }
+    for (size_t i = 0; i < b.pairs.size(); ++i) {
+      const TdoaPair& r = b.pairs[i];
+      int a = -1, c = -1;
+      if (Status st = AnchorOf(r.a, Field("pairs", i, "a"), &a); !st) return st;
+      if (Status st = AnchorOf(r.b, Field("pairs", i, "b"), &c); !st) return st;
+      if (a == c) return Status::Error(Field("pairs", i, "b") + ": the same anchor as a");
+      if (!Finite(r.dd)) return Status::Error(Field("pairs", i, "dd") + ": expected a finite number");
+      if (pair_obs.size() >= static_cast<size_t>(kMaxAnchorsPerEpoch)) {
+        return Status::Error("pairs: more than " + std::to_string(kMaxAnchorsPerEpoch) +
+                             " pairs in one blink");
+      }
+      const Anchor& aa = site.anchors[static_cast<size_t>(a)];
+      const Anchor& ab = site.anchors[static_cast<size_t>(c)];
+      PairObservation o;
+      o.a = aa.pos;
+      o.b = ab.pos;
+      o.dd = r.dd - (ab.bias - aa.bias);
+      o.sigma = sigma;
+      pair_obs.push_back(o);
+      // A pair's rejection names its second anchor, the one whose range the difference adds.
+      obs_anchor.push_back(c);
+    }
+    TagState* tag = nullptr;
+    if (Status st = FindTag(b.tag, &tag); !st) return st;
+
+    const bool three_d = Solve3D(*tag);
+    const double height = TagHeight(*tag);
+    const Vec3* initial = InitialGuess(*tag, b.t);
+    Solution sol;
+    if (!arrival_obs.empty()) {
+      const int n = static_cast<int>(arrival_obs.size());
+      sol = three_d ? SolveTdoaArrivals3D(arrival_obs.data(), n, options.solver, initial)
+                    : SolveTdoaArrivals2D(arrival_obs.data(), n, height, options.solver, initial);
+      if (three_d && sol.status == SolveStatus::kDegenerateGeometry) {
+        sol = SolveTdoaArrivals2D(arrival_obs.data(), n, height, options.solver, initial);
+      }
+    } else {
+      const int n = static_cast<int>(pair_obs.size());
+      sol = three_d ? SolveTdoaPairs3D(pair_obs.data(), n, options.solver, initial)
+                    : SolveTdoaPairs2D(pair_obs.data(), n, height, options.solver, initial);
+      if (three_d && sol.status == SolveStatus::kDegenerateGeometry) {
+        sol = SolveTdoaPairs2D(pair_obs.data(), n, height, options.solver, initial);
+      }
+    }
+    // TDOA has no ranges to keep a track alive with: without a solution there is nothing to add.
+    Publish(*tag, b.t, FixSource::kTdoa, sol, /*range_fallback=*/false, out);
+    return Status::Ok();
+  }
+
+  // The tracker's prediction seeds the solver: it saves the linear start and keeps the solution on
+  // the right branch where the geometry is ambiguous.
+  const Vec3* InitialGuess(const TagState& tag, double t) {
+    if (!tag.tracker || !tag.tracker->valid() || t < tag.tracker->time() ||
+        t - tag.tracker->time() > 0.5) {
+      return nullptr;
+    }
+    guess_ = tag.tracker->PositionAt(t);
+    return &guess_;
+  }
+  Vec3 guess_ = Vec3::Zero();
+
+  void SolveRanges(TagState& tag, double t, FixSource source, EngineOutput* out) {
+    const int n = static_cast<int>(range_obs.size());
+    const bool three_d = Solve3D(tag);
+    const double height = TagHeight(tag);
+    const Vec3* initial = InitialGuess(tag, t);
+    Solution sol = three_d ? SolveToa3D(range_obs.data(), n, options.solver, initial)
+                           : SolveToa2D(range_obs.data(), n, height, options.solver, initial);
+    if (three_d && sol.status == SolveStatus::kDegenerateGeometry) {
+      sol = SolveToa2D(range_obs.data(), n, height, options.solver, initial);
+    }
+    Publish(tag, t, source, sol, /*range_fallback=*/true, out);
+    if (tag.item && sol.ok()) tag.item->Push(t, sol, range_obs);
+  }
+
+  // --- Fix ---
+
+  void Publish(TagState& tag, double t, FixSource source, const Solution& sol, bool range_fallback,
+               EngineOutput* out) {
+    Fix fix;
+    fix.tag = tag.id;
+    fix.t = t;
+    fix.source = source;
+    fix.anchors = sol.used;
+    fix.residual = sol.residual_rms;
+    for (size_t i = 0; i < obs_anchor.size() && i < 32; ++i) {
+      if (sol.rejected & (1u << i)) {
+        fix.rejected.push_back(site.anchors[static_cast<size_t>(obs_anchor[i])].id);
+      }
+    }
+    bool have = false;
+    if (tag.tracker) {
+      Tracker& tr = *tag.tracker;
+      TrackUpdate u = TrackUpdate::kNotInitialized;
+      if (sol.ok()) {
+        u = tr.UpdateFix(t, sol.pos, sol.cov);
+      } else if (range_fallback && tr.valid() && t >= tr.time()) {
+        // Too few anchors for a fix: the ranges still correct the track one by one.
+        int used = 0;
+        for (const RangeObservation& o : range_obs) {
+          if (Applied(tr.UpdateRange(t, o.anchor, o.range, o.sigma))) ++used;
+        }
+        u = used > 0 ? TrackUpdate::kAccepted : TrackUpdate::kGated;
+        fix.anchors = used;
+        fix.residual = 0.0;
+      }
+      if (u == TrackUpdate::kInitialized && tag.lane) tag.lane->Reset();
+      if (Applied(u) && tag.lane) tag.lane->Apply(t, &tr);
+      if (tr.valid() && std::abs(tr.time() - t) < 1e-9 && u != TrackUpdate::kOutOfOrder) {
+        fix.pos = tr.position();
+        fix.cov = tr.position_covariance();
+        fix.filtered = true;
+        have = true;
+      }
+    }
+    if (!have && sol.ok()) {
+      fix.pos = sol.pos;
+      fix.cov = sol.cov;
+      fix.filtered = false;
+      have = true;
+    }
+    if (!have) return;
+
+    const Vec2 xy = fix.pos.head<2>();
+    if (const Zone* z = ZoneAt(site, xy)) fix.zone = z->id;
+    UpdateZoneMembership(tag, fix, out);
+    RecordStats(tag, fix, sol);
+    tag.last = fix;
+    tag.has_fix = true;
+    out->fixes.push_back(std::move(fix));
+  }
+
+  void UpdateZoneMembership(TagState& tag, const Fix& fix, EngineOutput* out) {
+    const Vec2 xy = fix.pos.head<2>();
+    const double margin = options.zone_margin;
+    if (tag.zone >= 0) {
+      const Zone& z = site.zones[static_cast<size_t>(tag.zone)];
+      if (ZoneSignedDistance(z, xy) >= -margin) return;  // still in (or within the margin)
+      out->events.push_back({tag.id, z.id, false, fix.t});
+      tag.zone = -1;
+    }
+    for (size_t i = 0; i < site.zones.size(); ++i) {
+      if (ZoneSignedDistance(site.zones[i], xy) > margin) {
+        tag.zone = static_cast<int>(i);
+        out->events.push_back({tag.id, site.zones[i].id, true, fix.t});
+        return;
+      }
+    }
+  }
+
+  void RecordStats(const TagState& tag, const Fix& fix, const Solution& sol) {
+    const Vec2 xy = fix.pos.head<2>();
+    // Measured: a reference tag's error against its surveyed point, in the zone of that point.
+    if (tag.kind == TagKind::kReference && tag.info && tag.info->pos) {
+      const Vec2 truth = tag.info->pos->head<2>();
+      if (const Zone* z = ZoneAt(site, truth)) {
+        ZoneState& zs = zones[static_cast<size_t>(z - site.zones.data())];
+        zs.measured.push_back((xy - truth).norm());
+        if (zs.measured.size() > kMeasuredSamples) zs.measured.pop_front();
+      }
+    }
+    if (const Zone* z = ZoneAt(site, xy)) {
+      ZoneState& zs = zones[static_cast<size_t>(z - site.zones.data())];
+      zs.live.push_back({fix.t, sol.residual_rms, sol.rejected != 0});
+      while (!zs.live.empty() && zs.live.front().t < fix.t - options.live_window) {
+        zs.live.pop_front();
+      }
+    }
+  }
+};
+
+Engine::Engine(Site site, EngineOptions options)
+    : impl_(std::make_unique<Impl>(std::move(site), std::move(options))) {}
+Engine::~Engine() = default;
+
+Status Engine::Push(const Measurement& m, double now, EngineOutput* out) {
+  if (const auto* r = std::get_if<RangeEpoch>(&m)) return impl_->PushRanges(*r, now, out);
+  if (const auto* x = std::get_if<TwrExchange>(&m)) return impl_->PushTwr(*x, now, out);
+  return impl_->PushTdoa(std::get<TdoaBlink>(m), out);
+}
+
+void Engine::Tick(double now, EngineOutput* out) {
+  for (auto& [id, tag] : impl_->tags) {
+    if (tag.twr.open && now - tag.twr.opened >= impl_->options.twr_window) {
+      impl_->CloseTwr(tag, out);
+    }
+  }
+}
+
+void Engine::Flush(EngineOutput* out) {
+  for (auto& [id, tag] : impl_->tags) impl_->CloseTwr(tag, out);
+}
+
+const Site& Engine::site() const { return impl_->site; }
+const EngineOptions& Engine::options() const { return impl_->options; }
+
+std::vector<Fix> Engine::Latest() const {
+  std::vector<Fix> fixes;
+  fixes.reserve(impl_->tags.size());
+  for (const auto& [id, tag] : impl_->tags) {
+    if (tag.has_fix) fixes.push_back(tag.last);
+  }
+  std::sort(fixes.begin(), fixes.end(), [](const Fix& a, const Fix& b) { return a.tag < b.tag; });
+  return fixes;
+}
+
+const Fix* Engine::Latest(const std::string& tag) const {
+  auto it = impl_->tags.find(tag);
+  return it != impl_->tags.end() && it->second.has_fix ? &it->second.last : nullptr;
+}
+
+TagKind Engine::KindOf(const std::string& tag) const {
+  auto it = impl_->tags.find(tag);
+  return it != impl_->tags.end() ? it->second.kind : TagKind::kUnknown;
+}
+
+std::vector<std::string> Engine::Tags() const {
+  std::vector<std::string> ids;
+  ids.reserve(impl_->tags.size());
+  for (const auto& [id, tag] : impl_->tags) ids.push_back(id);
+  std::sort(ids.begin(), ids.end());
+  return ids;
+}
+
+std::optional<ItemEstimate> Engine::Item(const std::string& tag) const {
+  auto it = impl_->tags.find(tag);
+  if (it == impl_->tags.end() || !it->second.item) return std::nullopt;
+  return it->second.item->Estimate(&impl_->site);
+}
+
+ZoneStats Engine::Stats(const std::string& zone_id, double t_now) const {
+  ZoneStats stats;
+  for (size_t i = 0; i < impl_->site.zones.size(); ++i) {
+    if (impl_->site.zones[i].id != zone_id) continue;
+    const ZoneState& zs = impl_->zones[i];
+    stats.predicted_rmse = zs.predicted_rmse;
+    stats.predicted_cep95 = zs.predicted_cep95;
+    stats.measured = ComputeErrorStats(std::vector<double>(zs.measured.begin(), zs.measured.end()));
+    const double window = impl_->options.live_window;
+    int n = 0, outliers = 0;
+    double sum_sq = 0.0;
+    for (const LiveSample& s : zs.live) {
+      if (s.t < t_now - window || s.t > t_now) continue;
+      ++n;
+      sum_sq += s.residual * s.residual;
+      if (s.outlier) ++outliers;
+    }
+    if (n > 0) {
+      stats.fixes_per_s = n / window;
+      stats.residual_rms = std::sqrt(sum_sq / n);
+      stats.outlier_share = static_cast<double>(outliers) / n;
+    }
+    break;
+  }
+  return stats;
+}
+
+}  // namespace rtls::core

@@ -1,0 +1,243 @@
+// Static items: the batch over a dwell against its Cramer-Rao bound, dwell / move detection, and the
+// shelf an item stands at. Ranges are simulated here with fixed seeds.
+#include "core/static_item.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <vector>
+
+#include "core/batch/static_batch.h"
+#include "core/batch/toa_ceres.h"
+
+namespace rtls::core {
+namespace {
+
+constexpr double kSigma = 0.05;
+constexpr double kHeight = 1.0;
+
+std::vector<Vec3> HallAnchors() {
+  return {{0, 0, 3}, {20, 0, 3}, {20, 14, 3}, {0, 14, 3}, {10, 0, 3}, {10, 14, 3}, {0, 7, 3}, {20, 7, 3}};
+}
+
+std::vector<RangeObservation> Epoch(const Vec3& p, std::mt19937_64* rng) {
+  std::normal_distribution<double> noise(0.0, kSigma);
+  std::vector<RangeObservation> obs;
+  for (const Vec3& a : HallAnchors()) obs.push_back({a, (p - a).norm() + noise(*rng), kSigma, false});
+  return obs;
+}
+
+Solution Fix(const std::vector<RangeObservation>& obs) {
+  return SolveToaCeres2D(obs.data(), static_cast<int>(obs.size()), kHeight, SolverOptions{});
+}
+
+TEST(StaticBatch, DwellEstimateReachesItsBatchCramerRaoBound) {
+  // 40 seeds x 200 epochs of 8 ranges at sigma 5 cm: the RMSE of the batch estimates over the seeds
+  // against sqrt(trace CRB) of 200 epochs. Cauchy at 2.5 sigma loses ~4 % of efficiency on Gaussian
+  // noise and the RMSE of 40 draws is known to ~8 %, so "within 1.2x" has margin.
+  const Vec3 truth(7.3, 4.1, kHeight);
+  double sq = 0.0, crb_trace = 0.0;
+  const int seeds = 40;
+  for (int s = 0; s < seeds; ++s) {
+    std::mt19937_64 rng(1000 + static_cast<std::uint64_t>(s));
+    std::vector<std::vector<RangeObservation>> epochs;
+    for (int k = 0; k < 200; ++k) epochs.push_back(Epoch(truth, &rng));
+    const StaticEstimate est = EstimateStaticPosition(epochs, kHeight, StaticOptions{});
+    ASSERT_TRUE(est.ok()) << SolveStatusName(est.status);
+    EXPECT_EQ(est.epochs, 200);
+    EXPECT_EQ(est.ranges_used, 1600);
+    sq += (est.pos - truth).head<2>().squaredNorm();
+    const auto crb = StaticCrb(epochs, truth, true);
+    ASSERT_TRUE(crb.has_value());
+    crb_trace = crb->trace();
+    // The estimate's own covariance is the bound at the estimate with the Cauchy weights
+    // 1 / (1 + r^2 / 2.5^2) of the residuals (~0.88 on average for Gaussian ones): conservative by
+    // about 13 % while the actual scatter sits at the bound (see the ratio printed below).
+    EXPECT_GT(est.cov.trace() / crb_trace, 1.0);
+    EXPECT_LT(est.cov.trace() / crb_trace, 1.2);
+  }
+  const double rmse = std::sqrt(sq / seeds);
+  const double bound = std::sqrt(crb_trace);
+  std::printf("static batch, 200 epochs: RMSE %.2f mm, CRB %.2f mm, ratio %.3f\n", rmse * 1e3,
+              bound * 1e3, rmse / bound);
+  EXPECT_LT(rmse, 1.2 * bound);
+  EXPECT_GT(rmse, 0.7 * bound);  // not suspiciously better than the bound either
+}
+
+TEST(StaticBatch, CauchyLossKeepsTheDwellOnTargetWithNlosRanges) {
+  // Anchor 2 is NLOS in 20 % of the epochs (0.5-1.5 m long): least squares is pulled by centimetres
+  // (0.2 x 1 m of mean excess on one range), the Cauchy batch stays within 1 cm (an outlier at 20
+  // sigma keeps ~1.5 % of the pull it has in least squares).
+  const Vec3 truth(12.0, 9.0, kHeight);
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> extra(0.5, 1.5);
+  std::vector<std::vector<RangeObservation>> epochs;
+  for (int k = 0; k < 300; ++k) {
+    auto e = Epoch(truth, &rng);
+    if (k % 5 == 0) e[2].range += extra(rng);
+    epochs.push_back(e);
+  }
+  StaticOptions ls;
+  ls.loss = RobustLoss::kNone;
+  const StaticEstimate plain = EstimateStaticPosition(epochs, kHeight, ls);
+  const StaticEstimate robust = EstimateStaticPosition(epochs, kHeight, StaticOptions{});
+  ASSERT_TRUE(plain.ok());
+  ASSERT_TRUE(robust.ok());
+  std::printf("NLOS dwell: least squares off by %.1f mm, Cauchy by %.1f mm\n",
+              (plain.pos - truth).norm() * 1e3, (robust.pos - truth).norm() * 1e3);
+  EXPECT_GT((plain.pos - truth).norm(), 0.02);
+  EXPECT_LT((robust.pos - truth).norm(), 0.01);
+}
+
+TEST(StaticBatch, ThreeDimensionalDwellNeedsAnchorsOffThePlane) {
+  auto anchors = HallAnchors();
+  const Vec3 truth(5.0, 5.0, 1.3);
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> noise(0.0, kSigma);
+  std::vector<std::vector<RangeObservation>> epochs;
+  anchors[4].z() = 6.0;
+  anchors[5].z() = 6.0;
+  for (int k = 0; k < 100; ++k) {
+    std::vector<RangeObservation> e;
+    for (const Vec3& a : anchors) e.push_back({a, (truth - a).norm() + noise(rng), kSigma, false});
+    epochs.push_back(e);
+  }
+  const StaticEstimate est = EstimateStaticPosition(epochs, std::nullopt, StaticOptions{});
+  ASSERT_TRUE(est.ok()) << SolveStatusName(est.status);
+  // 100 epochs: the CRB is a few mm per axis, z the weakest; allow 5 sigma.
+  const auto crb = StaticCrb(epochs, truth, false);
+  ASSERT_TRUE(crb.has_value());
+  EXPECT_LT((est.pos - truth).norm(), 5.0 * std::sqrt(crb->trace()));
+  EXPECT_GT(est.cov(2, 2), 0.0);
+}
+
+TEST(StaticBatch, EmptyOrTooFewAnchorsIsReported) {
+  EXPECT_EQ(EstimateStaticPosition({}, kHeight, StaticOptions{}).status, SolveStatus::kTooFewAnchors);
+  std::mt19937_64 rng(1);
+  auto e = Epoch(Vec3(3, 3, kHeight), &rng);
+  e.resize(2);
+  EXPECT_EQ(EstimateStaticPosition({e, e}, kHeight, StaticOptions{}).status,
+            SolveStatus::kTooFewAnchors);
+}
+
+StaticItemOptions ItemOptions(std::uint64_t seed) {
+  StaticItemOptions o;
+  o.height = kHeight;
+  o.seed = seed;
+  return o;
+}
+
+TEST(StaticItem, LongDwellEstimateIsWithinOnePointTwoTimesTheBoundOfItsKeptEpochs) {
+  // 30 seeds x 600 epochs at 10 Hz; the estimator keeps a 300-epoch reservoir. RMSE over the seeds
+  // against sqrt(trace CRB) of the 300 kept epochs: within 1.2x.
+  const Vec3 truth(15.5, 3.2, kHeight);
+  double sq = 0.0, crb_trace = 0.0;
+  const int seeds = 30;
+  for (int s = 0; s < seeds; ++s) {
+    std::mt19937_64 rng(77 + static_cast<std::uint64_t>(s));
+    StaticItemEstimator item(ItemOptions(static_cast<std::uint64_t>(s) + 1));
+    for (int k = 0; k < 600; ++k) {
+      const auto obs = Epoch(truth, &rng);
+      item.Push(0.1 * k, Fix(obs), obs);
+    }
+    item.Flush();
+    ASSERT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
+    EXPECT_EQ(item.moves(), 0);
+    EXPECT_EQ(item.kept_epochs().size(), 300u);
+    const auto est = item.Estimate();
+    ASSERT_TRUE(est.has_value());
+    EXPECT_DOUBLE_EQ(est->since, 0.0);
+    sq += (est->pos - truth).head<2>().squaredNorm();
+    crb_trace = StaticCrb(item.kept_epochs(), truth, true)->trace();
+    // sigma is the mean-eigenvalue 1-sigma of the batch covariance: sqrt(trace / 2).
+    EXPECT_NEAR(est->sigma, std::sqrt(item.batch().cov.trace() / 2.0), 1e-12);
+  }
+  const double rmse = std::sqrt(sq / seeds);
+  const double bound = std::sqrt(crb_trace);
+  std::printf("static item, 600 epochs (300 kept): RMSE %.2f mm, CRB %.2f mm, ratio %.3f\n",
+              rmse * 1e3, bound * 1e3, rmse / bound);
+  EXPECT_LT(rmse, 1.2 * bound);
+}
+
+TEST(StaticItem, MovedItemIsDetectedAndReEstimatedAtItsNewPlace) {
+  // 30 s at A, carried at 1 m/s to B (5 m, 5 s), 30 s at B; fixes at 10 Hz.
+  const Vec3 a(4.0, 4.0, kHeight), b(9.0, 4.0, kHeight);
+  std::mt19937_64 rng(3);
+  StaticItemEstimator item(ItemOptions(1));
+  double t = 0.0;
+  auto push = [&](const Vec3& p) {
+    const auto obs = Epoch(p, &rng);
+    item.Push(t, Fix(obs), obs);
+    t += 0.1;
+  };
+  for (int k = 0; k < 300; ++k) push(a);
+  ASSERT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
+  EXPECT_LT((item.Estimate()->pos - a).norm(), 0.01);
+  const double left_at = t;
+  for (int k = 1; k <= 50; ++k) push(a + (b - a) * (k / 50.0));
+  const double arrived_at = t;
+  for (int k = 0; k < 300; ++k) push(b);
+  item.Flush();
+  EXPECT_EQ(item.moves(), 1);
+  ASSERT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
+  const auto est = item.Estimate();
+  ASSERT_TRUE(est.has_value());
+  // Within 5 batch sigmas of B (a 300-epoch reservoir: sigma ~2 mm), the dwell began after A was
+  // left and no later than the settling time (10 fixes = 1 s) after arrival.
+  EXPECT_LT((est->pos - b).norm(), std::max(5.0 * est->sigma, 0.01));
+  EXPECT_GT(est->since, left_at);
+  EXPECT_LT(est->since, arrived_at + 1.5);
+}
+
+TEST(StaticItem, SingleWildFixesDoNotEndTheDwell) {
+  // Every 20th fix 1.5 m off (a bad epoch): at most 1 vote in any 8-fix window, never 5.
+  const Vec3 p(10.0, 7.0, kHeight);
+  std::mt19937_64 rng(8);
+  StaticItemEstimator item(ItemOptions(1));
+  for (int k = 0; k < 400; ++k) {
+    const auto obs = Epoch(p, &rng);
+    Solution fix = Fix(obs);
+    if (k > 50 && k % 20 == 0) fix.pos.x() += 1.5;
+    item.Push(0.1 * k, fix, obs);
+  }
+  EXPECT_EQ(item.moves(), 0);
+  EXPECT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
+  EXPECT_LT((item.Estimate()->pos - p).norm(), 0.01);
+}
+
+TEST(StaticItem, NoEstimateBeforeTheFirstDwellAndFailedFixesAreIgnored) {
+  StaticItemEstimator item(ItemOptions(1));
+  EXPECT_FALSE(item.Estimate().has_value());
+  Solution bad;
+  bad.status = SolveStatus::kDegenerateGeometry;
+  EXPECT_EQ(item.Push(0.0, bad, {}), StaticItemEstimator::State::kSettling);
+  EXPECT_FALSE(item.Estimate().has_value());
+}
+
+TEST(StaticItem, ItemIsAssignedToTheNearestShelfAndItsZone) {
+  Site site;
+  site.shelves.push_back(Shelf{"R01", {{2, 4}, {18, 4}, {18, 5.2}, {2, 5.2}}, 4.5});
+  site.shelves.push_back(Shelf{"R02", {{2, 8}, {18, 8}, {18, 9.2}, {2, 9.2}}, 4.5});
+  site.zones.push_back(Zone{"Z1", "west", {{0, 0}, {10, 0}, {10, 14}, {0, 14}}});
+  // (6, 5.6) is 0.4 m north of R01's north face and 2.4 m south of R02.
+  EXPECT_EQ(ShelfOf(site, Vec2(6, 5.6), 2.0), "R01");
+  EXPECT_EQ(ShelfOf(site, Vec2(6, 7.7), 2.0), "R02");
+  EXPECT_EQ(ShelfOf(site, Vec2(6, 12.0), 2.0), "");  // 2.8 m from R02: none within 2 m
+
+  const Vec3 p(6.0, 5.6, kHeight);
+  std::mt19937_64 rng(4);
+  StaticItemEstimator item(ItemOptions(1));
+  for (int k = 0; k < 50; ++k) {
+    const auto obs = Epoch(p, &rng);
+    item.Push(0.1 * k, Fix(obs), obs);
+  }
+  const auto est = item.Estimate(&site);
+  ASSERT_TRUE(est.has_value());
+  EXPECT_EQ(est->shelf, "R01");
+  EXPECT_EQ(est->zone, "Z1");
+}
+
+}  // namespace
+}  // namespace rtls::core

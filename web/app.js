@@ -204,7 +204,7 @@ function refreshKindsSoon() {
         if (e && e.kind !== t.kind) {
           for (const l of [e.marker, e.trailLine, e.ellipse]) l?.remove();
           state.tags.delete(t.id);
-          if (e.fix) ingest([e.fix], performance.now());
+          if (e.fix) { ingest([e.fix], e.rx); }
         }
       }
       fillSearchList();
@@ -213,13 +213,17 @@ function refreshKindsSoon() {
   }, 2000);
 }
 
-function ingest(fixes, now) {
+// `now`: performance.now() at receipt. A snapshot's fixes carry their own ages: `refT` is the newest t in
+// it, and a fix that much older counts as received that much earlier. Ages on the page are measured in
+// receive time, so a server running behind the clock (or a skewed clock) does not fade every marker.
+function ingest(fixes, now, refT = null) {
   for (const f of fixes) {
     if (!f || !f.tag || !Number.isFinite(f.x) || !Number.isFinite(f.y)) continue;
     const e = tagEntry(f.tag);
     const prev = e.fix;
     if (prev && f.t < prev.t) continue;  // late duplicate
     e.fix = f;
+    e.rx = refT == null ? now : now - 1000 * Math.max(0, refT - f.t);
     // Resting tags (items, references) report often without moving: redraw only a visible change.
     if (!e.trailLine && prev && e.marker._map && Math.abs(f.x - prev.x) < 0.005 && Math.abs(f.y - prev.y) < 0.005) {
       countFix(f, now);
@@ -244,6 +248,7 @@ function ingest(fixes, now) {
     countFix(f, now);
   }
 }
+function newestT(fixes) { let t = -Infinity; for (const f of fixes || []) if (f && f.t > t) t = f.t; return t; }
 function countFix(f, now) {
   state.fixTimes.push(now);
   if (f.zone) { let a = state.zoneFixTimes.get(f.zone); if (!a) state.zoneFixTimes.set(f.zone, (a = [])); a.push(now); }
@@ -288,11 +293,10 @@ function updateCounters() {
   let k = 0; while (k < state.fixTimes.length && state.fixTimes[k] < cut) k++;
   if (k) state.fixTimes.splice(0, k);
   $('fix-rate').textContent = (state.fixTimes.length / 5).toFixed(1);
-  const tnow = Date.now() / 1000;
   let live = 0;
   for (const e of state.tags.values()) {
     if (!e.fix) continue;
-    const age = tnow - e.fix.t;
+    const age = (now - e.rx) / 1000;
     if (age < 60 || !MOVING.has(e.kind)) live++;
     if (e.trailLine && age > STALE_SECONDS && !e.stale) {
       const el = e.marker.getElement()?.querySelector('.veh');
@@ -339,7 +343,8 @@ function connectLive() {
     armSilence();
     let m; try { m = JSON.parse(ev.data); } catch { return; }
     const now = performance.now();
-    if (m.type === 'snapshot' || m.type === 'fixes') ingest(m.fixes || [], now);
+    if (m.type === 'snapshot') ingest(m.fixes || [], now, newestT(m.fixes));
+    else if (m.type === 'fixes') ingest(m.fixes || [], now);
     else if (m.type === 'zone') addZoneEvent(m);
   };
   ws.onclose = () => { if (state.ws === ws) { state.ws = null; clearTimeout(silenceTimer); scheduleReconnect(); } };
@@ -418,14 +423,16 @@ function renderZones(zones) {
 function drawCdf(canvas, s) {
   const ctx = canvas.getContext('2d'), W = canvas.width, H = canvas.height, dpr = 2;
   const padL = 30 * dpr, padR = 8 * dpr, padT = 8 * dpr, padB = 18 * dpr;
-  const xmax = 0.2;
+  // 0-20 cm, the range the contract's 8 and 15 cm thresholds live in; wider when the measured CEP95 is.
+  const c95 = s.measured && s.measured.n !== 0 ? s.measured.cep95 : 0;
+  const xmax = [0.2, 0.5, 1, 2, 5].find((v) => v >= (c95 || 0) * 1.1) || 5;
   const X = (e) => padL + (Math.min(e, xmax) / xmax) * (W - padL - padR), Y = (p) => H - padB - p * (H - padT - padB);
   ctx.clearRect(0, 0, W, H);
   ctx.font = `${10 * dpr}px system-ui, sans-serif`;
   ctx.strokeStyle = '#263243'; ctx.fillStyle = '#8593a6'; ctx.lineWidth = 1;
-  for (const e of [0, 0.05, 0.1, 0.15, 0.2]) {
+  for (const e of [0, 0.25, 0.5, 0.75, 1].map((f) => f * xmax)) {
     ctx.beginPath(); ctx.moveTo(X(e), padT); ctx.lineTo(X(e), H - padB); ctx.stroke();
-    const label = e === xmax ? `${Math.round(e * 100)} cm` : `${Math.round(e * 100)}`;
+    const label = e === xmax ? `${+(e * 100).toFixed(1)} cm` : `${+(e * 100).toFixed(1)}`;
     const w = ctx.measureText(label).width;
     ctx.fillText(label, e === xmax ? W - padR - w : X(e) - w / 2, H - 4 * dpr);
   }
@@ -437,7 +444,7 @@ function drawCdf(canvas, s) {
   if (pr > 0) {
     ctx.strokeStyle = '#8593a6'; ctx.setLineDash([5 * dpr, 4 * dpr]); ctx.lineWidth = 1.5 * dpr;
     ctx.beginPath();
-    for (let i = 0; i <= 60; i++) { const e = (xmax * i) / 60; const q = rayleighCdf(e, pr); i ? ctx.lineTo(X(e), Y(q)) : ctx.moveTo(X(e), Y(q)); }
+    for (let i = 0; i <= 90; i++) { const e = (xmax * i) / 90; const q = rayleighCdf(e, pr); i ? ctx.lineTo(X(e), Y(q)) : ctx.moveTo(X(e), Y(q)); }
     ctx.stroke(); ctx.setLineDash([]);
   }
   const mc = s.measured && s.measured.n !== 0 ? measuredCdf(s.measured) : null;
@@ -452,7 +459,7 @@ function drawCdf(canvas, s) {
     ctx.fillStyle = '#8593a6'; ctx.fillText('no measured errors yet', X(0.06), Y(0.62));
   }
   // Legend in the lower right, where a CDF is already near 1.
-  const lx = X(0.115);
+  const lx = X(0.575 * xmax);
   ctx.fillStyle = '#3ea6ff'; ctx.fillRect(lx, Y(0.3) - 3 * dpr, 14 * dpr, 2 * dpr);
   ctx.fillText('measured', lx + 18 * dpr, Y(0.3));
   ctx.fillStyle = '#8593a6'; ctx.fillRect(lx, Y(0.12) - 3 * dpr, 5 * dpr, 1.5 * dpr); ctx.fillRect(lx + 9 * dpr, Y(0.12) - 3 * dpr, 5 * dpr, 1.5 * dpr);
@@ -742,7 +749,8 @@ async function start() {
   try {
     const tags = await api('api/v1/tags');
     for (const t of tags) if (t.kind) state.kinds.set(t.id, t.kind);
-    ingest(tags.map((t) => t.last).filter(Boolean), performance.now());
+    const lasts = tags.map((t) => t.last).filter(Boolean);
+    ingest(lasts, performance.now(), newestT(lasts));
   } catch (e) { console.warn(e); }
   fillSearchList();
   setInterval(fillSearchList, 30000);

@@ -221,7 +221,7 @@ try {
 
   await check('zone panel lists every zone with predicted and measured accuracy and a CDF plot', async () => {
     const zones = await getJson(base, '/api/v1/zones');
-    await poll('zone cards', () => page.$$eval('.zone-card', (els, n) => els.length === n, zones.length), 10000);
+    await poll('zone cards', () => page.$$eval('.zone-card', (els, n) => els.length === n, zones.length), 30000, 250);
     const cards = await page.$$eval('.zone-card', (els) => els.map((e) => ({ id: e.dataset.zoneId, text: e.textContent, canvas: !!e.querySelector('canvas') })));
     for (const z of zones) {
       const c = cards.find((x) => x.id === z.id);
@@ -288,8 +288,18 @@ try {
     const q = new URL(href, base).searchParams;
     assert(q.get('tags') === agv && q.get('format') === format, `export link is ${href}`);
     const from = Number(q.get('from')), to = Number(q.get('to'));
-    // The range must be closed in the past so that both reads see the same flushed fixes.
-    await poll('the export range to lie 2 s in the past', () => Date.now() / 1000 > to + 2, 10000, 100);
+    // Both reads must see the same fixes: wait until the server has fixed the tag past the range's end
+    // (a loaded pipeline runs behind the clock) and the stored count for the range holds for 1 s.
+    await poll(`${agv} to have a fix later than the range's end`, async () => {
+      const t = await getJson(base, `/api/v1/tags/${agv}`);
+      return t.last && t.last.t > to + 1;
+    }, 60000, 250);
+    let count = -1, since = 0;
+    await poll('the stored fixes of the range to settle', async () => {
+      const n = (await fetchTrack(base, agv, from, to)).length;
+      if (n !== count) { count = n; since = Date.now(); return false; }
+      return Date.now() - since >= 1000;
+    }, 60000, 250);
     const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 15000 }), page.click(`#export-${format}`)]);
     const file = path.join(outDir, `export.${format}`);
     await dl.saveAs(file);

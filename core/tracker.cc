@@ -68,6 +68,20 @@ typename KalmanTracker<kDim>::Covariance KalmanTracker<kDim>::ProcessNoise(doubl
 }
 
 template <int kDim>
+bool KalmanTracker<kDim>::RangeModel(const State& x, const Vec3& anchor, double height,
+                                     double* range,
+                                     Eigen::Matrix<double, 1, kStateSize>* jacobian) {
+  Vec3 p(0.0, 0.0, height);
+  p.template head<kDim>() = x.template head<kDim>();
+  const Vec3 diff = p - anchor;
+  *range = diff.norm();
+  if (*range < 1e-6) return false;
+  jacobian->setZero();
+  jacobian->template leftCols<kDim>() = (diff.template head<kDim>() / *range).transpose();
+  return true;
+}
+
+template <int kDim>
 void KalmanTracker<kDim>::Reset() {
   x_.setZero();
   p_.setZero();
@@ -232,21 +246,19 @@ TrackUpdate KalmanTracker<kDim>::UpdateRange(double t, const Vec3& anchor, doubl
   Predict(t);
   if (lost_) return TrackUpdate::kNotInitialized;
 
-  const Vec3 p = position();
-  const Vec3 diff = p - anchor;
-  const double predicted = diff.norm();
+  double predicted = 0.0;
+  Eigen::Matrix<double, 1, kStateSize> h;
   // At the anchor itself the direction is undefined: nothing to learn from this range.
-  if (predicted < 1e-6) return TrackUpdate::kInvalid;
-  Eigen::Matrix<double, 1, kStateSize> h = Eigen::Matrix<double, 1, kStateSize>::Zero();
-  h.template leftCols<kDim>() = (diff.template head<kDim>() / predicted).transpose();
+  if (!RangeModel(x_, anchor, options_.height, &predicted, &h)) return TrackUpdate::kInvalid;
   Eigen::Matrix<double, 1, 1> innovation;
   innovation(0) = range - predicted;
   Eigen::Matrix<double, 1, 1> r;
   r(0) = sigma * sigma;
   double nis = 0.0;
   bool gated = false;
-  if (!Correct<1>(innovation, h, r, options_.range_gate, true, &nis, &gated))
+  if (!Correct<1>(innovation, h, r, options_.range_gate, true, &nis, &gated)) {
     return TrackUpdate::kInvalid;
+  }
   last_nis_ = nis;
   last_nis_dof_ = 1;
   FeedManoeuvreDetector(nis, 1, options_.range_gate);

@@ -118,6 +118,10 @@ class KalmanTracker {
   // smoother and the tests).
   static Covariance Transition(double dt);
   static Covariance ProcessNoise(double dt, double accel_sigma);
+  // The range model h(x) = |p - a| (p's z = height for a 2D track) and its Jacobian dh/dx; false
+  // when p is at the anchor (no direction).
+  static bool RangeModel(const State& x, const Vec3& anchor, double height, double* range,
+                         Eigen::Matrix<double, 1, kStateSize>* jacobian);
 
  private:
   void Initialize(double t, const Position& pos, const PositionCovariance& cov);

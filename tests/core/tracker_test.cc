@@ -249,6 +249,80 @@ TEST(Tracker, RangesFromTwoAnchorsKeepAMovingTrackAlive) {
   EXPECT_NEAR(tracker.velocity().x(), 0.5, 0.1);
 }
 
+TEST(Tracker, TheRangeJacobianMatchesANumericOne) {
+  // Central differences (step 1e-6 m) of h(x) = |p - a| against the analytic row, 2D and 3D.
+  const Vec3 anchor(1.0, -2.0, 3.0);
+  Tracker::State x2;
+  x2 << 4.0, 5.0, 0.3, -0.2;
+  double h = 0.0;
+  Eigen::Matrix<double, 1, 4> j2;
+  ASSERT_TRUE(Tracker::RangeModel(x2, anchor, 1.0, &h, &j2));
+  // |(3, 7, -2)| = sqrt(9 + 49 + 4) = sqrt(62).
+  EXPECT_NEAR(h, std::sqrt(62.0), 1e-12);
+  for (int i = 0; i < 4; ++i) {
+    Tracker::State lo = x2, hi = x2;
+    lo(i) -= 1e-6;
+    hi(i) += 1e-6;
+    double hlo = 0.0, hhi = 0.0;
+    Eigen::Matrix<double, 1, 4> unused;
+    Tracker::RangeModel(lo, anchor, 1.0, &hlo, &unused);
+    Tracker::RangeModel(hi, anchor, 1.0, &hhi, &unused);
+    EXPECT_NEAR(j2(i), (hhi - hlo) / 2e-6, 1e-8) << i;
+  }
+  Tracker3D::State x3;
+  x3 << 4.0, 5.0, 0.5, 0.3, -0.2, 0.1;
+  Eigen::Matrix<double, 1, 6> j3;
+  ASSERT_TRUE(Tracker3D::RangeModel(x3, anchor, 0.0, &h, &j3));
+  for (int i = 0; i < 6; ++i) {
+    Tracker3D::State lo = x3, hi = x3;
+    lo(i) -= 1e-6;
+    hi(i) += 1e-6;
+    double hlo = 0.0, hhi = 0.0;
+    Eigen::Matrix<double, 1, 6> unused;
+    Tracker3D::RangeModel(lo, anchor, 0.0, &hlo, &unused);
+    Tracker3D::RangeModel(hi, anchor, 0.0, &hhi, &unused);
+    EXPECT_NEAR(j3(i), (hhi - hlo) / 2e-6, 1e-8) << i;
+  }
+  EXPECT_FALSE(Tracker::RangeModel(x2, Vec3(4.0, 5.0, 1.0), 1.0, &h, &j2));
+}
+
+TEST(Tracker, RangeUpdatesHaveAConsistentNis) {
+  // 4 anchors at the corners of 20 m x 12 m, 3 m high; a CWNA truth (0.5 m/s^2) at 1 m; one range
+  // of 5 cm every 25 ms, round robin. 20 runs of 400 ranges after a 10-fix start. The mean NIS of
+  // 8000 1-dof updates is 1 with a standard error of sqrt(2 / 8000) = 0.016 (if independent):
+  // within 0.1 of 1 leaves room for the EKF's linearisation and the correlation.
+  const Vec3 anchors[4] = {Vec3(0, 0, 3), Vec3(20, 0, 3), Vec3(20, 12, 3), Vec3(0, 12, 3)};
+  TrackerOptions options;
+  options.accel_sigma = 0.5;
+  options.range_gate = 1e12;
+  options.max_speed = 1e6;
+  std::mt19937_64 rng(77);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  double nis_sum = 0.0;
+  int n = 0;
+  for (int run = 0; run < 20; ++run) {
+    Mat2 r = Mat2::Identity() * 0.01;
+    // Fixes of 0.1 m every 25 ms for 10 steps start the track, then ranges only.
+    const Simulation sim = Simulate(&rng, 410, 0.025, options.accel_sigma, r, 0.5);
+    Tracker tracker(options);
+    for (int k = 0; k < 410; ++k) {
+      if (k < 10) {
+        tracker.UpdateFix(sim.t[k], sim.fixes[k], Cov3(r));
+        continue;
+      }
+      const Vec3& a = anchors[k % 4];
+      const Vec3 p(sim.truth[k](0), sim.truth[k](1), 1.0);
+      const double d = (p - a).norm() + 0.05 * gauss(rng);
+      ASSERT_EQ(tracker.UpdateRange(sim.t[k], a, d, 0.05), TrackUpdate::kAccepted);
+      nis_sum += tracker.last_nis();
+      ++n;
+    }
+  }
+  const double mean = nis_sum / n;
+  std::printf("range NIS mean %.3f over %d updates (1 dof)\n", mean, n);
+  EXPECT_NEAR(mean, 1.0, 0.1);
+}
+
 TEST(Tracker, ARangeBeforeAnyFixIsIgnored) {
   Tracker tracker;
   EXPECT_EQ(tracker.UpdateRange(1.0, Vec3(0, 0, 3), 5.0, 0.05), TrackUpdate::kNotInitialized);

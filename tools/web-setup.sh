@@ -20,7 +20,7 @@ fi
 # npm ci only when web/node_modules is missing or older than the lock file.
 stamp=web/node_modules/.package-lock.json
 if [ ! -f "$stamp" ] || [ web/package-lock.json -nt "$stamp" ] ||
-   [ ! -f web/node_modules/leaflet/dist/leaflet-src.esm.js ] || [ ! -f web/node_modules/playwright-core/index.mjs ]; then
+   [ ! -f web/node_modules/leaflet/dist/leaflet.js ] || [ ! -f web/node_modules/playwright-core/index.mjs ]; then
   echo "web-setup: npm ci in web/"
   PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix web --no-audit --no-fund
 fi

@@ -2,7 +2,9 @@
 // GET /api/v1/zones, a tag's details and history from /api/v1/tags/{id}[/track]. Plain ES module, no build
 // step; Leaflet comes from web/node_modules (served by rtls-server), so nothing is fetched from a CDN.
 // Map units are metres in the site's frame with y up: L.CRS.Simple, and a LatLng is (y, x).
-import * as L from './node_modules/leaflet/dist/leaflet-src.esm.js';
+// Leaflet's minified build (index.html loads it as a classic script before this module): a third of the
+// bytes of its ES module source, which matters where the server compresses each static file on the fly.
+const L = window.L;
 import { K95, HEAT_RANGE, covAxes, ellipseXY, rayleighCdf, measuredCdf, crbRmse, heatColor } from './geometry.js';
 
 // ---- settings and small helpers -------------------------------------------------------------------
@@ -756,7 +758,7 @@ async function start() {
   setInterval(fillSearchList, 30000);
   connectLive();
   requestAnimationFrame(frame);
-  await refreshZones();
+  refreshZones();  // the engine may take a while to answer; the map does not wait for it
   setInterval(refreshZones, ZONE_REFRESH_MS);
   if (params.get('tag')) selectTag(params.get('tag'), true);
   document.body.dataset.ready = '1';

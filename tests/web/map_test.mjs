@@ -34,7 +34,7 @@ const pwEntry = path.join(repo, 'web/node_modules/playwright-core/index.mjs');
 if (!fixture && !serverBin) { console.error('usage: map_test.mjs --fixture | --server BIN [--site FILE]'); process.exit(2); }
 if (!fs.existsSync(chromiumPath)) skip(`no Chromium at ${chromiumPath} (apt-get install chromium, or set RTLS_CHROMIUM)`);
 if (!fs.existsSync(pwEntry)) skip('web/node_modules is missing (run tools/web-setup.sh or npm ci --prefix web)');
-if (!fs.existsSync(path.join(repo, 'web/node_modules/leaflet/dist/leaflet-src.esm.js'))) skip('leaflet is not installed in web/node_modules');
+if (!fs.existsSync(path.join(repo, 'web/node_modules/leaflet/dist/leaflet.js'))) skip('leaflet is not installed in web/node_modules');
 if (!fixture && !fs.existsSync(serverBin)) skip(`no server binary at ${serverBin}`);
 if (!fixture && !fs.existsSync(siteFile)) skip(`no site file at ${siteFile}`);
 const { chromium } = await import(url.pathToFileURL(pwEntry).href);

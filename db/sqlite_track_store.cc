@@ -213,6 +213,8 @@ struct SqliteTrackStore::Impl {
     const std::string cache = "PRAGMA cache_size = -" + std::to_string(options.cache_kib);
     conn.Exec(cache.c_str(), "set cache size");
     conn.Exec("PRAGMA temp_store = MEMORY", "set temp store");
+    const std::string mmap = "PRAGMA mmap_size = " + std::to_string(options.mmap_bytes);
+    conn.Exec(mmap.c_str(), "set mmap size");
   }
 
   void PrepareWriteStatements() {
@@ -411,7 +413,7 @@ TrackPage SqliteTrackStore::Track(const std::string& tag, double from, double to
   s.Bind(3, to);
   s.Bind(4, static_cast<std::int64_t>(limit) + 1);  // one more tells whether a next page exists
   TrackPage page;
-  page.points.reserve(static_cast<std::size_t>(std::min(limit, 4096)));
+  page.points.reserve(static_cast<std::size_t>(std::min(limit, 1 << 16)));
   while (s.Step()) {
     if (static_cast<int>(page.points.size()) == limit) {
       page.next = s.ColumnDouble(1);

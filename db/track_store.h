@@ -104,6 +104,8 @@ struct SqliteOptions {
   bool quick_check = true;       // PRAGMA quick_check when opening an existing file
   int read_connections = 4;      // pool size; more concurrent readers wait for a free one
   std::int64_t cache_kib = 16384;  // page cache per connection
+  // Memory-mapped reads of the file (0: off): saves a pread and a copy per page on big scans.
+  std::int64_t mmap_bytes = std::int64_t{256} << 20;
 };
 
 // SQLite, WAL journal, synchronous=NORMAL (a committed transaction survives a process crash; the

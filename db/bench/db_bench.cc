@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <string>
 #include <unistd.h>
 #include <vector>
@@ -17,6 +18,14 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double Seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+// CPU seconds of the whole process (all threads): the figure that does not depend on what else
+// runs on a shared machine, printed beside the wall-clock one.
+double CpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 constexpr double kT0 = 1765600000.0;
 constexpr double kRate = 10.0;  // Hz per tag
@@ -60,6 +69,7 @@ int main(int argc, char** argv) {
       rtls::db::WriteBatch batch;
       long written = 0;
       const Clock::time_point start = Clock::now();
+      const double cpu0 = CpuSeconds();
       for (int i = 0; i < per_tag; ++i) {
         for (int tag = 0; tag < tags; ++tag) {
           batch.fixes.push_back(MakeFix(tag, i));
@@ -75,8 +85,11 @@ int main(int argc, char** argv) {
         store.Write(batch);
       }
       const double s = Seconds(Clock::now() - start);
-      std::printf("write, direct 1000-row transactions: %ld rows in %.2f s = %.0f rows/s\n",
-                  written, s, static_cast<double>(written) / s);
+      const double cpu = CpuSeconds() - cpu0;
+      std::printf(
+          "write, direct 1000-row transactions: %ld rows in %.2f s = %.0f rows/s (CPU %.2f s = "
+          "%.0f rows per CPU-s)\n",
+          written, s, static_cast<double>(written) / s, cpu, static_cast<double>(written) / cpu);
     }
 
     // 2. Through the TrackWriter (its thread, queue and batching), 100 000 more rows, replacing
@@ -86,6 +99,7 @@ int main(int argc, char** argv) {
       rtls::db::TrackWriter writer(&store, options);
       const int n = 100000;
       const Clock::time_point start = Clock::now();
+      const double cpu0 = CpuSeconds();
       std::vector<rtls::core::Fix> fixes;
       for (int i = 0; i < n; ++i) {
         fixes.push_back(MakeFix(1000 + i % 10, i / 10));
@@ -96,27 +110,34 @@ int main(int argc, char** argv) {
       }
       writer.Flush(std::chrono::seconds(60));
       const double s = Seconds(Clock::now() - start);
+      const double cpu = CpuSeconds() - cpu0;
       const rtls::db::TrackWriterStats st = writer.stats();
       std::printf(
-          "write, TrackWriter (100-fix enqueues): %d rows in %.2f s = %.0f rows/s; %lld batches, "
-          "write latency avg %.2f ms, max %.2f ms\n",
-          n, s, n / s, static_cast<long long>(st.batches), st.avg_write_ms, st.max_write_ms);
+          "write, TrackWriter (100-fix enqueues): %d rows in %.2f s = %.0f rows/s (%.0f rows per "
+          "CPU-s); %lld batches, write latency avg %.2f ms, max %.2f ms\n",
+          n, s, n / s, n / cpu, static_cast<long long>(st.batches), st.avg_write_ms,
+          st.max_write_ms);
     }
 
     // 3. One tag's hour at 10 Hz, read whole (median of 9).
     {
-      std::vector<double> ms;
+      std::vector<double> ms, cpu_ms;
       std::size_t points = 0;
       for (int rep = 0; rep < 9; ++rep) {
         const Clock::time_point start = Clock::now();
+        const double cpu0 = CpuSeconds();
         const rtls::db::TrackPage page =
             store.Track("agv-" + std::to_string(rep % tags), kT0, kT0 + 3600.0, kHour + 10);
         ms.push_back(Seconds(Clock::now() - start) * 1e3);
+        cpu_ms.push_back((CpuSeconds() - cpu0) * 1e3);
         points = page.points.size();
       }
       std::sort(ms.begin(), ms.end());
-      std::printf("query, one tag's hour (%zu points): median %.2f ms (min %.2f, max %.2f)\n",
-                  points, ms[ms.size() / 2], ms.front(), ms.back());
+      std::sort(cpu_ms.begin(), cpu_ms.end());
+      std::printf(
+          "query, one tag's hour (%zu points, as Fix values): median %.2f ms (min %.2f, max %.2f), "
+          "CPU median %.2f ms\n",
+          points, ms[ms.size() / 2], ms.front(), ms.back(), cpu_ms[cpu_ms.size() / 2]);
       const Clock::time_point start = Clock::now();
       const std::vector<rtls::core::Fix> latest = store.LatestFixes();
       std::printf("query, latest fix of %zu tags: %.2f ms\n", latest.size(),
@@ -132,6 +153,7 @@ int main(int argc, char** argv) {
       for (int tag = 0; tag < tags; ++tag) request.tags.push_back("agv-" + std::to_string(tag));
       std::size_t bytes = 0, chunks = 0;
       const Clock::time_point start = Clock::now();
+      const double cpu0 = CpuSeconds();
       const rtls::db::ExportResult result =
           rtls::db::ExportTracks(store, request, [&](std::string_view chunk) {
             bytes += chunk.size();
@@ -139,9 +161,13 @@ int main(int argc, char** argv) {
             return true;
           });
       const double s = Seconds(Clock::now() - start);
-      std::printf("export %-7s: %lld rows in %.2f s = %.0f rows/s, %.1f MB in %zu chunks\n",
-                  rtls::db::ExportFormatName(format), static_cast<long long>(result.rows), s,
-                  static_cast<double>(result.rows) / s, static_cast<double>(bytes) / 1e6, chunks);
+      const double cpu = CpuSeconds() - cpu0;
+      const double rows = static_cast<double>(result.rows);
+      std::printf(
+          "export %-7s: %lld rows in %.2f s = %.0f rows/s (%.0f rows per CPU-s), %.1f MB in %zu "
+          "chunks\n",
+          rtls::db::ExportFormatName(format), static_cast<long long>(result.rows), s, rows / s,
+          rows / cpu, static_cast<double>(bytes) / 1e6, chunks);
     }
   }
   RemoveDb(path);

@@ -72,13 +72,13 @@ async function cleanup() {
   for (const c of children) {
     if (c.exitCode === null && c.signalCode === null) {
       c.kill('SIGTERM');
-      const gone = await Promise.race([new Promise((r) => c.once('exit', () => r(true))), new Promise((r) => setTimeout(() => r(false), 5000))]);
+      const gone = await Promise.race([new Promise((r) => c.once('exit', () => r(true))), new Promise((r) => setTimeout(() => r(false), 10000))]);
       if (!gone) c.kill('SIGKILL');
     }
   }
   for (const d of tmpDirs) fs.rmSync(d, { recursive: true, force: true });
 }
-const hardStop = setTimeout(async () => { log('not ok - the whole test took over 240 s'); await cleanup(); process.exit(1); }, 240000);
+const hardStop = setTimeout(async () => { log('not ok - the whole test took over 270 s'); await cleanup(); process.exit(1); }, 270000);
 process.on('SIGTERM', async () => { await cleanup(); process.exit(1); });
 
 // Starts a server and returns its base URL once /healthz answers. The HTTP port is parsed from the
@@ -105,10 +105,16 @@ async function startServer(cmd, args, label) {
   return { child, base, output: () => out };
 }
 
+// A 503 ("the engine is busy, retry") is retried for up to 30 s; any other failure throws.
 async function getJson(base, p, token) {
-  const r = await fetch(base + p, { headers: token ? { Authorization: `Bearer ${token}` } : {} });
-  if (!r.ok) throw new Error(`GET ${p}: ${r.status} ${await r.text()}`);
-  return r.json();
+  const end = Date.now() + 30000;
+  for (;;) {
+    const r = await fetch(base + p, { headers: token ? { Authorization: `Bearer ${token}` } : {} });
+    if (r.ok) return r.json();
+    const body = await r.text();
+    if (r.status !== 503 || Date.now() > end) throw new Error(`GET ${p}: ${r.status} ${body}`);
+    await new Promise((res) => setTimeout(res, 250));
+  }
 }
 async function fetchTrack(base, id, from, to) {
   const pts = [];

@@ -115,6 +115,7 @@ StaticEstimate EstimateStaticPosition(const std::vector<std::vector<RangeObserva
   est.pos = Vec3(x[0], x[1], height ? *height : x[2]);
   est.iterations = std::max(0, static_cast<int>(summary.iterations.size()) - 1);
   Mat3 info = Mat3::Zero();
+  std::vector<Vec3> bias_sens(pools.size(), Vec3::Zero());  // s_j of StaticOptions::bias_sigma
   double sq = 0.0, chi2 = 0.0;
   for (const auto& epoch : epochs) {
     for (const auto& o : epoch) {
@@ -124,6 +125,18 @@ StaticEstimate EstimateStaticPosition(const std::vector<std::vector<RangeObserva
       sq += r * r;
       chi2 += w * r * r / (o.sigma * o.sigma);
       info += w * RangeInformation(o, est.pos);
+      if (options.bias_sigma > 0.0) {
+        const Vec3 v = est.pos - o.anchor;
+        const double norm = v.norm();
+        if (norm > 1e-9) {
+          for (std::size_t j = 0; j < pools.size(); ++j) {
+            if ((pools[j].anchor - o.anchor).norm() < 1e-6) {
+              bias_sens[j] += w * (v / norm) / (o.sigma * o.sigma);
+              break;
+            }
+          }
+        }
+      }
     }
   }
   est.residual_rms = std::sqrt(sq / std::max(est.ranges_used, 1));
@@ -141,6 +154,14 @@ StaticEstimate EstimateStaticPosition(const std::vector<std::vector<RangeObserva
   }
   est.cov = *cov;
   if (options.scale_cov_by_residuals) est.cov *= std::max(1.0, est.chi2_per_dof);
+  if (options.bias_sigma > 0.0) {
+    Mat3 middle = Mat3::Zero();
+    for (Vec3 sj : bias_sens) {
+      if (height) sj.z() = 0.0;  // a 2D solve's z is given, not estimated
+      middle += sj * sj.transpose();
+    }
+    est.cov += *cov * middle * *cov * (options.bias_sigma * options.bias_sigma);
+  }
   est.status = SolveStatus::kOk;
   return est;
 }

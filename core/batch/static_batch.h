@@ -22,6 +22,11 @@ struct StaticOptions {
   int max_iterations = 50;
   // Multiply the covariance by max(1, chi^2 / dof) of the weighted residuals.
   bool scale_cov_by_residuals = false;
+  // m, 1-sigma of what is left of each anchor's bias after calibration. Common to every epoch, it
+  // does not average out: the covariance gets A^-1 (sum_j s_j s_j^T bias_sigma^2) A^-1 with
+  // s_j = sum over anchor j's ranges of w u / sigma^2, so that it tends to the single-epoch bound
+  // at sigma = bias_sigma instead of shrinking as 1/N. 0: independent noise only.
+  double bias_sigma = 0.0;
 };
 
 struct StaticEstimate {

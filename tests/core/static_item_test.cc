@@ -113,6 +113,27 @@ TEST(StaticBatch, ThreeDimensionalDwellNeedsAnchorsOffThePlane) {
   EXPECT_GT(est.cov(2, 2), 0.0);
 }
 
+TEST(StaticBatch, BiasSigmaKeepsTheCovarianceFromShrinkingAsOneOverN) {
+  // 1000 epochs at sigma 5 cm, bias_sigma 3 cm, no loss (weights 1): with s_j = N u_j / sigma^2 and
+  // A = N sum u u^T / sigma^2 the bias term A^-1 (sum s s^T) A^-1 sigma_b^2 is sigma_b^2 (sum u u^T)^-1,
+  // the single-epoch bound at sigma = 3 cm. So trace = CRB_1000(5 cm) + CRB_1(3 cm).
+  const Vec3 truth(6.0, 10.0, kHeight);
+  std::mt19937_64 rng(12);
+  std::vector<std::vector<RangeObservation>> epochs;
+  for (int k = 0; k < 1000; ++k) epochs.push_back(Epoch(truth, &rng));
+  StaticOptions options;
+  options.loss = RobustLoss::kNone;
+  options.bias_sigma = 0.03;
+  const StaticEstimate est = EstimateStaticPosition(epochs, kHeight, options);
+  ASSERT_TRUE(est.ok());
+  std::vector<RangeObservation> one = epochs[0];
+  for (auto& o : one) o.sigma = 0.03;
+  const double expected =
+      StaticCrb(epochs, est.pos, true)->trace() + StaticCrb({one}, est.pos, true)->trace();
+  EXPECT_NEAR(est.cov.trace() / expected, 1.0, 1e-6);
+  EXPECT_EQ(est.cov(2, 2), 0.0);
+}
+
 TEST(StaticBatch, EmptyOrTooFewAnchorsIsReported) {
   EXPECT_EQ(EstimateStaticPosition({}, kHeight, StaticOptions{}).status, SolveStatus::kTooFewAnchors);
   std::mt19937_64 rng(1);

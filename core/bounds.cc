@@ -64,7 +64,8 @@ const std::array<double, kCepTableSteps + 1>& Cep95Table() {
   static const std::array<double, kCepTableSteps + 1> table = [] {
     std::array<double, kCepTableSteps + 1> t{};
     for (int k = 0; k <= kCepTableSteps; ++k) {
-      t[static_cast<size_t>(k)] = RadialQuantile(1.0, static_cast<double>(k) / kCepTableSteps, 0.95);
+      t[static_cast<size_t>(k)] =
+          RadialQuantile(1.0, static_cast<double>(k) / kCepTableSteps, 0.95);
     }
     return t;
   }();
@@ -194,7 +195,8 @@ AccuracyGrid PredictAccuracyGrid(const std::vector<Vec3>& anchors, const std::ve
       const PointBound b =
           CramerRaoBound(anchors.data(), n, Vec3(c.x(), c.y(), options.height), bo);
       if (!b.ok) continue;
-      const size_t k = static_cast<size_t>(j) * static_cast<size_t>(grid.nx) + static_cast<size_t>(i);
+      const size_t k =
+          static_cast<size_t>(j) * static_cast<size_t>(grid.nx) + static_cast<size_t>(i);
       grid.rmse[k] = b.rmse;
       grid.cep95[k] = b.cep95;
       ++grid.covered;

@@ -6,8 +6,8 @@
 namespace rtls::core {
 namespace {
 
-constexpr double kTwo32 = 4294967296.0;         // 2^32
-constexpr double kTwo40 = 1099511627776.0;      // 2^40
+constexpr double kTwo32 = 4294967296.0;     // 2^32
+constexpr double kTwo40 = 1099511627776.0;  // 2^40
 
 // Brings one raw interval to seconds, or names why it cannot be used.
 Status Interval(const char* field, double raw, const TwrExchange& x, const TwrOptions& options,
@@ -137,9 +137,12 @@ double TwrDriftError(TwrFormula formula, double tof, double db, double da, doubl
 
 const char* TwrFormulaName(TwrFormula formula) {
   switch (formula) {
-    case TwrFormula::kSingleSided: return "ss";
-    case TwrFormula::kSymmetric: return "sds";
-    case TwrFormula::kAsymmetric: return "ads";
+    case TwrFormula::kSingleSided:
+      return "ss";
+    case TwrFormula::kSymmetric:
+      return "sds";
+    case TwrFormula::kAsymmetric:
+      return "ads";
   }
   return "ads";
 }

@@ -155,10 +155,12 @@ struct Fit {
 
 // Residuals, cost and normal equations at p over the observations not in `mask`; residuals of the
 // masked ones are computed too (the robust tests need them). `extra` are IRLS weights or null.
+// `curv` (optional) gets sum w r (I - j j^T) / |p - a|: the second-order term Gauss-Newton drops.
 template <int D>
 double Accumulate(const Problem<D>& pr, std::uint32_t mask, const double* extra, const VecD<D>& p,
-                  MatD<D>* h, VecD<D>* g, double* res) {
+                  MatD<D>* h, VecD<D>* g, double* res, MatD<D>* curv = nullptr) {
   MatD<D> hh = MatD<D>::Zero();
+  MatD<D> cc = MatD<D>::Zero();
   VecD<D> gg = VecD<D>::Zero();
   double cost = 0.0;
   for (int i = 0; i < pr.n; ++i) {
@@ -172,7 +174,11 @@ double Accumulate(const Problem<D>& pr, std::uint32_t mask, const double* extra,
     hh.noalias() += w * j * j.transpose();
     gg += (w * r) * j;
     cost += w * r * r;
+    if (curv && dist > 1e-9) {
+      cc.noalias() += (w * r / dist) * (MatD<D>::Identity() - j * j.transpose());
+    }
   }
+  if (curv) *curv = cc;
   *h = hh;
   *g = gg;
   return cost;
@@ -197,36 +203,58 @@ bool GaussNewton(const Problem<D>& pr, std::uint32_t mask, const double* extra, 
   VecD<D> p = p0;
   MatD<D> h;
   VecD<D> g, best_g = VecD<D>::Zero();
+  MatD<D> best_curv = MatD<D>::Zero();
   double lambda = 0.0;
   fit->cost = kInf;
   fit->converged = false;
   const int max_it = std::max(1, opt.max_iterations);
   int it = 0;
   for (; it < max_it; ++it) {
-    const double cost = Accumulate<D>(pr, mask, extra, p, &h, &g, buf);
+    MatD<D> curv;
+    const double cost = Accumulate<D>(pr, mask, extra, p, &h, &g, buf, &curv);
     if (!std::isfinite(cost)) return false;
     if (cost > fit->cost * (1.0 + 1e-12)) {
       // The last step raised the cost: back to the best point, with more damping.
       p = fit->p;
       h = fit->h;
       g = best_g;
+      curv = best_curv;
       lambda = lambda == 0.0 ? 1e-3 : lambda * 10.0;
     } else {
+      // Function tolerance: in a weakly determined direction (height in 3D) Gauss-Newton converges
+      // only linearly; once a step gains less than 1e-9 of the cost the point is final.
+      const bool flat = fit->cost - cost <= 1e-9 * cost && fit->cost < kInf;
       fit->p = p;
       fit->h = h;
       best_g = g;
+      best_curv = curv;
       fit->cost = cost;
+      if (flat) {
+        std::copy(buf, buf + pr.n, fit->res);
+        fit->converged = true;
+        ++it;
+        break;
+      }
       std::copy(buf, buf + pr.n, fit->res);
       lambda = lambda > 1e-9 ? lambda * 0.1 : 0.0;
     }
-    MatD<D> a = h;
+    // Newton's matrix H - curv where it is positive definite (quadratic convergence even where a
+    // residual meets a strongly curved range, e.g. a tag near the plane of some anchors), else
+    // Gauss-Newton's H; damped after a failed step.
+    MatD<D> a = h - curv;
+    if (!(a.determinant() > 0.0 && a(0, 0) > 0.0 &&
+          (D == 2 || a.template topLeftCorner<2, 2>().determinant() > 0.0)))
+      a = h;
     if (lambda > 0.0) a.diagonal() *= (1.0 + lambda);
     const double det = a.determinant();
     if (!(std::abs(det) > 1e-300)) return false;
     const VecD<D> step = a.inverse() * g;
     if (!step.allFinite()) return false;
     p += step;
-    if (step.norm() < opt.step_tolerance) {
+    // Converged when the step is below the tolerance, or below 1e-4 of the position's standard
+    // error in every direction (step^T H step < 1e-8: a weakly determined height in 3D would
+    // otherwise need many linearly converging steps).
+    if (step.norm() < opt.step_tolerance || step.dot(h * step) < 1e-8) {
       fit->p = p;  // the last step is below tolerance: keep its point, h and res are still valid
       fit->converged = true;
       ++it;
@@ -258,7 +286,7 @@ bool Consistent(const Problem<D>& pr, std::uint32_t mask, const Fit<D>& fit,
   for (int i = 0; i < pr.n; ++i) {
     const double z = fit.res[i] / pr.sigma[i];
     if (mask >> i & 1u) {
-      if (z < -2.0 * opt.outlier_sigma) return false;
+      if (z < -opt.outlier_sigma) return false;
     } else if (std::abs(z) > opt.outlier_sigma) {
       return false;
     }
@@ -591,7 +619,9 @@ Solution SolveToaLinear2D(const RangeObservation* obs, int n, double height) {
   return SolveLinear<2>(obs, n, height);
 }
 
-Solution SolveToaLinear3D(const RangeObservation* obs, int n) { return SolveLinear<3>(obs, n, 0.0); }
+Solution SolveToaLinear3D(const RangeObservation* obs, int n) {
+  return SolveLinear<3>(obs, n, 0.0);
+}
 
 double ToaResidual(const RangeObservation& obs, const Vec3& p, Vec3* jacobian) {
   const Vec3 diff = p - obs.anchor;

@@ -7,10 +7,12 @@
 // Eliminating R is subtracting the weighted mean equation (eq. 10/11 subtract one reference
 // equation instead); weights 1 / (sigma_i^2 max(d_i, 1)^2) since var(d^2) ~ 4 d^2 sigma^2.
 // Gauss-Newton with Levenberg-Marquardt damping only after a step that raised the cost; stops when
-// the step is below SolverOptions::step_tolerance. No heap allocation anywhere in a solve.
+// the step is below SolverOptions::step_tolerance or 1e-4 of the standard error (step^T H step <
+// 1e-8), or gains less than 1e-9 of the cost. No heap allocation anywhere in a solve.
 //
 // Geometry (kDegenerateGeometry, position left at zero):
-// - 2D: anchors (in xy) collinear, i.e. their spread across the best line below 1 % of that along it;
+// - 2D: anchors (in xy) collinear, i.e. their spread across the best line below 1 % of that along
+// it;
 // - 3D: anchors coplanar, spread off the best plane below 2 % of the largest spread (the typical
 //   warehouse with every anchor on the ceiling): the height is then mirror-ambiguous and badly
 //   conditioned; the Engine solves such sites in 2D at the tag height;
@@ -23,14 +25,14 @@
 //
 // Robust path (SolverOptions::rejection != kNone): a plain fit first; only when it fails the test
 // (cost above the chi-square 99 % quantile of its degrees of freedom, or a residual beyond
-// outlier_sigma sigmas) are subsets searched. NLOS only lengthens a range, so a subset is consistent
-// when its kept residuals lie within outlier_sigma sigmas, its cost passes the chi-square test, and
-// none of the dropped observations is more than 2 outlier_sigma sigmas *shorter* than the fit
-// predicts. kEnumerate drops 1, 2, ... observations and stops at the first count with a consistent
-// subset (the one of least cost). kRansac samples minimal subsets (dims + 1) with a seeded
-// generator, scores them with truncated squared residuals (MSAC) and refits on the consensus.
-// kAuto: enumerate for n <= 8, RANSAC above. When no subset is consistent, the least cost per
-// degree of freedom among those tried is returned (status kOk; residual_rms tells).
+// outlier_sigma sigmas) are subsets searched. NLOS only lengthens a range, so a subset is
+// consistent when its kept residuals lie within outlier_sigma sigmas, its cost passes the
+// chi-square test, and none of the dropped observations is more than outlier_sigma sigmas *shorter*
+// than the fit predicts. kEnumerate drops 1, 2, ... observations and stops at the first count with
+// a consistent subset (the one of least cost). kRansac samples minimal subsets (dims + 1) with a
+// seeded generator, scores them with truncated squared residuals (MSAC) and refits on the
+// consensus. kAuto: enumerate for n <= 8, RANSAC above. When no subset is consistent, the least
+// cost per degree of freedom among those tried is returned (status kOk; residual_rms tells).
 // RobustLoss Huber/Cauchy: iteratively reweighted refits (IRLS) of the kept observations.
 #pragma once
 
@@ -43,8 +45,8 @@ inline constexpr double kNlosHintSigmaFactor = 3.0;
 
 struct RangeObservation {
   Vec3 anchor = Vec3::Zero();
-  double range = 0.0;   // m, already corrected for the anchor's bias
-  double sigma = 0.05;  // m
+  double range = 0.0;      // m, already corrected for the anchor's bias
+  double sigma = 0.05;     // m
   bool nlos_hint = false;  // the receiver's own NLOS hint (rssi - fp_rssi); inflates sigma
 };
 

@@ -668,6 +668,16 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
     return full_ok ? Finish(m, all, full, o) : Failed(SolveStatus::kDegenerateGeometry);
   }
 
+  // The search fits stop early (a millimetre decides no consistency test); the chosen one is then
+  // polished with the caller's options.
+  SolverOptions search = o;
+  search.max_iterations = std::min(o.max_iterations, 6);
+  search.step_tolerance = std::max(o.step_tolerance, 1e-4);
+  const auto finish = [&](Mask used, const FitResult<M>& f) {
+    FitResult<M> g = Refine(m, used, f.x, o);
+    g.iterations += f.iterations;
+    return Finish(m, used, g, o);
+  };
   bool use_ransac = o.rejection == OutlierRejection::kRansac;
   const long budget =
       o.rejection == OutlierRejection::kEnumerate ? kEnumerateBudget : kAutoEnumerateBudget;
@@ -695,7 +705,7 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
         Mask used = all;
         for (int j = 0; j < k; ++j) used &= ~(Mask{1} << drop[j]);
         FitResult<M> f;
-        if (FitSubset(m, used, o, initial, &f)) {
+        if (FitSubset(m, used, search, initial, &f)) {
           double c2 = 0.0;
           const bool ok = Consistent(m, used, f, o.outlier_sigma, &c2);
           if (ok && c2 < best_chi2) {
@@ -716,7 +726,7 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
         ++drop[j];
         for (int t = j + 1; t < k; ++t) drop[t] = drop[t - 1] + 1;
       }
-      if (best_used != 0) return Finish(m, best_used, best, o);
+      if (best_used != 0) return finish(best_used, best);
       if (level_used != 0) {
         fallback = level_best;
         fallback_used = level_used;
@@ -728,17 +738,17 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
     Mask used = 0;
     FitResult<M> f;
     const int keep = std::max(min_keep, n - std::max(k_max, 0));
-    if (Ransac(m, keep, o, &used, &f)) {
+    if (Ransac(m, keep, search, &used, &f)) {
       double c2 = 0.0;
       if (Consistent(m, used, f, o.outlier_sigma, &c2) || !have_fallback) {
-        return Finish(m, used, f, o);
+        return finish(used, f);
       }
       fallback = f;
       fallback_used = used;
     }
   }
   if (!have_fallback) return Failed(SolveStatus::kDegenerateGeometry);
-  return Finish(m, fallback_used, fallback, o);
+  return finish(fallback_used, fallback);
 }
 
 bool ValidVec(const Vec3& v) { return v.allFinite(); }

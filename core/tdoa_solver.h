@@ -22,9 +22,14 @@
 // Collinear (2D) / coplanar (3D) anchors without an `initial`: kDegenerateGeometry. Never NaN.
 // Outlier rejection (SolverOptions.rejection) works on observations: arrivals (so an NLOS reference is
 // dropped like any other and the reference re-chosen) or pairs. A subset is consistent when every used
-// observation's residual is within outlier_sigma sigmas and, for arrivals, no dropped arrival is
-// early by more than that (NLOS only delays). max_rejected = -1 keeps at least one observation beyond
-// the minimum (arrivals: 4 in 2D, 5 in 3D).
+// observation's standardised residual r_i / (sigma_i sqrt(1 - h_ii)) (h_ii its leverage) is within
+// outlier_sigma and, for arrivals, no dropped arrival is early by more than outlier_sigma sigmas
+// (NLOS only delays). kEnumerate drops 1, 2, ... observations and keeps the consistent subset of
+// the fewest drops with the least chi^2 (at most 4096 subset fits); kRansac samples minimum + 1
+// observations (seeded by SolverOptions.seed and n); kAuto enumerates while that takes <= 256 fits,
+// then RANSAC. With no consistent subset the least-chi^2 fit of the deepest level is returned (its
+// residual_rms shows it). max_rejected = -1 keeps at least one observation beyond the minimum
+// (arrivals: 4 in 2D, 5 in 3D; pairs: 3 in 2D, 4 in 3D).
 #pragma once
 
 #include "core/solution.h"

@@ -74,7 +74,8 @@ TEST(TrackWriter, FlushesByTimeWhenFewRowsArrive) {
   TrackWriter writer(&store, options);
   ASSERT_TRUE(writer.TryEnqueue(Fixes("a", 3)));
   EXPECT_TRUE(WaitFor([&] { return store.CountFixes() == 3; }));
-  EXPECT_EQ(writer.stats().batches, 1);
+  // The counters are updated just after the commit a reader can already see: wait for them too.
+  EXPECT_TRUE(WaitFor([&] { return writer.stats().batches == 1; }));
   EXPECT_EQ(writer.stats().queue_rows, 0u);
 }
 
@@ -87,6 +88,7 @@ TEST(TrackWriter, FlushesByCountLongBeforeTheInterval) {
   TrackWriter writer(&store, options);
   for (int k = 0; k < 4; ++k) ASSERT_TRUE(writer.TryEnqueue(Fixes("a", 25, kT0 + 10 * k)));
   EXPECT_TRUE(WaitFor([&] { return store.CountFixes() == 100; }));
+  EXPECT_TRUE(WaitFor([&] { return writer.stats().rows_written == 100; }));
   const TrackWriterStats stats = writer.stats();
   EXPECT_EQ(stats.rows_written, 100);
   EXPECT_EQ(stats.fixes_written, 100);
@@ -147,7 +149,8 @@ TEST(TrackWriter, KeepsRowsAndReportsUnhealthyWhileTheStoreFailsThenCatchesUp) {
   options.retry_max = 20ms;
   TrackWriter writer(&store, options);
   ASSERT_TRUE(writer.TryEnqueue(Fixes("a", 40)));
-  ASSERT_TRUE(WaitFor([&] { return store.attempts() >= 3; }));  // retried, with backoff
+  ASSERT_TRUE(WaitFor([&] { return writer.stats().errors >= 3; }));  // retried, with backoff
+  EXPECT_GE(store.attempts(), 3);
   const StoreHealth sick = writer.health();
   EXPECT_FALSE(sick.ok);
   EXPECT_EQ(sick.code, 13);

@@ -385,13 +385,16 @@ struct Simulator::Impl {
   void PlanPerson(Tag& t) {
     t.path.clear();
     t.path_index = 0;
-    Vec2 goal = t.pos;
-    for (int tries = 0; tries < 30; ++tries) {
-      goal = RandomFreePoint(site, &t.rng);
+    for (int tries = 0; tries < 40; ++tries) {
+      const Vec2 goal = RandomFreePoint(site, &t.rng);
       // Walk only where no shelf stands in the way (a straight line at ankle height).
-      if (!los.Blocked(Vec3(t.pos.x(), t.pos.y(), 0.01), Vec3(goal.x(), goal.y(), 0.01))) break;
+      if (!los.Blocked(Vec3(t.pos.x(), t.pos.y(), 0.01), Vec3(goal.x(), goal.y(), 0.01))) {
+        t.path.push_back(goal);
+        break;
+      }
     }
-    t.path.push_back(goal);
+    // No goal in sight this time (deep in a pocket between racks): look around again in a second.
+    if (t.path.empty()) t.pause = 1.0;
     t.cruise = t.rng.Uniform(options.motion.person_min_speed, options.motion.person_max_speed);
     t.end_speed = 0.0;
   }
@@ -471,6 +474,11 @@ struct Simulator::Impl {
             PlanAgv(t);
           } else {
             PlanPerson(t);
+            if (t.path.empty()) {
+              t.speed = 0.0;
+              t.vel.setZero();
+              return;
+            }
           }
         }
         const double accel = t.motion == Motion::kAgv ? mo.agv_accel : 1.0;

@@ -28,7 +28,7 @@
 namespace rtls::server {
 namespace {
 
-constexpr auto kQueryTimeout = std::chrono::milliseconds(3000);
+constexpr auto kQueryTimeout = std::chrono::milliseconds(5000);
 constexpr int kMaxTrackLimit = 100000;
 constexpr int kDefaultTrackLimit = 1000;
 
@@ -503,6 +503,8 @@ struct HttpServer::Impl {
     counter("rtls_ws_dropped_slow_total", "Live clients dropped for a full send queue.", m.ws_dropped_slow);
     counter("rtls_ws_messages_sent_total", "WebSocket messages sent.", m.ws_messages_sent);
     counter("rtls_sim_reports_total", "Reports fed by the simulator.", m.sim_reports);
+    counter("rtls_sim_skipped_total", "Simulated reports skipped while the engine was behind.",
+            m.sim_skipped);
     gauge("rtls_ws_clients", "Connected WebSocket clients.",
           static_cast<double>(m.ws_clients.load(std::memory_order_relaxed)));
     gauge("rtls_engine_queue_depth", "Measurements waiting for the engine.",

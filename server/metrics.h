@@ -27,6 +27,7 @@ struct Metrics {
   std::atomic<std::int64_t> ws_messages_sent{0};
   std::atomic<std::int64_t> auth_failures{0};       // 401 and 403 answers
   std::atomic<std::int64_t> sim_reports{0};         // reports fed by --simulate
+  std::atomic<std::int64_t> sim_skipped{0};         // simulated reports skipped (engine behind)
 };
 
 // Appends one metric in Prometheus text format ("# HELP", "# TYPE", the sample).

@@ -86,8 +86,9 @@ struct Pipeline::Impl {
         std::unique_lock<std::mutex> lock(mu);
         cv.wait_for(lock, options.tick_interval,
                     [&] { return !queue.empty() || !queries.empty() || stopping; });
-        // Take at most a bounded slice so that queries and ticks are not starved by a flood.
-        const std::size_t n = std::min<std::size_t>(queue.size(), 4096);
+        // Take a bounded slice (about 10 ms of engine work) so that queries and ticks are not
+        // starved by a flood.
+        const std::size_t n = std::min<std::size_t>(queue.size(), 512);
         batch.clear();
         for (std::size_t i = 0; i < n; ++i) {
           batch.push_back(std::move(queue.front()));

@@ -79,32 +79,40 @@ struct Server::Impl {
   bool sim_stop = false;
   bool running = false;
 
-  // Steps the simulator in real time and submits its reports as if ingested; reports the pipeline
-  // refuses (full) are retried, never skipped.
+  // Steps the simulator in real time and submits its reports as if ingested. While the engine is
+  // behind (queue deeper than simulate.max_queue_depth) the step's reports are skipped and counted:
+  // a demo feed has no one to retry, and a backlog would only make the map lag.
   void RunSimulator(const core::Site& site) {
     sim::SimOptions options;
     options.seed = settings.simulate.seed;
     options.rate_hz = settings.simulate.rate_hz;
+    options.item_rate_hz = settings.simulate.item_rate_hz;
+    options.reference_rate_hz = settings.simulate.reference_rate_hz;
     options.start_time = WallNow();
     sim::Simulator simulator(site, options);
     std::vector<sim::SimReport> reports;
-    std::vector<core::Measurement> pending;
+    std::vector<core::Measurement> batch;
     while (true) {
       {
         std::unique_lock<std::mutex> lock(sim_mu);
         if (sim_cv.wait_for(lock, std::chrono::milliseconds(50), [&] { return sim_stop; })) return;
       }
-      if (pending.empty()) {
-        reports.clear();
-        simulator.Step(WallNow(), &reports);
-        for (sim::SimReport& r : reports) pending.push_back(std::move(r.m));
+      reports.clear();
+      simulator.Step(WallNow(), &reports);
+      if (reports.empty()) continue;
+      const auto n = static_cast<std::int64_t>(reports.size());
+      if (pipeline->queue_depth() > settings.simulate.max_queue_depth) {
+        metrics.sim_skipped.fetch_add(n, std::memory_order_relaxed);
+        continue;
       }
-      if (pending.empty()) continue;
-      const std::size_t n = pending.size();
-      if (pipeline->Submit(pending, WallNow()) == SubmitResult::kQueued) {
-        metrics.sim_reports.fetch_add(static_cast<std::int64_t>(n), std::memory_order_relaxed);
-        pending.clear();
+      batch.clear();
+      for (sim::SimReport& r : reports) batch.push_back(std::move(r.m));
+      if (pipeline->Submit(std::move(batch), WallNow()) == SubmitResult::kQueued) {
+        metrics.sim_reports.fetch_add(n, std::memory_order_relaxed);
+      } else {
+        metrics.sim_skipped.fetch_add(n, std::memory_order_relaxed);
       }
+      batch = {};
     }
   }
 };

@@ -226,6 +226,9 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
   if (const json* sim = r.Object("simulate")) {
     ObjectReader m(*sim, "simulate", error);
     m.Number("rate_hz", 0.01, 1000.0, &s->simulate.rate_hz);
+    m.Number("item_rate_hz", 0.001, 1000.0, &s->simulate.item_rate_hz);
+    m.Number("reference_rate_hz", 0.001, 1000.0, &s->simulate.reference_rate_hz);
+    m.Integer("max_queue_depth", 1, 100000000, &s->simulate.max_queue_depth);
     m.Integer("seed", 0, std::numeric_limits<std::int64_t>::max(), &s->simulate.seed);
     m.RefuseUnknown();
   }

@@ -40,15 +40,20 @@ struct WsSettings {
 };
 
 struct SimulateSettings {
-  double rate_hz = 10.0;  // reports per tag per second under --simulate
+  double rate_hz = 10.0;           // reports per second of each moving tag under --simulate
+  double item_rate_hz = 1.0;       // items (they stand still most of the time)
+  double reference_rate_hz = 2.0;  // reference tags
   std::uint64_t seed = 1;
+  // The simulator skips (and counts) its reports while the engine queue is deeper than this, so a
+  // slow machine shows a live map instead of a growing backlog.
+  std::size_t max_queue_depth = 5000;
 };
 
 struct Settings {
   Tokens tokens;
   int flush_interval_ms = 200;              // db commit interval (CONTRACT.md section 7)
   std::size_t batch_rows = 1000;            // db rows per transaction at most
-  std::size_t engine_queue_capacity = 100000;  // measurements waiting for the engine; then 503
+  std::size_t engine_queue_capacity = 20000;  // measurements waiting for the engine; then 503
   std::size_t writer_queue_capacity = 200000;  // fix rows waiting for the db; then 503
   int tick_interval_ms = 20;                // engine Tick period (closes TWR epochs)
   core::EngineOptions engine;               // twr formula, twr window, solver, tracking, margins

@@ -133,11 +133,12 @@ TEST(Codec, NamesEachKindOfBadField) {
   }
 }
 
-TEST(Codec, RefusesANonFiniteNumberWrittenAsAHugeLiteral) {
-  // 1e999 parses to infinity; the contract wants finite numbers.
+TEST(Codec, RefusesANumberBeyondTheDoubleRange) {
+  // 1e999 overflows a double: nlohmann refuses the text, so the body is not (usable) JSON. Finite
+  // numbers are all the contract allows either way.
   const DecodeResult r = Decode(R"({"type":"ranges","tag":"a","t":1,"ranges":[{"anchor":"BS1","d":1e999}]})");
-  ASSERT_EQ(r.rejected.size(), 1u);
-  EXPECT_EQ(r.rejected[0].error, "[0].ranges[0].d: expected a finite number");
+  EXPECT_EQ(r.error, DecodeError::kNotJson);
+  EXPECT_TRUE(r.measurements.empty());
 }
 
 TEST(Codec, RefusesATwrExchangeThatCoreRangingRefuses) {

@@ -1,9 +1,11 @@
 // Cramer-Rao bounds of a single fix from the anchors' geometry, and a predicted-accuracy grid.
-//   TOA:  d_i = |p - a_i| + n_i, n_i ~ N(0, sigma^2): FIM = sum u_i u_i^T / sigma^2 with u_i the unit
+//   TOA:  d_i = |p - a_i| + n_i, n_i ~ N(0, sigma^2): FIM = sum u_i u_i^T / sigma^2 with u_i the
+//   unit
 //         vector from a_i to p (its xy part for a 2D fix at known height).
 //   TDOA: c toa_i = |p - a_i| + b + n_i with an unknown emission offset b (metres); the FIM of
-//         (p, b) reduced to p by its Schur complement: F - f f^T / (n / sigma^2), f = sum u_i / sigma^2.
-//         Identical to differencing against a reference anchor with covariance sigma^2 (I + 1 1^T).
+//         (p, b) reduced to p by its Schur complement: F - f f^T / (n / sigma^2), f = sum u_i /
+//         sigma^2. Identical to differencing against a reference anchor with covariance sigma^2 (I
+//         + 1 1^T).
 // The bound is the inverse FIM; GDOP = sqrt(trace) / sigma. CEP95 is the radius holding 95 % of a
 // zero-mean 2D Gaussian with the bound's horizontal covariance.
 #pragma once
@@ -41,10 +43,11 @@ PointBound CramerRaoBound(const Vec3* anchors, int n, const Vec3& p, const Bound
 
 // Radius (m) within which a zero-mean 2D Gaussian of covariance `cov` falls with probability 0.95.
 // Exact to ~1e-5 relative: CEP95 = sigma_major * f(sigma_minor / sigma_major), f tabulated once
-// (128 steps, linear interpolation) from CepQuantile. f(1) = sqrt(-2 ln 0.05) = 2.4477, f(0) = 1.9600.
+// (128 steps, linear interpolation) from CepQuantile. f(1) = sqrt(-2 ln 0.05) = 2.4477, f(0)
+// = 1.9600.
 double Cep95(const Mat2& cov);
-// The p-quantile of the radial error by numeric integration (Simpson over the major axis, erf of the
-// minor) and bisection; slow (~1e5 flops), for tables and tests. 0 < p < 1.
+// The p-quantile of the radial error by numeric integration (Simpson over the major axis, erf of
+// the minor) and bisection; slow (~1e5 flops), for tables and tests. 0 < p < 1.
 double CepQuantile(const Mat2& cov, double p);
 
 struct GridOptions {
@@ -61,7 +64,7 @@ struct AccuracyGrid {
   Vec2 origin = Vec2::Zero();
   double step = 0.0;
   int nx = 0, ny = 0;
-  std::vector<double> rmse;   // row-major (j * nx + i), m; -1 outside the polygon or without a bound
+  std::vector<double> rmse;  // row-major (j * nx + i), m; -1 outside the polygon or without a bound
   std::vector<double> cep95;  // likewise
   int cells = 0;              // cells whose centre is inside the polygon
   int covered = 0;            // of those, cells with a bound

@@ -6,9 +6,9 @@
 //   asymmetric (ads):    ToF = (ra * rb - da * db) / (ra + rb + da + db)
 //   distance = c * ToF - bias (the anchor's antenna-delay bias, metres).
 // Clock drift, with the initiator's clock running at (1 + eA) and the responder's at (1 + eB):
-//   ss  error = ToF * eA + Db * (eA - eB) / 2         (first paper's eq. 4, its sign: true - measured)
-//   sds error = ToF * (eA + eB) / 2 + (Db - Da) * (eA - eB) / 4              (eq. 8)
-//   ads error = ToF * (2 (1 + eA)(1 + eB) / (2 + eA + eB) - 1) ~ ToF * (eA + eB) / 2
+//   ss  error = ToF * eA + Db * (eA - eB) / 2         (first paper's eq. 4, its sign: true -
+//   measured) sds error = ToF * (eA + eB) / 2 + (Db - Da) * (eA - eB) / 4              (eq. 8) ads
+//   error = ToF * (2 (1 + eA)(1 + eB) / (2 + eA + eB) - 1) ~ ToF * (eA + eB) / 2
 // where Da, Db are the true reply delays. TwrDriftError below states them exactly.
 #pragma once
 
@@ -44,7 +44,7 @@ struct TwrOptions {
 };
 
 struct TwrRange {
-  Status status;          // ok, or the offending field ("twr.db: reply delay exceeds round trip ra")
+  Status status;  // ok, or the offending field ("twr.db: reply delay exceeds round trip ra")
   double distance = 0.0;  // m, c * tof - bias; may be slightly negative at very short range
   double tof = 0.0;       // s, time of flight before the bias correction, >= 0 when ok
   TwrFormula formula = TwrFormula::kSingleSided;  // the formula actually used

@@ -9,7 +9,6 @@ PACKAGES=(
   libeigen3-dev libceres-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   libsqlite3-dev sqlite3 libcpp-httplib-dev libboost-dev libboost-system-dev
 )
-if [ "${RTLS_WITH_BROWSER:-0}" = 1 ]; then PACKAGES+=(chromium nodejs npm); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do
@@ -21,6 +20,9 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
+
+# The map page's npm packages (and, for the browser tests, Chromium): RTLS_WITH_WEB=1.
+if [ "${RTLS_WITH_WEB:-0}" = 1 ]; then bash tools/web-setup.sh; fi
 
 BUILD_DIR=${RTLS_BUILD_DIR:-build}
 cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=${RTLS_BUILD_TYPE:-RelWithDebInfo} \

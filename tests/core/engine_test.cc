@@ -1,0 +1,305 @@
+#include "core/engine.h"
+
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "core/ranging.h"
+
+namespace rtls::core {
+namespace {
+
+// A 20 x 10 m hall: six anchors at 4 m, two zones side by side, one aisle along y = 5.
+Site Hall() {
+  Site s;
+  s.name = "hall";
+  s.bounds_min = Vec2(0, 0);
+  s.bounds_max = Vec2(20, 10);
+  s.tag_height = 1.0;
+  const double xy[6][2] = {{0, 0}, {10, 0}, {20, 0}, {0, 10}, {10, 10}, {20, 10}};
+  for (int i = 0; i < 6; ++i) {
+    s.anchors.push_back({"A" + std::to_string(i), Vec3(xy[i][0], xy[i][1], 4.0), 0.0});
+  }
+  s.zones.push_back({"W", "West", {Vec2(0, 0), Vec2(10, 0), Vec2(10, 10), Vec2(0, 10)}});
+  s.zones.push_back({"E", "East", {Vec2(10, 0), Vec2(20, 0), Vec2(20, 10), Vec2(10, 10)}});
+  s.aisles.push_back({"L1", {Vec2(1, 5), Vec2(19, 5)}, 2.0});
+  s.tags.push_back({"agv", TagKind::kAgv, 1.0, std::nullopt});
+  s.tags.push_back({"box", TagKind::kItem, 1.0, std::nullopt});
+  s.tags.push_back({"ref", TagKind::kReference, 1.0, Vec3(5, 3, 1.0)});
+  s.radio.range_sigma = 0.05;
+  return s;
+}
+
+RangeEpoch Epoch(const Site& site, const std::string& tag, double t, const Vec3& p,
+                 std::mt19937_64* rng, double sigma = 0.05) {
+  std::normal_distribution<double> n(0.0, sigma);
+  RangeEpoch e;
+  e.tag = tag;
+  e.t = t;
+  for (const Anchor& a : site.anchors) e.ranges.push_back({a.id, (p - a.pos).norm() + n(*rng), {}, {}});
+  return e;
+}
+
+TEST(Engine, UnknownAnchorIsRefusedNamingTheFieldAndChangesNothing) {
+  Engine engine(Hall());
+  std::mt19937_64 rng(1);
+  RangeEpoch e = Epoch(engine.site(), "agv", 100.0, Vec3(5, 5, 1), &rng);
+  e.ranges[2].anchor = "NOPE";
+  EngineOutput out;
+  const Status st = engine.Push(e, 100.0, &out);
+  ASSERT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("ranges[2].anchor"), std::string::npos) << st.message();
+  EXPECT_TRUE(out.fixes.empty());
+  EXPECT_EQ(engine.Latest("agv"), nullptr);
+}
+
+TEST(Engine, NonFiniteDistanceIsRefused) {
+  Engine engine(Hall());
+  std::mt19937_64 rng(1);
+  RangeEpoch e = Epoch(engine.site(), "agv", 100.0, Vec3(5, 5, 1), &rng);
+  e.ranges[0].d = std::nan("");
+  EngineOutput out;
+  const Status st = engine.Push(e, 100.0, &out);
+  EXPECT_NE(st.message().find("ranges[0].d"), std::string::npos) << st.message();
+}
+
+TEST(Engine, RangeEpochGivesAFixNearTheTruth) {
+  Engine engine(Hall());
+  std::mt19937_64 rng(2);
+  EngineOutput out;
+  const Vec3 truth(7.0, 4.0, 1.0);
+  ASSERT_TRUE(engine.Push(Epoch(engine.site(), "box", 10.0, truth, &rng), 10.0, &out).ok());
+  ASSERT_EQ(out.fixes.size(), 1u);
+  const Fix& f = out.fixes[0];
+  EXPECT_EQ(f.tag, "box");
+  EXPECT_EQ(f.source, FixSource::kRanges);
+  EXPECT_FALSE(f.filtered);  // items are not tracked
+  EXPECT_EQ(f.anchors, 6);
+  // Six anchors, sigma 5 cm: the error is a few cm; 0.25 m is > 10 sigma of the fix.
+  EXPECT_LT((f.pos - truth).head<2>().norm(), 0.25);
+  EXPECT_DOUBLE_EQ(f.pos.z(), 1.0);  // solved in 2D at the listed height
+  EXPECT_EQ(f.zone, "W");
+  EXPECT_GT(f.cov(0, 0), 0.0);
+}
+
+TEST(Engine, UnlistedTagIsCreatedUnlessStrict) {
+  std::mt19937_64 rng(3);
+  {
+    Engine engine(Hall());
+    EngineOutput out;
+    ASSERT_TRUE(engine.Push(Epoch(engine.site(), "stranger", 1.0, Vec3(3, 3, 1), &rng), 1.0, &out).ok());
+    EXPECT_EQ(engine.KindOf("stranger"), TagKind::kUnknown);
+    EXPECT_NE(engine.Latest("stranger"), nullptr);
+  }
+  EngineOptions strict;
+  strict.strict_tags = true;
+  Engine engine(Hall(), strict);
+  EngineOutput out;
+  const Status st = engine.Push(Epoch(engine.site(), "stranger", 1.0, Vec3(3, 3, 1), &rng), 1.0, &out);
+  EXPECT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("tag"), std::string::npos);
+}
+
+TEST(Engine, TwrExchangesOfOneTimeFormOneEpoch) {
+  const Site site = Hall();
+  Engine engine(site);
+  const Vec3 truth(12.0, 6.0, 1.0);
+  EngineOutput out;
+  // Exact double-sided exchanges (no drift): every formula gives the distance.
+  for (const Anchor& a : site.anchors) {
+    TwrExchange x;
+    x.tag = "agv";
+    x.anchor = a.id;
+    x.t = 50.0;
+    const double tof = (truth - a.pos).norm() / kSpeedOfLight;
+    x.ra = 2 * tof + 300e-6;
+    x.db = 300e-6;
+    x.rb = 2 * tof + 400e-6;
+    x.da = 400e-6;
+    ASSERT_TRUE(engine.Push(x, 50.0, &out).ok());
+  }
+  EXPECT_TRUE(out.fixes.empty());  // the epoch is still open
+  engine.Tick(50.01, &out);        // before the 50 ms window
+  EXPECT_TRUE(out.fixes.empty());
+  engine.Tick(50.06, &out);        // after it
+  ASSERT_EQ(out.fixes.size(), 1u);
+  EXPECT_EQ(out.fixes[0].source, FixSource::kTwr);
+  EXPECT_EQ(out.fixes[0].anchors, 6);
+  EXPECT_LT((out.fixes[0].pos - truth).head<2>().norm(), 1e-3);
+}
+
+TEST(Engine, TwrEpochClosesWhenALaterTimeArrives) {
+  const Site site = Hall();
+  Engine engine(site);
+  const Vec3 truth(4.0, 6.0, 1.0);
+  EngineOutput out;
+  for (double t : {1.0, 1.1}) {
+    for (const Anchor& a : site.anchors) {
+      TwrExchange x;
+      x.tag = "box";
+      x.anchor = a.id;
+      x.t = t;
+      const double tof = (truth - a.pos).norm() / kSpeedOfLight;
+      x.ra = 2 * tof + 300e-6;
+      x.db = 300e-6;
+      ASSERT_TRUE(engine.Push(x, t, &out).ok());
+    }
+  }
+  ASSERT_EQ(out.fixes.size(), 1u);  // the t = 1.0 epoch, closed by the first t = 1.1 exchange
+  EXPECT_DOUBLE_EQ(out.fixes[0].t, 1.0);
+  engine.Flush(&out);
+  EXPECT_EQ(out.fixes.size(), 2u);
+}
+
+TEST(Engine, AgvFixesAreFilteredAndBeatTheRawFixes) {
+  Site site = Hall();
+  site.radio.range_sigma = 0.1;  // the noise below
+  EngineOptions raw_options;
+  raw_options.tracking = false;
+  Engine tracked(site), raw(site, raw_options);
+  std::mt19937_64 rng(4);
+  double ss_tracked = 0.0, ss_raw = 0.0;
+  int n = 0;
+  // Driving along the aisle at 1 m/s, 10 Hz, for 15 s.
+  for (int k = 0; k < 150; ++k) {
+    const double t = 1000.0 + 0.1 * k;
+    const Vec3 truth(2.0 + 0.1 * k, 5.0, 1.0);
+    const RangeEpoch e = Epoch(site, "agv", t, truth, &rng, 0.1);
+    EngineOutput a, b;
+    ASSERT_TRUE(tracked.Push(e, t, &a).ok());
+    ASSERT_TRUE(raw.Push(e, t, &b).ok());
+    ASSERT_EQ(a.fixes.size(), 1u);
+    ASSERT_EQ(b.fixes.size(), 1u);
+    if (k >= 20) {  // after the filter settles
+      EXPECT_TRUE(a.fixes[0].filtered);
+      ss_tracked += (a.fixes[0].pos - truth).head<2>().squaredNorm();
+      ss_raw += (b.fixes[0].pos - truth).head<2>().squaredNorm();
+      ++n;
+    }
+  }
+  EXPECT_LT(std::sqrt(ss_tracked / n), 0.7 * std::sqrt(ss_raw / n));
+}
+
+TEST(Engine, TooFewAnchorsStillUpdateARunningTrack) {
+  const Site site = Hall();
+  Engine engine(site);
+  std::mt19937_64 rng(5);
+  EngineOutput out;
+  for (int k = 0; k < 20; ++k) {
+    const double t = 0.1 * k;
+    ASSERT_TRUE(engine.Push(Epoch(site, "agv", t, Vec3(5, 5, 1), &rng), t, &out).ok());
+  }
+  out.fixes.clear();
+  RangeEpoch two = Epoch(site, "agv", 2.0, Vec3(5, 5, 1), &rng);
+  two.ranges.resize(2);  // a gateway reporting two anchors: no fix of its own
+  ASSERT_TRUE(engine.Push(two, 2.0, &out).ok());
+  ASSERT_EQ(out.fixes.size(), 1u);
+  EXPECT_TRUE(out.fixes[0].filtered);
+  EXPECT_EQ(out.fixes[0].anchors, 2);
+}
+
+TEST(Engine, ZoneEventsHaveHysteresis) {
+  const Site site = Hall();
+  EngineOptions options;
+  options.tracking = false;
+  options.zone_margin = 0.5;
+  Engine engine(site, options);
+  std::mt19937_64 rng(6);
+  std::vector<ZoneEvent> events;
+  // From x = 8 to 12 and back to 9.8: crossing x = 10 by less than the margin on the way back
+  // must not leave East.
+  const double xs[] = {8.0, 8.5, 9.0, 9.7, 10.2, 10.8, 11.5, 12.0, 10.2, 9.8, 9.7};
+  for (size_t k = 0; k < std::size(xs); ++k) {
+    EngineOutput out;
+    const double t = static_cast<double>(k);
+    ASSERT_TRUE(engine.Push(Epoch(site, "box", t, Vec3(xs[k], 5, 1), &rng, 0.005), t, &out).ok());
+    for (const ZoneEvent& e : out.events) events.push_back(e);
+  }
+  // enter W at 8.0 (2 m inside); exit W and enter E once x > 10.5 (at 10.8); 9.8 and 9.7 are
+  // within 0.5 m of East's edge, so East holds.
+  ASSERT_EQ(events.size(), 3u);
+  EXPECT_TRUE(events[0].enter);
+  EXPECT_EQ(events[0].zone, "W");
+  EXPECT_FALSE(events[1].enter);
+  EXPECT_EQ(events[1].zone, "W");
+  EXPECT_TRUE(events[2].enter);
+  EXPECT_EQ(events[2].zone, "E");
+  EXPECT_DOUBLE_EQ(events[2].t, 5.0);
+}
+
+TEST(Engine, ReferenceTagsMeasureTheirZone) {
+  const Site site = Hall();
+  Engine engine(site);
+  std::mt19937_64 rng(7);
+  for (int k = 0; k < 200; ++k) {
+    EngineOutput out;
+    const double t = 0.1 * k;
+    ASSERT_TRUE(engine.Push(Epoch(site, "ref", t, Vec3(5, 3, 1), &rng), t, &out).ok());
+  }
+  const ZoneStats w = engine.Stats("W", 20.0);
+  EXPECT_EQ(w.measured.n, 200);
+  // Six anchors at sigma 5 cm: the bound is a few cm; the measured RMSE is of that order.
+  EXPECT_GT(w.predicted_rmse, 0.0);
+  EXPECT_LT(w.measured.rmse, 3.0 * w.predicted_rmse + 0.02);
+  EXPECT_GT(w.fixes_per_s, 0.0);
+  const ZoneStats e = engine.Stats("E", 20.0);
+  EXPECT_EQ(e.measured.n, 0);
+  EXPECT_EQ(e.fixes_per_s, 0.0);
+}
+
+TEST(Engine, ItemDwellGivesAnEstimateBetterThanOneFix) {
+  const Site site = Hall();
+  Engine engine(site);
+  std::mt19937_64 rng(8);
+  const Vec3 truth(14.0, 7.5, 1.0);
+  for (int k = 0; k < 300; ++k) {
+    EngineOutput out;
+    const double t = 0.5 * k;
+    ASSERT_TRUE(engine.Push(Epoch(site, "box", t, truth, &rng), t, &out).ok());
+  }
+  const auto item = engine.Item("box");
+  ASSERT_TRUE(item.has_value());
+  // One fix: ~5 cm. The dwell's batch over ~300 epochs: well under 2 cm.
+  EXPECT_LT((item->pos - truth).head<2>().norm(), 0.02);
+  EXPECT_GT(item->sigma, 0.0);
+  EXPECT_EQ(item->zone, "E");
+  EXPECT_FALSE(engine.Item("agv").has_value());
+}
+
+TEST(Engine, TdoaArrivalsGiveAFix) {
+  Site site = Hall();
+  site.radio.mode = RadioMode::kTdoa;
+  Engine engine(site);
+  const Vec3 truth(6.0, 2.5, 1.0);
+  TdoaBlink b;
+  b.tag = "box";
+  b.t = 3.0;
+  for (const Anchor& a : site.anchors) {
+    b.arrivals.push_back({a.id, 0.001 + (truth - a.pos).norm() / kSpeedOfLight});
+  }
+  EngineOutput out;
+  ASSERT_TRUE(engine.Push(b, 3.0, &out).ok());
+  ASSERT_EQ(out.fixes.size(), 1u);
+  EXPECT_EQ(out.fixes[0].source, FixSource::kTdoa);
+  EXPECT_LT((out.fixes[0].pos - truth).head<2>().norm(), 1e-3);
+}
+
+TEST(Engine, NlosRangeIsRejectedAndNamed) {
+  const Site site = Hall();
+  EngineOptions options;
+  options.tracking = false;
+  Engine engine(site, options);
+  std::mt19937_64 rng(9);
+  RangeEpoch e = Epoch(site, "box", 1.0, Vec3(6, 6, 1), &rng, 0.02);
+  e.ranges[4].d += 1.5;  // A4 seen through a wall
+  EngineOutput out;
+  ASSERT_TRUE(engine.Push(e, 1.0, &out).ok());
+  ASSERT_EQ(out.fixes.size(), 1u);
+  ASSERT_EQ(out.fixes[0].rejected.size(), 1u);
+  EXPECT_EQ(out.fixes[0].rejected[0], "A4");
+  EXPECT_EQ(out.fixes[0].anchors, 5);
+}
+
+}  // namespace
+}  // namespace rtls::core

@@ -36,7 +36,9 @@ void ExpectErrorJson(const httplib::Result& r, int status, const std::string& me
   ASSERT_TRUE(j.is_object()) << r->body;
   EXPECT_TRUE(j.contains("error") && j["error"].is_string()) << r->body;
   EXPECT_TRUE(j.contains("code") && j["code"].is_string()) << r->body;
-  if (!mentions.empty()) EXPECT_NE(j["error"].get<std::string>().find(mentions), std::string::npos) << r->body;
+  if (!mentions.empty()) {
+    EXPECT_NE(j["error"].get<std::string>().find(mentions), std::string::npos) << r->body;
+  }
 }
 
 httplib::Result Post(httplib::Client& client, const json& body) {
@@ -91,7 +93,9 @@ TEST(ServerHttp, IngestedRangesBecomePositionsTagsAndATrack) {
       EXPECT_EQ(t["kind"], "agv");
       EXPECT_TRUE(t["last"].is_object());
     }
-    if (t["id"] == "pallet-1") EXPECT_TRUE(t["last"].is_null());
+    if (t["id"] == "pallet-1") {
+      EXPECT_TRUE(t["last"].is_null());
+    }
   }
   EXPECT_TRUE(found) << tags.dump();
 

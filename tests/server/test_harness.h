@@ -3,6 +3,12 @@
 // timeouts (so a broken server fails a test instead of hanging it).
 #pragma once
 
+// Eigen (through core/) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks
+// Eigen's headers when they come after it.
+#include "core/ranging.h"
+#include "core/site.h"
+#include "server/server.h"
+
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
@@ -23,10 +29,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include "core/ranging.h"
-#include "core/site.h"
-#include "server/server.h"
 
 namespace rtls::server::testing {
 

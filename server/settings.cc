@@ -210,6 +210,7 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     ObjectReader w(*ws, "ws", error);
     w.Integer("threads", 1, 64, &s->ws.threads);
     w.Integer("send_queue_messages", 1, 1000000, &s->ws.send_queue_messages);
+    w.Integer("send_queue_bytes", 1024, kBig, &s->ws.send_queue_bytes);
     w.Integer("batch_ms", 1, 10000, &s->ws.batch_ms);
     w.Integer("ping_interval_s", 1, 3600, &s->ws.ping_interval_s);
     w.RefuseUnknown();

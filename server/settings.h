@@ -34,7 +34,9 @@ struct HttpSettings {
 
 struct WsSettings {
   int threads = 1;                   // io_context threads
-  std::size_t send_queue_messages = 256;  // per live client; a client beyond it is dropped
+  // Per client: a client whose unsent messages exceed either bound is dropped (a slow reader).
+  std::size_t send_queue_messages = 4096;  // zone events are one message each
+  std::size_t send_queue_bytes = 8u << 20;
   int batch_ms = 100;                // live fixes are batched at most this often
   int ping_interval_s = 30;
 };

@@ -147,6 +147,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::optional<http::response<http::string_body>> res_;
   std::atomic<Kind> kind_{Kind::kUnknown};
   std::deque<Message> queue_;
+  std::size_t queued_bytes_ = 0;
   bool writing_ = false;
   bool closed_ = false;
   bool counted_ = false;
@@ -441,15 +442,18 @@ void Session::Close() {
 
 void Session::Enqueue(Message message) {
   if (closed_) return;
-  if (queue_.size() >= server_->options.ws.send_queue_messages) {
+  if (queue_.size() >= server_->options.ws.send_queue_messages ||
+      queued_bytes_ + message->size() > server_->options.ws.send_queue_bytes) {
     // A client that does not read: drop it rather than buffer without bound.
     server_->metrics->ws_dropped_slow.fetch_add(1, std::memory_order_relaxed);
     closed_ = true;
     queue_.clear();
+    queued_bytes_ = 0;
     beast::error_code ignored;
     beast::get_lowest_layer(ws_).socket().close(ignored);
     return;
   }
+  queued_bytes_ += message->size();
   queue_.push_back(std::move(message));
   if (!writing_) DoWrite();
 }
@@ -466,10 +470,14 @@ void Session::OnWrite(beast::error_code ec) {
   if (ec) {
     closed_ = true;
     queue_.clear();
+    queued_bytes_ = 0;
     return;
   }
   server_->metrics->ws_messages_sent.fetch_add(1, std::memory_order_relaxed);
-  if (!queue_.empty()) queue_.pop_front();
+  if (!queue_.empty()) {
+    queued_bytes_ -= queue_.front()->size();
+    queue_.pop_front();
+  }
   if (!queue_.empty() && !closed_) DoWrite();
 }
 

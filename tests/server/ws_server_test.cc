@@ -39,11 +39,18 @@ TEST(ServerWs, LiveSendsASnapshotThenTheFixesOfNewReports) {
   EXPECT_EQ((*snapshot)["fixes"][0]["tag"], "agv-1");
 
   ASSERT_EQ(PostReports(server, RangesReport("agv-1", kT0 + 1, 5.2, 5)), 202);
-  const auto fixes = client.ReadType("fixes");
-  ASSERT_TRUE(fixes);
-  ASSERT_GE((*fixes)["fixes"].size(), 1u);
-  EXPECT_EQ((*fixes)["fixes"][0]["tag"], "agv-1");
-  EXPECT_DOUBLE_EQ((*fixes)["fixes"][0]["t"].get<double>(), kT0 + 1);
+  // The first fix may come once more in the batch that was open when the client connected; the
+  // new one follows.
+  bool got_new = false;
+  for (int i = 0; i < 3 && !got_new; ++i) {
+    const auto fixes = client.ReadType("fixes");
+    ASSERT_TRUE(fixes);
+    for (const json& f : (*fixes)["fixes"]) {
+      EXPECT_EQ(f["tag"], "agv-1");
+      if (f["t"].get<double>() == kT0 + 1) got_new = true;
+    }
+  }
+  EXPECT_TRUE(got_new);
 }
 
 TEST(ServerWs, SubscribeNarrowsTheFeedToTheGivenTags) {
@@ -133,7 +140,8 @@ TEST(ServerWs, AnUnknownPathIsRefused) {
 
 TEST(ServerWs, AClientThatDoesNotReadIsDroppedWithoutHoldingUpOthers) {
   Settings settings;
-  settings.ws.send_queue_messages = 2;
+  // A 200 kB bound: a few of the ~100 kB batches below.
+  settings.ws.send_queue_bytes = 200 * 1024;
   TestServer server(settings);
   WsClient stalled;  // connects, then never reads
   ASSERT_TRUE(stalled.Connect(server.ws_port(), "/ws/live", "", nullptr, 4096));

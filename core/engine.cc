@@ -386,7 +386,9 @@ struct Engine::Impl {
         for (const RangeObservation& o : range_obs) {
           if (Applied(tr.UpdateRange(t, o.anchor, o.range, o.sigma))) ++used;
         }
-        u = used > 0 ? TrackUpdate::kAccepted : TrackUpdate::kGated;
+        // Every range gated: nothing was measured, and a bare prediction is no fix.
+        if (used == 0) return;
+        u = TrackUpdate::kAccepted;
         fix.anchors = used;
         fix.residual = 0.0;
       }

@@ -197,6 +197,14 @@ TEST(Engine, TooFewAnchorsStillUpdateARunningTrack) {
   ASSERT_EQ(out.fixes.size(), 1u);
   EXPECT_TRUE(out.fixes[0].filtered);
   EXPECT_EQ(out.fixes[0].anchors, 2);
+
+  // Two ranges 20 m off: both gated, so nothing was measured and no fix is published.
+  out.fixes.clear();
+  RangeEpoch wild = Epoch(site, "agv", 2.1, Vec3(5, 5, 1), &rng);
+  wild.ranges.resize(2);
+  for (Range& r : wild.ranges) r.d += 20.0;
+  ASSERT_TRUE(engine.Push(wild, 2.1, &out).ok());
+  EXPECT_TRUE(out.fixes.empty());
 }
 
 TEST(Engine, ZoneEventsHaveHysteresis) {

@@ -1,0 +1,24 @@
+# Fuzz targets for every parser. Always built as corpus replays (ctest runs the committed corpus);
+# with -DRTLS_FUZZ=ON and clang, also as libFuzzer programs:
+#   cmake -S . -B build-fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DRTLS_FUZZ=ON
+#   build-fuzz/tests/fuzz/site_fuzzer -max_total_time=60 tests/fuzz/corpus/site
+option(RTLS_FUZZ "Build the libFuzzer programs (needs clang)" OFF)
+
+function(rtls_fuzz_target name lib)
+  set(_corpus ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
+  add_executable(${name}_fuzz_replay ${name}_fuzz.cc replay_main.cc)
+  target_link_libraries(${name}_fuzz_replay PRIVATE ${lib} rtls_warnings)
+  add_test(NAME fuzz_${name}_corpus COMMAND ${name}_fuzz_replay ${_corpus} ${ARGN})
+  set_tests_properties(fuzz_${name}_corpus PROPERTIES LABELS fuzz)
+  if(RTLS_FUZZ)
+    add_executable(${name}_fuzzer ${name}_fuzz.cc)
+    target_compile_options(${name}_fuzzer PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_options(${name}_fuzzer PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_libraries(${name}_fuzzer PRIVATE ${lib})
+  endif()
+endfunction()
+
+rtls_fuzz_target(site rtls_core ${CMAKE_SOURCE_DIR}/tests/data/sites)
+if(TARGET rtls_server_lib)
+  rtls_fuzz_target(report rtls_server_lib)
+endif()

@@ -19,6 +19,7 @@
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/solution.h"
+#include "core/static_item.h"
 #include "core/stats.h"
 #include "core/tracker.h"
 #include "core/types.h"
@@ -40,18 +41,10 @@ struct EngineOptions {
   TrackerOptions tracker;        // its height is set per tag
   bool lane_constraint = true;   // AGVs: soft constraint to the aisle they drive along
   LaneOptions lane;
+  StaticItemOptions item;        // items' dwell detection and batch; height and seed are set per tag
   double zone_margin = 0.3;      // m: enter a zone when inside by this much, exit when outside by it
   double live_window = 60.0;     // s of measurement time for the zones' live statistics
   bool strict_tags = false;      // reject reports of tags the site does not list
-};
-
-// A static item's latest estimate (CONTRACT.md `item`).
-struct ItemEstimate {
-  Vec3 pos = Vec3::Zero();
-  double sigma = 0.0;  // m, horizontal 1-sigma (sqrt of the covariance's mean eigenvalue)
-  double since = 0.0;  // s, start of the current dwell
-  std::string shelf;   // "" when none is near
-  std::string zone;    // "" when none
 };
 
 struct ZoneEvent {

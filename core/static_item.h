@@ -17,15 +17,25 @@
 #include <deque>
 #include <optional>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "core/batch/static_batch.h"
-#include "core/engine.h"
 #include "core/site.h"
 #include "core/solution.h"
 #include "core/toa_solver.h"
 
 namespace rtls::core {
+
+// A static item's latest estimate (CONTRACT.md `item`).
+struct ItemEstimate {
+  Vec3 pos = Vec3::Zero();
+  double sigma = 0.0;  // m, horizontal 1-sigma (sqrt of the covariance's mean eigenvalue)
+  double since = 0.0;  // s, start of the current dwell
+  std::string shelf;   // "" when none is near
+  std::string zone;    // "" when none
+};
+
 
 struct StaticItemOptions {
   std::optional<double> height;  // solve x, y at this z (items are solved in 2D as a rule)

@@ -13,7 +13,6 @@
 #include "core/lane_constraint.h"
 #include "core/ranging.h"
 #include "core/site_geometry.h"
-#include "core/static_item.h"
 #include "core/tdoa_solver.h"
 #include "core/toa_solver.h"
 #include "core/tracker.h"
@@ -35,6 +34,7 @@ std::string Field(const char* array, size_t i, const char* member) {
 
 struct PendingTwr {
   bool open = false;
+  bool listed = false;  // in Impl::open_twr
   double t = 0.0;
   double opened = 0.0;  // receive time of its first exchange
   std::vector<int> anchors;
@@ -75,6 +75,8 @@ struct Engine::Impl {
   std::unordered_map<std::string, int> anchor_index;
   std::unordered_map<std::string, TagState> tags;
   std::vector<ZoneState> zones;
+  // Tags with an open TWR epoch, so that Tick costs the open epochs, not every tag of the site.
+  std::vector<TagState*> open_twr;
   bool anchors_allow_3d = false;
   // Scratch buffers, reused so that a steady stream allocates nothing per epoch.
   std::vector<RangeObservation> range_obs;
@@ -134,7 +136,7 @@ struct Engine::Impl {
       }
     }
     if (s.kind == TagKind::kItem) {
-      StaticItemOptions io;
+      StaticItemOptions io = options.item;
       io.height = TagHeight(s);
       io.seed = std::hash<std::string>()(id);
       s.item = std::make_unique<StaticItemEstimator>(io);
@@ -220,6 +222,10 @@ struct Engine::Impl {
     if (p.open && p.t != x.t) CloseTwr(*tag, out);
     if (!p.open) {
       p.open = true;
+      if (!p.listed) {
+        p.listed = true;
+        open_twr.push_back(tag);
+      }
       p.t = x.t;
       p.opened = now;
       p.anchors.clear();
@@ -369,7 +375,7 @@ struct Engine::Impl {
     fix.source = source;
     fix.anchors = sol.used;
     fix.residual = sol.residual_rms;
-    for (size_t i = 0; i < obs_anchor.size() && i < 32; ++i) {
+    for (size_t i = 0; i < obs_anchor.size() && i < static_cast<size_t>(kMaxAnchorsPerEpoch); ++i) {
       if (sol.rejected & (1u << i)) {
         fix.rejected.push_back(site.anchors[static_cast<size_t>(obs_anchor[i])].id);
       }
@@ -468,15 +474,27 @@ Status Engine::Push(const Measurement& m, double now, EngineOutput* out) {
 }
 
 void Engine::Tick(double now, EngineOutput* out) {
-  for (auto& [id, tag] : impl_->tags) {
-    if (tag.twr.open && now - tag.twr.opened >= impl_->options.twr_window) {
-      impl_->CloseTwr(tag, out);
+  std::vector<TagState*>& open = impl_->open_twr;
+  size_t kept = 0;
+  for (TagState* tag : open) {
+    if (tag->twr.open && now - tag->twr.opened >= impl_->options.twr_window) {
+      impl_->CloseTwr(*tag, out);
+    }
+    if (tag->twr.open) {
+      open[kept++] = tag;
+    } else {
+      tag->twr.listed = false;
     }
   }
+  open.resize(kept);
 }
 
 void Engine::Flush(EngineOutput* out) {
-  for (auto& [id, tag] : impl_->tags) impl_->CloseTwr(tag, out);
+  for (TagState* tag : impl_->open_twr) {
+    impl_->CloseTwr(*tag, out);
+    tag->twr.listed = false;
+  }
+  impl_->open_twr.clear();
 }
 
 const Site& Engine::site() const { return impl_->site; }

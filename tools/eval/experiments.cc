@@ -140,14 +140,6 @@ core::RangeEpoch ToEpoch(const core::Site& site, const std::string& tag, double 
   return e;
 }
 
-double DistanceToPolyline(const std::vector<Vec2>& line, const Vec2& p) {
-  double best = core::kInfiniteDistance;
-  for (size_t i = 0; i + 1 < line.size(); ++i) {
-    best = std::min(best, (core::ClosestPointOnSegment(line[i], line[i + 1], p) - p).norm());
-  }
-  return best;
-}
-
 // Runs the Engine over a stream of measurements and returns every fix it produced.
 std::vector<core::Fix> RunEngine(core::Engine* engine, const std::vector<core::Measurement>& stream,
                                  const std::vector<double>& times) {
@@ -366,12 +358,14 @@ DynamicResult RunDynamic(const core::Site& agri_in, const EvalOptions& options) 
       eo.lane.lateral_sigma = 0.02;
       core::Engine engine(agri, eo);
       const std::vector<core::Fix> fixes = RunEngine(&engine, stream, times);
+      // Deviation from the walked line: the lateral offset from the aisle's centre line.
       std::vector<double> dev;
-      for (const core::Fix& f : fixes) dev.push_back(DistanceToPolyline(aisle.polyline, f.pos.head<2>()));
-      double ss = 0.0;
-      for (double d : dev) ss += d * d;
-      means[mode] = Mean(dev);
-      rms[mode] = dev.empty() ? 0.0 : std::sqrt(ss / static_cast<double>(dev.size()));
+      for (const core::Fix& f : fixes) {
+        dev.push_back(std::abs(core::ProjectOntoAisle(aisle, f.pos.head<2>()).lateral));
+      }
+      const core::ErrorStats st = core::ComputeErrorStats(dev);
+      means[mode] = st.mean;
+      rms[mode] = st.rmse;
     }
     result.paper_mean.push_back(kPaperOneDynamic[i][0] / 1000.0);
     result.raw_mean.push_back(means[0]);
@@ -660,17 +654,13 @@ GreenhouseDynamicResult RunGreenhouseDynamic(const core::Site& gh_in, const Eval
         }
       }
     }
-    auto rmse = [](const std::vector<double>& e) {
-      double ss = 0.0;
-      for (double v : e) ss += v * v;
-      return e.empty() ? 0.0 : std::sqrt(ss / static_cast<double>(e.size()));
-    };
     const std::vector<double>* errs[3] = {&err_raw, &err_proj, &err_trk};
     const char* names[3] = {"raw TDOA", "heading projection (paper)", "ours: tracker + lane"};
     for (int m = 0; m < 3; ++m) {
       const auto& e = *errs[m];
       result.table.rows.push_back({Num(speed, "%.1f"), names[m], Pct(Share(e, 0.0, 0.08)),
-                                   Pct(Share(e, 0.08, 0.15)), Pct(Share(e, 0.15, 1e9)), Mm(rmse(e))});
+                                   Pct(Share(e, 0.08, 0.15)), Pct(Share(e, 0.15, 1e9)),
+                                   Mm(core::ComputeErrorStats(e).rmse)});
     }
     result.speed.push_back(speed);
     result.raw_within8.push_back(Share(err_raw, 0.0, 0.08));

@@ -4,7 +4,7 @@
 #   PORT=8080 (default) DB=rtls-demo.db (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-RTLS_WITH_WEB=1 bash tools/setup.sh
+RTLS_WITH_WEB=1 RTLS_WEB_BROWSER=0 bash tools/setup.sh
 BUILD_DIR=${RTLS_BUILD_DIR:-build}
 exec "$BUILD_DIR/server/rtls-server" --site config/demo-warehouse.json \
   --db "${DB:-rtls-demo.db}" --port "${PORT:-8080}" --simulate "$@"

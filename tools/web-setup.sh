@@ -7,7 +7,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 missing=()
-[ -x /usr/bin/chromium ] || missing+=(chromium)
+# Chromium only for the browser tests: RTLS_WEB_BROWSER=0 (tools/run.sh) skips it.
+if [ "${RTLS_WEB_BROWSER:-1}" != 0 ]; then [ -x /usr/bin/chromium ] || missing+=(chromium); fi
 command -v node >/dev/null || missing+=(nodejs)
 command -v npm >/dev/null || missing+=(npm)  # a Node from elsewhere may bring its own npm
 if [ ${#missing[@]} -gt 0 ]; then

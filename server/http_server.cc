@@ -237,11 +237,13 @@ struct HttpServer::Impl {
         std::optional<std::optional<core::ItemEstimate>> item =
             ctx.pipeline->Query<std::optional<core::ItemEstimate>>(
                 [id](const core::Engine& engine) { return engine.Item(id); }, kQueryTimeout);
+        std::optional<db::ItemRecord> stored;
+        if (!(item && *item) && ctx.store != nullptr) stored = ctx.store->Item(id);
         if (item && *item) {
           out += ItemJson(**item);
-        } else if (ctx.store != nullptr && ctx.store->Item(id)) {
+        } else if (stored) {
           // After a restart the engine has not re-estimated the item yet: the stored estimate.
-          const db::ItemRecord rec = *ctx.store->Item(id);
+          const db::ItemRecord& rec = *stored;
           core::ItemEstimate est;
           est.pos = rec.pos;
           est.sigma = rec.sigma;

@@ -47,6 +47,10 @@ struct TrackWriter::Impl {
   std::condition_variable wake;      // the writer thread waits on it
   std::condition_variable progress;  // Flush() waits on it
   std::deque<Pending> queue;
+  // The oldest `accepted` in `queue` and in `inflight` (max: none). Rows are aged by their receive
+  // time, which need not grow along the queue, so the front is not always the oldest.
+  Clock::time_point oldest_waiting = Clock::time_point::max();
+  Clock::time_point oldest_inflight = Clock::time_point::max();
   std::size_t queued_rows = 0;       // rows in `queue` and `inflight`: what capacity limits
   std::size_t waiting_rows = 0;      // rows in `queue` only
   std::uint64_t accepted_seq = 0;    // seq of the last accepted batch
@@ -100,6 +104,7 @@ bool TrackWriter::Impl::WriteInflight() {
   stats.avg_write_ms = total_write_ms / static_cast<double>(stats.batches);
   health = StoreHealth{};
   inflight.clear();
+  oldest_inflight = Clock::time_point::max();
   progress.notify_all();
   return true;
 }
@@ -136,7 +141,7 @@ void TrackWriter::Impl::Run() {
     const bool due =
         !queue.empty() &&
         (stopping || flush_requested || waiting_rows >= options.batch_rows ||
-         now - queue.front().accepted >= due_age || retrying);
+         now - oldest_waiting >= due_age || retrying);
     if (retrying && now < retry_at && !(stopping && now >= stop_deadline)) {
       // Back off: wait for the retry time (new rows join the retry then).
       wake.wait_until(lock, std::min(retry_at, stop_deadline));
@@ -150,9 +155,12 @@ void TrackWriter::Impl::Run() {
       while (!queue.empty() && (taken < max_rows || inflight.empty())) {
         taken += queue.front().batch.rows();
         waiting_rows -= queue.front().batch.rows();
+        oldest_inflight = std::min(oldest_inflight, queue.front().accepted);
         inflight.push_back(std::move(queue.front()));
         queue.pop_front();
       }
+      oldest_waiting = Clock::time_point::max();
+      for (const Pending& p : queue) oldest_waiting = std::min(oldest_waiting, p.accepted);
       if (queue.empty()) flush_requested = false;
     }
     if (!inflight.empty()) {
@@ -173,6 +181,7 @@ void TrackWriter::Impl::Run() {
         queued_rows = waiting_rows = 0;
         inflight.clear();
         queue.clear();
+        oldest_waiting = oldest_inflight = Clock::time_point::max();
         progress.notify_all();
         break;
       }
@@ -205,7 +214,7 @@ void TrackWriter::Impl::Run() {
     }
     // Sleep until the oldest queued row is due, the next retention pass, or a wake-up.
     Clock::time_point until = Clock::time_point::max();
-    if (!queue.empty()) until = queue.front().accepted + due_age;
+    if (!queue.empty()) until = oldest_waiting + due_age;
     if (retention_on) until = std::min(until, next_retention);
     if (until == Clock::time_point::max()) {
       wake.wait(lock);
@@ -227,7 +236,14 @@ TrackWriter::~TrackWriter() { Stop(); }
 bool TrackWriter::TryEnqueue(WriteBatch batch) {
   Impl& im = *impl_;
   const std::size_t rows = batch.rows();
-  if (batch.recv_t == 0.0) batch.recv_t = WallClockNow();  // the time it was accepted
+  const double wall_now = WallClockNow();
+  if (batch.recv_t == 0.0) batch.recv_t = wall_now;  // the time it was accepted
+  // Aged by its receive time: the time it spent upstream (the engine queue) counts against its
+  // flush interval. Clamped, so a batch from a skewed or replayed clock is merely due at once.
+  const auto upstream = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+      std::clamp(wall_now - batch.recv_t, 0.0,
+                 std::chrono::duration<double>(im.options.flush_interval).count())));
+  const Clock::time_point accepted = Clock::now() - upstream;
   bool wake = false;
   {
     std::lock_guard<std::mutex> lock(im.mu);
@@ -236,13 +252,14 @@ bool TrackWriter::TryEnqueue(WriteBatch batch) {
       return false;
     }
     if (rows == 0) return true;
-    const bool was_empty = im.queue.empty();
-    im.queue.push_back(Pending{std::move(batch), Clock::now(), ++im.accepted_seq});
+    const bool earlier = accepted < im.oldest_waiting;
+    im.oldest_waiting = std::min(im.oldest_waiting, accepted);
+    im.queue.push_back(Pending{std::move(batch), accepted, ++im.accepted_seq});
     im.queued_rows += rows;
     im.waiting_rows += rows;
-    // The thread sleeps until the oldest row is due; it needs a nudge only for a new deadline
-    // (the queue was empty) or a full batch.
-    wake = was_empty || im.waiting_rows >= im.options.batch_rows;
+    // The thread sleeps until the oldest row is due; it needs a nudge only for an earlier deadline
+    // (an empty queue, or a batch older than any queued) or a full batch.
+    wake = earlier || im.waiting_rows >= im.options.batch_rows;
   }
   if (wake) im.wake.notify_one();
   return true;
@@ -281,6 +298,8 @@ TrackWriterStats TrackWriter::stats() const {
   std::lock_guard<std::mutex> lock(impl_->mu);
   TrackWriterStats s = impl_->stats;
   s.queue_rows = impl_->queued_rows;
+  const Clock::time_point oldest = std::min(impl_->oldest_waiting, impl_->oldest_inflight);
+  if (oldest != Clock::time_point::max()) s.oldest_row_age_ms = std::max(0.0, Ms(Clock::now() - oldest));
   return s;
 }
 

@@ -3,9 +3,11 @@
 // tracks in the background.
 //
 // Durability contract (CONTRACT.md section 7): a batch TryEnqueue accepted is committed within
-// `flush_interval` while the store works (the writer takes it when 3/4 of the interval has passed,
-// leaving a quarter for the transaction); Stop() (and the destructor) write everything accepted
-// before returning, giving up only after `stop_timeout` of failures (counted in rows_dropped).
+// `flush_interval` of its receive time (WriteBatch::recv_t) while the store works (the writer takes
+// it when 3/4 of the interval has passed since recv_t, leaving a quarter for the transaction; a
+// batch that spent longer than that upstream is written at once); Stop() (and the destructor)
+// write everything accepted before returning, giving up only after `stop_timeout` of failures
+// (counted in rows_dropped).
 // On errors the rows stay queued and the write is retried with a doubling backoff; health() says
 // what failed until a write succeeds again.
 #pragma once
@@ -44,6 +46,9 @@ struct TrackWriterStats {
   std::int64_t retention_deleted = 0;
   std::size_t queue_rows = 0;      // rows accepted and not yet committed
   std::size_t queue_capacity = 0;
+  // Age of the oldest row accepted and not yet committed, by its batch's recv_t (steady clock;
+  // an age beyond flush_interval counts as flush_interval at acceptance); 0 when none.
+  double oldest_row_age_ms = 0.0;
   double last_write_ms = 0.0;
   double avg_write_ms = 0.0;
   double max_write_ms = 0.0;

@@ -473,7 +473,7 @@ struct HttpServer::Impl {
     counter("rtls_reports_accepted_total", "Reports queued for the engine.", m.reports_accepted);
     counter("rtls_reports_rejected_total", "Reports rejected by validation.", m.reports_rejected);
     counter("rtls_reports_overload_total", "Reports in bodies refused with 503.", m.reports_refused_overload);
-    counter("rtls_ingest_503_total", "Ingest answers 503 (engine or db queue full).", m.ingest_overloaded);
+    counter("rtls_ingest_503_total", "Ingest answers 503 (engine or db queue full or behind).", m.ingest_overloaded);
     counter("rtls_ingest_bad_body_total", "Ingest bodies answered 400 or 413.", m.ingest_bad_body);
     counter("rtls_engine_refused_total", "Measurements the engine refused after decoding.", m.engine_refused);
     counter("rtls_fixes_total", "Fixes produced by the engine.", m.fixes);
@@ -493,6 +493,24 @@ struct HttpServer::Impl {
           static_cast<double>(ctx.pipeline->queue_depth()));
     gauge("rtls_engine_queue_capacity", "Capacity of the engine queue.",
           static_cast<double>(ctx.pipeline->queue_capacity()));
+    gauge("rtls_engine_queue_age_seconds",
+          "Age (by receive time) of the oldest report the engine has not handed on, s.",
+          ctx.pipeline->queue_age_seconds());
+    gauge("rtls_engine_queue_max_age_seconds",
+          "Ingest answers 503 while the engine queue is older than this (0: no limit), s.",
+          std::chrono::duration<double>(ctx.pipeline->max_queue_age()).count());
+    if (ctx.ingestor != nullptr) {
+      const Ingestor& in = *ctx.ingestor;
+      AppendMetric("rtls_ingest_503_engine_full_total", "counter",
+                   "Ingest answers 503: no room in the engine queue.",
+                   static_cast<double>(in.refused(SubmitResult::kQueueFull)), &out);
+      AppendMetric("rtls_ingest_503_engine_late_total", "counter",
+                   "Ingest answers 503: the engine queue older than its max age.",
+                   static_cast<double>(in.refused(SubmitResult::kQueueLate)), &out);
+      AppendMetric("rtls_ingest_503_store_total", "counter",
+                   "Ingest answers 503: the db queue full, behind its flush interval, or failing.",
+                   static_cast<double>(in.refused(SubmitResult::kStoreFull)), &out);
+    }
     if (ctx.writer != nullptr) {
       const db::TrackWriterStats s = ctx.writer->stats();
       const db::StoreHealth h = ctx.writer->health();
@@ -512,6 +530,8 @@ struct HttpServer::Impl {
                    static_cast<double>(s.retention_deleted), &out);
       gauge("rtls_db_queue_rows", "Rows accepted and not yet committed.", static_cast<double>(s.queue_rows));
       gauge("rtls_db_queue_capacity", "Capacity of the db queue.", static_cast<double>(s.queue_capacity));
+      gauge("rtls_db_queue_age_seconds",
+            "Age (by receive time) of the oldest row not yet committed, s.", s.oldest_row_age_ms / 1000.0);
       gauge("rtls_db_write_latency_last_ms", "Latency of the last batch write, ms.", s.last_write_ms);
       gauge("rtls_db_write_latency_avg_ms", "Mean batch write latency, ms.", s.avg_write_ms);
       gauge("rtls_db_write_latency_max_ms", "Max batch write latency, ms.", s.max_write_ms);

@@ -44,14 +44,25 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
       metrics_->ingest_overloaded.fetch_add(1, std::memory_order_relaxed);
       metrics_->reports_refused_overload.fetch_add(static_cast<std::int64_t>(decoded.total),
                                                    std::memory_order_relaxed);
-      const char* why = result == SubmitResult::kQueueFull ? "the engine queue is full"
-                        : result == SubmitResult::kStoreFull
-                            ? "the track store is behind or failing"
-                            : "the server is stopping";
-      return {503,
-              ErrorJson(std::string("overloaded: ") + why + "; nothing of this body was accepted, retry it",
-                        "overloaded"),
-              1};
+      refused_[static_cast<std::size_t>(result)].fetch_add(1, std::memory_order_relaxed);
+      std::string why;
+      switch (result) {
+        case SubmitResult::kQueueFull: why = "the engine queue is full"; break;
+        case SubmitResult::kQueueLate:
+          // Accepting more would put its fixes in the file later than the flush interval.
+          why = "the engine is behind (its oldest report waits longer than " +
+                std::to_string(pipeline_->max_queue_age().count()) + " ms)";
+          break;
+        case SubmitResult::kStoreFull: why = "the track store is behind or failing"; break;
+        default: why = "the server is stopping"; break;
+      }
+      constexpr int kRetryAfterS = 1;
+      std::string json =
+          ErrorJson("overloaded: " + why + "; nothing of this body was accepted, retry it", "overloaded");
+      // The WebSocket reply has no header: the hint goes in the body too.
+      json.pop_back();
+      json += ",\"retry_after_s\":" + std::to_string(kRetryAfterS) + "}";
+      return {503, std::move(json), kRetryAfterS};
     }
   }
   metrics_->reports_received.fetch_add(static_cast<std::int64_t>(decoded.total),

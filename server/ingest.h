@@ -1,9 +1,13 @@
 // One ingest body (an HTTP POST or a /ws/ingest frame) -> decoded reports -> the pipeline, and the
-// reply: 202 {"accepted","rejected"}, 400/413 {"error","code"}, or 503 when the pipeline has no room
-// (the whole body is refused then, so a client retries it as a whole). The one measurement sink of
+// reply: 202 {"accepted","rejected"}, 400/413 {"error","code"}, or 503 {"error","code":"overloaded",
+// "retry_after_s"} when the pipeline has no room or is behind (the whole body is refused then, so a
+// client retries it as a whole; HTTP also sends Retry-After). The one measurement sink of
 // every ingest source. Thread safe (runs on the connection threads).
 #pragma once
 
+#include <array>
+#include <atomic>
+#include <cstdint>
 #include <string>
 #include <string_view>
 
@@ -27,11 +31,16 @@ class Ingestor {
 
   IngestReply Handle(std::string_view body, bool ndjson) const;
   const DecodeContext& context() const { return context_; }
+  // Bodies answered 503 for `why` (a SubmitResult other than kQueued), for /metrics.
+  std::int64_t refused(SubmitResult why) const {
+    return refused_[static_cast<std::size_t>(why)].load(std::memory_order_relaxed);
+  }
 
  private:
   Pipeline* pipeline_;
   Metrics* metrics_;
   DecodeContext context_;
+  mutable std::array<std::atomic<std::int64_t>, 5> refused_{};  // by SubmitResult
 };
 
 }  // namespace rtls::server

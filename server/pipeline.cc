@@ -16,9 +16,13 @@
 namespace rtls::server {
 namespace {
 
+using Clock = std::chrono::steady_clock;
+
 double WallNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
+
+constexpr Clock::time_point kNever = Clock::time_point::max();
 
 const std::string& TagOf(const core::Measurement& m) {
   return std::visit([](const auto& v) -> const std::string& { return v.tag; }, m);
@@ -43,18 +47,27 @@ struct Pipeline::Impl {
   struct Batch {
     std::vector<core::Measurement> measurements;
     double recv = 0.0;
+    Clock::time_point origin;      // `recv` on the steady clock: what the queue age counts from
     std::vector<std::string> raw;  // empty unless raw reports are stored
   };
 
   Impl(core::Site s, core::EngineOptions engine_options, PipelineOptions o, db::TrackWriter* w,
        Metrics* mt)
-      : site(s), engine(std::move(s), engine_options), options(o), writer(w), metrics(mt) {}
+      : site(s),
+        engine(std::move(s), engine_options),
+        options(o),
+        writer(w),
+        metrics(mt),
+        max_queue_age(o.max_queue_age ? *o.max_queue_age
+                      : w != nullptr  ? w->options().flush_interval / 2
+                                      : std::chrono::milliseconds{0}) {}
 
   const core::Site site;  // a copy for readers: the engine's own is only touched by the worker
   core::Engine engine;    // worker thread only
   const PipelineOptions options;
   db::TrackWriter* const writer;
   Metrics* const metrics;
+  const std::chrono::milliseconds max_queue_age;  // resolved; 0: no limit
   OutputSink sink;
 
   // Queue, guarded by `mu`.
@@ -62,6 +75,8 @@ struct Pipeline::Impl {
   std::condition_variable cv;
   std::deque<Batch> queue;
   std::size_t queued = 0;  // measurements in `queue`
+  // The oldest origin of the slice the worker took and has not handed on yet; kNever: none.
+  Clock::time_point busy_origin = kNever;
   std::vector<std::function<void(const core::Engine&)>> queries;
   bool stopping = false;
   bool started = false;
@@ -99,6 +114,7 @@ struct Pipeline::Impl {
         batches.clear();
         while (!queue.empty() && (taken == 0 || taken + queue.front().measurements.size() <= 512)) {
           taken += queue.front().measurements.size();
+          busy_origin = std::min(busy_origin, queue.front().origin);
           batches.push_back(std::move(queue.front()));
           queue.pop_front();
         }
@@ -109,6 +125,13 @@ struct Pipeline::Impl {
       core::EngineOutput out;
       out.fixes.reserve(taken);
       db::WriteBatch raw_batch;
+      // The slice's earliest receive time goes with its fixes, so that the writer flushes them by
+      // the reports' age (time in this queue included). Fixes of a tick (TWR epochs whose window
+      // passed) carry the tick's time: their reports had to wait for the window anyway.
+      double slice_recv = 0.0;
+      for (const Batch& b : batches) {
+        if (b.recv > 0.0 && (slice_recv == 0.0 || b.recv < slice_recv)) slice_recv = b.recv;
+      }
       for (const Batch& b : batches) {
         for (std::size_t i = 0; i < b.measurements.size(); ++i) {
           const core::Measurement& m = b.measurements[i];
@@ -126,10 +149,11 @@ struct Pipeline::Impl {
         engine.Tick(now, &out);
         last_tick = now_steady;
       }
-      Emit(&out, std::move(raw_batch), stop_now);
+      Emit(&out, std::move(raw_batch), slice_recv, stop_now);
       if (taken > 0) {
         std::lock_guard<std::mutex> lock(mu);
         processed += taken;
+        busy_origin = kNever;
       }
       processed_cv.notify_all();
       for (auto& q : pending_queries) q(engine);
@@ -142,7 +166,8 @@ struct Pipeline::Impl {
     queries.clear();
   }
 
-  void Emit(core::EngineOutput* out, db::WriteBatch batch, bool stopping_now) {
+  // `recv`: the receive time the fixes are aged by in the writer (0: now).
+  void Emit(core::EngineOutput* out, db::WriteBatch batch, double recv, bool stopping_now) {
     if (out->fixes.empty() && out->events.empty() && batch.raw.empty()) return;
     metrics->fixes.fetch_add(static_cast<std::int64_t>(out->fixes.size()), std::memory_order_relaxed);
     metrics->zone_events.fetch_add(static_cast<std::int64_t>(out->events.size()),
@@ -184,9 +209,16 @@ struct Pipeline::Impl {
         }
       }
       batch.fixes = std::move(out->fixes);
-      batch.recv_t = WallNow();
+      batch.recv_t = recv > 0.0 ? recv : WallNow();
       if (batch.rows() > 0) Hand(std::move(batch), stopping_now);
     }
+  }
+
+  // The oldest origin not yet handed on; kNever when idle. Under `mu`. Batches are queued nearly in
+  // receive order (concurrent submitters differ by their decode time), so the front stands for
+  // the queue.
+  Clock::time_point OldestOrigin() const {
+    return std::min(queue.empty() ? kNever : queue.front().origin, busy_origin);
   }
 
   // Hands a batch to the writer, waiting while its queue is full: the engine queue then fills
@@ -255,19 +287,38 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
   if (impl_->writer != nullptr) {
     const db::StoreHealth health = impl_->writer->health();
     const db::TrackWriterStats stats = impl_->writer->stats();
-    // Room for at least this batch's fixes (about one per report) in the db queue.
-    if (!health.ok || stats.queue_rows + batch.size() > stats.queue_capacity) {
+    // Room for at least this batch's fixes (about one per report) in the db queue, and a writer
+    // within its flush interval (rows older than that are late already: more would be later).
+    const double flush_ms =
+        std::chrono::duration<double, std::milli>(impl_->writer->options().flush_interval).count();
+    if (!health.ok || stats.queue_rows + batch.size() > stats.queue_capacity ||
+        stats.oldest_row_age_ms > flush_ms) {
       return SubmitResult::kStoreFull;
     }
   }
+  // The batch's receive time on the steady clock (a wall clock step cannot age the queue). A
+  // batch older than the budget at submission (a slow decode, a skewed clock) counts as exactly
+  // at it: admitted, but the next one waits until it is handed on.
+  // Without a budget the age is only shown, and a bogus receive time shows as at most 1 s.
+  const std::chrono::milliseconds budget = impl_->max_queue_age;
+  const double max_lag_s =
+      budget.count() > 0 ? std::chrono::duration<double>(budget).count() : 1.0;
+  const double lag_s = std::clamp(WallNow() - recv_time, 0.0, max_lag_s);
+  const Clock::time_point now = Clock::now();
+  const Clock::time_point origin =
+      now - std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(lag_s));
   {
     std::lock_guard<std::mutex> lock(impl_->mu);
     if (impl_->stopping || !impl_->started) return SubmitResult::kStopped;
     if (impl_->queued + batch.size() > impl_->options.queue_capacity) {
       return SubmitResult::kQueueFull;
     }
+    const Clock::time_point oldest = impl_->OldestOrigin();
+    if (budget.count() > 0 && oldest != kNever && now - oldest > budget) {
+      return SubmitResult::kQueueLate;
+    }
     const std::size_t n = batch.size();
-    impl_->queue.push_back(Impl::Batch{std::move(batch), recv_time, std::move(raw)});
+    impl_->queue.push_back(Impl::Batch{std::move(batch), recv_time, origin, std::move(raw)});
     impl_->queued += n;
     impl_->submitted += n;
   }
@@ -360,6 +411,16 @@ std::size_t Pipeline::queue_depth() const {
 }
 
 std::size_t Pipeline::queue_capacity() const { return impl_->options.queue_capacity; }
+
+double Pipeline::queue_age_seconds() const {
+  const Clock::time_point now = Clock::now();
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  const Clock::time_point oldest = impl_->OldestOrigin();
+  if (oldest == kNever) return 0.0;
+  return std::max(0.0, std::chrono::duration<double>(now - oldest).count());
+}
+
+std::chrono::milliseconds Pipeline::max_queue_age() const { return impl_->max_queue_age; }
 
 const core::Site& Pipeline::site() const { return impl_->site; }
 

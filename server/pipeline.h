@@ -3,8 +3,12 @@
 // live sink (the WebSocket hub) and to the latest-fix snapshot that the REST reads use.
 //
 // Backpressure, never silent loss: Submit refuses a whole batch (the server answers 503) when the
-// engine queue or the db queue has no room; once Submit returned kQueued the batch is processed, and
-// Stop() drains the queue and hands every fix to the writer before returning.
+// engine queue or the db queue has no room, or is behind: the oldest batch the engine has not
+// handed on was received more than `max_queue_age` ago, or the writer's oldest uncommitted row more
+// than its flush interval ago (CONTRACT.md section 7: a fix is in the file within the flush
+// interval of its report's receipt, so ingest beyond what the engine and the writer keep up with
+// is refused rather than accepted and late). Once Submit returned kQueued the batch is processed,
+// and Stop() drains the queue and hands every fix to the writer before returning.
 //
 // Thread safety: every public method may be called from any thread, except Start/Stop (one owner).
 #pragma once
@@ -30,6 +34,10 @@ namespace rtls::server {
 
 struct PipelineOptions {
   std::size_t queue_capacity = 100000;  // measurements waiting for the engine
+  // Admission by age: Submit answers kQueueLate while the oldest batch not yet handed to the writer
+  // was received longer ago than this. Unset: half the writer's flush_interval (the engine's share;
+  // the writer has the other half), no limit without a writer. 0: no limit.
+  std::optional<std::chrono::milliseconds> max_queue_age;
   std::chrono::milliseconds tick_interval{20};  // Engine::Tick period
   // Stop() gives up handing fixes to a writer that stays full after this (counted, logged).
   std::chrono::milliseconds stop_timeout{15000};
@@ -38,7 +46,8 @@ struct PipelineOptions {
 enum class SubmitResult {
   kQueued,     // every measurement of the batch will be processed
   kQueueFull,  // the engine queue has no room for the batch: 503
-  kStoreFull,  // the db writer's queue is full or the store is failing: 503
+  kQueueLate,  // the engine is behind by more than max_queue_age: 503
+  kStoreFull,  // the db queue is full or behind its flush interval, or the store fails: 503
   kStopped,    // the pipeline is stopping: 503
 };
 
@@ -101,6 +110,10 @@ class Pipeline {
 
   std::size_t queue_depth() const;
   std::size_t queue_capacity() const;
+  // Age of the oldest batch submitted and not yet handed on (queued, or the engine's current
+  // slice), by its receive time, in seconds; 0 when none. What max_queue_age limits.
+  double queue_age_seconds() const;
+  std::chrono::milliseconds max_queue_age() const;  // as resolved; 0: no limit
   const core::Site& site() const;  // immutable after construction
 
  private:

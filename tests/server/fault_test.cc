@@ -1,7 +1,8 @@
 // Storage faults against the real rtls-server binary, run as a child process on a temporary
 // database (CONTRACT.md section 7; issue #7):
-//   - kill -9 during heavy ingest: the file opens, integrity_check is ok, and every report answered
-//     202 more than one flush interval before the kill has its fix in the file;
+//   - kill -9 during heavy ingest, paced and unpaced (overload: the server answers 503 for what
+//     it cannot store within the flush interval): the file opens, integrity_check is ok, and every
+//     report answered 202 more than one flush interval before the kill has its fix in the file;
 //   - disk full (the child's RLIMIT_FSIZE, so no root is needed; raised again with prlimit):
 //     /healthz 503 naming the error, /metrics rtls_db_healthy 0 and the error counter, ingest 503
 //     with Retry-After; once the limit is lifted the writer recovers and nothing answered 202 is lost;
@@ -59,14 +60,21 @@ void WriteText(const std::string& path, const std::string& text) {
 class ServerProcess {
  public:
   // `fsize_limit` > 0: the child's soft RLIMIT_FSIZE (hard stays unlimited, so it can be lifted).
-  ServerProcess(const std::string& site, const std::string& db, rlim_t fsize_limit = 0) {
+  // `uid` >= 0: the child runs as that user (and its group), for file permissions a root test
+  // process would ignore.
+  ServerProcess(const std::string& site, const std::string& db, rlim_t fsize_limit = 0,
+                int uid = -1) {
     int out[2];
     if (pipe(out) != 0) return;
     pid_ = fork();
     if (pid_ == 0) {
       dup2(out[1], 1);
+      dup2(out[1], 2);
       close(out[0]);
       close(out[1]);
+      if (uid >= 0 && (setgid(static_cast<gid_t>(uid)) != 0 || setuid(static_cast<uid_t>(uid)) != 0)) {
+        _exit(126);
+      }
       if (fsize_limit > 0) {
         // A write past the limit then fails with EFBIG (as a full disk fails with ENOSPC) instead
         // of killing the process with SIGXFSZ; an ignored signal stays ignored across exec.
@@ -82,6 +90,7 @@ class ServerProcess {
     out_ = fdopen(out[0], "r");
     char line[512];
     while (out_ != nullptr && std::fgets(line, sizeof line, out_) != nullptr) {
+      startup_output_ += line;
       const char* http = std::strstr(line, "HTTP on port ");
       if (http != nullptr) port_ = std::atoi(http + std::strlen("HTTP on port "));
       if (port_ > 0) break;
@@ -105,8 +114,17 @@ class ServerProcess {
     pid_ = -1;
     return status_;
   }
+  // Reaps a child that ended by itself (a refused start); returns its wait status.
+  int Wait() {
+    if (pid_ <= 0) return status_;
+    waitpid(pid_, &status_, 0);
+    pid_ = -1;
+    return status_;
+  }
   pid_t pid() const { return pid_; }
-  int port() const { return port_; }
+  int port() const { return port_; }  // 0: it did not start (see startup_output)
+  // What the child printed (stdout and stderr) until it listened or ended.
+  const std::string& startup_output() const { return startup_output_; }
   std::unique_ptr<httplib::Client> Client() const {
     auto c = std::make_unique<httplib::Client>("127.0.0.1", port_);
     c->set_connection_timeout(5, 0);
@@ -121,6 +139,7 @@ class ServerProcess {
   int status_ = 0;
   FILE* out_ = nullptr;
   std::thread drain_;
+  std::string startup_output_;
 };
 
 // Reports of `tags` tags moving slowly inside the test site, one per tag per step: each report is
@@ -220,47 +239,68 @@ class FaultTest : public ::testing::Test {
   std::string db_;
 };
 
-TEST_F(FaultTest, KillNineDuringHeavyIngestLosesNoFixAcknowledgedAFlushIntervalBefore) {
+// kill -9 while `clients` clients ingest (paced: a 20 ms pause after each answer; unpaced: as fast
+// as the server answers, retrying 503s), then: the file is intact, every report answered 202 more
+// than one flush interval before the kill has its fix in it, and the server restarts on it.
+void KillNineDuringIngest(const std::string& site, const std::string& db, int clients, bool paced) {
   std::vector<std::pair<Clock::time_point, std::vector<Acked>>> acked;  // reply time, reports
   Clock::time_point killed_at;
+  std::atomic<int> refused{0};
   {
-    ServerProcess server(site_, db_);
+    ServerProcess server(site, db);
     ASSERT_GT(server.port(), 0) << "the server did not start";
     std::mutex mu;
     std::atomic<bool> stop{false};
     std::atomic<int> answered{0};
-    std::vector<std::thread> clients;
-    for (int c = 0; c < 2; ++c) {
-      clients.emplace_back([&, c] {
+    std::vector<std::thread> threads;
+    for (int c = 0; c < clients; ++c) {
+      threads.emplace_back([&, c] {
         auto client = server.Client();
         Ingest ingest(10, "client" + std::to_string(c) + "-");
+        std::vector<Acked> carried;
+        std::string body;
         while (!stop.load()) {
-          std::vector<Acked> carried;
-          const std::string body = ingest.Body(5, &carried);
+          if (carried.empty()) body = ingest.Body(5, &carried);  // else: retry the refused body
           const httplib::Result res = client->Post("/api/v1/reports", body, "application/json");
           const Clock::time_point at = Clock::now();
           if (!res) break;  // the server is gone
           if (res->status == 202) {
             std::lock_guard<std::mutex> lock(mu);
             acked.emplace_back(at, std::move(carried));
+            carried.clear();
             answered.fetch_add(1);
+          } else if (res->status == 503) {
+            refused.fetch_add(1);
+            EXPECT_TRUE(res->has_header("Retry-After"));
+          } else {
+            ADD_FAILURE() << "ingest answered " << res->status << ": " << res->body;
+            break;
           }
           // Paced at about 2 500 reports/s a client: heavy for the writer (batches of 1000 rows
           // several times a second) yet within what the engine keeps up with on a loaded 2-core
-          // machine. Past that the engine queue (20 000 measurements) lags by more than a flush
-          // interval and the contract's "in the file within flush_interval" does not hold (seen
-          // at ~15 000 reports/s unpaced: 2 000 of 5 600 due reports not yet in the file).
-          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+          // machine. Unpaced, the engine falls behind and the admission by queue age answers 503
+          // (without it, at ~15 000 reports/s, the engine queue lagged by more than the flush
+          // interval: 2 000 of 5 600 due reports were not yet in the file).
+          if (paced) std::this_thread::sleep_for(std::chrono::milliseconds(20));
         }
       });
     }
-    // Ingest for a while (until 300 bodies = 15 000 reports are in), then kill -9.
-    EXPECT_TRUE(Eventually([&] { return answered.load() >= 300; }, std::chrono::seconds(60)));
+    // Ingest for a while (until 300 bodies = 15 000 reports are in; unpaced, which is over in a
+    // fraction of a second, 4 000 bodies = 200 000 reports), then kill -9.
+    const int bodies = paced ? 300 : 4000;
+    EXPECT_TRUE(Eventually([&] { return answered.load() >= bodies; }, std::chrono::seconds(120)));
     {
       const httplib::Result m = server.Client()->Get("/metrics");
       if (m) {
-        std::printf("before the kill: engine queue %.0f, db queue %.0f rows\n",
-                    Metric(m->body, "rtls_engine_queue_depth"), Metric(m->body, "rtls_db_queue_rows"));
+        std::printf("before the kill: engine queue %.0f (age %.3f s, max %.3f s), db queue %.0f rows "
+                    "(age %.3f s); 503s: engine full %.0f, engine late %.0f, store %.0f\n",
+                    Metric(m->body, "rtls_engine_queue_depth"),
+                    Metric(m->body, "rtls_engine_queue_age_seconds"),
+                    Metric(m->body, "rtls_engine_queue_max_age_seconds"),
+                    Metric(m->body, "rtls_db_queue_rows"), Metric(m->body, "rtls_db_queue_age_seconds"),
+                    Metric(m->body, "rtls_ingest_503_engine_full_total"),
+                    Metric(m->body, "rtls_ingest_503_engine_late_total"),
+                    Metric(m->body, "rtls_ingest_503_store_total"));
       }
     }
     {
@@ -270,10 +310,10 @@ TEST_F(FaultTest, KillNineDuringHeavyIngestLosesNoFixAcknowledgedAFlushIntervalB
       EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL);
     }
     stop = true;
-    for (std::thread& t : clients) t.join();
+    for (std::thread& t : threads) t.join();
   }
   // The file as the kill left it (nothing has opened it since).
-  EXPECT_EQ(IntegrityCheck(db_), "ok");
+  EXPECT_EQ(IntegrityCheck(db), "ok");
   std::vector<Acked> due;
   std::size_t later = 0;
   for (const auto& [at, reports] : acked) {
@@ -284,16 +324,17 @@ TEST_F(FaultTest, KillNineDuringHeavyIngestLosesNoFixAcknowledgedAFlushIntervalB
     }
   }
   ASSERT_GT(due.size(), 1000u);
-  const std::vector<Acked> missing = Missing(db_, due);
+  const std::vector<Acked> missing = Missing(db, due);
   EXPECT_TRUE(missing.empty()) << missing.size() << " of " << due.size()
                                << " reports acknowledged > flush interval before the kill have no "
                                   "fix, e.g. "
                                << missing.front().tag << " t=" << std::to_string(missing.front().t);
-  std::printf("kill -9: %zu of %zu reports due in the file are there; %zu more acknowledged within "
-              "the last flush interval\n",
-              due.size() - missing.size(), due.size(), later);
+  std::printf("kill -9 (%d clients, %s): %zu of %zu reports due in the file are there; %zu more "
+              "acknowledged within the last flush interval; %d bodies refused with 503\n",
+              clients, paced ? "paced" : "unpaced", due.size() - missing.size(), due.size(), later,
+              refused.load());
   // And the server starts again on the same file and serves it.
-  ServerProcess again(site_, db_);
+  ServerProcess again(site, db);
   ASSERT_GT(again.port(), 0) << "the server did not restart on the killed file";
   auto client = again.Client();
   const httplib::Result health = client->Get("/healthz");
@@ -304,6 +345,16 @@ TEST_F(FaultTest, KillNineDuringHeavyIngestLosesNoFixAcknowledgedAFlushIntervalB
   ASSERT_TRUE(track);
   EXPECT_EQ(track->status, 200);
   EXPECT_EQ(nlohmann::json::parse(track->body)["points"].size(), 10u);
+}
+
+TEST_F(FaultTest, KillNineDuringHeavyIngestLosesNoFixAcknowledgedAFlushIntervalBefore) {
+  KillNineDuringIngest(site_, db_, 2, /*paced=*/true);
+}
+
+// Overload: more than the engine keeps up with on this machine. What the server cannot get into
+// the file within the flush interval it refuses (503, retried by the clients), so the same holds.
+TEST_F(FaultTest, KillNineDuringUnpacedOverloadLosesNoFixAcknowledgedAFlushIntervalBefore) {
+  KillNineDuringIngest(site_, db_, 4, /*paced=*/false);
 }
 
 // Drives a fault that makes the store fail, then clears it: shared by disk full and busy.

@@ -7,6 +7,7 @@ add_library(rtls_db STATIC
   schema.cc
   sqlite.cc
   sqlite_track_store.cc
+  track_chunk.cc
   track_json.cc
   track_writer.cc)
 target_link_libraries(rtls_db

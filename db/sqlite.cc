@@ -76,6 +76,8 @@ std::string Connection::QueryText(const char* sql, std::string_view context) {
 
 std::int64_t Connection::Changes() const { return sqlite3_changes64(db_); }
 
+std::int64_t Connection::LastInsertRowid() const { return sqlite3_last_insert_rowid(db_); }
+
 bool Connection::ReadOnly() const { return sqlite3_db_readonly(db_, "main") == 1; }
 
 Statement::Statement(Connection& conn, std::string_view sql) : db_(conn.get()) {
@@ -97,6 +99,10 @@ void Statement::Bind(int i, std::int64_t v) {
 void Statement::Bind(int i, std::string_view v) {
   Check(db_, sqlite3_bind_text64(stmt_, i, v.data(), v.size(), SQLITE_STATIC, SQLITE_UTF8),
         "bind");
+}
+
+void Statement::BindBlob(int i, std::string_view v) {
+  Check(db_, sqlite3_bind_blob64(stmt_, i, v.data(), v.size(), SQLITE_STATIC), "bind");
 }
 
 void Statement::BindNull(int i) { Check(db_, sqlite3_bind_null(stmt_, i), "bind"); }
@@ -127,6 +133,13 @@ std::string_view Statement::ColumnText(int i) const {
   const unsigned char* text = sqlite3_column_text(stmt_, i);
   if (text == nullptr) return {};
   return std::string_view(reinterpret_cast<const char*>(text),
+                          static_cast<std::size_t>(sqlite3_column_bytes(stmt_, i)));
+}
+
+std::string_view Statement::ColumnBlob(int i) const {
+  const void* blob = sqlite3_column_blob(stmt_, i);
+  if (blob == nullptr) return {};
+  return std::string_view(static_cast<const char*>(blob),
                           static_cast<std::size_t>(sqlite3_column_bytes(stmt_, i)));
 }
 

@@ -36,6 +36,7 @@ class Connection {
   std::int64_t QueryInt(const char* sql, std::string_view context);
   std::string QueryText(const char* sql, std::string_view context);
   std::int64_t Changes() const;
+  std::int64_t LastInsertRowid() const;
   bool ReadOnly() const;
   sqlite3* get() const { return db_; }
 
@@ -57,6 +58,7 @@ class Statement {
   void Bind(int i, std::int64_t v);
   void Bind(int i, int v) { Bind(i, static_cast<std::int64_t>(v)); }
   void Bind(int i, std::string_view v);
+  void BindBlob(int i, std::string_view v);  // as Bind: no copy
   void BindNull(int i);
   // Advances: true with a row to read, false when done. Throws on error.
   bool Step();
@@ -67,6 +69,7 @@ class Statement {
   double ColumnDouble(int i) const;
   std::int64_t ColumnInt(int i) const;
   std::string_view ColumnText(int i) const;
+  std::string_view ColumnBlob(int i) const;
   bool ColumnIsNull(int i) const;
 
  private:

@@ -1,20 +1,36 @@
 // SqliteTrackStore: one write connection (the writer thread's) and a pool of read connections;
 // WAL lets the readers run beside the writer, each on its own snapshot.
+//
+// Fixes (schema v4, db/schema.cc): a Write appends its fixes as one row of binary records to
+// track_log and to each tag's in-memory tail; a tail that holds options.chunk_fixes fixes, or whose
+// oldest fix is options.chunk_max_age_s old, is sealed: its fixes become one track_chunks row of
+// JSON texts, in the same transaction that writes it, and log rows no open tail needs are deleted.
+// So every accepted fix is in the file at its Write's commit (the log is replayed at open), and a
+// tag's track is a few large rows read in order.
+//
+// Invariants, per tag: chunks are disjoint in time and ordered; every tail fix is later than the
+// tag's last chunk. A fix at or before the last chunk's end (a late or repeated one) is merged into
+// its chunk directly, inside the Write. Readers copy a tag's tail first, then read chunks only below
+// the tail's first time: a tail sealed meanwhile is then read once, from the copy.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <deque>
+#include <functional>
 #include <limits>
 #include <map>
 #include <mutex>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <utility>
 #include <vector>
 
 #include "core/fix_json.h"
 #include "db/schema.h"
 #include "db/sqlite.h"
+#include "db/track_chunk.h"
 #include "db/track_store.h"
 
 namespace rtls::db {
@@ -24,16 +40,39 @@ using sqlite::Connection;
 using sqlite::ScopedReset;
 using sqlite::Statement;
 using sqlite::Transaction;
+using Clock = std::chrono::steady_clock;
 
-// Column list of every fix read; ReadFix below depends on this order.
-#define RTLS_FIX_COLUMNS                                                                         \
-  "tag, t, x, y, z, cov_xx, cov_xy, cov_xz, cov_yy, cov_yz, cov_zz, zone, anchors, rejected, " \
-  "residual, source, filtered"
+constexpr double kInf = std::numeric_limits<double>::infinity();
 
-constexpr const char* kInsertFix =
-    "INSERT OR REPLACE INTO tracks (" RTLS_FIX_COLUMNS
-    ", recv_t, json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16,"
-    " ?17, ?18, ?19)";
+constexpr const char* kInsertLog = "INSERT INTO track_log (data) VALUES (?1)";
+constexpr const char* kDeleteLogBelow = "DELETE FROM track_log WHERE id < ?1";
+constexpr const char* kReadLog = "SELECT id, data FROM track_log ORDER BY id";
+constexpr const char* kInsertChunk =
+    "INSERT INTO track_chunks (tag, t0, t1, n, data) VALUES (?1, ?2, ?3, ?4, ?5)";
+constexpr const char* kUpdateChunk =
+    "UPDATE track_chunks SET t0 = ?2, t1 = ?3, n = ?4, data = ?5 WHERE id = ?1";
+constexpr const char* kDeleteChunk = "DELETE FROM track_chunks WHERE id = ?1";
+// The chunk holding or preceding time ?2, and the tag's first and last chunk.
+constexpr const char* kChunkAtOrBefore =
+    "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 AND t0 <= ?2 ORDER BY t0 DESC LIMIT 1";
+constexpr const char* kFirstChunk =
+    "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 ORDER BY t0 LIMIT 1";
+constexpr const char* kLastChunk =
+    "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 ORDER BY t0 DESC LIMIT 1";
+constexpr const char* kNextChunkT0 =
+    "SELECT t0 FROM track_chunks WHERE tag = ?1 AND t0 > ?2 ORDER BY t0 LIMIT 1";
+// The tag's oldest chunk that starts before ?2 (retention).
+constexpr const char* kOldestChunkBefore =
+    "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 AND t0 < ?2 ORDER BY t0 LIMIT 1";
+// A page of chunks for [?2, ?3]: from the one holding ?2 (or the first after it) ...
+constexpr const char* kChunksFrom =
+    "SELECT t0, data FROM track_chunks WHERE tag = ?1 AND t0 >= coalesce("
+    "(SELECT t0 FROM track_chunks WHERE tag = ?1 AND t0 <= ?2 ORDER BY t0 DESC LIMIT 1), ?2) "
+    "AND t0 <= ?3 ORDER BY t0 LIMIT ?4";
+// ... and the pages after a chunk starting at ?2.
+constexpr const char* kChunksAfter =
+    "SELECT t0, data FROM track_chunks WHERE tag = ?1 AND t0 > ?2 AND t0 <= ?3 ORDER BY t0 LIMIT ?4";
+constexpr const char* kCountChunked = "SELECT coalesce(sum(n), 0) FROM track_chunks";
 constexpr const char* kUpsertTagSpan =
     "INSERT INTO tags (id, kind, first_seen, last_seen) VALUES (?1, 'unknown', ?2, ?3) "
     "ON CONFLICT (id) DO UPDATE SET "
@@ -47,81 +86,17 @@ constexpr const char* kUpsertItem =
 constexpr const char* kInsertRaw =
     "INSERT INTO raw_reports (recv_t, tag, t, type, body) VALUES (?1, ?2, ?3, ?4, ?5)";
 constexpr const char* kTagIds = "SELECT id FROM tags ORDER BY id";
-// Old fixes of one tag, oldest first, at most ?3: a range of the primary key.
-constexpr const char* kDeleteOld =
-    "DELETE FROM tracks WHERE tag = ?1 AND t IN "
-    "(SELECT t FROM tracks WHERE tag = ?1 AND t < ?2 ORDER BY t LIMIT ?3)";
 constexpr const char* kDeleteOldRaw =
     "DELETE FROM raw_reports WHERE id IN (SELECT id FROM raw_reports WHERE recv_t < ?1 LIMIT ?2)";
-constexpr const char* kTrackRange =
-    "SELECT " RTLS_FIX_COLUMNS
-    " FROM tracks WHERE tag = ?1 AND t >= ?2 AND t <= ?3 ORDER BY t LIMIT ?4";
-// The stored JSON text only: the record's other columns are not decoded.
-constexpr const char* kTrackJsonRange =
-    "SELECT t, json FROM tracks WHERE tag = ?1 AND t >= ?2 AND t <= ?3 ORDER BY t LIMIT ?4";
-constexpr const char* kFixAt = "SELECT " RTLS_FIX_COLUMNS " FROM tracks WHERE tag = ?1 AND t = ?2";
-constexpr const char* kLatestFix =
-    "SELECT " RTLS_FIX_COLUMNS " FROM tracks WHERE tag = ?1 ORDER BY t DESC LIMIT 1";
 constexpr const char* kTags = "SELECT id, kind, first_seen, last_seen FROM tags ORDER BY id";
 constexpr const char* kTag = "SELECT id, kind, first_seen, last_seen FROM tags WHERE id = ?1";
 constexpr const char* kItems =
     "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items ORDER BY tag";
 constexpr const char* kItem =
     "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items WHERE tag = ?1";
-constexpr const char* kCount = "SELECT count(*) FROM tracks";
 
 double WallClockNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
-core::FixSource ParseSource(std::string_view s) {
-  if (s == "twr") return core::FixSource::kTwr;
-  if (s == "tdoa") return core::FixSource::kTdoa;
-  return core::FixSource::kRanges;
-}
-
-// "BS1,BS4": IDs cannot hold a comma (CONTRACT.md: [A-Za-z0-9._:-]).
-void JoinRejected(const std::vector<std::string>& ids, std::string* out) {
-  out->clear();
-  for (std::size_t i = 0; i < ids.size(); ++i) {
-    if (i > 0) out->push_back(',');
-    out->append(ids[i]);
-  }
-}
-
-// Reuses the vector's strings, so a scan allocates nothing once warm.
-void SplitRejected(std::string_view s, std::vector<std::string>* out) {
-  std::size_t n = 0;
-  while (!s.empty()) {
-    const std::size_t comma = s.find(',');
-    const std::string_view id = s.substr(0, comma);
-    if (n < out->size()) {
-      (*out)[n].assign(id.data(), id.size());
-    } else {
-      out->emplace_back(id);
-    }
-    ++n;
-    if (comma == std::string_view::npos) break;
-    s.remove_prefix(comma + 1);
-  }
-  out->resize(n);
-}
-
-void ReadFix(const Statement& s, core::Fix* fix) {
-  const std::string_view tag = s.ColumnText(0);
-  fix->tag.assign(tag.data(), tag.size());
-  fix->t = s.ColumnDouble(1);
-  fix->pos = core::Vec3(s.ColumnDouble(2), s.ColumnDouble(3), s.ColumnDouble(4));
-  const double xx = s.ColumnDouble(5), xy = s.ColumnDouble(6), xz = s.ColumnDouble(7);
-  const double yy = s.ColumnDouble(8), yz = s.ColumnDouble(9), zz = s.ColumnDouble(10);
-  fix->cov << xx, xy, xz, xy, yy, yz, xz, yz, zz;
-  const std::string_view zone = s.ColumnText(11);
-  fix->zone.assign(zone.data(), zone.size());
-  fix->anchors = static_cast<int>(s.ColumnInt(12));
-  SplitRejected(s.ColumnText(13), &fix->rejected);
-  fix->residual = s.ColumnDouble(14);
-  fix->source = ParseSource(s.ColumnText(15));
-  fix->filtered = s.ColumnInt(16) != 0;
 }
 
 void BindOptionalText(Statement& s, int i, const std::string& v) {
@@ -129,6 +104,40 @@ void BindOptionalText(Statement& s, int i, const std::string& v) {
     s.BindNull(i);
   } else {
     s.Bind(i, std::string_view(v));
+  }
+}
+
+DbError Corrupt(const std::string& what, const std::string& tag) {
+  return DbError(11, "database holds a corrupt " + what + " of tag '" + tag + "'");
+}
+
+// A fix as one chunk needs it: its time and its JSON text.
+struct TimedText {
+  double t;
+  std::string json;
+};
+
+// Sorts by t and keeps the last of equal times (stable: a later entry replaces an earlier one).
+void SortUnique(std::vector<TimedText>* v) {
+  std::stable_sort(v->begin(), v->end(),
+                   [](const TimedText& a, const TimedText& b) { return a.t < b.t; });
+  std::size_t out = 0;
+  for (std::size_t i = 0; i < v->size(); ++i) {
+    if (out > 0 && (*v)[out - 1].t == (*v)[i].t) {
+      (*v)[out - 1] = std::move((*v)[i]);
+    } else {
+      if (out != i) (*v)[out] = std::move((*v)[i]);
+      ++out;
+    }
+  }
+  v->resize(out);
+}
+
+void AppendChunkTexts(std::string_view bytes, const std::string& tag, std::vector<TimedText>* out) {
+  chunk::View view;
+  if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
+  for (std::size_t i = 0; i < view.size(); ++i) {
+    out->push_back(TimedText{view.t(i), std::string(view.text(i))});
   }
 }
 
@@ -237,15 +246,469 @@ struct SqliteTrackStore::Impl {
     return ids;
   }
 
+  // A tag's fixes not sealed into a chunk yet, as binary records (db/track_chunk.h).
+  struct TailEntry {
+    double t;
+    std::string record;
+  };
+  struct Tail {
+    std::vector<TailEntry> entries;  // ordered by t, no repeated t
+    std::int64_t first_log = 0;      // the log row that holds its oldest entry
+    Clock::time_point opened;
+    std::uint64_t generation = 0;    // tells a reopened tail from the one open_order names
+  };
+
+  // Inserts in order of t; an entry at a time already held replaces it.
+  static void InsertEntry(Tail* tail, double t, std::string record) {
+    std::vector<TailEntry>& e = tail->entries;
+    if (e.empty() || t > e.back().t) {
+      e.push_back(TailEntry{t, std::move(record)});
+      return;
+    }
+    auto it = std::lower_bound(e.begin(), e.end(), t,
+                               [](const TailEntry& a, double v) { return a.t < v; });
+    if (it != e.end() && it->t == t) {
+      it->record = std::move(record);
+    } else {
+      e.insert(it, TailEntry{t, std::move(record)});
+    }
+  }
+
+  // The JSON text of a tail entry (its record re-read).
+  void EntryJson(const std::string& tag, const TailEntry& entry, core::Fix* scratch,
+                 std::string* out) const {
+    std::string_view in(entry.record);
+    if (!chunk::ReadRecord(&in, scratch)) throw Corrupt("log record", tag);
+    core::AppendFixJson(*scratch, out);
+  }
+
+  // A copy of the tail's entries with from <= t <= to, and the tail's first t (infinity when the
+  // tag has no tail): chunks are read below it.
+  std::vector<TailEntry> CopyTail(const std::string& tag, double from, double to,
+                                  double* tail_first) {
+    std::vector<TailEntry> out;
+    std::lock_guard<std::mutex> lock(tails_mu);
+    *tail_first = kInf;
+    const auto it = tails.find(tag);
+    if (it == tails.end() || it->second.entries.empty()) return out;
+    *tail_first = it->second.entries.front().t;
+    for (const TailEntry& e : it->second.entries) {
+      if (e.t >= from && e.t <= to) out.push_back(e);
+    }
+    return out;
+  }
+
+  // Visits (t, JSON text) of the stored fixes of `tag` with from <= t <= to, ordered by t, until
+  // `visit` returns false (then returns false). Chunks are read a page at a time, the connection
+  // held only while a page's rows are copied, never while `visit` runs.
+  bool Walk(const std::string& tag, double from, double to,
+            const std::function<bool(double t, std::string_view json)>& visit) {
+    double tail_first = kInf;
+    const std::vector<TailEntry> tail = CopyTail(tag, from, to, &tail_first);
+    const double chunk_to = std::min(to, tail_first);
+    constexpr int kPageChunks = 64;
+    std::vector<std::string> page;
+    page.reserve(kPageChunks);
+    double last_t0 = 0.0;
+    bool first_page = true;
+    while (from <= chunk_to) {
+      page.clear();
+      {
+        Lease lease(this);
+        Statement& s = lease->Prepare(first_page ? kChunksFrom : kChunksAfter);
+        ScopedReset reset(s);
+        s.Bind(1, std::string_view(tag));
+        s.Bind(2, first_page ? from : last_t0);
+        s.Bind(3, chunk_to);
+        s.Bind(4, kPageChunks);
+        while (s.Step()) {
+          last_t0 = s.ColumnDouble(0);
+          page.emplace_back(s.ColumnBlob(1));
+        }
+      }
+      first_page = false;
+      for (const std::string& bytes : page) {
+        chunk::View view;
+        if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
+        for (std::size_t i = view.LowerBound(from); i < view.size(); ++i) {
+          const double t = view.t(i);
+          if (t > to || t >= tail_first) break;
+          if (!visit(t, view.text(i))) return false;
+        }
+      }
+      if (static_cast<int>(page.size()) < kPageChunks) break;
+    }
+    core::Fix scratch;
+    std::string json;
+    for (const TailEntry& e : tail) {
+      json.clear();
+      EntryJson(tag, e, &scratch, &json);
+      if (!visit(e.t, json)) return false;
+    }
+    return true;
+  }
+
+  // A tags row widened by what the tag's tail holds (the row has the span up to the last seal).
+  void OverlayTail(TagRecord* tag) {
+    std::lock_guard<std::mutex> lock(tails_mu);
+    const auto it = tails.find(tag->id);
+    if (it == tails.end() || it->second.entries.empty()) return;
+    const double first = it->second.entries.front().t;
+    const double last = it->second.entries.back().t;
+    if (tag->first_seen == 0.0 || first < tag->first_seen) tag->first_seen = first;
+    tag->last_seen = std::max(tag->last_seen, last);
+  }
+
+  // ---- the writer's side (under write_mu) ----
+
   void PrepareWriteStatements() {
-    insert_fix = std::make_unique<Statement>(*writer, kInsertFix);
-    upsert_tag_span = std::make_unique<Statement>(*writer, kUpsertTagSpan);
-    upsert_tag_kind = std::make_unique<Statement>(*writer, kUpsertTagKind);
-    upsert_item = std::make_unique<Statement>(*writer, kUpsertItem);
-    insert_raw = std::make_unique<Statement>(*writer, kInsertRaw);
-    tag_ids = std::make_unique<Statement>(*writer, kTagIds);
-    delete_old = std::make_unique<Statement>(*writer, kDeleteOld);
-    delete_old_raw = std::make_unique<Statement>(*writer, kDeleteOldRaw);
+    Connection& w = *writer;
+    for (const char* sql : {kInsertLog, kDeleteLogBelow, kInsertChunk, kUpdateChunk, kDeleteChunk,
+                            kChunkAtOrBefore, kFirstChunk, kLastChunk, kNextChunkT0,
+                            kOldestChunkBefore, kUpsertTagSpan, kUpsertTagKind, kUpsertItem,
+                            kInsertRaw, kTagIds, kDeleteOldRaw}) {
+      write_statements.emplace(sql, std::make_unique<Statement>(w, sql));
+    }
+  }
+  Statement& W(const char* sql) { return *write_statements.at(sql); }
+
+  // t1 of the tag's last chunk (-infinity when it has none), read once per tag and then kept.
+  double LastT1(const std::string& tag) {
+    const auto it = last_t1.find(tag);
+    if (it != last_t1.end()) return it->second;
+    Statement& s = W(kLastChunk);
+    ScopedReset reset(s);
+    s.Bind(1, std::string_view(tag));
+    const double t1 = s.Step() ? s.ColumnDouble(2) : -kInf;
+    last_t1.emplace(tag, t1);
+    return t1;
+  }
+
+  void InsertChunk(const std::string& tag, const std::vector<TimedText>& fixes, std::size_t begin,
+                   std::size_t end) {
+    builder.Clear();
+    for (std::size_t i = begin; i < end; ++i) builder.Add(fixes[i].t, fixes[i].json);
+    Statement& s = W(kInsertChunk);
+    ScopedReset reset(s);
+    s.Bind(1, std::string_view(tag));
+    s.Bind(2, builder.first_t());
+    s.Bind(3, builder.last_t());
+    s.Bind(4, static_cast<std::int64_t>(builder.size()));
+    s.BindBlob(5, builder.Finish());
+    s.Step();
+  }
+
+  void UpdateChunk(std::int64_t id, const std::vector<TimedText>& fixes, std::size_t begin,
+                   std::size_t end) {
+    builder.Clear();
+    for (std::size_t i = begin; i < end; ++i) builder.Add(fixes[i].t, fixes[i].json);
+    Statement& s = W(kUpdateChunk);
+    ScopedReset reset(s);
+    s.Bind(1, id);
+    s.Bind(2, builder.first_t());
+    s.Bind(3, builder.last_t());
+    s.Bind(4, static_cast<std::int64_t>(builder.size()));
+    s.BindBlob(5, builder.Finish());
+    s.Step();
+  }
+
+  // Rewrites chunk `id` as `fixes` (sorted, unique), split into pieces of chunk_fixes when it grew
+  // past four of them (a long replay of late data into one gap).
+  void RewriteChunk(const std::string& tag, std::int64_t id, const std::vector<TimedText>& fixes) {
+    const std::size_t piece = static_cast<std::size_t>(std::max(1, options.chunk_fixes));
+    if (fixes.size() <= 4 * piece) {
+      UpdateChunk(id, fixes, 0, fixes.size());
+      return;
+    }
+    UpdateChunk(id, fixes, 0, piece);
+    for (std::size_t b = piece; b < fixes.size(); b += piece) {
+      InsertChunk(tag, fixes, b, std::min(fixes.size(), b + piece));
+    }
+  }
+
+  // Merges fixes at or before the tag's last chunk end into the chunks (sorted by t; each goes into
+  // the chunk that holds or precedes its time, or the first chunk). Keeps chunks disjoint.
+  void MergeLate(const std::string& tag, std::vector<const core::Fix*>& late) {
+    std::stable_sort(late.begin(), late.end(),
+                     [](const core::Fix* a, const core::Fix* b) { return a->t < b->t; });
+    std::vector<TimedText> merged;
+    std::size_t i = 0;
+    while (i < late.size()) {
+      std::int64_t id = 0;
+      double t0 = 0.0;
+      bool found = false;
+      merged.clear();
+      for (const char* sql : {kChunkAtOrBefore, kFirstChunk}) {
+        Statement& s = W(sql);
+        ScopedReset reset(s);
+        s.Bind(1, std::string_view(tag));
+        if (sql == kChunkAtOrBefore) s.Bind(2, late[i]->t);
+        if (s.Step()) {
+          id = s.ColumnInt(0);
+          t0 = s.ColumnDouble(1);
+          AppendChunkTexts(s.ColumnBlob(3), tag, &merged);
+          found = true;
+          break;
+        }
+      }
+      double next_t0 = kInf;
+      if (found) {
+        Statement& s = W(kNextChunkT0);
+        ScopedReset reset(s);
+        s.Bind(1, std::string_view(tag));
+        s.Bind(2, t0);
+        if (s.Step()) next_t0 = s.ColumnDouble(0);
+      }
+      for (; i < late.size() && late[i]->t < next_t0; ++i) {
+        merged.push_back(TimedText{late[i]->t, std::string()});
+        core::AppendFixJson(*late[i], &merged.back().json);
+      }
+      SortUnique(&merged);
+      if (found) {
+        RewriteChunk(tag, id, merged);
+      } else {  // retention removed every chunk of the tag
+        const std::size_t piece = static_cast<std::size_t>(std::max(1, options.chunk_fixes));
+        for (std::size_t b = 0; b < merged.size(); b += piece) {
+          InsertChunk(tag, merged, b, std::min(merged.size(), b + piece));
+        }
+      }
+    }
+  }
+
+  struct Span {
+    double first = kInf;
+    double last = -kInf;
+    void Add(double t) {
+      first = std::min(first, t);
+      last = std::max(last, t);
+    }
+  };
+
+  // One transaction: the batches' rows, the tails due for sealing (every tail when `seal_all`, and
+  // those holding a fix older than `seal_older_than`), late fixes merged, the log trimmed. Memory
+  // (tails, caches) changes only after the commit.
+  void WriteImpl(const WriteBatch* batches, std::size_t count, bool seal_all,
+                 double seal_older_than = -kInf) {
+    std::lock_guard<std::mutex> lock(write_mu);
+    const Clock::time_point now = Clock::now();
+    const auto max_age = std::chrono::duration_cast<Clock::duration>(
+        std::chrono::duration<double>(std::max(0.0, options.chunk_max_age_s)));
+
+    // 1. Tails to seal: full ones, and the oldest while they are too old.
+    struct Seal {
+      const std::string* tag;
+      const Tail* tail;
+      std::vector<const core::Fix*> extra;  // this Write's fixes inside the tail's time range
+    };
+    std::vector<Seal> seals;
+    std::unordered_map<std::string_view, std::size_t> seal_of;
+    const auto add_seal = [&](const std::string& tag) {
+      const auto it = tails.find(tag);
+      if (it == tails.end() || it->second.entries.empty() || seal_of.count(it->first)) return;
+      seal_of.emplace(it->first, seals.size());
+      seals.push_back(Seal{&it->first, &it->second, {}});
+    };
+    if (seal_all) {
+      for (const auto& [tag, tail] : tails) add_seal(tag);
+    } else {
+      for (const std::string& tag : full) add_seal(tag);
+      if (seal_older_than > -kInf) {
+        for (const auto& [tag, tail] : tails) {
+          if (!tail.entries.empty() && tail.entries.front().t < seal_older_than) add_seal(tag);
+        }
+      }
+      for (const auto& [generation, tag] : open_order) {
+        const auto it = tails.find(tag);
+        if (it == tails.end() || it->second.generation != generation) continue;  // sealed since
+        if (now - it->second.opened < max_age) break;
+        add_seal(tag);
+      }
+    }
+
+    // 2. Each fix goes to the log and its tail, into a tail being sealed, or (late) into a chunk.
+    log_buf.clear();
+    struct Fresh {
+      const core::Fix* fix;
+      std::size_t begin, end;  // its record in log_buf
+    };
+    std::vector<Fresh> fresh;
+    std::map<std::string, std::vector<const core::Fix*>> late;
+    std::map<std::string_view, Span> spans;  // tags rows to widen: new tags, sealed, late
+    for (std::size_t b = 0; b < count; ++b) {
+      for (const core::Fix& f : batches[b].fixes) {
+        if (!std::isfinite(f.t)) continue;  // cannot be ordered or asked for; the codec refuses it
+        if (f.t <= LastT1(f.tag)) {
+          late[f.tag].push_back(&f);
+          spans[f.tag].Add(f.t);
+          continue;
+        }
+        const auto s = seal_of.find(f.tag);
+        if (s != seal_of.end() && f.t <= seals[s->second].tail->entries.back().t) {
+          seals[s->second].extra.push_back(&f);
+          continue;
+        }
+        const std::size_t begin = log_buf.size();
+        chunk::AppendRecord(f, &log_buf);
+        fresh.push_back(Fresh{&f, begin, log_buf.size()});
+        if (known_tags.find(f.tag) == known_tags.end()) spans[f.tag].Add(f.t);
+      }
+    }
+
+    Transaction tx(*writer);
+    std::int64_t log_id = 0;
+    if (!fresh.empty()) {
+      Statement& s = W(kInsertLog);
+      ScopedReset reset(s);
+      s.BindBlob(1, log_buf);
+      s.Step();
+      log_id = writer->LastInsertRowid();
+    }
+    const double wall = WallClockNow();
+    for (std::size_t b = 0; b < count; ++b) {
+      const WriteBatch& batch = batches[b];
+      for (const TagRecord& tag : batch.tags) {
+        Statement& s = W(kUpsertTagKind);
+        ScopedReset reset(s);
+        s.Bind(1, std::string_view(tag.id));
+        s.Bind(2, std::string_view(tag.kind.empty() ? std::string_view("unknown") : tag.kind));
+        s.Step();
+      }
+      for (const ItemRecord& item : batch.items) {
+        Statement& s = W(kUpsertItem);
+        ScopedReset reset(s);
+        s.Bind(1, std::string_view(item.tag));
+        s.Bind(2, item.pos.x());
+        s.Bind(3, item.pos.y());
+        s.Bind(4, item.pos.z());
+        s.Bind(5, item.sigma);
+        s.Bind(6, item.since);
+        BindOptionalText(s, 7, item.shelf);
+        BindOptionalText(s, 8, item.zone);
+        s.Bind(9, item.updated);
+        s.Step();
+      }
+      const double recv_t = batch.recv_t != 0.0 ? batch.recv_t : wall;
+      for (const RawReport& raw : batch.raw) {
+        Statement& s = W(kInsertRaw);
+        ScopedReset reset(s);
+        s.Bind(1, raw.recv_t != 0.0 ? raw.recv_t : recv_t);
+        s.Bind(2, std::string_view(raw.tag));
+        s.Bind(3, raw.t);
+        s.Bind(4, std::string_view(raw.type));
+        s.Bind(5, std::string_view(raw.body));
+        s.Step();
+      }
+    }
+
+    // 3. Seal: the tail's records as JSON texts, with this Write's fixes of its time range.
+    std::vector<TimedText> texts;
+    core::Fix scratch;
+    std::vector<std::pair<const std::string*, double>> sealed_t1;
+    for (const Seal& seal : seals) {
+      texts.clear();
+      for (const TailEntry& e : seal.tail->entries) {
+        texts.push_back(TimedText{e.t, std::string()});
+        EntryJson(*seal.tag, e, &scratch, &texts.back().json);
+      }
+      for (const core::Fix* f : seal.extra) {
+        texts.push_back(TimedText{f->t, std::string()});
+        core::AppendFixJson(*f, &texts.back().json);
+      }
+      SortUnique(&texts);
+      InsertChunk(*seal.tag, texts, 0, texts.size());
+      spans[*seal.tag].Add(texts.front().t);
+      spans[*seal.tag].Add(texts.back().t);
+      sealed_t1.emplace_back(seal.tag, texts.back().t);
+    }
+    for (auto& [tag, fixes] : late) MergeLate(tag, fixes);
+    for (const auto& [tag, span] : spans) {
+      Statement& s = W(kUpsertTagSpan);
+      ScopedReset reset(s);
+      s.Bind(1, tag);
+      s.Bind(2, span.first);
+      s.Bind(3, span.last);
+      s.Step();
+    }
+
+    // 4. The log rows no open tail needs: those below the oldest open tail's first row.
+    std::int64_t keep = fresh.empty() ? std::numeric_limits<std::int64_t>::max() : log_id;
+    for (const auto& [generation, tag] : open_order) {
+      const auto it = tails.find(tag);
+      if (it == tails.end() || it->second.generation != generation) continue;
+      if (seal_of.count(it->first)) continue;
+      keep = std::min(keep, it->second.first_log);
+      break;  // open_order is in order of first_log
+    }
+    if (keep > log_floor) {
+      Statement& s = W(kDeleteLogBelow);
+      ScopedReset reset(s);
+      s.Bind(1, keep);
+      s.Step();
+    }
+    tx.Commit();
+
+    // 5. Memory follows the commit.
+    if (keep > log_floor) log_floor = keep;
+    std::lock_guard<std::mutex> tails_lock(tails_mu);
+    for (const auto& [tag, t1] : sealed_t1) {
+      const std::string id = *tag;  // *tag lives in the map entry erased next
+      last_t1[id] = std::max(LastT1(id), t1);
+      full.erase(id);
+      tails.erase(id);
+    }
+    for (const Fresh& fr : fresh) {
+      const core::Fix& f = *fr.fix;
+      auto [it, inserted] = tails.try_emplace(f.tag);
+      Tail& tail = it->second;
+      if (tail.entries.empty()) {
+        tail.first_log = log_id;
+        tail.opened = now;
+        tail.generation = ++generations;
+        open_order.emplace_back(tail.generation, f.tag);
+      }
+      InsertEntry(&tail, f.t, log_buf.substr(fr.begin, fr.end - fr.begin));
+      if (static_cast<int>(tail.entries.size()) >= options.chunk_fixes) full.insert(f.tag);
+      known_tags.insert(f.tag);
+    }
+    for (const auto& [tag, span] : spans) known_tags.emplace(tag);
+    while (!open_order.empty()) {  // drop the names of sealed tails from the front
+      const auto it = tails.find(open_order.front().second);
+      if (it != tails.end() && it->second.generation == open_order.front().first) break;
+      open_order.pop_front();
+    }
+  }
+
+  // Open: the log rows into the tails (fixes a chunk already holds are skipped).
+  void ReplayLog() {
+    Statement s(*writer, kReadLog);
+    ScopedReset reset(s);
+    const Clock::time_point now = Clock::now();
+    core::Fix fix;
+    std::lock_guard<std::mutex> lock(tails_mu);
+    while (s.Step()) {
+      const std::int64_t id = s.ColumnInt(0);
+      if (log_floor == 0) log_floor = id;
+      std::string_view in = s.ColumnBlob(1);
+      while (!in.empty()) {
+        const std::string_view before = in;
+        if (!chunk::ReadRecord(&in, &fix)) {
+          throw DbError(11, "database " + path + " holds a corrupt track_log row " +
+                                std::to_string(id));
+        }
+        known_tags.insert(fix.tag);
+        if (fix.t <= LastT1(fix.tag)) continue;
+        auto [it, inserted] = tails.try_emplace(fix.tag);
+        Tail& tail = it->second;
+        if (tail.entries.empty()) {
+          tail.first_log = id;
+          tail.opened = now;
+          tail.generation = ++generations;
+          open_order.emplace_back(tail.generation, fix.tag);
+        }
+        InsertEntry(&tail, fix.t, std::string(before.substr(0, before.size() - in.size())));
+        if (static_cast<int>(tail.entries.size()) >= options.chunk_fixes) full.insert(fix.tag);
+      }
+    }
   }
 
   std::string path;
@@ -253,10 +716,20 @@ struct SqliteTrackStore::Impl {
 
   std::mutex write_mu;  // Write / DeleteOlderThan: one at a time even if misused
   std::unique_ptr<Connection> writer;
-  std::unique_ptr<Statement> insert_fix, upsert_tag_span, upsert_tag_kind, upsert_item, insert_raw,
-      tag_ids, delete_old, delete_old_raw;
-  std::string rejected_buf;
-  std::string json_buf;
+  std::unordered_map<const char*, std::unique_ptr<Statement>> write_statements;
+  // The writer's own state (under write_mu): what it knows of the file.
+  std::unordered_map<std::string, double> last_t1;
+  std::unordered_set<std::string> known_tags;  // tags with a tags row
+  std::unordered_set<std::string> full;        // tails holding chunk_fixes fixes
+  std::deque<std::pair<std::uint64_t, std::string>> open_order;  // tails by age (generation, tag)
+  std::uint64_t generations = 0;
+  std::int64_t log_floor = 0;  // every log row below this is deleted
+  std::string log_buf;
+  chunk::Builder builder;
+
+  // The tails: changed by the writer under tails_mu; readers copy under it.
+  mutable std::mutex tails_mu;
+  std::unordered_map<std::string, Tail> tails;
 
   std::mutex pool_mu;
   std::condition_variable pool_cv;
@@ -291,9 +764,19 @@ SqliteTrackStore::SqliteTrackStore(const std::string& path, SqliteOptions option
   im.ApplyReadPragmas(w);
   schema::MigrateTo(w, schema::kCurrentVersion);
   im.PrepareWriteStatements();
+  std::lock_guard<std::mutex> lock(im.write_mu);
+  im.ReplayLog();
 }
 
-SqliteTrackStore::~SqliteTrackStore() = default;
+SqliteTrackStore::~SqliteTrackStore() {
+  if (impl_->options.read_only) return;
+  // Seal every tail, so the file holds chunks only after a clean stop. On failure the fixes stay
+  // in the log, which the next open replays.
+  try {
+    impl_->WriteImpl(nullptr, 0, true);
+  } catch (const std::exception&) {
+  }
+}
 
 const std::string& SqliteTrackStore::path() const { return impl_->path; }
 
@@ -311,122 +794,61 @@ int SqliteTrackStore::SchemaVersion() {
 }
 
 void SqliteTrackStore::Write(const WriteBatch* batches, std::size_t count) {
-  Impl& im = *impl_;
-  std::lock_guard<std::mutex> lock(im.write_mu);
-  Transaction tx(*im.writer);
-  Statement& ins = *im.insert_fix;
-  // first/last t of each tag in this transaction, for one tags upsert per tag
-  std::map<std::string_view, std::pair<double, double>> spans;
-  const double now = WallClockNow();
-  for (std::size_t b = 0; b < count; ++b) {
-    const WriteBatch& batch = batches[b];
-    for (const TagRecord& tag : batch.tags) {
-      Statement& s = *im.upsert_tag_kind;
-      ScopedReset reset(s);
-      s.Bind(1, std::string_view(tag.id));
-      s.Bind(2, std::string_view(tag.kind.empty() ? std::string_view("unknown") : tag.kind));
-      s.Step();
-    }
-    const double recv_t = batch.recv_t != 0.0 ? batch.recv_t : now;
-    std::string_view last_tag;
-    std::pair<double, double>* span = nullptr;
-    for (const core::Fix& f : batch.fixes) {
-      ScopedReset reset(ins);
-      ins.Bind(1, std::string_view(f.tag));
-      ins.Bind(2, f.t);
-      ins.Bind(3, f.pos.x());
-      ins.Bind(4, f.pos.y());
-      ins.Bind(5, f.pos.z());
-      ins.Bind(6, f.cov(0, 0));
-      ins.Bind(7, f.cov(0, 1));
-      ins.Bind(8, f.cov(0, 2));
-      ins.Bind(9, f.cov(1, 1));
-      ins.Bind(10, f.cov(1, 2));
-      ins.Bind(11, f.cov(2, 2));
-      BindOptionalText(ins, 12, f.zone);
-      ins.Bind(13, f.anchors);
-      JoinRejected(f.rejected, &im.rejected_buf);
-      ins.Bind(14, std::string_view(im.rejected_buf));
-      ins.Bind(15, f.residual);
-      ins.Bind(16, std::string_view(core::FixSourceName(f.source)));
-      ins.Bind(17, f.filtered ? 1 : 0);
-      ins.Bind(18, recv_t);
-      if (im.options.store_fix_json) {
-        im.json_buf.clear();
-        core::AppendFixJson(f, &im.json_buf);
-        ins.Bind(19, std::string_view(im.json_buf));
-      } else {
-        ins.BindNull(19);
-      }
-      ins.Step();
-      if (span == nullptr || f.tag != last_tag) {
-        last_tag = f.tag;
-        auto [it, inserted] = spans.try_emplace(last_tag, f.t, f.t);
-        span = &it->second;
-        (void)inserted;
-      }
-      span->first = std::min(span->first, f.t);
-      span->second = std::max(span->second, f.t);
-    }
-    for (const ItemRecord& item : batch.items) {
-      Statement& s = *im.upsert_item;
-      ScopedReset reset(s);
-      s.Bind(1, std::string_view(item.tag));
-      s.Bind(2, item.pos.x());
-      s.Bind(3, item.pos.y());
-      s.Bind(4, item.pos.z());
-      s.Bind(5, item.sigma);
-      s.Bind(6, item.since);
-      BindOptionalText(s, 7, item.shelf);
-      BindOptionalText(s, 8, item.zone);
-      s.Bind(9, item.updated);
-      s.Step();
-    }
-    for (const RawReport& raw : batch.raw) {
-      Statement& s = *im.insert_raw;
-      ScopedReset reset(s);
-      s.Bind(1, raw.recv_t != 0.0 ? raw.recv_t : recv_t);
-      s.Bind(2, std::string_view(raw.tag));
-      s.Bind(3, raw.t);
-      s.Bind(4, std::string_view(raw.type));
-      s.Bind(5, std::string_view(raw.body));
-      s.Step();
-    }
-  }
-  for (const auto& [tag, span] : spans) {
-    Statement& s = *im.upsert_tag_span;
-    ScopedReset reset(s);
-    s.Bind(1, tag);
-    s.Bind(2, span.first);
-    s.Bind(3, span.second);
-    s.Step();
-  }
-  tx.Commit();
+  impl_->WriteImpl(batches, count, false);
 }
+
+void SqliteTrackStore::SealAll() { impl_->WriteImpl(nullptr, 0, true); }
 
 std::int64_t SqliteTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_rows) {
   Impl& im = *impl_;
-  std::lock_guard<std::mutex> lock(im.write_mu);
   if (max_rows <= 0) return 0;
+  // Tails holding old fixes (late data, a replay) are sealed first, so retention sees only chunks.
+  im.WriteImpl(nullptr, 0, false, cutoff);
+  std::lock_guard<std::mutex> lock(im.write_mu);
   Transaction tx(*im.writer);
   std::vector<std::string> tags;
   {
-    ScopedReset reset(*im.tag_ids);
-    while (im.tag_ids->Step()) tags.emplace_back(im.tag_ids->ColumnText(0));
-  }
-  std::int64_t deleted = 0;
-  for (const std::string& tag : tags) {
-    if (deleted >= max_rows) break;
-    Statement& s = *im.delete_old;
+    Statement& s = im.W(kTagIds);
     ScopedReset reset(s);
-    s.Bind(1, std::string_view(tag));
-    s.Bind(2, cutoff);
-    s.Bind(3, max_rows - deleted);
-    s.Step();
-    deleted += im.writer->Changes();
+    while (s.Step()) tags.emplace_back(s.ColumnText(0));
+  }
+  // Per tag, its oldest chunks: whole ones deleted, the one across the cutoff (or the one the row
+  // budget ends in) rewritten without its old fixes.
+  std::int64_t deleted = 0;
+  std::vector<TimedText> texts;
+  for (const std::string& tag : tags) {
+    while (deleted < max_rows) {
+      Statement& s = im.W(kOldestChunkBefore);
+      ScopedReset reset(s);
+      s.Bind(1, std::string_view(tag));
+      s.Bind(2, cutoff);
+      if (!s.Step()) break;
+      const std::int64_t id = s.ColumnInt(0);
+      chunk::View view;
+      const std::string_view bytes = s.ColumnBlob(3);
+      if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
+      const std::size_t old = std::min(view.LowerBound(cutoff),
+                                       static_cast<std::size_t>(max_rows - deleted));
+      if (old == view.size()) {
+        Statement& d = im.W(kDeleteChunk);
+        ScopedReset reset_d(d);
+        d.Bind(1, id);
+        d.Step();
+      } else {
+        texts.clear();
+        for (std::size_t i = old; i < view.size(); ++i) {
+          texts.push_back(TimedText{view.t(i), std::string(view.text(i))});
+        }
+        s.Reset();  // done with its row before the update
+        im.UpdateChunk(id, texts, 0, texts.size());
+      }
+      deleted += static_cast<std::int64_t>(old);
+      if (old < view.size()) break;  // the rest of this tag is newer, or the budget is spent
+    }
+    if (deleted >= max_rows) break;
   }
   if (deleted < max_rows) {
-    Statement& s = *im.delete_old_raw;
+    Statement& s = im.W(kDeleteOldRaw);
     ScopedReset reset(s);
     s.Bind(1, cutoff);
     s.Bind(2, max_rows - deleted);
@@ -434,89 +856,66 @@ std::int64_t SqliteTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_r
     deleted += im.writer->Changes();
   }
   tx.Commit();
+  im.last_t1.clear();  // a tag may have lost its last chunk: read again when needed
   return deleted;
 }
 
-namespace {
-// The parameters of kTrackRange and kTrackJsonRange: tag, from, to, row limit.
-void BindTrackRange(Statement* s, const std::string& tag, double from, double to,
-                    std::int64_t limit) {
-  s->Bind(1, std::string_view(tag));
-  s->Bind(2, from);
-  s->Bind(3, to);
-  s->Bind(4, limit);
-}
-}  // namespace
-
 TrackPage SqliteTrackStore::Track(const std::string& tag, double from, double to, int limit) {
   if (limit < 1) limit = 1;
-  Impl::Lease lease(impl_.get());
-  Statement& s = lease->Prepare(kTrackRange);
-  ScopedReset reset(s);
-  BindTrackRange(&s, tag, from, to, static_cast<std::int64_t>(limit) + 1);  // +1: a next page?
   TrackPage page;
   page.points.reserve(static_cast<std::size_t>(std::min(limit, 1 << 16)));
-  while (s.Step()) {
+  impl_->Walk(tag, from, to, [&](double t, std::string_view json) {
     if (static_cast<int>(page.points.size()) == limit) {
-      page.next = s.ColumnDouble(1);
-      break;
+      page.next = t;
+      return false;
     }
-    ReadFix(s, &page.points.emplace_back());
-  }
+    if (!chunk::ParseFixJson(json, &page.points.emplace_back())) throw Corrupt("fix text", tag);
+    return true;
+  });
   return page;
 }
 
 TrackJsonPage SqliteTrackStore::AppendTrackPoints(const std::string& tag, double from, double to,
                                                   int limit, std::string* out) {
   if (limit < 1) limit = 1;
-  Impl::Lease lease(impl_.get());
-  Statement& s = lease->Prepare(kTrackJsonRange);
-  ScopedReset reset(s);
-  BindTrackRange(&s, tag, from, to, static_cast<std::int64_t>(limit) + 1);  // +1: a next page?
-  // About 270 bytes a fix at most; the reserve saves the copies of a growing string (address
-  // space only until written).
-  out->reserve(out->size() + static_cast<std::size_t>(std::min(limit, 100000)) * 280);
   TrackJsonPage page;
-  core::Fix fix;  // for rows written before schema v3, which have no stored text
-  while (s.Step()) {
+  impl_->Walk(tag, from, to, [&](double t, std::string_view json) {
     if (static_cast<int>(page.points) == limit) {
-      page.next = s.ColumnDouble(0);
-      break;
+      page.next = t;
+      return false;
     }
     if (page.points > 0) out->push_back(',');
-    if (!s.ColumnIsNull(1)) {
-      out->append(s.ColumnText(1));
-    } else {
-      Statement& one = lease->Prepare(kFixAt);
-      ScopedReset reset_one(one);
-      one.Bind(1, std::string_view(tag));
-      one.Bind(2, s.ColumnDouble(0));
-      if (one.Step()) {
-        ReadFix(one, &fix);
-        core::AppendFixJson(fix, out);
-      }
-    }
+    out->append(json);
     ++page.points;
-  }
+    return true;
+  });
   return page;
 }
 
 std::vector<TagRecord> SqliteTrackStore::Tags() {
-  Impl::Lease lease(impl_.get());
-  Statement& s = lease->Prepare(kTags);
-  ScopedReset reset(s);
   std::vector<TagRecord> out;
-  while (s.Step()) out.push_back(ReadTag(s));
+  {
+    Impl::Lease lease(impl_.get());
+    Statement& s = lease->Prepare(kTags);
+    ScopedReset reset(s);
+    while (s.Step()) out.push_back(ReadTag(s));
+  }
+  for (TagRecord& tag : out) impl_->OverlayTail(&tag);
   return out;
 }
 
 std::optional<TagRecord> SqliteTrackStore::Tag(const std::string& id) {
-  Impl::Lease lease(impl_.get());
-  Statement& s = lease->Prepare(kTag);
-  ScopedReset reset(s);
-  s.Bind(1, std::string_view(id));
-  if (!s.Step()) return std::nullopt;
-  return ReadTag(s);
+  std::optional<TagRecord> tag;
+  {
+    Impl::Lease lease(impl_.get());
+    Statement& s = lease->Prepare(kTag);
+    ScopedReset reset(s);
+    s.Bind(1, std::string_view(id));
+    if (!s.Step()) return std::nullopt;
+    tag = ReadTag(s);
+  }
+  impl_->OverlayTail(&*tag);
+  return tag;
 }
 
 std::vector<ItemRecord> SqliteTrackStore::Items() {
@@ -538,111 +937,78 @@ std::optional<ItemRecord> SqliteTrackStore::Item(const std::string& tag) {
 }
 
 std::vector<core::Fix> SqliteTrackStore::LatestFixes() {
-  Impl::Lease lease(impl_.get());
-  std::vector<std::string> tags;
-  {
-    Statement& s = lease->Prepare(kTagIds);
-    ScopedReset reset(s);
-    while (s.Step()) tags.emplace_back(s.ColumnText(0));
-  }
+  Impl& im = *impl_;
   std::vector<core::Fix> out;
-  Statement& s = lease->Prepare(kLatestFix);
-  for (const std::string& tag : tags) {
-    ScopedReset reset(s);
-    s.Bind(1, std::string_view(tag));
-    if (s.Step()) ReadFix(s, &out.emplace_back());
+  for (const std::string& tag : im.ScanIds({})) {
+    core::Fix fix;
+    bool have = false;
+    {
+      std::lock_guard<std::mutex> lock(im.tails_mu);
+      const auto it = im.tails.find(tag);
+      if (it != im.tails.end() && !it->second.entries.empty()) {
+        std::string_view in(it->second.entries.back().record);
+        if (!chunk::ReadRecord(&in, &fix)) throw Corrupt("log record", tag);
+        have = true;
+      }
+    }
+    if (!have) {
+      Impl::Lease lease(&im);
+      Statement& s = lease->Prepare(kLastChunk);
+      ScopedReset reset(s);
+      s.Bind(1, std::string_view(tag));
+      if (s.Step()) {
+        chunk::View view;
+        if (!view.Parse(s.ColumnBlob(3)) || view.size() == 0 ||
+            !chunk::ParseFixJson(view.text(view.size() - 1), &fix)) {
+          throw Corrupt("chunk", tag);
+        }
+        have = true;
+      }
+    }
+    if (have) out.push_back(std::move(fix));
   }
   return out;
 }
 
 std::int64_t SqliteTrackStore::ScanTracks(const std::vector<std::string>& tags, double from,
                                           double to, const FixVisitor& visit) {
-  const std::vector<std::string> ids = impl_->ScanIds(tags);
-  // One primary-key range per tag (ordered by tag then t with no sort; a narrow [from, to] reads
-  // only its rows), read in pages: the read connection and its WAL snapshot are held only while a
-  // page is read, never while the visitor (e.g. a slow client of an export) runs.
-  constexpr int kPage = 4096;
-  std::vector<core::Fix> page(kPage);  // reused: its strings keep their capacity
   std::int64_t n = 0;
-  for (const std::string& tag : ids) {
-    double cursor = from;
-    for (;;) {
-      int got = 0;
-      {
-        Impl::Lease lease(impl_.get());
-        Statement& s = lease->Prepare(kTrackRange);
-        ScopedReset reset(s);
-        BindTrackRange(&s, tag, cursor, to, kPage);
-        while (s.Step()) ReadFix(s, &page[static_cast<std::size_t>(got++)]);
-      }
-      for (int i = 0; i < got; ++i) {
-        ++n;
-        if (!visit(page[static_cast<std::size_t>(i)])) return n;
-      }
-      if (got < kPage) break;
-      // The next double after the last t: keys are unique per tag, so nothing is seen twice.
-      cursor = std::nextafter(page[kPage - 1].t, std::numeric_limits<double>::infinity());
-    }
+  core::Fix fix;  // reused: its strings keep their capacity
+  for (const std::string& tag : impl_->ScanIds(tags)) {
+    const bool more = impl_->Walk(tag, from, to, [&](double, std::string_view json) {
+      if (!chunk::ParseFixJson(json, &fix)) throw Corrupt("fix text", tag);
+      ++n;
+      return visit(fix);
+    });
+    if (!more) break;
   }
   return n;
 }
 
 std::int64_t SqliteTrackStore::ScanTrackJson(const std::vector<std::string>& tags, double from,
                                              double to, const FixJsonVisitor& visit) {
-  const std::vector<std::string> ids = impl_->ScanIds(tags);
-  // As ScanTracks: pages of rows, the connection held only while a page is read; a page is one
-  // string of texts and their end offsets (reused, so a warm scan allocates nothing).
-  constexpr int kPage = 4096;
-  std::string texts;
-  std::vector<std::size_t> ends;
-  core::Fix fix;  // rows written before schema v3 have no stored text
   std::int64_t n = 0;
-  for (const std::string& tag : ids) {
-    double cursor = from;
-    for (;;) {
-      texts.clear();
-      ends.clear();
-      double last_t = cursor;
-      {
-        Impl::Lease lease(impl_.get());
-        Statement& s = lease->Prepare(kTrackJsonRange);
-        ScopedReset reset(s);
-        BindTrackRange(&s, tag, cursor, to, kPage);
-        while (s.Step()) {
-          last_t = s.ColumnDouble(0);
-          if (!s.ColumnIsNull(1)) {
-            texts.append(s.ColumnText(1));
-          } else {
-            Statement& one = lease->Prepare(kFixAt);
-            ScopedReset reset_one(one);
-            one.Bind(1, std::string_view(tag));
-            one.Bind(2, last_t);
-            if (one.Step()) {
-              ReadFix(one, &fix);
-              core::AppendFixJson(fix, &texts);
-            }
-          }
-          ends.push_back(texts.size());
-        }
-      }
-      std::size_t begin = 0;
-      for (const std::size_t end : ends) {
-        ++n;
-        if (!visit(std::string_view(texts.data() + begin, end - begin))) return n;
-        begin = end;
-      }
-      if (static_cast<int>(ends.size()) < kPage) break;
-      cursor = std::nextafter(last_t, std::numeric_limits<double>::infinity());
-    }
+  for (const std::string& tag : impl_->ScanIds(tags)) {
+    const bool more = impl_->Walk(tag, from, to, [&](double, std::string_view json) {
+      ++n;
+      return visit(json);
+    });
+    if (!more) break;
   }
   return n;
 }
 
 std::int64_t SqliteTrackStore::CountFixes() {
-  Impl::Lease lease(impl_.get());
-  Statement& s = lease->Prepare(kCount);
+  Impl& im = *impl_;
+  std::int64_t n = 0;
+  {
+    std::lock_guard<std::mutex> lock(im.tails_mu);
+    for (const auto& [tag, tail] : im.tails) n += static_cast<std::int64_t>(tail.entries.size());
+  }
+  Impl::Lease lease(&im);
+  Statement& s = lease->Prepare(kCountChunked);
   ScopedReset reset(s);
-  return s.Step() ? s.ColumnInt(0) : 0;
+  return n + (s.Step() ? s.ColumnInt(0) : 0);
 }
 
 }  // namespace rtls::db

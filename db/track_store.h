@@ -124,15 +124,20 @@ struct SqliteOptions {
   std::int64_t cache_kib = 16384;  // page cache per connection
   // Memory-mapped reads of the file (0: off): saves a pread and a copy per page on big scans.
   std::int64_t mmap_bytes = std::int64_t{256} << 20;
-  // Store each fix's contract JSON text with its row: the track answer and the NDJSON export then
-  // copy it instead of formatting numbers (~3x faster reads), at ~3.5x the file size and about
-  // twice the insert CPU. Rows without it are encoded from their columns.
-  bool store_fix_json = false;
+  // A tag's fixes are kept as one row (a chunk) of up to this many, sealed when it is full or its
+  // oldest fix has waited chunk_max_age_s; until then they are in the write-ahead log (replayed at
+  // open) and in memory (a few kB a tag). Larger chunks: fewer, larger rows and more memory.
+  int chunk_fixes = 32;
+  double chunk_max_age_s = 10.0;
 };
 
 // SQLite, WAL journal, synchronous=NORMAL (a committed transaction survives a process crash; the
 // last ones may be lost on power loss). Creates the file and schema when absent and runs
 // migrations at open. One write connection (guarded by a mutex) and a pool of read connections.
+// Fixes are stored in chunks of one tag's consecutive fixes as their contract JSON text (a track
+// answer or an NDJSON export copies it); Track() and ScanTracks() parse it back, so a Fix read has
+// the horizontal covariance the contract has (xx, xy, yy) and zeros for the rest. A store opened
+// read-only sees the fixes of the log as they were at its open.
 class SqliteTrackStore final : public TrackStore {
  public:
   // Opens or creates `path` (":memory:" is refused: readers need a shared file). Throws DbError,
@@ -158,6 +163,9 @@ class SqliteTrackStore final : public TrackStore {
   std::int64_t ScanTrackJson(const std::vector<std::string>& tags, double from, double to,
                              const FixJsonVisitor& visit) override;
   std::int64_t CountFixes() override;
+
+  // Seals every open chunk (also done by the destructor of a writable store). For tests and tools.
+  void SealAll();
 
   const std::string& path() const;
   // Copies the WAL into the database file and truncates it (PRAGMA wal_checkpoint(TRUNCATE)) on

@@ -150,7 +150,8 @@ core::Status Server::Start(const ServerOptions& options) {
   // Storage.
   try {
     db::SqliteOptions store_options;
-    store_options.store_fix_json = s.settings.store_fix_json;
+    store_options.chunk_fixes = s.settings.chunk_fixes;
+    store_options.chunk_max_age_s = s.settings.chunk_max_age_s;
     s.store = std::make_unique<db::SqliteTrackStore>(options.db_path, store_options);
   } catch (const db::DbError& e) {
     return core::Status::Error("--db " + options.db_path + ": " + e.what());

@@ -203,7 +203,10 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
   }
   r.Number("retention_days", 0.0, 36500.0, &s->retention_days);
   r.Bool("store_raw_reports", &s->store_raw_reports);
-  r.Bool("store_fix_json", &s->store_fix_json);
+  r.Integer("chunk_fixes", 1, 4096, &s->chunk_fixes);
+  r.Number("chunk_max_age_s", 0.0, 3600.0, &s->chunk_max_age_s);
+  bool store_fix_json = false;  // no effect since schema v4 (every fix's text is stored); accepted
+  r.Bool("store_fix_json", &store_fix_json);
   if (const json* http = r.Object("http")) {
     ObjectReader h(*http, "http", error);
     h.Integer("threads", 1, 1024, &s->http.threads);

@@ -64,7 +64,8 @@ struct Settings {
   core::EngineOptions engine;               // twr formula, twr window, solver, tracking, margins
   double retention_days = 0.0;              // 0 keeps everything
   bool store_raw_reports = false;
-  bool store_fix_json = false;              // keep each fix's JSON with its row (db::SqliteOptions)
+  int chunk_fixes = 32;                     // db::SqliteOptions: fixes a stored chunk holds
+  double chunk_max_age_s = 10.0;            // ... and how long a chunk stays open at most
   HttpSettings http;
   WsSettings ws;
   IngestLimits limits;

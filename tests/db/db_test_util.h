@@ -50,9 +50,9 @@ inline core::Fix SampleFix(const std::string& tag, double t, int i = 0) {
   return f;
 }
 
-// Equality of every stored field (doubles exactly: storage and text must round-trip). `full_cov`
-// false compares only the horizontal xx, xy, yy the text formats carry.
-inline void ExpectSameFix(const core::Fix& a, const core::Fix& b, bool full_cov = true) {
+// Equality of every stored field (doubles exactly: storage and text must round-trip). The store and
+// the text formats carry the horizontal covariance (xx, xy, yy); `full_cov` compares all of it.
+inline void ExpectSameFix(const core::Fix& a, const core::Fix& b, bool full_cov = false) {
   EXPECT_EQ(a.tag, b.tag);
   EXPECT_EQ(a.t, b.t) << a.tag;
   EXPECT_EQ(a.pos.x(), b.pos.x());

@@ -30,14 +30,60 @@ TEST(Schema, ANewFileGetsTheCurrentSchemaInWalMode) {
     EXPECT_EQ(store.SchemaVersion(), SqliteTrackStore::CurrentSchemaVersion());
   }
   Connection c(path, Connection::Mode::kReadOnly, 1000);
-  for (const char* table : {"schema_version", "tracks", "tags", "items", "raw_reports"}) {
+  for (const char* table :
+       {"schema_version", "track_chunks", "track_log", "tags", "items", "raw_reports"}) {
     EXPECT_EQ(TableCount(c, table), 1) << table;
   }
+  EXPECT_EQ(TableCount(c, "tracks"), 0);  // v3's table, converted and dropped by v4
   EXPECT_EQ(c.QueryText("PRAGMA journal_mode", "test"), "wal");
-  // tracks is keyed (tag, t) without a rowid: one tag's time range is one B-tree range.
-  const std::string sql = c.QueryText("SELECT sql FROM sqlite_schema WHERE name = 'tracks'", "test");
-  EXPECT_NE(sql.find("WITHOUT ROWID"), std::string::npos) << sql;
-  EXPECT_NE(sql.find("PRIMARY KEY (tag, t)"), std::string::npos) << sql;
+  // Chunks are found by (tag, t0): one tag's time range is one index range.
+  const std::string sql =
+      c.QueryText("SELECT sql FROM sqlite_schema WHERE name = 'track_chunks_tag_t0'", "test");
+  EXPECT_NE(sql.find("UNIQUE INDEX"), std::string::npos) << sql;
+  EXPECT_NE(sql.find("(tag, t0)"), std::string::npos) << sql;
+}
+
+TEST(Schema, AVersionThreeFileIsConvertedToChunksWithEveryRow) {
+  TempDir dir;
+  const std::string path = dir.File("v3.db");
+  std::vector<core::Fix> rows;
+  {
+    Connection c(path, Connection::Mode::kReadWriteCreate, 1000);
+    schema::MigrateTo(c, 3);
+    // 150 rows of one tag (three chunks), 1 of another; every third with its JSON text stored.
+    for (int i = 0; i < 151; ++i) {
+      core::Fix f = testing::SampleFix(i < 150 ? "agv-1" : "agv-2", 1765600000.0 + 0.1 * i, i);
+      f.cov(0, 2) = f.cov(1, 2) = f.cov(2, 0) = f.cov(2, 1) = f.cov(2, 2) = 0.0;
+      rows.push_back(f);
+      std::string rejected;
+      for (const std::string& id : f.rejected) rejected += (rejected.empty() ? "" : ",") + id;
+      const std::string json = i % 3 == 0 ? "'" + core::FixToJson(f) + "'" : "NULL";
+      char values[512];
+      std::snprintf(values, sizeof values,
+                    "'%s', %.17g, %.17g, %.17g, %.17g, %.17g, %.17g, %.17g, %s, %d, '%s', %.17g, "
+                    "'%s', %d, %s",
+                    f.tag.c_str(), f.t, f.pos.x(), f.pos.y(), f.pos.z(), f.cov(0, 0), f.cov(0, 1),
+                    f.cov(1, 1), f.zone.empty() ? "NULL" : ("'" + f.zone + "'").c_str(), f.anchors,
+                    rejected.c_str(), f.residual, core::FixSourceName(f.source), f.filtered ? 1 : 0,
+                    json.c_str());
+      c.Exec(("INSERT INTO tracks (tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, "
+              "rejected, residual, source, filtered, json) VALUES (" + std::string(values) + ")")
+                 .c_str(),
+             "test");
+    }
+  }
+  SqliteTrackStore store(path);
+  EXPECT_EQ(store.CountFixes(), 151);
+  std::vector<core::Fix> got;
+  store.ScanTracks({}, 0, 2e9, [&](const core::Fix& f) {
+    got.push_back(f);
+    return true;
+  });
+  ASSERT_EQ(got.size(), rows.size());
+  for (std::size_t i = 0; i < rows.size(); ++i) testing::ExpectSameFix(got[i], rows[i]);
+  Connection c(path, Connection::Mode::kReadOnly, 1000);
+  EXPECT_EQ(TableCount(c, "tracks"), 0);
+  EXPECT_EQ(c.QueryInt("SELECT count(*) FROM track_chunks WHERE tag = 'agv-1'", "test"), 3);
 }
 
 TEST(Schema, AVersionOneFileIsMigratedAndKeepsItsRows) {

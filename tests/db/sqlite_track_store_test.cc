@@ -55,13 +55,16 @@ TEST(SqliteTrackStore, NanValuesReadBackAsNanInsteadOfFailingTheBatch) {
   SqliteTrackStore store(dir.File("t.db"));
   core::Fix f = SampleFix("a", kT0);
   f.residual = std::numeric_limits<double>::quiet_NaN();
-  f.cov(2, 2) = std::numeric_limits<double>::quiet_NaN();
+  f.cov(1, 1) = std::numeric_limits<double>::infinity();
   store.Write(Batch({f}));
-  const TrackPage page = store.Track("a", 0, 2e9, 10);
-  ASSERT_EQ(page.points.size(), 1u);
-  EXPECT_TRUE(std::isnan(page.points[0].residual));
-  EXPECT_TRUE(std::isnan(page.points[0].cov(2, 2)));
-  EXPECT_EQ(page.points[0].pos, f.pos);
+  for (const bool sealed : {false, true}) {  // from the tail's record, then from the chunk's text
+    if (sealed) store.SealAll();
+    const TrackPage page = store.Track("a", 0, 2e9, 10);
+    ASSERT_EQ(page.points.size(), 1u);
+    EXPECT_TRUE(std::isnan(page.points[0].residual)) << sealed;
+    EXPECT_TRUE(std::isnan(page.points[0].cov(1, 1))) << sealed;  // JSON null: not a number
+    EXPECT_EQ(page.points[0].pos, f.pos);
+  }
 }
 
 TEST(SqliteTrackStore, PagesCoverTheRangeExactlyOnceInTimeOrder) {
@@ -96,20 +99,25 @@ TEST(SqliteTrackStore, PagesCoverTheRangeExactlyOnceInTimeOrder) {
   for (int k = 0; k < 80; ++k) EXPECT_EQ(seen[k], kT0 + 0.1 * (k + 10));
 }
 
-// With and without each fix's JSON text stored beside its row (SqliteOptions::store_fix_json).
+// With small chunks (the fixes sealed into several chunks, the replacements merged into them) and
+// with chunks larger than the track (everything still in the log and the in-memory tail).
 class TrackJsonAnswer : public ::testing::TestWithParam<bool> {};
 
 TEST_P(TrackJsonAnswer, IsTheEncodingOfTrackPageForPageAndSurvivesAReplace) {
   TempDir dir;
   SqliteOptions options;
-  options.store_fix_json = GetParam();
+  options.chunk_fixes = GetParam() ? 8 : 1000;
   SqliteTrackStore store(dir.File("t.db"), options);
   std::vector<core::Fix> fixes;
   for (int i = 0; i < 70; ++i) fixes.push_back(SampleFix("agv-1", kT0 + 0.1 * i, i));
   fixes.push_back(SampleFix("agv-2", kT0, 1));
   store.Write(Batch(fixes));
-  // A later fix of the same time replaces the row and so its stored text.
+  // A later fix of the same time replaces the earlier one and so its stored text: once while the
+  // chunk is sealed (the fix joins it), once into a sealed chunk (a late fix merged into it).
+  store.Write(Batch({SampleFix("agv-1", kT0 + 0.5, 41)}));
   store.Write(Batch({SampleFix("agv-1", kT0 + 0.5, 42)}));
+  if (GetParam()) store.SealAll();
+  store.Write(Batch({SampleFix("agv-1", kT0 + 0.3, 43)}));
   double cursor = kT0;
   int pages = 0;
   std::size_t total = 0;
@@ -140,6 +148,9 @@ TEST_P(TrackJsonAnswer, IsTheEncodingOfTrackPageForPageAndSurvivesAReplace) {
   EXPECT_EQ(total, 70u);
   EXPECT_EQ(store.Track("agv-1", kT0 + 0.5, kT0 + 0.5, 1).points.at(0).anchors,
             SampleFix("agv-1", kT0 + 0.5, 42).anchors);
+  ExpectSameFix(store.Track("agv-1", kT0 + 0.3, kT0 + 0.3, 1).points.at(0),
+                SampleFix("agv-1", kT0 + 0.3, 43), /*full_cov=*/false);
+  EXPECT_EQ(store.CountFixes(), 71);
   std::string one;
   AppendTrackJson(store, "agv-1", kT0 + 0.5, kT0 + 0.5, 1, &one);
   EXPECT_NE(one.find(core::FixToJson(SampleFix("agv-1", kT0 + 0.5, 42))), std::string::npos);
@@ -150,7 +161,7 @@ TEST_P(TrackJsonAnswer, IsTheEncodingOfTrackPageForPageAndSurvivesAReplace) {
 
 INSTANTIATE_TEST_SUITE_P(SqliteTrackStore, TrackJsonAnswer, ::testing::Bool(),
                          [](const ::testing::TestParamInfo<bool>& info) {
-                           return info.param ? "StoredText" : "FromColumns";
+                           return info.param ? "SealedChunks" : "OpenTail";
                          });
 
 TEST(SqliteTrackStore, APageThatEndsExactlyAtTheRangesEndHasNoNext) {

@@ -19,6 +19,8 @@ function(rtls_fuzz_target name lib)
 endfunction()
 
 rtls_fuzz_target(site rtls_core ${CMAKE_SOURCE_DIR}/tests/data/sites)
+# The store's chunk, log record and stored fix text formats (db/track_chunk.h).
+rtls_fuzz_target(chunk rtls_db)
 if(TARGET rtls_server_lib)
   rtls_fuzz_target(report rtls_server_lib)
   # Query parameters of track and export (server/query_params.h); checks its error JSON with nlohmann.

@@ -83,7 +83,8 @@ for ((i = 0; i < ${#args[@]}; ++i)); do
 done
 accepted="$(sed -nE 's/^  accepted reports +([0-9]+).*/\1/p' "$tmp/load.txt" | head -1)"
 if [[ -n "$accepted" ]] && command -v sqlite3 >/dev/null; then
-  rows="$(sqlite3 "$tmp/rtls.db" "SELECT count(*) FROM tracks WHERE tag GLOB '${prefix}*'" 2>&1 || true)"
+  rows="$(sqlite3 "$tmp/rtls.db" "SELECT coalesce(sum(n), 0) FROM track_chunks WHERE tag GLOB '${prefix}*'" 2>&1 || true)"
+  # A clean stop seals every open chunk (the log is empty then): the chunks hold every fix.
   if [[ "$rows" == "$accepted" ]]; then
     echo "  after the server's clean stop the db holds $rows fixes of the load's tags = every accepted report"
   else

@@ -246,38 +246,61 @@ struct SqliteTrackStore::Impl {
     return ids;
   }
 
-  // A tag's fixes not sealed into a chunk yet, as binary records (db/track_chunk.h).
+  // A fix of a tail as a reader copies it.
   struct TailEntry {
     double t;
     std::string record;
   };
+  // A tag's fixes not sealed into a chunk yet, as binary records (db/track_chunk.h) in one string
+  // behind (t, end) pairs: about 100 bytes a fix, two allocations a tag.
   struct Tail {
-    std::vector<TailEntry> entries;  // ordered by t, no repeated t
+    std::string records;
+    std::vector<std::pair<double, std::uint32_t>> index;  // ordered by t, no repeated t
     std::int64_t first_log = 0;      // the log row that holds its oldest entry
     Clock::time_point opened;
     std::uint64_t generation = 0;    // tells a reopened tail from the one open_order names
+
+    std::size_t size() const { return index.size(); }
+    bool empty() const { return index.empty(); }
+    double front_t() const { return index.front().first; }
+    double back_t() const { return index.back().first; }
+    double t(std::size_t i) const { return index[i].first; }
+    std::string_view record(std::size_t i) const {
+      const std::uint32_t begin = i == 0 ? 0 : index[i - 1].second;
+      return std::string_view(records).substr(begin, index[i].second - begin);
+    }
+    // Appends in order of t; out of order (rare: a late fix inside the tail's span) or at a time
+    // already held (it replaces that entry) rebuilds the string.
+    void Insert(double t, std::string_view record) {
+      if (index.empty() || t > index.back().first) {
+        records.append(record);
+        index.emplace_back(t, static_cast<std::uint32_t>(records.size()));
+        return;
+      }
+      std::vector<TailEntry> all;
+      all.reserve(index.size() + 1);
+      bool placed = false;
+      for (std::size_t i = 0; i < index.size(); ++i) {
+        if (!placed && t <= index[i].first) {
+          all.push_back(TailEntry{t, std::string(record)});
+          placed = true;
+          if (t == index[i].first) continue;  // replaced
+        }
+        all.push_back(TailEntry{index[i].first, std::string(this->record(i))});
+      }
+      records.clear();
+      index.clear();
+      for (const TailEntry& e : all) {
+        records.append(e.record);
+        index.emplace_back(e.t, static_cast<std::uint32_t>(records.size()));
+      }
+    }
   };
 
-  // Inserts in order of t; an entry at a time already held replaces it.
-  static void InsertEntry(Tail* tail, double t, std::string record) {
-    std::vector<TailEntry>& e = tail->entries;
-    if (e.empty() || t > e.back().t) {
-      e.push_back(TailEntry{t, std::move(record)});
-      return;
-    }
-    auto it = std::lower_bound(e.begin(), e.end(), t,
-                               [](const TailEntry& a, double v) { return a.t < v; });
-    if (it != e.end() && it->t == t) {
-      it->record = std::move(record);
-    } else {
-      e.insert(it, TailEntry{t, std::move(record)});
-    }
-  }
-
   // The JSON text of a tail entry (its record re-read).
-  void EntryJson(const std::string& tag, const TailEntry& entry, core::Fix* scratch,
+  void EntryJson(const std::string& tag, std::string_view record, core::Fix* scratch,
                  std::string* out) const {
-    std::string_view in(entry.record);
+    std::string_view in(record);
     if (!chunk::ReadRecord(&in, scratch)) throw Corrupt("log record", tag);
     core::AppendFixJson(*scratch, out);
   }
@@ -290,10 +313,13 @@ struct SqliteTrackStore::Impl {
     std::lock_guard<std::mutex> lock(tails_mu);
     *tail_first = kInf;
     const auto it = tails.find(tag);
-    if (it == tails.end() || it->second.entries.empty()) return out;
-    *tail_first = it->second.entries.front().t;
-    for (const TailEntry& e : it->second.entries) {
-      if (e.t >= from && e.t <= to) out.push_back(e);
+    if (it == tails.end() || it->second.empty()) return out;
+    const Tail& tail = it->second;
+    *tail_first = tail.front_t();
+    for (std::size_t i = 0; i < tail.size(); ++i) {
+      if (tail.t(i) >= from && tail.t(i) <= to) {
+        out.push_back(TailEntry{tail.t(i), std::string(tail.record(i))});
+      }
     }
     return out;
   }
@@ -342,7 +368,7 @@ struct SqliteTrackStore::Impl {
     std::string json;
     for (const TailEntry& e : tail) {
       json.clear();
-      EntryJson(tag, e, &scratch, &json);
+      EntryJson(tag, e.record, &scratch, &json);
       if (!visit(e.t, json)) return false;
     }
     return true;
@@ -352,9 +378,9 @@ struct SqliteTrackStore::Impl {
   void OverlayTail(TagRecord* tag) {
     std::lock_guard<std::mutex> lock(tails_mu);
     const auto it = tails.find(tag->id);
-    if (it == tails.end() || it->second.entries.empty()) return;
-    const double first = it->second.entries.front().t;
-    const double last = it->second.entries.back().t;
+    if (it == tails.end() || it->second.empty()) return;
+    const double first = it->second.front_t();
+    const double last = it->second.back_t();
     if (tag->first_seen == 0.0 || first < tag->first_seen) tag->first_seen = first;
     tag->last_seen = std::max(tag->last_seen, last);
   }
@@ -504,7 +530,7 @@ struct SqliteTrackStore::Impl {
     std::unordered_map<std::string_view, std::size_t> seal_of;
     const auto add_seal = [&](const std::string& tag) {
       const auto it = tails.find(tag);
-      if (it == tails.end() || it->second.entries.empty() || seal_of.count(it->first)) return;
+      if (it == tails.end() || it->second.empty() || seal_of.count(it->first)) return;
       seal_of.emplace(it->first, seals.size());
       seals.push_back(Seal{&it->first, &it->second, {}});
     };
@@ -514,7 +540,7 @@ struct SqliteTrackStore::Impl {
       for (const std::string& tag : full) add_seal(tag);
       if (seal_older_than > -kInf) {
         for (const auto& [tag, tail] : tails) {
-          if (!tail.entries.empty() && tail.entries.front().t < seal_older_than) add_seal(tag);
+          if (!tail.empty() && tail.front_t() < seal_older_than) add_seal(tag);
         }
       }
       for (const auto& [generation, tag] : open_order) {
@@ -543,7 +569,7 @@ struct SqliteTrackStore::Impl {
           continue;
         }
         const auto s = seal_of.find(f.tag);
-        if (s != seal_of.end() && f.t <= seals[s->second].tail->entries.back().t) {
+        if (s != seal_of.end() && f.t <= seals[s->second].tail->back_t()) {
           seals[s->second].extra.push_back(&f);
           continue;
         }
@@ -606,9 +632,10 @@ struct SqliteTrackStore::Impl {
     std::vector<std::pair<const std::string*, double>> sealed_t1;
     for (const Seal& seal : seals) {
       texts.clear();
-      for (const TailEntry& e : seal.tail->entries) {
-        texts.push_back(TimedText{e.t, std::string()});
-        EntryJson(*seal.tag, e, &scratch, &texts.back().json);
+      const Tail& tail = *seal.tail;
+      for (std::size_t i = 0; i < tail.size(); ++i) {
+        texts.push_back(TimedText{tail.t(i), std::string()});
+        EntryJson(*seal.tag, tail.record(i), &scratch, &texts.back().json);
       }
       for (const core::Fix* f : seal.extra) {
         texts.push_back(TimedText{f->t, std::string()});
@@ -660,14 +687,14 @@ struct SqliteTrackStore::Impl {
       const core::Fix& f = *fr.fix;
       auto [it, inserted] = tails.try_emplace(f.tag);
       Tail& tail = it->second;
-      if (tail.entries.empty()) {
+      if (tail.empty()) {
         tail.first_log = log_id;
         tail.opened = now;
         tail.generation = ++generations;
         open_order.emplace_back(tail.generation, f.tag);
       }
-      InsertEntry(&tail, f.t, log_buf.substr(fr.begin, fr.end - fr.begin));
-      if (static_cast<int>(tail.entries.size()) >= options.chunk_fixes) full.insert(f.tag);
+      tail.Insert(f.t, std::string_view(log_buf).substr(fr.begin, fr.end - fr.begin));
+      if (static_cast<int>(tail.size()) >= options.chunk_fixes) full.insert(f.tag);
       known_tags.insert(f.tag);
     }
     for (const auto& [tag, span] : spans) known_tags.emplace(tag);
@@ -699,14 +726,14 @@ struct SqliteTrackStore::Impl {
         if (fix.t <= LastT1(fix.tag)) continue;
         auto [it, inserted] = tails.try_emplace(fix.tag);
         Tail& tail = it->second;
-        if (tail.entries.empty()) {
+        if (tail.empty()) {
           tail.first_log = id;
           tail.opened = now;
           tail.generation = ++generations;
           open_order.emplace_back(tail.generation, fix.tag);
         }
-        InsertEntry(&tail, fix.t, std::string(before.substr(0, before.size() - in.size())));
-        if (static_cast<int>(tail.entries.size()) >= options.chunk_fixes) full.insert(fix.tag);
+        tail.Insert(fix.t, before.substr(0, before.size() - in.size()));
+        if (static_cast<int>(tail.size()) >= options.chunk_fixes) full.insert(fix.tag);
       }
     }
   }
@@ -945,8 +972,8 @@ std::vector<core::Fix> SqliteTrackStore::LatestFixes() {
     {
       std::lock_guard<std::mutex> lock(im.tails_mu);
       const auto it = im.tails.find(tag);
-      if (it != im.tails.end() && !it->second.entries.empty()) {
-        std::string_view in(it->second.entries.back().record);
+      if (it != im.tails.end() && !it->second.empty()) {
+        std::string_view in(it->second.record(it->second.size() - 1));
         if (!chunk::ReadRecord(&in, &fix)) throw Corrupt("log record", tag);
         have = true;
       }
@@ -1003,7 +1030,7 @@ std::int64_t SqliteTrackStore::CountFixes() {
   std::int64_t n = 0;
   {
     std::lock_guard<std::mutex> lock(im.tails_mu);
-    for (const auto& [tag, tail] : im.tails) n += static_cast<std::int64_t>(tail.entries.size());
+    for (const auto& [tag, tail] : im.tails) n += static_cast<std::int64_t>(tail.size());
   }
   Impl::Lease lease(&im);
   Statement& s = lease->Prepare(kCountChunked);

@@ -9,7 +9,10 @@
 //            track endpoint (ms, median) and the export in each format (rows/s, body read whole)
 // Usage: db_bench [--rows N (1000000)] [--dir D (/tmp)] [--reps N (9)]
 //                 [--only insert,size,query,export,rest] [--server PATH --site FILE] [--keep]
+//                 [--tags N (rows / 36000)] [--chunk-fixes N (the store's default)]
 // Deterministic data (no random numbers): N rows over N / 36000 tags, 10 Hz, interleaved by time.
+// --tags spreads them over more tags (10000: a large warehouse's write pattern; the query section
+// then reads one tag's whole track, shorter than an hour).
 // Project headers (Eigen) before httplib, whose <resolv.h> defines a `_res` macro.
 #include "core/fix_json.h"
 #include "db/export.h"
@@ -104,6 +107,8 @@ struct Args {
   std::string server;
   std::string site;
   bool keep = false;  // --keep: leave the database file for a look afterwards
+  int tags = 0;       // --tags: 0 = rows / kHour
+  int chunk_fixes = 0;  // --chunk-fixes: 0 = SqliteOptions' default
   bool Want(const std::string& what) const { return only.empty() || only.count(what) > 0; }
 };
 
@@ -132,6 +137,10 @@ bool ParseArgs(int argc, char** argv, Args* args) {
       args->keep = true;
     } else if (a == "--site") {
       args->site = value("--site");
+    } else if (a == "--tags") {
+      args->tags = std::max(1, std::atoi(value("--tags")));
+    } else if (a == "--chunk-fixes") {
+      args->chunk_fixes = std::max(1, std::atoi(value("--chunk-fixes")));
     } else {
       std::fprintf(stderr, "db_bench: unknown argument %s (see the comment at the top)\n", a.c_str());
       return false;
@@ -417,7 +426,7 @@ void BenchRest(const Args& args, const std::string& path, int tags) {
 int main(int argc, char** argv) {
   Args args;
   if (!ParseArgs(argc, argv, &args)) return 2;
-  const int tags = static_cast<int>(std::max(1L, args.rows / kHour));
+  const int tags = args.tags > 0 ? args.tags : static_cast<int>(std::max(1L, args.rows / kHour));
   const int per_tag = static_cast<int>(args.rows / tags);
   args.rows = static_cast<long>(tags) * per_tag;
   const std::string path = args.dir + "/db_bench_" + std::to_string(getpid()) + ".db";
@@ -425,7 +434,10 @@ int main(int argc, char** argv) {
   std::printf("db_bench: %d tags x %d fixes (10 Hz) = %ld rows, file %s\n", tags, per_tag,
               args.rows, path.c_str());
   {
-    rtls::db::SqliteTrackStore store(path);
+    rtls::db::SqliteOptions options;
+    if (args.chunk_fixes > 0) options.chunk_fixes = args.chunk_fixes;
+    std::printf("db_bench: chunks of %d fixes\n", options.chunk_fixes);
+    rtls::db::SqliteTrackStore store(path, options);
     if (args.Want("insert") || args.Want("size")) {
       BenchInsert(store, tags, per_tag);
     } else {

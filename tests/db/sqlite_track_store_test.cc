@@ -4,10 +4,12 @@
 
 #include <atomic>
 #include <cmath>
+#include <filesystem>
 #include <limits>
 #include <thread>
 
 #include "core/fix_json.h"
+#include "db/sqlite.h"
 #include "db/track_json.h"
 #include "db_test_util.h"
 
@@ -17,6 +19,7 @@ namespace {
 using testing::ExpectSameFix;
 using testing::SampleFix;
 using testing::TempDir;
+using sqlite::Connection;
 
 constexpr double kT0 = 1765600000.125;
 
@@ -160,8 +163,8 @@ TEST_P(TrackJsonAnswer, IsTheEncodingOfTrackPageForPageAndSurvivesAReplace) {
 }
 
 INSTANTIATE_TEST_SUITE_P(SqliteTrackStore, TrackJsonAnswer, ::testing::Bool(),
-                         [](const ::testing::TestParamInfo<bool>& info) {
-                           return info.param ? "SealedChunks" : "OpenTail";
+                         [](const ::testing::TestParamInfo<bool>& p) {
+                           return p.param ? "SealedChunks" : "OpenTail";
                          });
 
 TEST(SqliteTrackStore, APageThatEndsExactlyAtTheRangesEndHasNoNext) {
@@ -331,6 +334,89 @@ TEST(SqliteTrackStore, ReadersRunBesideTheWriterWithoutErrors) {
   EXPECT_EQ(failures.load(), 0);
   EXPECT_GT(reads.load(), 0);
   EXPECT_EQ(store.CountFixes(), 5000);
+}
+
+// Chunks of 7 fixes, sealed while a reader reads: each read is the track written so far, a prefix
+// of it without a gap or a repeat (a seal moves a tail into a chunk between the two reads a
+// reader makes: tail copy, then chunks below it).
+TEST(SqliteTrackStore, AReaderSeesEachFixOnceWhileTailsAreSealed) {
+  TempDir dir;
+  SqliteOptions options;
+  options.chunk_fixes = 7;
+  SqliteTrackStore store(dir.File("t.db"), options);
+  std::atomic<bool> done{false};
+  std::atomic<int> reads{0};
+  std::atomic<int> bad{0};
+  std::thread reader([&] {
+    while (!done.load()) {
+      const TrackPage page = store.Track("a", 0, 2e9, 100000);
+      for (std::size_t i = 0; i < page.points.size(); ++i) {
+        if (page.points[i].t != kT0 + static_cast<double>(i)) {
+          bad++;
+          break;
+        }
+      }
+      std::int64_t scanned = 0;
+      store.ScanTrackJson({"a"}, 0, 2e9, [&](std::string_view) {
+        ++scanned;
+        return true;
+      });
+      if (scanned < static_cast<std::int64_t>(page.points.size())) bad++;  // it only grows
+      reads++;
+    }
+  });
+  for (int i = 0; i < 3000; i += 3) {
+    store.Write(Batch({SampleFix("a", kT0 + i), SampleFix("a", kT0 + i + 1),
+                       SampleFix("a", kT0 + i + 2)}));
+  }
+  testing::WaitFor([&] { return reads.load() > 3; });
+  done = true;
+  reader.join();
+  EXPECT_EQ(bad.load(), 0);
+  EXPECT_EQ(store.Track("a", 0, 2e9, 100000).points.size(), 3000u);
+  EXPECT_EQ(store.CountFixes(), 3000);
+}
+
+// A process that dies leaves its unsealed fixes in the log: the next open has them, in order, and
+// a fix that arrives out of order inside a tail takes its place.
+TEST(SqliteTrackStore, UnsealedFixesComeBackFromTheLogAtOpen) {
+  TempDir dir;
+  const std::string path = dir.File("t.db");
+  SqliteOptions options;
+  options.chunk_fixes = 4;
+  {
+    SqliteTrackStore store(path, options);
+    store.Write(Batch({SampleFix("a", kT0 + 0), SampleFix("a", kT0 + 1), SampleFix("a", kT0 + 3)}));
+    store.Write(Batch({SampleFix("a", kT0 + 2, 2), SampleFix("b", kT0 + 9, 9)}));
+    store.Write(Batch({SampleFix("a", kT0 + 4, 4), SampleFix("a", kT0 + 5, 5)}));  // seals 0..3
+    // What the destructor seals is left unsealed here: a copy of the file as it is now is what a
+    // crash would leave (WAL and all).
+    store.Checkpoint();
+    std::filesystem::copy_file(path, dir.File("crashed.db"));
+  }
+  SqliteTrackStore reopened(dir.File("crashed.db"), options);
+  const TrackPage a = reopened.Track("a", 0, 2e9, 100);
+  ASSERT_EQ(a.points.size(), 6u);
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(a.points[static_cast<std::size_t>(i)].t, kT0 + i);
+  ExpectSameFix(a.points[2], SampleFix("a", kT0 + 2, 2));
+  ExpectSameFix(reopened.Track("b", 0, 2e9, 100).points.at(0), SampleFix("b", kT0 + 9, 9));
+  EXPECT_EQ(reopened.CountFixes(), 7);
+  EXPECT_EQ(reopened.LatestFixes().size(), 2u);
+}
+
+TEST(SqliteTrackStore, AChunkIsSealedAtItsAgeEvenWhenNotFull) {
+  TempDir dir;
+  const std::string path = dir.File("t.db");
+  SqliteOptions options;
+  options.chunk_fixes = 1000;
+  options.chunk_max_age_s = 0.0;  // every Write seals what the previous ones left open
+  SqliteTrackStore store(path, options);
+  store.Write(Batch({SampleFix("a", kT0)}));
+  store.Write(Batch({SampleFix("b", kT0)}));
+  Connection c(path, Connection::Mode::kReadOnly, 1000);
+  EXPECT_EQ(c.QueryInt("SELECT count(*) FROM track_chunks WHERE tag = 'a'", "test"), 1);
+  EXPECT_EQ(c.QueryInt("SELECT count(*) FROM track_chunks WHERE tag = 'b'", "test"), 0);
+  EXPECT_EQ(store.CountFixes(), 2);
 }
 
 TEST(SqliteTrackStore, AnInMemoryDatabaseIsRefusedBecauseReadersNeedAFile) {

@@ -410,10 +410,8 @@ struct SqliteTrackStore::Impl {
     return t1;
   }
 
-  void InsertChunk(const std::string& tag, const std::vector<TimedText>& fixes, std::size_t begin,
-                   std::size_t end) {
-    builder.Clear();
-    for (std::size_t i = begin; i < end; ++i) builder.Add(fixes[i].t, fixes[i].json);
+  // Inserts what `builder` holds as a chunk of `tag`.
+  void InsertBuilt(const std::string& tag) {
     Statement& s = W(kInsertChunk);
     ScopedReset reset(s);
     s.Bind(1, std::string_view(tag));
@@ -422,6 +420,13 @@ struct SqliteTrackStore::Impl {
     s.Bind(4, static_cast<std::int64_t>(builder.size()));
     s.BindBlob(5, builder.Finish());
     s.Step();
+  }
+
+  void InsertChunk(const std::string& tag, const std::vector<TimedText>& fixes, std::size_t begin,
+                   std::size_t end) {
+    builder.Clear();
+    for (std::size_t i = begin; i < end; ++i) builder.Add(fixes[i].t, fixes[i].json);
+    InsertBuilt(tag);
   }
 
   void UpdateChunk(std::int64_t id, const std::vector<TimedText>& fixes, std::size_t begin,
@@ -631,21 +636,36 @@ struct SqliteTrackStore::Impl {
     core::Fix scratch;
     std::vector<std::pair<const std::string*, double>> sealed_t1;
     for (const Seal& seal : seals) {
-      texts.clear();
       const Tail& tail = *seal.tail;
-      for (std::size_t i = 0; i < tail.size(); ++i) {
-        texts.push_back(TimedText{tail.t(i), std::string()});
-        EntryJson(*seal.tag, tail.record(i), &scratch, &texts.back().json);
+      double first = 0.0, last = 0.0;
+      if (seal.extra.empty()) {  // the usual case: the tail's records in order, one text buffer
+        builder.Clear();
+        for (std::size_t i = 0; i < tail.size(); ++i) {
+          json_buf.clear();
+          EntryJson(*seal.tag, tail.record(i), &scratch, &json_buf);
+          builder.Add(tail.t(i), json_buf);
+        }
+        first = builder.first_t();
+        last = builder.last_t();
+        InsertBuilt(*seal.tag);
+      } else {
+        texts.clear();
+        for (std::size_t i = 0; i < tail.size(); ++i) {
+          texts.push_back(TimedText{tail.t(i), std::string()});
+          EntryJson(*seal.tag, tail.record(i), &scratch, &texts.back().json);
+        }
+        for (const core::Fix* f : seal.extra) {
+          texts.push_back(TimedText{f->t, std::string()});
+          core::AppendFixJson(*f, &texts.back().json);
+        }
+        SortUnique(&texts);
+        first = texts.front().t;
+        last = texts.back().t;
+        InsertChunk(*seal.tag, texts, 0, texts.size());
       }
-      for (const core::Fix* f : seal.extra) {
-        texts.push_back(TimedText{f->t, std::string()});
-        core::AppendFixJson(*f, &texts.back().json);
-      }
-      SortUnique(&texts);
-      InsertChunk(*seal.tag, texts, 0, texts.size());
-      spans[*seal.tag].Add(texts.front().t);
-      spans[*seal.tag].Add(texts.back().t);
-      sealed_t1.emplace_back(seal.tag, texts.back().t);
+      spans[*seal.tag].Add(first);
+      spans[*seal.tag].Add(last);
+      sealed_t1.emplace_back(seal.tag, last);
     }
     for (auto& [tag, fixes] : late) MergeLate(tag, fixes);
     for (const auto& [tag, span] : spans) {
@@ -752,6 +772,7 @@ struct SqliteTrackStore::Impl {
   std::uint64_t generations = 0;
   std::int64_t log_floor = 0;  // every log row below this is deleted
   std::string log_buf;
+  std::string json_buf;  // one fix's text at sealing (its capacity kept)
   chunk::Builder builder;
 
   // The tails: changed by the writer under tails_mu; readers copy under it.

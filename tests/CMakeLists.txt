@@ -87,4 +87,10 @@ if(TARGET server_fault_test AND TARGET rtls-server)
   target_compile_definitions(server_fault_test PRIVATE RTLS_SERVER_BINARY="$<TARGET_FILE:rtls-server>")
   target_link_libraries(server_fault_test PRIVATE SQLite::SQLite3)
   add_dependencies(server_fault_test rtls-server)
+  # An LD_PRELOAD shim that makes file writes fail with EROFS on demand (a read-only remount).
+  add_library(rtls_fault_preload MODULE server/fault_preload.cc)
+  target_link_libraries(rtls_fault_preload PRIVATE ${CMAKE_DL_LIBS})
+  add_dependencies(server_fault_test rtls_fault_preload)
+  target_compile_definitions(server_fault_test PRIVATE
+                             RTLS_FAULT_PRELOAD="$<TARGET_FILE:rtls_fault_preload>")
 endif()

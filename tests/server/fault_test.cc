@@ -11,6 +11,7 @@
 // No test asserts a time: waits are bounded polls of the server's own answers.
 #include "test_harness.h"
 
+#include <grp.h>
 #include <signal.h>
 #include <sqlite3.h>
 #include <sys/resource.h>
@@ -56,14 +57,27 @@ void WriteText(const std::string& path, const std::string& text) {
   std::fclose(f);
 }
 
+#ifdef RTLS_FAULT_PRELOAD
+constexpr const char* kFaultPreload = RTLS_FAULT_PRELOAD;
+#else
+constexpr const char* kFaultPreload = nullptr;
+#endif
+
+struct ChildOptions {
+  // > 0: the child's soft RLIMIT_FSIZE (hard stays unlimited, so it can be lifted).
+  rlim_t fsize_limit = 0;
+  // >= 0: the child runs as that user (and group), for file permissions a root parent ignores.
+  int uid = -1;
+  // Set in the child's environment.
+  std::vector<std::pair<std::string, std::string>> env;
+};
+
 // The built rtls-server as a child process, on `db`, with free ports.
 class ServerProcess {
  public:
-  // `fsize_limit` > 0: the child's soft RLIMIT_FSIZE (hard stays unlimited, so it can be lifted).
-  // `uid` >= 0: the child runs as that user (and its group), for file permissions a root test
-  // process would ignore.
-  ServerProcess(const std::string& site, const std::string& db, rlim_t fsize_limit = 0,
-                int uid = -1) {
+  ServerProcess(const std::string& site, const std::string& db, const ChildOptions& options = {}) {
+    const rlim_t fsize_limit = options.fsize_limit;
+    const int uid = options.uid;
     int out[2];
     if (pipe(out) != 0) return;
     pid_ = fork();
@@ -72,9 +86,11 @@ class ServerProcess {
       dup2(out[1], 2);
       close(out[0]);
       close(out[1]);
-      if (uid >= 0 && (setgid(static_cast<gid_t>(uid)) != 0 || setuid(static_cast<uid_t>(uid)) != 0)) {
+      if (uid >= 0 && (setgroups(0, nullptr) != 0 || setgid(static_cast<gid_t>(uid)) != 0 ||
+                       setuid(static_cast<uid_t>(uid)) != 0)) {
         _exit(126);
       }
+      for (const auto& [name, value] : options.env) setenv(name.c_str(), value.c_str(), 1);
       if (fsize_limit > 0) {
         // A write past the limit then fails with EFBIG (as a full disk fails with ENOSPC) instead
         // of killing the process with SIGXFSZ; an ignored signal stays ignored across exec.
@@ -442,7 +458,9 @@ void ExpectUnhealthyThenRecovered(ServerProcess& server, const std::string& db,
 
 TEST_F(FaultTest, ADiskFullMakesHealthAndIngestSay503AndTheWriterRecoversWithoutLoss) {
   // About 1.5 MB of WAL: a few thousand fixes fit before the "disk" is full.
-  ServerProcess server(site_, db_, 1536 * 1024);
+  ChildOptions options;
+  options.fsize_limit = 1536 * 1024;
+  ServerProcess server(site_, db_, options);
   ASSERT_GT(server.port(), 0) << "the server did not start";
   const pid_t pid = server.pid();
   ExpectUnhealthyThenRecovered(
@@ -467,6 +485,117 @@ TEST_F(FaultTest, AWriteLockHeldByAnotherProcessMakesTheWriterWaitThenRecoverWit
       [holder] { ASSERT_EQ(sqlite3_exec(holder, "ROLLBACK", nullptr, nullptr, nullptr), SQLITE_OK); },
       "write lock held");
   sqlite3_close(holder);
+}
+
+TEST_F(FaultTest, AFilesystemGoneReadOnlyMakesHealthAndIngestSay503AndTheWriterRecoversWithoutLoss) {
+  if (kFaultPreload == nullptr) GTEST_SKIP() << "RTLS_FAULT_PRELOAD not defined by the build";
+  // While `flag` exists the child's file writes fail with EROFS (tests/server/fault_preload.cc),
+  // as after a read-only remount; the server started (and created its file) before that.
+  const std::string flag = dir_.path() + "/read-only";
+  ChildOptions options;
+  options.env = {{"LD_PRELOAD", kFaultPreload}, {"RTLS_FAULT_EROFS_FLAG", flag}};
+  // An instrumented (ASan) server would refuse a preload ahead of its runtime.
+  const char* asan = std::getenv("ASAN_OPTIONS");
+  options.env.emplace_back("ASAN_OPTIONS",
+                           std::string(asan != nullptr ? asan : "") + ":verify_asan_link_order=0");
+  ServerProcess server(site_, db_, options);
+  ASSERT_GT(server.port(), 0) << "the server did not start: " << server.startup_output();
+  WriteText(flag, "");
+  ExpectUnhealthyThenRecovered(
+      server, db_, [&flag] { ASSERT_EQ(std::remove(flag.c_str()), 0) << std::strerror(errno); },
+      "read-only filesystem");
+}
+
+// chmod and root: a root test process ignores file permissions, so the server runs as nobody then.
+constexpr int kNobody = 65534;
+
+// Starts the server as `uid` (-1: this user); skips the test when the child could not run as it.
+#define START_OR_SKIP(server, uid)                                                               \
+  do {                                                                                           \
+    if ((server).port() == 0) {                                                                  \
+      const int st = (server).Wait();                                                            \
+      if ((uid) >= 0 && WIFEXITED(st) && (WEXITSTATUS(st) == 126 || WEXITSTATUS(st) == 127)) {   \
+        GTEST_SKIP() << "cannot run the server as uid " << (uid) << " (root ignores chmod)";   \
+      }                                                                                          \
+      FAIL() << "the server did not start: " << (server).startup_output();                      \
+    }                                                                                            \
+  } while (false)
+
+TEST_F(FaultTest, ADatabaseFileMadeReadOnlyUnderARunningServerIsStillWrittenUntilItsNextStart) {
+  // SQLite keeps the descriptors it opened for writing: a chmod (file or folder) under a running
+  // server changes nothing until the next start; nothing accepted is lost meanwhile.
+  const int uid = geteuid() == 0 ? kNobody : -1;
+  ASSERT_EQ(chmod(dir_.path().c_str(), 0777), 0);
+  ChildOptions options;
+  options.uid = uid;
+  std::vector<Acked> acked;
+  {
+    ServerProcess server(site_, db_, options);
+    START_OR_SKIP(server, uid);
+    auto client = server.Client();
+    Ingest ingest(5);
+    auto post = [&] {
+      std::vector<Acked> carried;
+      const httplib::Result res =
+          client->Post("/api/v1/reports", ingest.Body(20, &carried), "application/json");
+      if (res && res->status == 202) acked.insert(acked.end(), carried.begin(), carried.end());
+      return res ? res->status : -1;
+    };
+    EXPECT_EQ(post(), 202);
+    ASSERT_EQ(chmod(db_.c_str(), 0444), 0);
+    ASSERT_EQ(chmod(dir_.path().c_str(), 0555), 0);
+    for (int k = 0; k < 5; ++k) EXPECT_EQ(post(), 202);
+    EXPECT_TRUE(Eventually([&] {
+      const httplib::Result m = client->Get("/metrics");
+      return m && Metric(m->body, "rtls_db_queue_rows") == 0.0;
+    }));
+    const httplib::Result health = client->Get("/healthz");
+    ASSERT_TRUE(health);
+    EXPECT_EQ(health->status, 200) << health->body;
+    const int status = server.Kill(SIGTERM);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  }
+  ASSERT_EQ(chmod(dir_.path().c_str(), 0755), 0);
+  ASSERT_EQ(chmod(db_.c_str(), 0644), 0);
+  const std::vector<Acked> missing = Missing(db_, acked);
+  EXPECT_TRUE(missing.empty()) << missing.size() << " of " << acked.size() << " accepted reports have no fix";
+  std::printf("chmod under a running server: %zu reports accepted, all in the file\n", acked.size());
+}
+
+// Disabled until the store refuses a read-only open (see /tmp/notes/readme-faults.md, "startup
+// on a read-only file"): today SQLite opens such a file read-only without an error, the server
+// starts, answers the first body 202, and that report can never be stored (the connection stays
+// read-only after a chmod back) and is dropped at stop.
+TEST_F(FaultTest, DISABLED_AServerRefusesToStartOnADatabaseFileItCannotWriteNamingIt) {
+  const int uid = geteuid() == 0 ? kNobody : -1;
+  ASSERT_EQ(chmod(dir_.path().c_str(), 0777), 0);
+  ChildOptions options;
+  options.uid = uid;
+  {
+    ServerProcess first(site_, db_, options);  // creates the file
+    START_OR_SKIP(first, uid);
+    first.Kill(SIGTERM);
+  }
+  ASSERT_EQ(chmod(db_.c_str(), 0444), 0);
+  {
+    ServerProcess refused(site_, db_, options);
+    if (refused.port() > 0) {
+      refused.Kill(SIGTERM);
+      FAIL() << "the server started on a read-only database";
+    }
+    const int status = refused.Wait();
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
+    EXPECT_NE(refused.startup_output().find(db_), std::string::npos) << refused.startup_output();
+    EXPECT_NE(refused.startup_output().find("read-only"), std::string::npos)
+        << refused.startup_output();
+    std::printf("start on a read-only file: %s", refused.startup_output().c_str());
+  }
+  ASSERT_EQ(chmod(db_.c_str(), 0644), 0);
+  ServerProcess again(site_, db_, options);
+  ASSERT_GT(again.port(), 0) << again.startup_output();
+  const httplib::Result health = again.Client()->Get("/healthz");
+  ASSERT_TRUE(health);
+  EXPECT_EQ(health->status, 200) << health->body;
 }
 
 }  // namespace

@@ -11,8 +11,8 @@ namespace {
 // Step n takes a file from version n - 1 to n.
 //
 // v1: tracks keyed (tag, t) WITHOUT ROWID, so one tag's time range is one B-tree range (5 ms for an
-//     hour of 10 Hz, against 139 ms for a rowid table with an index, measured on this machine), with
-//     the contract's horizontal covariance; tags; items.
+//     hour of 10 Hz, against 139 ms for a rowid table with an index, measured on this machine),
+//     with the contract's horizontal covariance; tags; items.
 // v2: the rest of the 3D covariance (a Fix round-trips exactly); raw_reports, off unless the server
 //     enables it, indexed by recv_t for retention.
 // v3: the Fix's contract JSON text, written once with the row, so a track or NDJSON export is a
@@ -22,11 +22,11 @@ namespace {
 // v4: fixes in chunks: one row holds up to a few dozen consecutive fixes of one tag as their JSON
 //     texts behind a small index (db/track_chunk.h), in a rowid table (appends are sequential) with
 //     a (tag, t0) index; fixes not yet sealed into a chunk are in track_log, one row of binary
-//     records per transaction, replayed into memory at open. A row per fix keyed (tag, t) made every
-//     commit touch one B-tree leaf per tag (10 000 tags: ~40 000 stored fixes/s on this machine, the
-//     writer thread saturated); a chunk per tag per few seconds makes writes nearly sequential, and
-//     a track answer is a copy of stored text. The v3 rows are converted by ConvertV3Tracks and the
-//     tracks table dropped (raw_reports, tags, items stay as they were).
+//     records per transaction, replayed into memory at open. A row per fix keyed (tag, t) made
+//     every commit touch one B-tree leaf per tag (10 000 tags: ~40 000 stored fixes/s on this
+//     machine, the writer thread saturated); a chunk per tag per few seconds makes writes nearly
+//     sequential, and a track answer is a copy of stored text. The v3 rows are converted by
+//     ConvertV3Tracks and the tracks table dropped (raw_reports, tags, items stay as they were).
 // Value columns are nullable: SQLite stores a bound NaN as NULL, and a NaN must not fail a batch.
 constexpr const char* kSteps[] = {
     nullptr,
@@ -106,8 +106,8 @@ void ConvertV3Tracks(sqlite::Connection& conn) {
   sqlite::Statement read(conn,
                          "SELECT tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, "
                          "residual, source, filtered, json FROM tracks ORDER BY tag, t");
-  sqlite::Statement insert(conn,
-                           "INSERT INTO track_chunks (tag, t0, t1, n, data) VALUES (?1, ?2, ?3, ?4, ?5)");
+  sqlite::Statement insert(
+      conn, "INSERT INTO track_chunks (tag, t0, t1, n, data) VALUES (?1, ?2, ?3, ?4, ?5)");
   chunk::Builder builder;
   std::string tag;
   std::string json;
@@ -179,8 +179,8 @@ int ReadVersion(sqlite::Connection& conn) {
       "SELECT count(*) FROM sqlite_schema WHERE type = 'table' AND name = 'schema_version'",
       "read schema version");
   if (has_table == 0) return 0;
-  return static_cast<int>(conn.QueryInt("SELECT max(version) FROM schema_version",
-                                        "read schema version"));
+  return static_cast<int>(
+      conn.QueryInt("SELECT max(version) FROM schema_version", "read schema version"));
 }
 
 void MigrateTo(sqlite::Connection& conn, int target) {

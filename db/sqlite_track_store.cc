@@ -10,8 +10,8 @@
 //
 // Invariants, per tag: chunks are disjoint in time and ordered; every tail fix is later than the
 // tag's last chunk. A fix at or before the last chunk's end (a late or repeated one) is merged into
-// its chunk directly, inside the Write. Readers copy a tag's tail first, then read chunks only below
-// the tail's first time: a tail sealed meanwhile is then read once, from the copy.
+// its chunk directly, inside the Write. Readers copy a tag's tail first, then read chunks only
+// below the tail's first time: a tail sealed meanwhile is then read once, from the copy.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -54,7 +54,8 @@ constexpr const char* kUpdateChunk =
 constexpr const char* kDeleteChunk = "DELETE FROM track_chunks WHERE id = ?1";
 // The chunk holding or preceding time ?2, and the tag's first and last chunk.
 constexpr const char* kChunkAtOrBefore =
-    "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 AND t0 <= ?2 ORDER BY t0 DESC LIMIT 1";
+    "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 AND t0 <= ?2 ORDER BY t0 DESC LIMIT "
+    "1";
 constexpr const char* kFirstChunk =
     "SELECT id, t0, t1, data FROM track_chunks WHERE tag = ?1 ORDER BY t0 LIMIT 1";
 constexpr const char* kLastChunk =
@@ -71,7 +72,8 @@ constexpr const char* kChunksFrom =
     "AND t0 <= ?3 ORDER BY t0 LIMIT ?4";
 // ... and the pages after a chunk starting at ?2.
 constexpr const char* kChunksAfter =
-    "SELECT t0, data FROM track_chunks WHERE tag = ?1 AND t0 > ?2 AND t0 <= ?3 ORDER BY t0 LIMIT ?4";
+    "SELECT t0, data FROM track_chunks WHERE tag = ?1 AND t0 > ?2 AND t0 <= ?3 ORDER BY t0 LIMIT "
+    "?4";
 constexpr const char* kCountChunked = "SELECT coalesce(sum(n), 0) FROM track_chunks";
 constexpr const char* kUpsertTagSpan =
     "INSERT INTO tags (id, kind, first_seen, last_seen) VALUES (?1, 'unknown', ?2, ?3) "
@@ -79,7 +81,8 @@ constexpr const char* kUpsertTagSpan =
     "first_seen = min(coalesce(first_seen, excluded.first_seen), excluded.first_seen), "
     "last_seen = max(coalesce(last_seen, excluded.last_seen), excluded.last_seen)";
 constexpr const char* kUpsertTagKind =
-    "INSERT INTO tags (id, kind) VALUES (?1, ?2) ON CONFLICT (id) DO UPDATE SET kind = excluded.kind";
+    "INSERT INTO tags (id, kind) VALUES (?1, ?2) ON CONFLICT (id) DO UPDATE SET kind = "
+    "excluded.kind";
 constexpr const char* kUpsertItem =
     "INSERT OR REPLACE INTO items (tag, x, y, z, sigma, since, shelf, zone, updated) "
     "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)";
@@ -256,9 +259,9 @@ struct SqliteTrackStore::Impl {
   struct Tail {
     std::string records;
     std::vector<std::pair<double, std::uint32_t>> index;  // ordered by t, no repeated t
-    std::int64_t first_log = 0;      // the log row that holds its oldest entry
+    std::int64_t first_log = 0;                           // the log row that holds its oldest entry
     Clock::time_point opened;
-    std::uint64_t generation = 0;    // tells a reopened tail from the one open_order names
+    std::uint64_t generation = 0;  // tells a reopened tail from the one open_order names
 
     std::size_t size() const { return index.size(); }
     bool empty() const { return index.empty(); }
@@ -325,20 +328,37 @@ struct SqliteTrackStore::Impl {
   }
 
   // Visits (t, JSON text) of the stored fixes of `tag` with from <= t <= to, ordered by t, until
-  // `visit` returns false (then returns false). Chunks are read a page at a time, the connection
-  // held only while a page's rows are copied, never while `visit` runs.
-  bool Walk(const std::string& tag, double from, double to,
+  // `visit` returns false (then returns false). Chunks are read a page at a time; with `hold` false
+  // the page's rows are copied and the connection is released before `visit` runs (for visitors
+  // that may block, e.g. on a slow export client); with `hold` true `visit` reads the rows in place
+  // (for visitors that only copy or parse).
+  bool Walk(const std::string& tag, double from, double to, bool hold,
             const std::function<bool(double t, std::string_view json)>& visit) {
     double tail_first = kInf;
     const std::vector<TailEntry> tail = CopyTail(tag, from, to, &tail_first);
     const double chunk_to = std::min(to, tail_first);
     constexpr int kPageChunks = 64;
     std::vector<std::string> page;
-    page.reserve(kPageChunks);
     double last_t0 = 0.0;
     bool first_page = true;
-    while (from <= chunk_to) {
+    bool stopped = false;  // `visit` said stop, or the range ended inside a chunk
+    // The chunk's fixes in range; false when the walk is over.
+    const auto visit_chunk = [&](std::string_view bytes) {
+      chunk::View view;
+      if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
+      for (std::size_t i = view.LowerBound(from); i < view.size(); ++i) {
+        const double t = view.t(i);
+        if (t > to || t >= tail_first) return true;  // the next chunks start later still
+        if (!visit(t, view.text(i))) {
+          stopped = true;
+          return false;
+        }
+      }
+      return true;
+    };
+    while (!stopped && from <= chunk_to) {
       page.clear();
+      int rows = 0;
       {
         Lease lease(this);
         Statement& s = lease->Prepare(first_page ? kChunksFrom : kChunksAfter);
@@ -348,22 +368,22 @@ struct SqliteTrackStore::Impl {
         s.Bind(3, chunk_to);
         s.Bind(4, kPageChunks);
         while (s.Step()) {
+          ++rows;
           last_t0 = s.ColumnDouble(0);
-          page.emplace_back(s.ColumnBlob(1));
+          if (!hold) {
+            page.emplace_back(s.ColumnBlob(1));
+          } else if (!visit_chunk(s.ColumnBlob(1))) {
+            break;
+          }
         }
       }
       first_page = false;
       for (const std::string& bytes : page) {
-        chunk::View view;
-        if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
-        for (std::size_t i = view.LowerBound(from); i < view.size(); ++i) {
-          const double t = view.t(i);
-          if (t > to || t >= tail_first) break;
-          if (!visit(t, view.text(i))) return false;
-        }
+        if (!visit_chunk(bytes)) break;
       }
-      if (static_cast<int>(page.size()) < kPageChunks) break;
+      if (rows < kPageChunks) break;
     }
+    if (stopped) return false;
     core::Fix scratch;
     std::string json;
     for (const TailEntry& e : tail) {
@@ -389,10 +409,10 @@ struct SqliteTrackStore::Impl {
 
   void PrepareWriteStatements() {
     Connection& w = *writer;
-    for (const char* sql : {kInsertLog, kDeleteLogBelow, kInsertChunk, kUpdateChunk, kDeleteChunk,
-                            kChunkAtOrBefore, kFirstChunk, kLastChunk, kNextChunkT0,
-                            kOldestChunkBefore, kUpsertTagSpan, kUpsertTagKind, kUpsertItem,
-                            kInsertRaw, kTagIds, kDeleteOldRaw}) {
+    for (const char* sql :
+         {kInsertLog, kDeleteLogBelow, kInsertChunk, kUpdateChunk, kDeleteChunk, kChunkAtOrBefore,
+          kFirstChunk, kLastChunk, kNextChunkT0, kOldestChunkBefore, kUpsertTagSpan, kUpsertTagKind,
+          kUpsertItem, kInsertRaw, kTagIds, kDeleteOldRaw}) {
       write_statements.emplace(sql, std::make_unique<Statement>(w, sql));
     }
   }
@@ -739,8 +759,8 @@ struct SqliteTrackStore::Impl {
       while (!in.empty()) {
         const std::string_view before = in;
         if (!chunk::ReadRecord(&in, &fix)) {
-          throw DbError(11, "database " + path + " holds a corrupt track_log row " +
-                                std::to_string(id));
+          throw DbError(
+              11, "database " + path + " holds a corrupt track_log row " + std::to_string(id));
         }
         known_tags.insert(fix.tag);
         if (fix.t <= LastT1(fix.tag)) continue;
@@ -766,8 +786,8 @@ struct SqliteTrackStore::Impl {
   std::unordered_map<const char*, std::unique_ptr<Statement>> write_statements;
   // The writer's own state (under write_mu): what it knows of the file.
   std::unordered_map<std::string, double> last_t1;
-  std::unordered_set<std::string> known_tags;  // tags with a tags row
-  std::unordered_set<std::string> full;        // tails holding chunk_fixes fixes
+  std::unordered_set<std::string> known_tags;                    // tags with a tags row
+  std::unordered_set<std::string> full;                          // tails holding chunk_fixes fixes
   std::deque<std::pair<std::uint64_t, std::string>> open_order;  // tails by age (generation, tag)
   std::uint64_t generations = 0;
   std::int64_t log_floor = 0;  // every log row below this is deleted
@@ -875,8 +895,8 @@ std::int64_t SqliteTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_r
       chunk::View view;
       const std::string_view bytes = s.ColumnBlob(3);
       if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
-      const std::size_t old = std::min(view.LowerBound(cutoff),
-                                       static_cast<std::size_t>(max_rows - deleted));
+      const std::size_t old =
+          std::min(view.LowerBound(cutoff), static_cast<std::size_t>(max_rows - deleted));
       if (old == view.size()) {
         Statement& d = im.W(kDeleteChunk);
         ScopedReset reset_d(d);
@@ -912,7 +932,7 @@ TrackPage SqliteTrackStore::Track(const std::string& tag, double from, double to
   if (limit < 1) limit = 1;
   TrackPage page;
   page.points.reserve(static_cast<std::size_t>(std::min(limit, 1 << 16)));
-  impl_->Walk(tag, from, to, [&](double t, std::string_view json) {
+  impl_->Walk(tag, from, to, /*hold=*/true, [&](double t, std::string_view json) {
     if (static_cast<int>(page.points.size()) == limit) {
       page.next = t;
       return false;
@@ -926,8 +946,11 @@ TrackPage SqliteTrackStore::Track(const std::string& tag, double from, double to
 TrackJsonPage SqliteTrackStore::AppendTrackPoints(const std::string& tag, double from, double to,
                                                   int limit, std::string* out) {
   if (limit < 1) limit = 1;
+  // About 270 bytes a fix at most; the reserve saves the copies of a growing string (address
+  // space only until written).
+  out->reserve(out->size() + static_cast<std::size_t>(std::min(limit, 100000)) * 280);
   TrackJsonPage page;
-  impl_->Walk(tag, from, to, [&](double t, std::string_view json) {
+  impl_->Walk(tag, from, to, /*hold=*/true, [&](double t, std::string_view json) {
     if (static_cast<int>(page.points) == limit) {
       page.next = t;
       return false;
@@ -1023,11 +1046,12 @@ std::int64_t SqliteTrackStore::ScanTracks(const std::vector<std::string>& tags, 
   std::int64_t n = 0;
   core::Fix fix;  // reused: its strings keep their capacity
   for (const std::string& tag : impl_->ScanIds(tags)) {
-    const bool more = impl_->Walk(tag, from, to, [&](double, std::string_view json) {
-      if (!chunk::ParseFixJson(json, &fix)) throw Corrupt("fix text", tag);
-      ++n;
-      return visit(fix);
-    });
+    const bool more =
+        impl_->Walk(tag, from, to, /*hold=*/false, [&](double, std::string_view json) {
+          if (!chunk::ParseFixJson(json, &fix)) throw Corrupt("fix text", tag);
+          ++n;
+          return visit(fix);
+        });
     if (!more) break;
   }
   return n;
@@ -1037,10 +1061,11 @@ std::int64_t SqliteTrackStore::ScanTrackJson(const std::vector<std::string>& tag
                                              double to, const FixJsonVisitor& visit) {
   std::int64_t n = 0;
   for (const std::string& tag : impl_->ScanIds(tags)) {
-    const bool more = impl_->Walk(tag, from, to, [&](double, std::string_view json) {
-      ++n;
-      return visit(json);
-    });
+    const bool more =
+        impl_->Walk(tag, from, to, /*hold=*/false, [&](double, std::string_view json) {
+          ++n;
+          return visit(json);
+        });
     if (!more) break;
   }
   return n;

@@ -130,7 +130,8 @@ std::size_t View::LowerBound(double t) const {
 
 void AppendRecord(const core::Fix& f, std::string* out) {
   PutName(f.tag, 0xffff, "tag id", out);
-  for (const double v : {f.t, f.pos.x(), f.pos.y(), f.pos.z(), f.cov(0, 0), f.cov(0, 1), f.cov(1, 1)}) {
+  for (const double v :
+       {f.t, f.pos.x(), f.pos.y(), f.pos.z(), f.cov(0, 0), f.cov(0, 1), f.cov(1, 1)}) {
     Put(v, out);
   }
   PutName(f.zone, 0xff, "zone id", out);
@@ -220,11 +221,21 @@ class Reader {
       if (p_ == end_) return false;
       const char e = *p_++;
       switch (e) {
-        case '"': s->push_back('"'); break;
-        case '\\': s->push_back('\\'); break;
-        case 'n': s->push_back('\n'); break;
-        case 'r': s->push_back('\r'); break;
-        case 't': s->push_back('\t'); break;
+        case '"':
+          s->push_back('"');
+          break;
+        case '\\':
+          s->push_back('\\');
+          break;
+        case 'n':
+          s->push_back('\n');
+          break;
+        case 'r':
+          s->push_back('\r');
+          break;
+        case 't':
+          s->push_back('\t');
+          break;
         case 'u': {
           unsigned code = 0;
           if (end_ - p_ < 4) return false;
@@ -234,7 +245,8 @@ class Reader {
           p_ += 4;
           break;
         }
-        default: return false;
+        default:
+          return false;
       }
     }
   }
@@ -253,9 +265,8 @@ bool ParseFixJson(std::string_view json, core::Fix* f) {
   double x = 0, y = 0, z = 0, xx = 0, xy = 0, yy = 0;
   if (!r.Lit("{\"tag\":") || !r.String(&f->tag) || !r.Lit(",\"t\":") || !r.Number(&f->t) ||
       !r.Lit(",\"x\":") || !r.Number(&x) || !r.Lit(",\"y\":") || !r.Number(&y) ||
-      !r.Lit(",\"z\":") || !r.Number(&z) || !r.Lit(",\"cov\":[") || !r.Number(&xx) ||
-      !r.Lit(",") || !r.Number(&xy) || !r.Lit(",") || !r.Number(&yy) ||
-      !r.Lit("],\"zone\":")) {
+      !r.Lit(",\"z\":") || !r.Number(&z) || !r.Lit(",\"cov\":[") || !r.Number(&xx) || !r.Lit(",") ||
+      !r.Number(&xy) || !r.Lit(",") || !r.Number(&yy) || !r.Lit("],\"zone\":")) {
     return false;
   }
   f->pos = core::Vec3(x, y, z);

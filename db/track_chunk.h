@@ -1,13 +1,13 @@
 // The byte formats of the track store (internal to db/, schema v4):
 //
 // - A chunk: one tag's consecutive fixes, ordered by t without repeats, as the contract's Fix JSON
-//   texts (core's AppendFixJson, byte for byte) behind an index of (t, end offset). A track answer or
-//   an NDJSON export copies the texts; nothing formats a number at read time.
+//   texts (core's AppendFixJson, byte for byte) behind an index of (t, end offset). A track answer
+//   or an NDJSON export copies the texts; nothing formats a number at read time.
 //     u8 format (1) | u32 n | n x (f64 t, u32 end) | texts
 //   `end` is the end of fix i's text, counted from the start of the texts.
 // - A fix record: one Fix in binary, what the write-ahead log and the in-memory tails hold until a
-//   chunk is sealed (a third of the JSON's size; exact: the text made from it at sealing is the same
-//   the live feed sent).
+//   chunk is sealed (a third of the JSON's size; exact: the text made from it at sealing is the
+//   same the live feed sent).
 //     u16 tag length | tag | f64 t, x, y, z, cov xx, xy, yy | u8 zone length | zone | i32 anchors |
 //     u8 rejected count | (u8 length | id) ... | f64 residual | u8 source | u8 filtered
 // Integers and doubles are little-endian (the file is not portable to a big-endian machine; the
@@ -73,8 +73,8 @@ bool ReadRecord(std::string_view* in, core::Fix* fix);
 
 // Parses a text AppendFixJson wrote back into a Fix: tag, t, pos, cov xx/xy/yy (the rest of the
 // covariance is 0: the contract and the store keep the horizontal part), zone, anchors, rejected,
-// residual, source, filtered. `null` numbers read as NaN. False on anything else (it is the reader of
-// the store's own text, strict on purpose; not a general JSON parser).
+// residual, source, filtered. `null` numbers read as NaN. False on anything else (it is the reader
+// of the store's own text, strict on purpose; not a general JSON parser).
 bool ParseFixJson(std::string_view json, core::Fix* fix);
 
 }  // namespace rtls::db::chunk

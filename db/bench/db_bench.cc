@@ -14,6 +14,7 @@
 // --tags spreads them over more tags (10000: a large warehouse's write pattern; the query section
 // then reads one tag's whole track, shorter than an hour).
 // Project headers (Eigen) before httplib, whose <resolv.h> defines a `_res` macro.
+// clang-format off
 #include "core/fix_json.h"
 #include "db/export.h"
 #include "db/track_json.h"
@@ -21,6 +22,7 @@
 #include "db/track_writer.h"
 
 #include <httplib.h>
+// clang-format on
 #include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -28,8 +30,8 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cmath>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -106,8 +108,8 @@ struct Args {
   std::set<std::string> only;
   std::string server;
   std::string site;
-  bool keep = false;  // --keep: leave the database file for a look afterwards
-  int tags = 0;       // --tags: 0 = rows / kHour
+  bool keep = false;    // --keep: leave the database file for a look afterwards
+  int tags = 0;         // --tags: 0 = rows / kHour
   int chunk_fixes = 0;  // --chunk-fixes: 0 = SqliteOptions' default
   bool Want(const std::string& what) const { return only.empty() || only.count(what) > 0; }
 };
@@ -142,7 +144,8 @@ bool ParseArgs(int argc, char** argv, Args* args) {
     } else if (a == "--chunk-fixes") {
       args->chunk_fixes = std::max(1, std::atoi(value("--chunk-fixes")));
     } else {
-      std::fprintf(stderr, "db_bench: unknown argument %s (see the comment at the top)\n", a.c_str());
+      std::fprintf(stderr, "db_bench: unknown argument %s (see the comment at the top)\n",
+                   a.c_str());
       return false;
     }
   }
@@ -253,14 +256,17 @@ void BenchInsert(rtls::db::SqliteTrackStore& store, int tags, int per_tag) {
   const double cpu = ThreadCpuSeconds() - cpu0;
   done = true;
   reader.join();
-  const double worst = commit_ms.v.empty() ? 0.0 : *std::max_element(commit_ms.v.begin(), commit_ms.v.end());
+  const double worst =
+      commit_ms.v.empty() ? 0.0 : *std::max_element(commit_ms.v.begin(), commit_ms.v.end());
   std::printf(
       "insert, direct 1000-row transactions: %ld rows in %.2f s = %.0f rows/s wall; writer thread "
       "CPU %.2f s = %.0f rows per CPU-s (fix generation included); transaction median %.2f ms, "
       "max %.2f ms; %ld reads beside it\n",
-      written, s, static_cast<double>(written) / s, cpu, static_cast<double>(written) / cpu, commit_ms.Get(), worst, reads.load());
+      written, s, static_cast<double>(written) / s, cpu, static_cast<double>(written) / cpu,
+      commit_ms.Get(), worst, reads.load());
 
-  // 2. Through the TrackWriter (its thread, queue and batching), 200 000 more rows of 20 fresh tags.
+  // 2. Through the TrackWriter (its thread, queue and batching), 200 000 more rows of 20 fresh
+  // tags.
   {
     rtls::db::TrackWriterOptions options;
     rtls::db::TrackWriter writer(&store, options);
@@ -324,8 +330,8 @@ void BenchQuery(const Args& args, rtls::db::SqliteTrackStore& store, int tags) {
       "query, one tag's hour (%zu points): store read as Fix values median %.2f ms (CPU %.2f ms); "
       "Fix JSON encoding alone CPU %.2f ms; REST body (AppendTrackJson, %.1f MB) median %.2f ms "
       "(CPU %.2f ms, min %.2f)\n",
-      points, ms.Get(), cpu_ms.Get(), enc_ms.Get(), static_cast<double>(bytes) / 1e6, json_ms.Get(), json_cpu.Get(),
-      json_cpu.Min());
+      points, ms.Get(), cpu_ms.Get(), enc_ms.Get(), static_cast<double>(bytes) / 1e6, json_ms.Get(),
+      json_cpu.Get(), json_cpu.Min());
   const Clock::time_point start = Clock::now();
   const std::vector<rtls::core::Fix> latest = store.LatestFixes();
   std::printf("query, latest fix of %zu tags: %.2f ms\n", latest.size(),
@@ -357,9 +363,11 @@ void BenchExport(const Args& args, rtls::db::SqliteTrackStore& store, int tags) 
       rate.Add(static_cast<double>(rows) / s);
       cpu_rate.Add(static_cast<double>(rows) / cpu);
     }
-    std::printf("export %-7s in-process: %lld rows, %.1f MB, median %.0f rows/s wall, %.0f rows per CPU-s\n",
-                rtls::db::ExportFormatName(format), rows, static_cast<double>(bytes) / 1e6, rate.Get(),
-                cpu_rate.Get());
+    std::printf(
+        "export %-7s in-process: %lld rows, %.1f MB, median %.0f rows/s wall, %.0f rows per "
+        "CPU-s\n",
+        rtls::db::ExportFormatName(format), rows, static_cast<double>(bytes) / 1e6, rate.Get(),
+        cpu_rate.Get());
   }
 }
 
@@ -373,42 +381,50 @@ void BenchRest(const Args& args, const std::string& path, int tags) {
   httplib::Client client("127.0.0.1", server.port());
   client.set_read_timeout(120, 0);
   client.set_keep_alive(true);
-  Median ms;
+  // The first requests meet cold memory: each of the server's HTTP workers (16 by default) builds
+  // its answer in its own buffer, and each read connection maps the file's pages on first touch
+  // (page faults are expensive on this VM). They are reported apart from the warm ones after them.
+  constexpr int kCold = 16;
+  Median cold_ms, ms;
   std::size_t bytes = 0;
   int status = 0;
   double server_cpu0 = 0.0;
-  for (int rep = 0; rep < args.reps + 1; ++rep) {
-    if (rep == 1) server_cpu0 = server.CpuSeconds();
-    const std::string url = "/api/v1/tags/agv-" + std::to_string(rep % tags) +
-                            "/track?from=" + std::to_string(kT0) + "&to=" +
-                            std::to_string(kT0 + 3600.0) + "&limit=" + std::to_string(kHour + 10);
+  for (int rep = 0; rep < kCold + args.reps; ++rep) {
+    if (rep == kCold) server_cpu0 = server.CpuSeconds();
+    const std::string url =
+        "/api/v1/tags/agv-" + std::to_string(rep % tags) + "/track?from=" + std::to_string(kT0) +
+        "&to=" + std::to_string(kT0 + 3600.0) + "&limit=" + std::to_string(kHour + 10);
     const Clock::time_point start = Clock::now();
     const httplib::Result res = client.Get(url);
     const double t = Seconds(Clock::now() - start) * 1e3;
     status = res ? res->status : -1;
     if (!res || res->status != 200) break;
     bytes = res->body.size();
-    if (rep > 0) ms.Add(t);  // the first warms the server's connection and page cache
+    (rep < kCold ? cold_ms : ms).Add(t);
   }
   const double server_cpu_ms = (server.CpuSeconds() - server_cpu0) * 1e3 / args.reps;
-  std::printf("rest, GET /api/v1/tags/{id}/track of one hour (%.1f MB, status %d): median %.2f ms, "
-              "min %.2f ms (client and server on this machine); server CPU %.1f ms a request\n",
-              static_cast<double>(bytes) / 1e6, status, ms.Get(), ms.Min(), server_cpu_ms);
+  std::printf(
+      "rest, GET /api/v1/tags/{id}/track of one hour (%.1f MB, status %d): median %.2f ms, "
+      "min %.2f ms after %d cold requests (median %.2f ms); server CPU %.1f ms a warm "
+      "request (client and server on this machine)\n",
+      static_cast<double>(bytes) / 1e6, status, ms.Get(), ms.Min(), kCold, cold_ms.Get(),
+      server_cpu_ms);
   std::string tag_list;  // the bench's tags only (the insert section adds others)
-  for (int tag = 0; tag < tags; ++tag) tag_list += (tag > 0 ? ",agv-" : "agv-") + std::to_string(tag);
+  for (int tag = 0; tag < tags; ++tag)
+    tag_list += (tag > 0 ? ",agv-" : "agv-") + std::to_string(tag);
   for (const char* format : {"csv", "ndjson", "geojson"}) {
     Median rate;
     std::size_t got = 0;
     for (int rep = 0; rep < std::max(1, args.reps / 3); ++rep) {
       got = 0;
       const Clock::time_point start = Clock::now();
-      const httplib::Result res = client.Get(
-          std::string("/api/v1/export?format=") + format + "&tags=" + tag_list, httplib::Headers{},
-          [&](const char* data, std::size_t n) {
-            got += n;
-            (void)data;
-            return true;
-          });
+      const httplib::Result res =
+          client.Get(std::string("/api/v1/export?format=") + format + "&tags=" + tag_list,
+                     httplib::Headers{}, [&](const char* data, std::size_t n) {
+                       got += n;
+                       (void)data;
+                       return true;
+                     });
       const double s = Seconds(Clock::now() - start);
       if (!res || res->status != 200) {
         std::printf("rest, export %s failed (status %d)\n", format, res ? res->status : -1);
@@ -458,8 +474,9 @@ int main(int argc, char** argv) {
       store.Checkpoint();
       const long long bytes = FileBytes(path) + FileBytes(path + "-wal");
       const double fixes = static_cast<double>(store.CountFixes());
-      std::printf("size: %lld bytes for %.0f fixes = %.1f MB per million fixes (%.0f bytes a fix)\n",
-                  bytes, fixes, static_cast<double>(bytes) / fixes, static_cast<double>(bytes) / fixes);
+      std::printf(
+          "size: %lld bytes for %.0f fixes = %.1f MB per million fixes (%.0f bytes a fix)\n", bytes,
+          fixes, static_cast<double>(bytes) / fixes, static_cast<double>(bytes) / fixes);
     }
     if (args.Want("query")) BenchQuery(args, store, tags);
     if (args.Want("export")) BenchExport(args, store, tags);

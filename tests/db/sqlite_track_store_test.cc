@@ -1,5 +1,3 @@
-#include "db/track_store.h"
-
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -11,15 +9,16 @@
 #include "core/fix_json.h"
 #include "db/sqlite.h"
 #include "db/track_json.h"
+#include "db/track_store.h"
 #include "db_test_util.h"
 
 namespace rtls::db {
 namespace {
 
+using sqlite::Connection;
 using testing::ExpectSameFix;
 using testing::SampleFix;
 using testing::TempDir;
-using sqlite::Connection;
 
 constexpr double kT0 = 1765600000.125;
 
@@ -366,8 +365,8 @@ TEST(SqliteTrackStore, AReaderSeesEachFixOnceWhileTailsAreSealed) {
     }
   });
   for (int i = 0; i < 3000; i += 3) {
-    store.Write(Batch({SampleFix("a", kT0 + i), SampleFix("a", kT0 + i + 1),
-                       SampleFix("a", kT0 + i + 2)}));
+    store.Write(
+        Batch({SampleFix("a", kT0 + i), SampleFix("a", kT0 + i + 1), SampleFix("a", kT0 + i + 2)}));
   }
   testing::WaitFor([&] { return reads.load() > 3; });
   done = true;

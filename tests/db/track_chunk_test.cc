@@ -56,7 +56,8 @@ TEST(FixJsonParse, RefusesEveryTruncationAndTrailingBytes) {
 
 TEST(FixRecord, RoundTripsAndRefusesEveryTruncation) {
   std::string bytes;
-  for (int i = 0; i < 5; ++i) AppendRecord(SampleFix("item-" + std::to_string(i), kT0 + i, i), &bytes);
+  for (int i = 0; i < 5; ++i)
+    AppendRecord(SampleFix("item-" + std::to_string(i), kT0 + i, i), &bytes);
   std::string_view in(bytes);
   for (int i = 0; i < 5; ++i) {
     core::Fix f;

@@ -12,7 +12,8 @@
 
 namespace {
 
-// A parsed text, formatted again, parses to the same text once more (a fixed point after one round).
+// A parsed text, formatted again, parses to the same text once more (a fixed point after one
+// round).
 void CheckJsonRoundTrip(std::string_view json) {
   rtls::core::Fix fix;
   if (!rtls::db::chunk::ParseFixJson(json, &fix)) return;

@@ -343,8 +343,8 @@ struct SqliteTrackStore::Impl {
     bool first_page = true;
     bool stopped = false;  // `visit` said stop, or the range ended inside a chunk
     // The chunk's fixes in range; false when the walk is over.
+    chunk::View view;  // one for every chunk: it keeps its buffer for the decompressed texts
     const auto visit_chunk = [&](std::string_view bytes) {
-      chunk::View view;
       if (!view.Parse(bytes)) throw Corrupt("chunk", tag);
       for (std::size_t i = view.LowerBound(from); i < view.size(); ++i) {
         const double t = view.t(i);

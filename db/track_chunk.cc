@@ -5,6 +5,8 @@
 #include <cstring>
 #include <limits>
 
+#include <lz4.h>
+
 #include "db/error.h"
 
 namespace rtls::db::chunk {
@@ -70,28 +72,61 @@ void Builder::Add(double t, std::string_view json) {
   ends_.push_back(static_cast<std::uint32_t>(texts_.size()));
 }
 
-std::string_view Builder::Finish() {
+std::string_view Builder::Finish(bool compress) {
   out_.clear();
-  out_.reserve(kHeader + ts_.size() * kIndexEntry + texts_.size());
-  Put(kFormat, &out_);
+  const std::size_t index_end = kHeader + ts_.size() * kIndexEntry;
+  const int bound = LZ4_compressBound(static_cast<int>(texts_.size()));
+  out_.reserve(index_end + 4 + static_cast<std::size_t>(std::max(bound, 0)) + texts_.size());
+  Put(compress ? kFormatLz4 : kFormatPlain, &out_);
   Put(static_cast<std::uint32_t>(ts_.size()), &out_);
   for (std::size_t i = 0; i < ts_.size(); ++i) {
     Put(ts_[i], &out_);
     Put(ends_[i], &out_);
   }
+  if (compress && bound > 0) {
+    Put(static_cast<std::uint32_t>(texts_.size()), &out_);
+    out_.resize(index_end + 4 + static_cast<std::size_t>(bound));
+    const int n = LZ4_compress_default(texts_.data(), out_.data() + index_end + 4,
+                                       static_cast<int>(texts_.size()), bound);
+    if (n > 0 && static_cast<std::size_t>(n) + 4 < texts_.size()) {
+      out_.resize(index_end + 4 + static_cast<std::size_t>(n));
+      return out_;
+    }
+    out_.resize(index_end);  // no gain: plain
+  }
+  out_[0] = static_cast<char>(kFormatPlain);
   out_.append(texts_);
   return out_;
 }
 
 bool View::Parse(std::string_view bytes) {
   n_ = 0;
-  if (bytes.size() < kHeader || static_cast<std::uint8_t>(bytes[0]) != kFormat) return false;
+  if (bytes.size() < kHeader) return false;
+  const auto format = static_cast<std::uint8_t>(bytes[0]);
+  if (format != kFormatPlain && format != kFormatLz4) return false;
   const std::uint32_t n = Load<std::uint32_t>(bytes.data() + 1);
   const std::size_t index_bytes = static_cast<std::size_t>(n) * kIndexEntry;
   if ((bytes.size() - kHeader) < index_bytes) return false;
   index_ = bytes.data() + kHeader;
-  texts_ = index_ + index_bytes;
-  texts_size_ = bytes.size() - kHeader - index_bytes;
+  const char* after_index = index_ + index_bytes;
+  std::size_t rest = bytes.size() - kHeader - index_bytes;
+  if (format == kFormatPlain) {
+    texts_ = after_index;
+    texts_size_ = rest;
+  } else {
+    if (rest < 4) return false;
+    const std::uint32_t size = Load<std::uint32_t>(after_index);
+    // A chunk of a few dozen texts is a few kB; a stated size far beyond any is a damaged one.
+    if (size > (std::uint32_t{64} << 20) || rest - 4 > static_cast<std::size_t>(INT32_MAX)) {
+      return false;
+    }
+    inflated_.resize(size);
+    const int got = LZ4_decompress_safe(after_index + 4, inflated_.data(),
+                                        static_cast<int>(rest - 4), static_cast<int>(size));
+    if (got < 0 || static_cast<std::uint32_t>(got) != size) return false;
+    texts_ = inflated_.data();
+    texts_size_ = size;
+  }
   // Ends must grow and stay inside the texts, times must increase: checked once here, so t() and
   // text() need no checks.
   std::uint32_t prev_end = 0;

@@ -3,8 +3,10 @@
 // - A chunk: one tag's consecutive fixes, ordered by t without repeats, as the contract's Fix JSON
 //   texts (core's AppendFixJson, byte for byte) behind an index of (t, end offset). A track answer
 //   or an NDJSON export copies the texts; nothing formats a number at read time.
-//     u8 format (1) | u32 n | n x (f64 t, u32 end) | texts
-//   `end` is the end of fix i's text, counted from the start of the texts.
+//     u8 format | u32 n | n x (f64 t, u32 end) | texts                       format 1, plain
+//     u8 format | u32 n | n x (f64 t, u32 end) | u32 size | LZ4 block of texts  format 2
+//   `end` is the end of fix i's text, counted from the start of the texts (`size` bytes in all).
+//   The texts are LZ4-compressed (2.2x on 32 fixes) unless that does not make them smaller.
 // - A fix record: one Fix in binary, what the write-ahead log and the in-memory tails hold until a
 //   chunk is sealed (a third of the JSON's size; exact: the text made from it at sealing is the
 //   same the live feed sent).
@@ -25,7 +27,8 @@
 
 namespace rtls::db::chunk {
 
-inline constexpr std::uint8_t kFormat = 1;
+inline constexpr std::uint8_t kFormatPlain = 1;
+inline constexpr std::uint8_t kFormatLz4 = 2;
 
 // Builds a chunk from texts added in order of t (strictly increasing; the caller sorts).
 class Builder {
@@ -35,8 +38,8 @@ class Builder {
   std::size_t size() const { return ts_.size(); }
   double first_t() const { return ts_.front(); }
   double last_t() const { return ts_.back(); }
-  // The chunk's bytes (valid until the next call on the builder).
-  std::string_view Finish();
+  // The chunk's bytes (valid until the next call on the builder); `compress` false: format 1.
+  std::string_view Finish(bool compress = true);
 
  private:
   std::vector<double> ts_;
@@ -45,11 +48,15 @@ class Builder {
   std::string out_;
 };
 
-// A parsed chunk, over bytes that must outlive it.
+// A parsed chunk, over bytes that must outlive it (or, compressed, over its own copy of the texts:
+// keep one View for many chunks, it reuses that buffer).
 class View {
  public:
+  View() = default;
+  View(const View&) = delete;
+  View& operator=(const View&) = delete;
   // False when `bytes` is not a well-formed chunk (wrong format byte, short, ends out of order,
-  // times not increasing).
+  // times not increasing, texts that do not decompress to their stated size).
   bool Parse(std::string_view bytes);
   std::size_t size() const { return n_; }
   double t(std::size_t i) const;
@@ -58,6 +65,7 @@ class View {
   std::size_t LowerBound(double t) const;
 
  private:
+  std::string inflated_;
   const char* index_ = nullptr;
   const char* texts_ = nullptr;
   std::size_t texts_size_ = 0;

@@ -100,6 +100,38 @@ TEST(Chunk, IndexesItsTextsByTimeAndFindsTheFirstAtOrAfter) {
   EXPECT_EQ(v.LowerBound(kT0 + 9), 6u);
 }
 
+TEST(Chunk, CompressesItsTextsAndRefusesADamagedBlock) {
+  Builder b;
+  for (int i = 0; i < 32; ++i) b.Add(kT0 + i, core::FixToJson(SampleFix("agv-1", kT0 + i, i)));
+  const std::string plain(b.Finish(/*compress=*/false));
+  const std::string packed(b.Finish());
+  EXPECT_EQ(plain[0], static_cast<char>(kFormatPlain));
+  EXPECT_EQ(packed[0], static_cast<char>(kFormatLz4));
+  EXPECT_LT(packed.size() * 3, plain.size() * 2) << packed.size() << " vs " << plain.size();
+  View a, c;
+  ASSERT_TRUE(a.Parse(plain));
+  ASSERT_TRUE(c.Parse(packed));
+  ASSERT_EQ(a.size(), c.size());
+  for (std::size_t i = 0; i < a.size(); ++i) EXPECT_EQ(a.text(i), c.text(i));
+  // A changed byte in the compressed block, a cut one, a stated size that does not match.
+  const std::size_t block = 5 + 32 * 12 + 4;
+  std::string cut = packed.substr(0, packed.size() - 3);
+  EXPECT_FALSE(c.Parse(cut));
+  std::string size = packed;
+  size[block - 4] ^= 1;
+  EXPECT_FALSE(c.Parse(size));
+  int refused = 0;
+  for (std::size_t i = block; i < packed.size(); i += 7) {
+    std::string bad = packed;
+    bad[i] = static_cast<char>(bad[i] ^ 0x5a);
+    View v;
+    // LZ4 carries no checksum: a flipped literal byte still decompresses (to a different text);
+    // a flipped token or offset mostly does not. Either way nothing reads out of bounds.
+    if (!v.Parse(bad)) ++refused;
+  }
+  EXPECT_GT(refused, 0);
+}
+
 TEST(Chunk, RefusesShortOrDisorderedBytes) {
   Builder b;
   b.Add(kT0, "{}");

@@ -598,5 +598,32 @@ TEST_F(FaultTest, DISABLED_AServerRefusesToStartOnADatabaseFileItCannotWriteNami
   EXPECT_EQ(health->status, 200) << health->body;
 }
 
+TEST_F(FaultTest, AServerRefusesToStartWhenTheDatabasesFolderIsReadOnlyNamingTheFile) {
+  // SQLite creates the -wal and -shm files beside the database: without them it cannot open it.
+  const int uid = geteuid() == 0 ? kNobody : -1;
+  ASSERT_EQ(chmod(dir_.path().c_str(), 0777), 0);
+  ChildOptions options;
+  options.uid = uid;
+  {
+    ServerProcess first(site_, db_, options);  // creates the file; a clean stop removes the -wal
+    START_OR_SKIP(first, uid);
+    const int status = first.Kill(SIGTERM);
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  }
+  ASSERT_EQ(chmod(dir_.path().c_str(), 0555), 0);
+  ServerProcess refused(site_, db_, options);
+  if (refused.port() > 0) {
+    refused.Kill(SIGTERM);
+    chmod(dir_.path().c_str(), 0755);
+    FAIL() << "the server started in a read-only folder";
+  }
+  const int status = refused.Wait();
+  ASSERT_EQ(chmod(dir_.path().c_str(), 0755), 0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
+  EXPECT_NE(refused.startup_output().find("--db " + db_), std::string::npos) << refused.startup_output();
+  EXPECT_NE(refused.startup_output().find("readonly"), std::string::npos) << refused.startup_output();
+  std::printf("start in a read-only folder: %s", refused.startup_output().c_str());
+}
+
 }  // namespace
 }  // namespace rtls::server

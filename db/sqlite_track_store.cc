@@ -418,16 +418,24 @@ struct SqliteTrackStore::Impl {
   }
   Statement& W(const char* sql) { return *write_statements.at(sql); }
 
-  // t1 of the tag's last chunk (-infinity when it has none), read once per tag and then kept.
-  double LastT1(const std::string& tag) {
-    const auto it = last_t1.find(tag);
-    if (it != last_t1.end()) return it->second;
-    Statement& s = W(kLastChunk);
-    ScopedReset reset(s);
-    s.Bind(1, std::string_view(tag));
-    const double t1 = s.Step() ? s.ColumnDouble(2) : -kInf;
-    last_t1.emplace(tag, t1);
-    return t1;
+  // What the writer knows of a tag: one lookup a fix.
+  struct WriterTag {
+    double last_t1 = -kInf;  // t1 of its last chunk (-infinity: none) ...
+    bool t1_loaded = false;  // ... once read from the file
+    bool known = false;      // it has a tags row
+    Tail* tail = nullptr;    // its entry in `tails` (node pointers are stable), null when none
+    int seal = -1;           // its index in the running Write's seals, -1 when not sealed
+  };
+
+  double LastT1(WriterTag& w, const std::string& tag) {
+    if (!w.t1_loaded) {
+      Statement& s = W(kLastChunk);
+      ScopedReset reset(s);
+      s.Bind(1, std::string_view(tag));
+      w.last_t1 = s.Step() ? s.ColumnDouble(2) : -kInf;
+      w.t1_loaded = true;
+    }
+    return w.last_t1;
   }
 
   // Inserts what `builder` holds as a chunk of `tag`.
@@ -552,11 +560,20 @@ struct SqliteTrackStore::Impl {
       std::vector<const core::Fix*> extra;  // this Write's fixes inside the tail's time range
     };
     std::vector<Seal> seals;
-    std::unordered_map<std::string_view, std::size_t> seal_of;
+    std::vector<WriterTag*> sealing;  // their WriterTag, whose `seal` is reset on the way out
+    struct ResetSeals {
+      std::vector<WriterTag*>* tags;
+      ~ResetSeals() {
+        for (WriterTag* w : *tags) w->seal = -1;
+      }
+    } reset_seals{&sealing};
     const auto add_seal = [&](const std::string& tag) {
       const auto it = tails.find(tag);
-      if (it == tails.end() || it->second.empty() || seal_of.count(it->first)) return;
-      seal_of.emplace(it->first, seals.size());
+      if (it == tails.end() || it->second.empty()) return;
+      WriterTag& w = wtags[tag];
+      if (w.seal >= 0) return;
+      w.seal = static_cast<int>(seals.size());
+      sealing.push_back(&w);
       seals.push_back(Seal{&it->first, &it->second, {}});
     };
     if (seal_all) {
@@ -580,6 +597,7 @@ struct SqliteTrackStore::Impl {
     log_buf.clear();
     struct Fresh {
       const core::Fix* fix;
+      WriterTag* w;
       std::size_t begin, end;  // its record in log_buf
     };
     std::vector<Fresh> fresh;
@@ -588,20 +606,20 @@ struct SqliteTrackStore::Impl {
     for (std::size_t b = 0; b < count; ++b) {
       for (const core::Fix& f : batches[b].fixes) {
         if (!std::isfinite(f.t)) continue;  // cannot be ordered or asked for; the codec refuses it
-        if (f.t <= LastT1(f.tag)) {
+        WriterTag& w = wtags[f.tag];
+        if (f.t <= LastT1(w, f.tag)) {
           late[f.tag].push_back(&f);
           spans[f.tag].Add(f.t);
           continue;
         }
-        const auto s = seal_of.find(f.tag);
-        if (s != seal_of.end() && f.t <= seals[s->second].tail->back_t()) {
-          seals[s->second].extra.push_back(&f);
+        if (w.seal >= 0 && f.t <= seals[static_cast<std::size_t>(w.seal)].tail->back_t()) {
+          seals[static_cast<std::size_t>(w.seal)].extra.push_back(&f);
           continue;
         }
         const std::size_t begin = log_buf.size();
         chunk::AppendRecord(f, &log_buf);
-        fresh.push_back(Fresh{&f, begin, log_buf.size()});
-        if (known_tags.find(f.tag) == known_tags.end()) spans[f.tag].Add(f.t);
+        fresh.push_back(Fresh{&f, &w, begin, log_buf.size()});
+        if (!w.known) spans[f.tag].Add(f.t);
       }
     }
 
@@ -702,7 +720,7 @@ struct SqliteTrackStore::Impl {
     for (const auto& [generation, tag] : open_order) {
       const auto it = tails.find(tag);
       if (it == tails.end() || it->second.generation != generation) continue;
-      if (seal_of.count(it->first)) continue;
+      if (wtags[tag].seal >= 0) continue;
       keep = std::min(keep, it->second.first_log);
       break;  // open_order is in order of first_log
     }
@@ -719,14 +737,18 @@ struct SqliteTrackStore::Impl {
     std::lock_guard<std::mutex> tails_lock(tails_mu);
     for (const auto& [tag, t1] : sealed_t1) {
       const std::string id = *tag;  // *tag lives in the map entry erased next
-      last_t1[id] = std::max(LastT1(id), t1);
+      WriterTag& w = wtags[id];
+      w.last_t1 = t1;  // later than any chunk of the tag before (the invariant)
+      w.t1_loaded = true;
+      w.tail = nullptr;
       full.erase(id);
       tails.erase(id);
     }
     for (const Fresh& fr : fresh) {
       const core::Fix& f = *fr.fix;
-      auto [it, inserted] = tails.try_emplace(f.tag);
-      Tail& tail = it->second;
+      WriterTag& w = *fr.w;
+      if (w.tail == nullptr) w.tail = &tails.try_emplace(f.tag).first->second;
+      Tail& tail = *w.tail;
       if (tail.empty()) {
         tail.first_log = log_id;
         tail.opened = now;
@@ -734,10 +756,10 @@ struct SqliteTrackStore::Impl {
         open_order.emplace_back(tail.generation, f.tag);
       }
       tail.Insert(f.t, std::string_view(log_buf).substr(fr.begin, fr.end - fr.begin));
-      if (static_cast<int>(tail.size()) >= options.chunk_fixes) full.insert(f.tag);
-      known_tags.insert(f.tag);
+      if (static_cast<int>(tail.size()) == options.chunk_fixes) full.insert(f.tag);
+      w.known = true;
     }
-    for (const auto& [tag, span] : spans) known_tags.emplace(tag);
+    for (const auto& [tag, span] : spans) wtags[std::string(tag)].known = true;
     while (!open_order.empty()) {  // drop the names of sealed tails from the front
       const auto it = tails.find(open_order.front().second);
       if (it != tails.end() && it->second.generation == open_order.front().first) break;
@@ -762,10 +784,11 @@ struct SqliteTrackStore::Impl {
           throw DbError(
               11, "database " + path + " holds a corrupt track_log row " + std::to_string(id));
         }
-        known_tags.insert(fix.tag);
-        if (fix.t <= LastT1(fix.tag)) continue;
-        auto [it, inserted] = tails.try_emplace(fix.tag);
-        Tail& tail = it->second;
+        WriterTag& w = wtags[fix.tag];
+        w.known = true;
+        if (fix.t <= LastT1(w, fix.tag)) continue;
+        if (w.tail == nullptr) w.tail = &tails.try_emplace(fix.tag).first->second;
+        Tail& tail = *w.tail;
         if (tail.empty()) {
           tail.first_log = id;
           tail.opened = now;
@@ -785,8 +808,7 @@ struct SqliteTrackStore::Impl {
   std::unique_ptr<Connection> writer;
   std::unordered_map<const char*, std::unique_ptr<Statement>> write_statements;
   // The writer's own state (under write_mu): what it knows of the file.
-  std::unordered_map<std::string, double> last_t1;
-  std::unordered_set<std::string> known_tags;                    // tags with a tags row
+  std::unordered_map<std::string, WriterTag> wtags;
   std::unordered_set<std::string> full;                          // tails holding chunk_fixes fixes
   std::deque<std::pair<std::uint64_t, std::string>> open_order;  // tails by age (generation, tag)
   std::uint64_t generations = 0;
@@ -924,7 +946,7 @@ std::int64_t SqliteTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_r
     deleted += im.writer->Changes();
   }
   tx.Commit();
-  im.last_t1.clear();  // a tag may have lost its last chunk: read again when needed
+  for (auto& [tag, w] : im.wtags) w.t1_loaded = false;  // a tag may have lost its last chunk
   return deleted;
 }
 

@@ -418,12 +418,12 @@ TEST(CodecFastPath, ReadsDecimalsBitForBitAsTheDomPathDoes) {
 
 TEST(Codec, WritesTheIngestReplyAndErrorsAsTheContractShowsThem) {
   const auto reply = nlohmann::json::parse(IngestReplyJson(3, {{1, "[1].t: missing"}}));
-  EXPECT_EQ(reply["accepted"], 3);
-  EXPECT_EQ(reply["rejected"][0]["index"], 1);
-  EXPECT_EQ(reply["rejected"][0]["error"], "[1].t: missing");
+  EXPECT_EQ(reply.at("accepted"), 3);
+  EXPECT_EQ(reply.at("rejected").at(0).at("index"), 1);
+  EXPECT_EQ(reply.at("rejected").at(0).at("error"), "[1].t: missing");
   const auto error = nlohmann::json::parse(ErrorJson("body: \"x\"", "invalid_json"));
-  EXPECT_EQ(error["error"], "body: \"x\"");
-  EXPECT_EQ(error["code"], "invalid_json");
+  EXPECT_EQ(error.at("error"), "body: \"x\"");
+  EXPECT_EQ(error.at("code"), "invalid_json");
 }
 
 TEST(Codec, WritesZoneStatsWithTheContractsKeys) {
@@ -433,12 +433,12 @@ TEST(Codec, WritesZoneStatsWithTheContractsKeys) {
   s.measured.within = {{0.08, 0.97}, {0.15, 1.0}};
   s.fixes_per_s = 40.2;
   const auto j = nlohmann::json::parse(ZoneStatsJson(s));
-  EXPECT_DOUBLE_EQ(j["predicted"]["rmse"].get<double>(), 0.035);
-  EXPECT_EQ(j["measured"]["n"], 3);
-  EXPECT_DOUBLE_EQ(j["measured"]["within"]["0.08"].get<double>(), 0.97);
-  EXPECT_DOUBLE_EQ(j["measured"]["within"]["0.15"].get<double>(), 1.0);
-  EXPECT_DOUBLE_EQ(j["live"]["fixes_per_s"].get<double>(), 40.2);
-  EXPECT_TRUE(j["live"].contains("outlier_share"));
+  EXPECT_DOUBLE_EQ(j.at("predicted").at("rmse").get<double>(), 0.035);
+  EXPECT_EQ(j.at("measured").at("n"), 3);
+  EXPECT_DOUBLE_EQ(j.at("measured").at("within").at("0.08").get<double>(), 0.97);
+  EXPECT_DOUBLE_EQ(j.at("measured").at("within").at("0.15").get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(j.at("live").at("fixes_per_s").get<double>(), 40.2);
+  EXPECT_TRUE(j.at("live").contains("outlier_share"));
 }
 
 TEST(Codec, WritesAnItemWithNullShelfAndZoneWhenNone) {
@@ -447,9 +447,9 @@ TEST(Codec, WritesAnItemWithNullShelfAndZoneWhenNone) {
   item.sigma = 0.02;
   item.since = 10;
   const auto j = nlohmann::json::parse(ItemJson(item));
-  EXPECT_EQ(j["pos"].size(), 3u);
-  EXPECT_TRUE(j["shelf"].is_null());
-  EXPECT_TRUE(j["zone"].is_null());
+  EXPECT_EQ(j.at("pos").size(), 3u);
+  EXPECT_TRUE(j.at("shelf").is_null());
+  EXPECT_TRUE(j.at("zone").is_null());
 }
 
 }  // namespace

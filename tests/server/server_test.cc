@@ -34,10 +34,10 @@ void ExpectErrorJson(const httplib::Result& r, int status, const std::string& me
   EXPECT_EQ(r->status, status) << r->body;
   const json j = json::parse(r->body, nullptr, false);
   ASSERT_TRUE(j.is_object()) << r->body;
-  EXPECT_TRUE(j.contains("error") && j["error"].is_string()) << r->body;
-  EXPECT_TRUE(j.contains("code") && j["code"].is_string()) << r->body;
+  EXPECT_TRUE(j.contains("error") && j.at("error").is_string()) << r->body;
+  EXPECT_TRUE(j.contains("code") && j.at("code").is_string()) << r->body;
   if (!mentions.empty()) {
-    EXPECT_NE(j["error"].get<std::string>().find(mentions), std::string::npos) << r->body;
+    EXPECT_NE(j.at("error").get<std::string>().find(mentions), std::string::npos) << r->body;
   }
 }
 
@@ -53,14 +53,14 @@ TEST(ServerHttp, ServesTheSiteAsLoadedAndTheConfigWithItsPorts) {
   TestServer server;
   auto client = server.Client();
   const json site = Parse(client->Get("/api/v1/site"));
-  EXPECT_EQ(site["name"], "test-site");
-  EXPECT_EQ(site["anchors"].size(), 4u);
-  EXPECT_EQ(site["zones"].size(), 2u);
+  EXPECT_EQ(site.at("name"), "test-site");
+  EXPECT_EQ(site.at("anchors").size(), 4u);
+  EXPECT_EQ(site.at("zones").size(), 2u);
   const json config = Parse(client->Get("/api/v1/config"));
-  EXPECT_EQ(config["http_port"], server.http_port());
-  EXPECT_EQ(config["ws_port"], server.ws_port());
-  EXPECT_TRUE(config["version"].is_string());
-  EXPECT_TRUE(config["solver"].is_object());
+  EXPECT_EQ(config.at("http_port"), server.http_port());
+  EXPECT_EQ(config.at("ws_port"), server.ws_port());
+  EXPECT_TRUE(config.at("version").is_string());
+  EXPECT_TRUE(config.at("solver").is_object());
 }
 
 TEST(ServerHttp, IngestedRangesBecomePositionsTagsAndATrack) {
@@ -72,43 +72,44 @@ TEST(ServerHttp, IngestedRangesBecomePositionsTagsAndATrack) {
   ASSERT_TRUE(posted);
   ASSERT_EQ(posted->status, 202) << posted->body;
   const json reply = Parse(posted);
-  EXPECT_EQ(reply["accepted"], 10);
-  EXPECT_TRUE(reply["rejected"].empty());
+  EXPECT_EQ(reply.at("accepted"), 10);
+  EXPECT_TRUE(reply.at("rejected").empty());
   server.Settle();
 
   const json positions = Parse(client->Get("/api/v1/positions"));
   ASSERT_EQ(positions.size(), 1u) << positions.dump();
-  EXPECT_EQ(positions[0]["tag"], "agv-1");
+  EXPECT_EQ(positions[0].at("tag"), "agv-1");
   // Exact ranges: the last fix sits at (4.45, 6) within the tracker's lag (a few cm).
-  EXPECT_NEAR(positions[0]["x"].get<double>(), 4.45, 0.2);
-  EXPECT_NEAR(positions[0]["y"].get<double>(), 6.0, 0.2);
-  EXPECT_EQ(positions[0]["source"], "ranges");
-  EXPECT_EQ(positions[0]["zone"], "Z1");
+  EXPECT_NEAR(positions[0].at("x").get<double>(), 4.45, 0.2);
+  EXPECT_NEAR(positions[0].at("y").get<double>(), 6.0, 0.2);
+  EXPECT_EQ(positions[0].at("source"), "ranges");
+  EXPECT_EQ(positions[0].at("zone"), "Z1");
 
   const json tags = Parse(client->Get("/api/v1/tags"));
   bool found = false;
   for (const json& t : tags) {
-    if (t["id"] == "agv-1") {
+    if (t.at("id") == "agv-1") {
       found = true;
-      EXPECT_EQ(t["kind"], "agv");
-      EXPECT_TRUE(t["last"].is_object());
+      EXPECT_EQ(t.at("kind"), "agv");
+      EXPECT_TRUE(t.at("last").is_object());
     }
-    if (t["id"] == "pallet-1") {
-      EXPECT_TRUE(t["last"].is_null());
+    if (t.at("id") == "pallet-1") {
+      EXPECT_TRUE(t.at("last").is_null());
     }
   }
   EXPECT_TRUE(found) << tags.dump();
 
   const json tag = Parse(client->Get("/api/v1/tags/agv-1"));
-  EXPECT_EQ(tag["id"], "agv-1");
+  EXPECT_EQ(tag.at("id"), "agv-1");
   EXPECT_FALSE(tag.contains("item"));
 
   const json track = Track(*client, "agv-1");
-  EXPECT_EQ(track["tag"], "agv-1");
-  ASSERT_EQ(track["points"].size(), 10u);
-  EXPECT_TRUE(track["next"].is_null());
-  for (std::size_t i = 1; i < track["points"].size(); ++i) {
-    EXPECT_LT(track["points"][i - 1]["t"].get<double>(), track["points"][i]["t"].get<double>());
+  EXPECT_EQ(track.at("tag"), "agv-1");
+  ASSERT_EQ(track.at("points").size(), 10u);
+  EXPECT_TRUE(track.at("next").is_null());
+  const json& points = track.at("points");
+  for (std::size_t i = 1; i < points.size(); ++i) {
+    EXPECT_LT(points.at(i - 1).at("t").get<double>(), points.at(i).at("t").get<double>());
   }
 }
 
@@ -123,11 +124,11 @@ TEST(ServerHttp, TrackPagesOnWithNext) {
   std::string query = "?limit=3";
   for (int page = 0; page < 5; ++page) {
     const json track = Track(*client, "agv-1", query);
-    for (const json& p : track["points"]) times.push_back(p["t"].get<double>());
-    if (track["next"].is_null()) break;
+    for (const json& p : track.at("points")) times.push_back(p.at("t").get<double>());
+    if (track.at("next").is_null()) break;
     std::ostringstream next;
     next.precision(17);
-    next << track["next"].get<double>();
+    next << track.at("next").get<double>();
     query = "?limit=3&from=" + next.str();
   }
   ASSERT_EQ(times.size(), 7u);
@@ -152,12 +153,12 @@ TEST(ServerHttp, IngestsEveryReportType) {
     }
   }
   const json twr_reply = Parse(Post(*client, twr));
-  EXPECT_EQ(twr_reply["accepted"], 16) << twr_reply.dump();
-  EXPECT_TRUE(twr_reply["rejected"].empty()) << twr_reply.dump();
+  EXPECT_EQ(twr_reply.at("accepted"), 16) << twr_reply.dump();
+  EXPECT_TRUE(twr_reply.at("rejected").empty()) << twr_reply.dump();
 
   json tdoa = json::array({TdoaReport("tdoa-a", kT0, 12.0, 7.0, false), TdoaReport("tdoa-p", kT0, 12.0, 7.0, true)});
   const json tdoa_reply = Parse(Post(*client, tdoa));
-  EXPECT_EQ(tdoa_reply["accepted"], 2) << tdoa_reply.dump();
+  EXPECT_EQ(tdoa_reply.at("accepted"), 2) << tdoa_reply.dump();
 
   ASSERT_TRUE(Eventually([&] {
     const json positions = Parse(client->Get("/api/v1/positions"));
@@ -165,17 +166,17 @@ TEST(ServerHttp, IngestsEveryReportType) {
   })) << Parse(client->Get("/api/v1/positions")).dump();
   const json positions = Parse(client->Get("/api/v1/positions"));
   for (const json& fix : positions) {
-    const std::string tag = fix["tag"];
+    const std::string tag = fix.at("tag");
     SCOPED_TRACE(tag);
     if (tag.rfind("twr-", 0) == 0) {
-      EXPECT_EQ(fix["source"], "twr");
+      EXPECT_EQ(fix.at("source"), "twr");
       // Ticks round to 15.65 ps (~5 mm of range): the fix is within a few cm.
-      EXPECT_NEAR(fix["x"].get<double>(), 8.0, 0.1);
-      EXPECT_NEAR(fix["y"].get<double>(), 12.0, 0.1);
+      EXPECT_NEAR(fix.at("x").get<double>(), 8.0, 0.1);
+      EXPECT_NEAR(fix.at("y").get<double>(), 12.0, 0.1);
     } else {
-      EXPECT_EQ(fix["source"], "tdoa");
-      EXPECT_NEAR(fix["x"].get<double>(), 12.0, 0.1);
-      EXPECT_NEAR(fix["y"].get<double>(), 7.0, 0.1);
+      EXPECT_EQ(fix.at("source"), "tdoa");
+      EXPECT_NEAR(fix.at("x").get<double>(), 12.0, 0.1);
+      EXPECT_NEAR(fix.at("y").get<double>(), 7.0, 0.1);
     }
   }
 }
@@ -190,9 +191,9 @@ TEST(ServerHttp, AcceptsNdjsonBodies) {
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 202);
   const json reply = Parse(r);
-  EXPECT_EQ(reply["accepted"], 3);
-  ASSERT_EQ(reply["rejected"].size(), 1u);
-  EXPECT_EQ(reply["rejected"][0]["index"], 3);
+  EXPECT_EQ(reply.at("accepted"), 3);
+  ASSERT_EQ(reply.at("rejected").size(), 1u);
+  EXPECT_EQ(reply.at("rejected").at(0).at("index"), 3);
 }
 
 TEST(ServerHttp, AnswersEachClassOfErrorAsJsonNamingTheProblem) {
@@ -217,10 +218,10 @@ TEST(ServerHttp, AnswersEachClassOfErrorAsJsonNamingTheProblem) {
   const auto r = Post(*client, body);
   ASSERT_EQ(r->status, 202);
   const json reply = Parse(r);
-  EXPECT_EQ(reply["accepted"], 1);
-  ASSERT_EQ(reply["rejected"].size(), 1u);
-  EXPECT_EQ(reply["rejected"][0]["index"], 1);
-  EXPECT_EQ(reply["rejected"][0]["error"], "[1].ranges[2].d: expected a finite number");
+  EXPECT_EQ(reply.at("accepted"), 1);
+  ASSERT_EQ(reply.at("rejected").size(), 1u);
+  EXPECT_EQ(reply.at("rejected").at(0).at("index"), 1);
+  EXPECT_EQ(reply.at("rejected").at(0).at("error"), "[1].ranges[2].d: expected a finite number");
 }
 
 TEST(ServerHttp, TokensGuardIngestAndReadsWith401And403) {
@@ -254,7 +255,7 @@ TEST(ServerHttp, ABodyBeyondTheEngineQueueIsRefusedWith503AndRetryAfter) {
   EXPECT_EQ(r->get_header_value("Retry-After"), "1");
   server.Settle();
   // Nothing of a refused body was accepted.
-  EXPECT_TRUE(Track(*client, "agv-1")["points"].empty());
+  EXPECT_TRUE(Track(*client, "agv-1").at("points").empty());
   const std::string metrics = client->Get("/metrics")->body;
   EXPECT_NE(metrics.find("rtls_ingest_503_total 1"), std::string::npos) << metrics;
 }
@@ -269,14 +270,14 @@ TEST(ServerHttp, ZonesCarryPredictedMeasuredAndLiveStats) {
   server.Settle();
   const json zones = Parse(client->Get("/api/v1/zones"));
   ASSERT_EQ(zones.size(), 2u);
-  EXPECT_EQ(zones[0]["id"], "Z1");
-  EXPECT_EQ(zones[0]["name"], "Left");
-  EXPECT_EQ(zones[0]["polygon"].size(), 4u);
-  const json& stats = zones[0]["stats"];
+  EXPECT_EQ(zones[0].at("id"), "Z1");
+  EXPECT_EQ(zones[0].at("name"), "Left");
+  EXPECT_EQ(zones[0].at("polygon").size(), 4u);
+  const json& stats = zones[0].at("stats");
   for (const char* key : {"predicted", "measured", "live"}) EXPECT_TRUE(stats.contains(key)) << key;
-  EXPECT_TRUE(stats["predicted"].contains("rmse"));
-  EXPECT_TRUE(stats["measured"].contains("within"));
-  EXPECT_TRUE(stats["live"].contains("fixes_per_s"));
+  EXPECT_TRUE(stats.at("predicted").contains("rmse"));
+  EXPECT_TRUE(stats.at("measured").contains("within"));
+  EXPECT_TRUE(stats.at("live").contains("fixes_per_s"));
 }
 
 TEST(ServerHttp, HealthAndMetricsReportTheCounters) {
@@ -286,7 +287,7 @@ TEST(ServerHttp, HealthAndMetricsReportTheCounters) {
   server.Settle();
   const auto health = client->Get("/healthz");
   EXPECT_EQ(health->status, 200);
-  EXPECT_EQ(Parse(health)["status"], "ok");
+  EXPECT_EQ(Parse(health).at("status"), "ok");
   const auto metrics = client->Get("/metrics");
   ASSERT_EQ(metrics->status, 200);
   EXPECT_NE(metrics->get_header_value("Content-Type").find("text/plain"), std::string::npos);
@@ -304,13 +305,13 @@ TEST(ServerHttp, ItemsAddTheirStaticEstimate) {
   ASSERT_EQ(Post(*client, body)->status, 202);
   server.Settle();
   const json tag = Parse(client->Get("/api/v1/tags/pallet-1"));
-  EXPECT_EQ(tag["kind"], "item");
+  EXPECT_EQ(tag.at("kind"), "item");
   ASSERT_TRUE(tag.contains("item")) << tag.dump();
-  if (tag["item"].is_object()) {
-    EXPECT_NEAR(tag["item"]["pos"][0].get<double>(), 14.0, 0.2);
-    EXPECT_NEAR(tag["item"]["pos"][1].get<double>(), 9.0, 0.2);
-    EXPECT_TRUE(tag["item"].contains("sigma"));
-    EXPECT_TRUE(tag["item"].contains("shelf"));
+  if (tag.at("item").is_object()) {
+    EXPECT_NEAR(tag.at("item").at("pos").at(0).get<double>(), 14.0, 0.2);
+    EXPECT_NEAR(tag.at("item").at("pos").at(1).get<double>(), 9.0, 0.2);
+    EXPECT_TRUE(tag.at("item").contains("sigma"));
+    EXPECT_TRUE(tag.at("item").contains("shelf"));
   }
 }
 
@@ -325,7 +326,7 @@ TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
   ASSERT_EQ(Post(*client, body)->status, 202);
   server.Settle();
   const json track = Track(*client, "agv-1");
-  ASSERT_EQ(track["points"].size(), 6u);
+  ASSERT_EQ(track.at("points").size(), 6u);
 
   const auto nd = client->Get("/api/v1/export?tags=agv-1&format=ndjson");
   ASSERT_EQ(nd->status, 200);
@@ -336,7 +337,7 @@ TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
     if (!line.empty()) exported.push_back(json::parse(line));
   }
   ASSERT_EQ(exported.size(), 6u);
-  for (std::size_t i = 0; i < exported.size(); ++i) EXPECT_EQ(exported[i], track["points"][i]) << i;
+  for (std::size_t i = 0; i < exported.size(); ++i) EXPECT_EQ(exported[i], track.at("points").at(i)) << i;
 
   const auto csv = client->Get("/api/v1/export?tags=agv-1,ref-1&format=csv");
   ASSERT_EQ(csv->status, 200);
@@ -358,9 +359,9 @@ TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
       std::string f;
       std::getline(fields, f, ',');
       std::getline(fields, f, ',');
-      EXPECT_DOUBLE_EQ(std::stod(f), track["points"][agv_rows]["t"].get<double>());
+      EXPECT_DOUBLE_EQ(std::stod(f), track.at("points").at(agv_rows).at("t").get<double>());
       std::getline(fields, f, ',');
-      EXPECT_NEAR(std::stod(f), track["points"][agv_rows]["x"].get<double>(), 1e-9);
+      EXPECT_NEAR(std::stod(f), track.at("points").at(agv_rows).at("x").get<double>(), 1e-9);
       ++agv_rows;
     }
     if (tag == "ref-1") ++ref_rows;
@@ -371,14 +372,16 @@ TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
   const auto geo = client->Get("/api/v1/export?tags=agv-1&format=geojson");
   ASSERT_EQ(geo->status, 200);
   const json fc = json::parse(geo->body);
-  EXPECT_EQ(fc["type"], "FeatureCollection");
-  ASSERT_EQ(fc["features"].size(), 6u);
+  EXPECT_EQ(fc.at("type"), "FeatureCollection");
+  ASSERT_EQ(fc.at("features").size(), 6u);
   for (std::size_t i = 0; i < 6; ++i) {
-    const json& f = fc["features"][i];
-    EXPECT_EQ(f["geometry"]["type"], "Point");
-    EXPECT_NEAR(f["geometry"]["coordinates"][0].get<double>(), track["points"][i]["x"].get<double>(), 1e-9);
-    EXPECT_DOUBLE_EQ(f["properties"]["t"].get<double>(), track["points"][i]["t"].get<double>());
-    EXPECT_EQ(f["properties"]["tag"], "agv-1");
+    const json& f = fc.at("features").at(i);
+    const json& point = track.at("points").at(i);
+    EXPECT_EQ(f.at("geometry").at("type"), "Point");
+    EXPECT_NEAR(f.at("geometry").at("coordinates").at(0).get<double>(), point.at("x").get<double>(),
+                1e-9);
+    EXPECT_DOUBLE_EQ(f.at("properties").at("t").get<double>(), point.at("t").get<double>());
+    EXPECT_EQ(f.at("properties").at("tag"), "agv-1");
   }
 
   const auto smoothed = client->Get("/api/v1/export?tags=agv-1&format=ndjson&smoothed=1");
@@ -403,10 +406,10 @@ TEST(ServerHttp, ARestartOnTheSameDbKeepsTheAcceptedFixes) {
   }
   TestServer second(Settings{}, db);
   auto client = second.Client();
-  EXPECT_EQ(Track(*client, "agv-1")["points"].size(), 5u);
+  EXPECT_EQ(Track(*client, "agv-1").at("points").size(), 5u);
   const json positions = Parse(client->Get("/api/v1/positions"));
   ASSERT_EQ(positions.size(), 1u);
-  EXPECT_DOUBLE_EQ(positions[0]["t"].get<double>(), kT0 + 4);
+  EXPECT_DOUBLE_EQ(positions[0].at("t").get<double>(), kT0 + 4);
 }
 
 TEST(ServerHttp, ServesTheWebFolderWithContentTypesAndNoTraversal) {

@@ -23,7 +23,7 @@ int PostReports(TestServer& server, const json& body) {
 
 std::set<std::string> TagsOf(const json& message) {
   std::set<std::string> tags;
-  for (const json& f : message["fixes"]) tags.insert(f["tag"].get<std::string>());
+  for (const json& f : message.at("fixes")) tags.insert(f.at("tag").get<std::string>());
   return tags;
 }
 
@@ -35,8 +35,8 @@ TEST(ServerWs, LiveSendsASnapshotThenTheFixesOfNewReports) {
   ASSERT_TRUE(client.Connect(server.ws_port(), "/ws/live"));
   const auto snapshot = client.ReadType("snapshot");
   ASSERT_TRUE(snapshot);
-  ASSERT_EQ((*snapshot)["fixes"].size(), 1u);
-  EXPECT_EQ((*snapshot)["fixes"][0]["tag"], "agv-1");
+  ASSERT_EQ(snapshot->at("fixes").size(), 1u);
+  EXPECT_EQ(snapshot->at("fixes").at(0).at("tag"), "agv-1");
 
   ASSERT_EQ(PostReports(server, RangesReport("agv-1", kT0 + 1, 5.2, 5)), 202);
   // The first fix may come once more in the batch that was open when the client connected; the
@@ -45,9 +45,9 @@ TEST(ServerWs, LiveSendsASnapshotThenTheFixesOfNewReports) {
   for (int i = 0; i < 3 && !got_new; ++i) {
     const auto fixes = client.ReadType("fixes");
     ASSERT_TRUE(fixes);
-    for (const json& f : (*fixes)["fixes"]) {
-      EXPECT_EQ(f["tag"], "agv-1");
-      if (f["t"].get<double>() == kT0 + 1) got_new = true;
+    for (const json& f : fixes->at("fixes")) {
+      EXPECT_EQ(f.at("tag"), "agv-1");
+      if (f.at("t").get<double>() == kT0 + 1) got_new = true;
     }
   }
   EXPECT_TRUE(got_new);
@@ -80,9 +80,9 @@ TEST(ServerWs, ZoneEventsReachLiveClients) {
   ASSERT_EQ(PostReports(server, body), 202);
   const auto zone = client.ReadType("zone");
   ASSERT_TRUE(zone);
-  EXPECT_EQ((*zone)["tag"], "walker");
-  EXPECT_TRUE((*zone)["event"] == "enter" || (*zone)["event"] == "exit");
-  EXPECT_TRUE((*zone)["t"].is_number());
+  EXPECT_EQ(zone->at("tag"), "walker");
+  EXPECT_TRUE(zone->at("event") == "enter" || zone->at("event") == "exit");
+  EXPECT_TRUE(zone->at("t").is_number());
 }
 
 TEST(ServerWs, IngestRepliesToEachFrameWithAcceptedAndRejected) {
@@ -94,17 +94,17 @@ TEST(ServerWs, IngestRepliesToEachFrameWithAcceptedAndRejected) {
   const auto reply_text = client.Read();
   ASSERT_TRUE(reply_text);
   const json reply = json::parse(*reply_text);
-  EXPECT_EQ(reply["accepted"], 1);
-  ASSERT_EQ(reply["rejected"].size(), 1u);
-  EXPECT_EQ(reply["rejected"][0]["index"], 1);
+  EXPECT_EQ(reply.at("accepted"), 1);
+  ASSERT_EQ(reply.at("rejected").size(), 1u);
+  EXPECT_EQ(reply.at("rejected").at(0).at("index"), 1);
 
   ASSERT_TRUE(client.Write("not json"));
   const json error = json::parse(*client.Read());
-  EXPECT_EQ(error["code"], "invalid_json");
+  EXPECT_EQ(error.at("code"), "invalid_json");
 
   server.Settle();
   const auto track = server.Client()->Get("/api/v1/tags/agv-1/track");
-  EXPECT_EQ(json::parse(track->body)["points"].size(), 1u);
+  EXPECT_EQ(json::parse(track->body).at("points").size(), 1u);
 }
 
 TEST(ServerWs, HandshakesNeedTheirTokenByHeaderOrQuery) {
@@ -127,7 +127,7 @@ TEST(ServerWs, HandshakesNeedTheirTokenByHeaderOrQuery) {
   ASSERT_TRUE(by_query.Write(RangesReport("agv-1", kT0, 5, 5).dump()));
   const auto reply = by_query.Read();
   ASSERT_TRUE(reply);
-  EXPECT_EQ(json::parse(*reply)["accepted"], 1);
+  EXPECT_EQ(json::parse(*reply).at("accepted"), 1);
 }
 
 TEST(ServerWs, AnUnknownPathIsRefused) {
@@ -162,8 +162,8 @@ TEST(ServerWs, AClientThatDoesNotReadIsDroppedWithoutHoldingUpOthers) {
     while (!got_round) {
       const auto fixes = reader.ReadType("fixes");
       ASSERT_TRUE(fixes) << "round " << round;
-      for (const json& f : (*fixes)["fixes"]) {
-        if (f["tag"] == "t299" && f["t"].get<double>() == kT0 + round) got_round = true;
+      for (const json& f : fixes->at("fixes")) {
+        if (f.at("tag") == "t299" && f.at("t").get<double>() == kT0 + round) got_round = true;
       }
     }
     dropped = server.server().metrics().ws_dropped_slow.load() > 0;

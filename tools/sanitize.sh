@@ -56,8 +56,12 @@ run_pass() {
   echo "sanitize: $name: building $target in $dir"
   # The build runs the test programs too (gtest test discovery): their reports count as well.
   rm -rf "$dir/sanitizer-logs"; mkdir -p "$dir/sanitizer-logs"
-  configure "$dir" "$san"
-  cmake --build "$dir" -j"$JOBS" --target "$target"
+  # set -e does not hold in a function called from `||`: a failed build stops the pass here.
+  if ! configure "$dir" "$san" || ! cmake --build "$dir" -j"$JOBS" --target "$target"; then
+    TIMES+=("$name: build FAILED after $(($(now) - t0)) s")
+    echo "sanitize: $name: build failed" >&2
+    return 1
+  fi
   t1=$(now)
   echo "sanitize: $name: ctest $*"
   # shellcheck disable=SC2086

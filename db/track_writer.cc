@@ -299,7 +299,9 @@ TrackWriterStats TrackWriter::stats() const {
   TrackWriterStats s = impl_->stats;
   s.queue_rows = impl_->queued_rows;
   const Clock::time_point oldest = std::min(impl_->oldest_waiting, impl_->oldest_inflight);
-  if (oldest != Clock::time_point::max()) s.oldest_row_age_ms = std::max(0.0, Ms(Clock::now() - oldest));
+  if (oldest != Clock::time_point::max()) {
+    s.oldest_row_age_ms = std::max(0.0, Ms(Clock::now() - oldest));
+  }
   return s;
 }
 

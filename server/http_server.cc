@@ -473,7 +473,8 @@ struct HttpServer::Impl {
     counter("rtls_reports_accepted_total", "Reports queued for the engine.", m.reports_accepted);
     counter("rtls_reports_rejected_total", "Reports rejected by validation.", m.reports_rejected);
     counter("rtls_reports_overload_total", "Reports in bodies refused with 503.", m.reports_refused_overload);
-    counter("rtls_ingest_503_total", "Ingest answers 503 (engine or db queue full or behind).", m.ingest_overloaded);
+    counter("rtls_ingest_503_total", "Ingest answers 503 (engine or db queue full or behind).",
+            m.ingest_overloaded);
     counter("rtls_ingest_bad_body_total", "Ingest bodies answered 400 or 413.", m.ingest_bad_body);
     counter("rtls_engine_refused_total", "Measurements the engine refused after decoding.", m.engine_refused);
     counter("rtls_fixes_total", "Fixes produced by the engine.", m.fixes);
@@ -531,7 +532,8 @@ struct HttpServer::Impl {
       gauge("rtls_db_queue_rows", "Rows accepted and not yet committed.", static_cast<double>(s.queue_rows));
       gauge("rtls_db_queue_capacity", "Capacity of the db queue.", static_cast<double>(s.queue_capacity));
       gauge("rtls_db_queue_age_seconds",
-            "Age (by receive time) of the oldest row not yet committed, s.", s.oldest_row_age_ms / 1000.0);
+            "Age (by receive time) of the oldest row not yet committed, s.",
+            s.oldest_row_age_ms / 1000.0);
       gauge("rtls_db_write_latency_last_ms", "Latency of the last batch write, ms.", s.last_write_ms);
       gauge("rtls_db_write_latency_avg_ms", "Mean batch write latency, ms.", s.avg_write_ms);
       gauge("rtls_db_write_latency_max_ms", "Max batch write latency, ms.", s.max_write_ms);

@@ -314,7 +314,7 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
       return SubmitResult::kQueueFull;
     }
     const Clock::time_point oldest = impl_->OldestOrigin();
-    if (budget.count() > 0 && oldest != kNever && now - oldest > budget) {
+    if (budget.count() > 0 && oldest != kNever && now - oldest >= budget) {
       return SubmitResult::kQueueLate;
     }
     const std::size_t n = batch.size();

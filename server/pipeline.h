@@ -35,8 +35,8 @@ namespace rtls::server {
 struct PipelineOptions {
   std::size_t queue_capacity = 100000;  // measurements waiting for the engine
   // Admission by age: Submit answers kQueueLate while the oldest batch not yet handed to the writer
-  // was received longer ago than this. Unset: half the writer's flush_interval (the engine's share;
-  // the writer has the other half), no limit without a writer. 0: no limit.
+  // was received this long ago or longer. Unset: half the writer's flush_interval (the engine's
+  // share; the writer has the other half), no limit without a writer. 0: no limit.
   std::optional<std::chrono::milliseconds> max_queue_age;
   std::chrono::milliseconds tick_interval{20};  // Engine::Tick period
   // Stop() gives up handing fixes to a writer that stays full after this (counted, logged).

@@ -308,12 +308,13 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
     {
       const httplib::Result m = server.Client()->Get("/metrics");
       if (m) {
-        std::printf("before the kill: engine queue %.0f (age %.3f s, max %.3f s), db queue %.0f rows "
-                    "(age %.3f s); 503s: engine full %.0f, engine late %.0f, store %.0f\n",
+        std::printf("before the kill: engine queue %.0f (age %.3f s, max %.3f s), db queue %.0f "
+                    "rows (age %.3f s); 503s: engine full %.0f, engine late %.0f, store %.0f\n",
                     Metric(m->body, "rtls_engine_queue_depth"),
                     Metric(m->body, "rtls_engine_queue_age_seconds"),
                     Metric(m->body, "rtls_engine_queue_max_age_seconds"),
-                    Metric(m->body, "rtls_db_queue_rows"), Metric(m->body, "rtls_db_queue_age_seconds"),
+                    Metric(m->body, "rtls_db_queue_rows"),
+                    Metric(m->body, "rtls_db_queue_age_seconds"),
                     Metric(m->body, "rtls_ingest_503_engine_full_total"),
                     Metric(m->body, "rtls_ingest_503_engine_late_total"),
                     Metric(m->body, "rtls_ingest_503_store_total"));
@@ -487,7 +488,8 @@ TEST_F(FaultTest, AWriteLockHeldByAnotherProcessMakesTheWriterWaitThenRecoverWit
   sqlite3_close(holder);
 }
 
-TEST_F(FaultTest, AFilesystemGoneReadOnlyMakesHealthAndIngestSay503AndTheWriterRecoversWithoutLoss) {
+TEST_F(FaultTest,
+       AFilesystemGoneReadOnlyMakesHealthAndIngestSay503AndTheWriterRecoversWithoutLoss) {
   if (kFaultPreload == nullptr) GTEST_SKIP() << "RTLS_FAULT_PRELOAD not defined by the build";
   // While `flag` exists the child's file writes fail with EROFS (tests/server/fault_preload.cc),
   // as after a read-only remount; the server started (and created its file) before that.
@@ -558,8 +560,10 @@ TEST_F(FaultTest, ADatabaseFileMadeReadOnlyUnderARunningServerIsStillWrittenUnti
   ASSERT_EQ(chmod(dir_.path().c_str(), 0755), 0);
   ASSERT_EQ(chmod(db_.c_str(), 0644), 0);
   const std::vector<Acked> missing = Missing(db_, acked);
-  EXPECT_TRUE(missing.empty()) << missing.size() << " of " << acked.size() << " accepted reports have no fix";
-  std::printf("chmod under a running server: %zu reports accepted, all in the file\n", acked.size());
+  EXPECT_TRUE(missing.empty()) << missing.size() << " of " << acked.size()
+                               << " accepted reports have no fix";
+  std::printf("chmod under a running server: %zu reports accepted, all in the file\n",
+              acked.size());
 }
 
 // Disabled until the store refuses a read-only open (see /tmp/notes/readme-faults.md, "startup
@@ -620,8 +624,9 @@ TEST_F(FaultTest, AServerRefusesToStartWhenTheDatabasesFolderIsReadOnlyNamingThe
   const int status = refused.Wait();
   ASSERT_EQ(chmod(dir_.path().c_str(), 0755), 0);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
-  EXPECT_NE(refused.startup_output().find("--db " + db_), std::string::npos) << refused.startup_output();
-  EXPECT_NE(refused.startup_output().find("readonly"), std::string::npos) << refused.startup_output();
+  const std::string& said = refused.startup_output();
+  EXPECT_NE(said.find("--db " + db_), std::string::npos) << said;
+  EXPECT_NE(said.find("readonly"), std::string::npos) << said;
   std::printf("start in a read-only folder: %s", refused.startup_output().c_str());
 }
 

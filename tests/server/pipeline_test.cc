@@ -43,7 +43,8 @@ std::vector<core::Measurement> Epochs(const std::string& tag, double t0, int n) 
     core::RangeEpoch e;
     e.tag = tag;
     e.t = t0 + 0.1 * k;
-    for (int i = 0; i < 4; ++i) e.ranges.push_back({testing::kAnchorIds[i], testing::Dist(i, 5, 5), {}, {}});
+    for (int i = 0; i < 4; ++i)
+      e.ranges.push_back({testing::kAnchorIds[i], testing::Dist(i, 5, 5), {}, {}});
     out.emplace_back(std::move(e));
   }
   return out;
@@ -127,14 +128,16 @@ TEST(PipelineAdmission, AStalledEngineMakesSubmitRefuseByAgeLongBeforeTheQueueIs
     // (the worker is held, so it only ages), everything is refused by age.
     SubmitResult last = SubmitResult::kQueued;
     double t = kT0 + 1.0;
-    ASSERT_TRUE(Eventually([&] {
-      last = pipeline.Submit(Epochs("a", t, 10), WallNow());
-      if (last == SubmitResult::kQueued) {
-        accepted += 10;
-        t += 1.0;
-      }
-      return last != SubmitResult::kQueued;
-    }, 10s));
+    ASSERT_TRUE(Eventually(
+        [&] {
+          last = pipeline.Submit(Epochs("a", t, 10), WallNow());
+          if (last == SubmitResult::kQueued) {
+            accepted += 10;
+            t += 1.0;
+          }
+          return last != SubmitResult::kQueued;
+        },
+        10s));
     EXPECT_EQ(last, SubmitResult::kQueueLate);
     EXPECT_GE(pipeline.queue_age_seconds(), 0.020);
     // The queue holds a tiny fraction of its capacity: the length limit would have admitted it.

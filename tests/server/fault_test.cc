@@ -294,9 +294,9 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
           }
           // Paced at about 2 500 reports/s a client: heavy for the writer (batches of 1000 rows
           // several times a second) yet within what the engine keeps up with on a loaded 2-core
-          // machine. Unpaced, the engine falls behind and the admission by queue age answers 503
-          // (without it, at ~15 000 reports/s, the engine queue lagged by more than the flush
-          // interval: 2 000 of 5 600 due reports were not yet in the file).
+          // machine. Unpaced, the engine or the writer falls behind and the admission by age
+          // answers 503 (without it the queues lagged by more than the flush interval: 12 850 and
+          // 42 550 of ~180 000 due reports were not yet in the file in two runs).
           if (paced) std::this_thread::sleep_for(std::chrono::milliseconds(20));
         }
       });
@@ -368,10 +368,14 @@ TEST_F(FaultTest, KillNineDuringHeavyIngestLosesNoFixAcknowledgedAFlushIntervalB
   KillNineDuringIngest(site_, db_, 2, /*paced=*/true);
 }
 
-// Overload: more than the engine keeps up with on this machine. What the server cannot get into
-// the file within the flush interval it refuses (503, retried by the clients), so the same holds.
+// Overload: 8 clients as fast as the server answers, more than it stores within the flush interval
+// on a 2-core machine (in every run seen the db writer's age refused 1 500-2 800 bodies). What the
+// server cannot get into the file within the flush interval it refuses (503, retried by the
+// clients), so the same holds. That the refusals themselves follow from a queue's age, and not
+// from how fast this machine is, tests/server/pipeline_test.cc shows with a stalled engine and
+// writer.
 TEST_F(FaultTest, KillNineDuringUnpacedOverloadLosesNoFixAcknowledgedAFlushIntervalBefore) {
-  KillNineDuringIngest(site_, db_, 4, /*paced=*/false);
+  KillNineDuringIngest(site_, db_, 8, /*paced=*/false);
 }
 
 // Drives a fault that makes the store fail, then clears it: shared by disk full and busy.

@@ -102,6 +102,7 @@ struct HttpServer::Impl {
   // Idle keep-alive connections and slow heads hold no worker: see http_connections.h.
   ConnectionServer svr{Connections(ctx.settings->http)};
   std::thread thread;
+  std::atomic<bool> listen_returned{false};  // set by `thread` when listen_after_bind returns
   int port = 0;
   bool started = false;
 
@@ -584,7 +585,11 @@ core::Status HttpServer::Start() {
                                std::to_string(s.requested_port) + " (in use or not permitted)");
   }
   s.started = true;
-  s.thread = std::thread([&s] { s.svr.listen_after_bind(); });
+  s.listen_returned = false;
+  s.thread = std::thread([&s] {
+    s.svr.listen_after_bind();
+    s.listen_returned = true;
+  });
   return core::Status::Ok();
 }
 
@@ -592,6 +597,11 @@ void HttpServer::Stop() {
   Impl& s = *impl_;
   if (!s.started) return;
   s.started = false;
+  // httplib's stop() does nothing until the listen loop has started (is_running): a Stop soon
+  // after Start would leave that thread in accept() for ever. Wait for the loop (microseconds).
+  while (!s.svr.is_running() && !s.listen_returned) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
   s.svr.stop();
   if (s.thread.joinable()) s.thread.join();
 }

@@ -295,8 +295,9 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
           // Paced at about 2 500 reports/s a client: heavy for the writer (batches of 1000 rows
           // several times a second) yet within what the engine keeps up with on a loaded 2-core
           // machine. Unpaced, the engine or the writer falls behind and the admission by age
-          // answers 503 (without it the queues lagged by more than the flush interval: 12 850 and
-          // 42 550 of ~180 000 due reports were not yet in the file in two runs).
+          // answers 503 (without it the db queue lagged 0.2-0.6 s: 17 450 of 177 950 due reports
+          // were not in the file in one of three runs, 12 850 and 42 550 of ~180 000 in two of
+          // two with 4 clients on the schema v3 store).
           if (paced) std::this_thread::sleep_for(std::chrono::milliseconds(20));
         }
       });

@@ -735,6 +735,8 @@ struct SqliteTrackStore::Impl {
     // 5. Memory follows the commit.
     if (keep > log_floor) log_floor = keep;
     std::lock_guard<std::mutex> tails_lock(tails_mu);
+    // Before the erase below: the keys of `spans` are views of the sealed tails' names.
+    for (const auto& [tag, span] : spans) wtags[std::string(tag)].known = true;
     for (const auto& [tag, t1] : sealed_t1) {
       const std::string id = *tag;  // *tag lives in the map entry erased next
       WriterTag& w = wtags[id];
@@ -759,7 +761,6 @@ struct SqliteTrackStore::Impl {
       if (static_cast<int>(tail.size()) == options.chunk_fixes) full.insert(f.tag);
       w.known = true;
     }
-    for (const auto& [tag, span] : spans) wtags[std::string(tag)].known = true;
     while (!open_order.empty()) {  // drop the names of sealed tails from the front
       const auto it = tails.find(open_order.front().second);
       if (it != tails.end() && it->second.generation == open_order.front().first) break;

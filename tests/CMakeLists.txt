@@ -11,7 +11,8 @@ target_compile_definitions(rtls_test_util INTERFACE
 # gtest program and corpus replay, no server or tool) and runs -L '^(gtest|fuzz)$' under ASan+UBSan,
 # and builds rtls_threaded_test_programs and runs -L '^threads$' under TSan.
 set(RTLS_THREADED_TESTS server_pipeline_test server_server_test server_ws_server_test
-    db_track_writer_test db_track_writer_age_test db_sqlite_track_store_test db_crash_test)
+    server_http_hardening_test db_track_writer_test db_track_writer_age_test
+    db_sqlite_track_store_test db_crash_test)
 add_custom_target(rtls_test_programs)
 add_custom_target(rtls_threaded_test_programs)
 

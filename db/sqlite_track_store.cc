@@ -838,6 +838,13 @@ SqliteTrackStore::SqliteTrackStore(const std::string& path, SqliteOptions option
       path, options.read_only ? Connection::Mode::kReadOnly : Connection::Mode::kReadWriteCreate,
       options.busy_timeout_ms);
   Connection& w = *im.writer;
+  if (!options.read_only && w.ReadOnly()) {
+    // SQLite opens a file it may not write read-only, without an error: the server would start
+    // and accept reports it can never store (the connection stays read-only after a chmod).
+    throw DbError(8, "database " + path +
+                         " is read-only (the file's permissions, or a read-only mount): it must be "
+                         "writable");
+  }
   const bool existing = schema::ReadVersion(w) > 0;
   if (existing && options.quick_check) {
     // quick_check skips the index-to-table cross checks of integrity_check: O(N) but fast, and it

@@ -21,6 +21,7 @@
 #include "db/sqlite.h"
 #include "db/track_store.h"
 #include "db/track_writer.h"
+#include "server/ingest.h"
 #include "test_harness.h"
 
 namespace rtls::server {
@@ -222,6 +223,38 @@ TEST(PipelineAdmission, AWriterBehindItsFlushIntervalMakesSubmitRefuseWhileTheSt
   for (const core::Fix& f : store.Track("c", 0, 1e300, 100000).points) stored.insert(f.t);
   for (const auto& [tag, t] : accepted) EXPECT_EQ(stored.count(t), 1u) << tag << " t=" << t;
   EXPECT_EQ(stored.size(), accepted.size());
+}
+
+TEST(PipelineAdmission, AnIngestRefusedByAgeSays503WhyAndWhenToRetryInTheBodyToo) {
+  Metrics metrics;
+  PipelineOptions options;
+  options.max_queue_age = 20ms;
+  Pipeline pipeline(testing::TestSite(), {}, options, nullptr, &metrics);
+  pipeline.Start();
+  DecodeContext context;
+  context.site = &pipeline.site();
+  const Ingestor ingestor(&pipeline, &metrics, context);
+  const nlohmann::json first = {testing::RangesReport("d", kT0, 5, 5)};
+  const nlohmann::json second = {testing::RangesReport("d", kT0 + 1, 5, 5)};
+  {
+    WorkerStall stall(&pipeline);
+    ASSERT_EQ(ingestor.Handle(first.dump(), false).status, 202);
+    ASSERT_TRUE(Eventually([&] { return pipeline.queue_age_seconds() >= 0.020; }, 10s));
+    const IngestReply reply = ingestor.Handle(second.dump(), false);
+    EXPECT_EQ(reply.status, 503);
+    EXPECT_EQ(reply.retry_after_s, 1);  // HTTP sends it as Retry-After
+    const nlohmann::json body = nlohmann::json::parse(reply.body);
+    EXPECT_EQ(body["code"], "overloaded");
+    EXPECT_EQ(body["retry_after_s"], 1);  // a /ws/ingest client has no header
+    EXPECT_NE(body["error"].get<std::string>().find("engine is behind"), std::string::npos)
+        << reply.body;
+    EXPECT_NE(body["error"].get<std::string>().find("20 ms"), std::string::npos) << reply.body;
+  }
+  EXPECT_EQ(ingestor.refused(SubmitResult::kQueueLate), 1);
+  EXPECT_EQ(ingestor.refused(SubmitResult::kQueueFull), 0);
+  EXPECT_EQ(metrics.ingest_overloaded.load(), 1);
+  ASSERT_TRUE(pipeline.WaitProcessed(30s));
+  EXPECT_EQ(ingestor.Handle(second.dump(), false).status, 202);  // the retry is accepted
 }
 
 }  // namespace

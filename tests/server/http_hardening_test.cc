@@ -75,6 +75,12 @@ class RawClient {
     return n < 0 && errno != EAGAIN && errno != EWOULDBLOCK;
   }
 
+  // Something to read (an answer or the end of the stream), without waiting.
+  bool ReadableNow() {
+    pollfd p{fd_, POLLIN, 0};
+    return ::poll(&p, 1, 0) > 0;
+  }
+
   // Closed already, without waiting.
   bool ClosedNow() {
     pollfd p{fd_, POLLIN, 0};
@@ -219,14 +225,33 @@ TEST(HttpHardening, BeyondMaxConnectionsTheOldestIdleIsClosedOrTheNewOneGets503)
   EXPECT_EQ(StatusOf(kept.ReadResponse()), 200);
 
   // Two connections busy in a request (a body announced and not sent): none is idle, so a new
-  // connection is answered 503 and closed.
+  // connection is answered 503 and closed. The server takes a connection on its own schedule (on a
+  // loaded machine or under a sanitizer, well after the client's send), so each step waits for it,
+  // read on `kept`'s own connection: first only `kept` open (the client's closed one counted off),
+  // then busy1 held beside it, then busy2 taking `kept`'s place, the only idle one.
+  const auto open_connections = [&kept] {
+    if (!kept.Send("GET /metrics HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")) return -1.0;
+    const std::string body = BodyOf(kept.ReadResponse());
+    const std::string key = "\nrtls_http_connections ";
+    const std::size_t at = body.find(key);
+    return at == std::string::npos ? -1.0 : std::atof(body.c_str() + at + key.size());
+  };
+  ASSERT_TRUE(Eventually([&] { return open_connections() == 1.0; }));
   const std::string post =
       "POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
       "Content-Length: 1000\r\n\r\n[";
   RawClient busy1(server.http_port());
-  RawClient busy2(server.http_port());
   ASSERT_TRUE(busy1.Send(post));
-  ASSERT_TRUE(busy2.Send(post));
+  ASSERT_TRUE(Eventually([&] { return open_connections() == 2.0; }));
+  // `kept` parks again only some time after its answer left: a busy2 arriving before that finds
+  // nothing idle and is refused (an answer waiting on it), so it comes again.
+  std::unique_ptr<RawClient> busy2;
+  ASSERT_TRUE(Eventually([&] {
+    busy2 = std::make_unique<RawClient>(server.http_port());
+    if (!busy2->Send(post)) return false;
+    Eventually([&] { return kept.ClosedNow() || busy2->ReadableNow(); });
+    return kept.ClosedNow();
+  })) << "busy2 did not close the idle connection";
   std::string refused;
   ASSERT_TRUE(Eventually([&] {
     RawClient probe(server.http_port());

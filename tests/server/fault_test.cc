@@ -541,12 +541,19 @@ TEST_F(FaultTest, ADatabaseFileMadeReadOnlyUnderARunningServerIsStillWrittenUnti
     START_OR_SKIP(server, uid);
     auto client = server.Client();
     Ingest ingest(5);
+    // One body, sent again while the server refuses it for backpressure (503 + Retry-After: the
+    // writer behind its flush interval, as it can be under a sanitizer on a loaded machine).
     auto post = [&] {
       std::vector<Acked> carried;
-      const httplib::Result res =
-          client->Post("/api/v1/reports", ingest.Body(20, &carried), "application/json");
-      if (res && res->status == 202) acked.insert(acked.end(), carried.begin(), carried.end());
-      return res ? res->status : -1;
+      const std::string body = ingest.Body(20, &carried);
+      int status = -1;
+      Eventually([&] {
+        const httplib::Result res = client->Post("/api/v1/reports", body, "application/json");
+        status = res ? res->status : -1;
+        return !(res && res->status == 503 && res->has_header("Retry-After"));
+      });
+      if (status == 202) acked.insert(acked.end(), carried.begin(), carried.end());
+      return status;
     };
     EXPECT_EQ(post(), 202);
     ASSERT_EQ(chmod(db_.c_str(), 0444), 0);

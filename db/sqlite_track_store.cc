@@ -747,25 +747,30 @@ struct SqliteTrackStore::Impl {
       tails.erase(id);
     }
     for (const Fresh& fr : fresh) {
-      const core::Fix& f = *fr.fix;
-      WriterTag& w = *fr.w;
-      if (w.tail == nullptr) w.tail = &tails.try_emplace(f.tag).first->second;
-      Tail& tail = *w.tail;
-      if (tail.empty()) {
-        tail.first_log = log_id;
-        tail.opened = now;
-        tail.generation = ++generations;
-        open_order.emplace_back(tail.generation, f.tag);
-      }
-      tail.Insert(f.t, std::string_view(log_buf).substr(fr.begin, fr.end - fr.begin));
-      if (static_cast<int>(tail.size()) == options.chunk_fixes) full.insert(f.tag);
-      w.known = true;
+      AppendToTail(fr.fix->tag, fr.fix->t, fr.w,
+                   std::string_view(log_buf).substr(fr.begin, fr.end - fr.begin), log_id, now);
     }
     while (!open_order.empty()) {  // drop the names of sealed tails from the front
       const auto it = tails.find(open_order.front().second);
       if (it != tails.end() && it->second.generation == open_order.front().first) break;
       open_order.pop_front();
     }
+  }
+
+  // Adds a fix's record (held in log row `log_id`) to its tag's tail, opening one. Under tails_mu.
+  void AppendToTail(const std::string& tag, double t, WriterTag* w, std::string_view record,
+                    std::int64_t log_id, Clock::time_point now) {
+    if (w->tail == nullptr) w->tail = &tails.try_emplace(tag).first->second;
+    Tail& tail = *w->tail;
+    if (tail.empty()) {
+      tail.first_log = log_id;
+      tail.opened = now;
+      tail.generation = ++generations;
+      open_order.emplace_back(tail.generation, tag);
+    }
+    tail.Insert(t, record);
+    if (static_cast<int>(tail.size()) == options.chunk_fixes) full.insert(tag);
+    w->known = true;
   }
 
   // Open: the log rows into the tails (fixes a chunk already holds are skipped).
@@ -786,18 +791,11 @@ struct SqliteTrackStore::Impl {
               11, "database " + path + " holds a corrupt track_log row " + std::to_string(id));
         }
         WriterTag& w = wtags[fix.tag];
-        w.known = true;
-        if (fix.t <= LastT1(w, fix.tag)) continue;
-        if (w.tail == nullptr) w.tail = &tails.try_emplace(fix.tag).first->second;
-        Tail& tail = *w.tail;
-        if (tail.empty()) {
-          tail.first_log = id;
-          tail.opened = now;
-          tail.generation = ++generations;
-          open_order.emplace_back(tail.generation, fix.tag);
+        if (fix.t <= LastT1(w, fix.tag)) {
+          w.known = true;
+          continue;
         }
-        tail.Insert(fix.t, before.substr(0, before.size() - in.size()));
-        if (static_cast<int>(tail.size()) >= options.chunk_fixes) full.insert(fix.tag);
+        AppendToTail(fix.tag, fix.t, &w, before.substr(0, before.size() - in.size()), id, now);
       }
     }
   }

@@ -303,9 +303,10 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
       });
     }
     // Ingest for a while (until 300 bodies = 15 000 reports are in; unpaced, which is over in a
-    // fraction of a second, 4 000 bodies = 200 000 reports), then kill -9.
+    // fraction of a second, 4 000 bodies = 200 000 reports: ~3 s here, ~45 s under ASan; with
+    // fewer the writer is seldom behind yet), then kill -9.
     const int bodies = paced ? 300 : 4000;
-    EXPECT_TRUE(Eventually([&] { return answered.load() >= bodies; }, std::chrono::seconds(120)));
+    EXPECT_TRUE(Eventually([&] { return answered.load() >= bodies; }, std::chrono::seconds(300)));
     {
       const httplib::Result m = server.Client()->Get("/metrics");
       if (m) {

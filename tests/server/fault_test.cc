@@ -7,7 +7,12 @@
 //     /healthz 503 naming the error, /metrics rtls_db_healthy 0 and the error counter, ingest 503
 //     with Retry-After; once the limit is lifted the writer recovers and nothing answered 202 is lost;
 //   - a write lock held by another connection for longer than busy_timeout: the same, with
-//     SQLITE_BUSY.
+//     SQLITE_BUSY;
+//   - a filesystem gone read-only under the running server (fault_preload.cc: file writes fail
+//     with EROFS on demand): the same;
+//   - chmod a-w of the file and folder under a running server: no effect until the next start;
+//     a start on a file or in a folder the server cannot write is refused, naming the file.
+//     Permissions do not bind root: as root the child runs as nobody.
 // No test asserts a time: waits are bounded polls of the server's own answers.
 #include "test_harness.h"
 
@@ -579,11 +584,10 @@ TEST_F(FaultTest, ADatabaseFileMadeReadOnlyUnderARunningServerIsStillWrittenUnti
               acked.size());
 }
 
-// Disabled until the store refuses a read-only open (see /tmp/notes/readme-faults.md, "startup
-// on a read-only file"): today SQLite opens such a file read-only without an error, the server
-// starts, answers the first body 202, and that report can never be stored (the connection stays
-// read-only after a chmod back) and is dropped at stop.
-TEST_F(FaultTest, DISABLED_AServerRefusesToStartOnADatabaseFileItCannotWriteNamingIt) {
+// SQLite opens a file it may not write read-only without an error; the store refuses that, or the
+// server would start, answer the first body 202, never store it (the connection stays read-only
+// after a chmod back) and drop it at stop. An operator sees the path and the cause at once.
+TEST_F(FaultTest, AServerRefusesToStartOnADatabaseFileItCannotWriteNamingIt) {
   const int uid = geteuid() == 0 ? kNobody : -1;
   ASSERT_EQ(chmod(dir_.path().c_str(), 0777), 0);
   ChildOptions options;

@@ -3,6 +3,7 @@
 #include <sqlite3.h>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 namespace rtls::db::sqlite {
@@ -14,11 +15,18 @@ DbError SqliteError(sqlite3* db, int code, std::string_view context) {
     msg = sqlite3_errmsg(db);
   }
   std::string text = "sqlite error " + std::to_string(code) + " (" + msg + ")";
+  const int primary = code & 0xff;
+  // An I/O failure says little by itself ("disk I/O error"); the system's errno names the cause
+  // (EROFS: a read-only remount, EIO: the device).
+  if (db != nullptr &&
+      (primary == SQLITE_IOERR || primary == SQLITE_FULL || primary == SQLITE_CANTOPEN)) {
+    const int sys = sqlite3_system_errno(db);
+    if (sys != 0) text += std::string(" [") + std::strerror(sys) + "]";
+  }
   if (!context.empty()) {
     text += " in ";
     text += context;
   }
-  const int primary = code & 0xff;
   return DbError(code, text, primary == SQLITE_BUSY || primary == SQLITE_LOCKED);
 }
 

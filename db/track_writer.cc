@@ -125,9 +125,11 @@ void TrackWriter::Impl::Run() {
   Clock::time_point retry_at{};
   Clock::time_point stop_deadline = Clock::time_point::max();
 
-  // A batch is taken a quarter interval early, leaving that long for its write, so that it is
-  // committed within flush_interval of its acceptance while writes take < flush_interval / 4.
-  const auto due_age = options.flush_interval - options.flush_interval / 4;
+  // A batch is taken when a quarter of the interval has passed, leaving three quarters for its
+  // write, so that it is committed within flush_interval of its receipt while writes take less
+  // than 3/4 of it: a write that meets a WAL checkpoint (two fsyncs) can take 100-300 ms on this
+  // VM. (Taken at 3/4, such a write made rows late and ingest answer 503 at 20 000 fixes/s.)
+  const auto due_age = options.flush_interval / 4;
 
   std::unique_lock<std::mutex> lock(mu);
   for (;;) {

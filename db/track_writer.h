@@ -4,8 +4,8 @@
 //
 // Durability contract (CONTRACT.md section 7): a batch TryEnqueue accepted is committed within
 // `flush_interval` of its receive time (WriteBatch::recv_t) while the store works (the writer takes
-// it when 3/4 of the interval has passed since recv_t, leaving a quarter for the transaction; a
-// batch that spent longer than that upstream is written at once); Stop() (and the destructor)
+// it when 1/4 of the interval has passed since recv_t, leaving three quarters for the
+// transaction; a batch that spent longer than that upstream is written at once); Stop() (and the destructor)
 // write everything accepted before returning, giving up only after `stop_timeout` of failures
 // (counted in rows_dropped).
 // On errors the rows stay queued and the write is retried with a doubling backoff; health() says

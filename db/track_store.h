@@ -121,7 +121,11 @@ struct SqliteOptions {
   int busy_timeout_ms = 5000;    // how long a statement waits on a lock before SQLITE_BUSY
   bool quick_check = true;       // PRAGMA quick_check when opening an existing file
   int read_connections = 4;      // pool size; more concurrent readers wait for a free one
-  std::int64_t cache_kib = 16384;  // page cache per connection
+  // Page cache per connection. The writer's working set is small (appends to the log and chunk
+  // tables, the (tag, t0) index: ~30 bytes a tag), and reads go through the memory map, so 4 MiB
+  // holds it; a larger cache only fills with pages written once (16 MiB took minutes to fill and
+  // showed as heap growth in the soak).
+  std::int64_t cache_kib = 4096;
   // Memory-mapped reads of the file (0: off): saves a pread and a copy per page on big scans.
   std::int64_t mmap_bytes = std::int64_t{256} << 20;
   // A tag's fixes are kept as one row (a chunk) of up to this many, sealed when it is full or its

@@ -1,6 +1,8 @@
 // rtls-server --site FILE [--db FILE] [--port N] [--ws-port N] [--config FILE] [--simulate]
 // (CONTRACT.md section 0). Exit status: 0 after a clean stop, 1 when the server cannot start,
 // 2 for a bad command line.
+#include <malloc.h>
+
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -107,6 +109,12 @@ int main(int argc, char** argv) {
   if (!options.ws_port && options.http_port == 65535) {
     return UsageError("--port 65535: the default WebSocket port (+1) does not exist; give --ws-port");
   }
+
+  // glibc gives each of up to 8 x cores threads its own malloc arena, and an arena keeps what it
+  // freed: with the HTTP pool's dozens of threads the heap kept growing for minutes in the soak
+  // (RssAnon at 300 s 47.7 MB with the default, 27.4 MB with 2 arenas, 20 000 fixes/s). Small
+  // allocations go through each thread's cache anyway. MALLOC_ARENA_MAX in the environment wins.
+  if (std::getenv("MALLOC_ARENA_MAX") == nullptr) mallopt(M_ARENA_MAX, 2);
 
   // Every thread the server starts inherits this mask, so SIGINT/SIGTERM reach sigwait below only.
   sigset_t signals;

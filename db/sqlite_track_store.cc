@@ -397,6 +397,9 @@ struct SqliteTrackStore::Impl {
   // A tags row widened by what the tag's tail holds (the row has the span up to the last seal).
   void OverlayTail(TagRecord* tag) {
     std::lock_guard<std::mutex> lock(tails_mu);
+    OverlayTailLocked(tag);
+  }
+  void OverlayTailLocked(TagRecord* tag) const {
     const auto it = tails.find(tag->id);
     if (it == tails.end() || it->second.empty()) return;
     const double first = it->second.front_t();
@@ -443,6 +446,11 @@ struct SqliteTrackStore::Impl {
     Statement& s = W(kInsertChunk);
     ScopedReset reset(s);
     s.Bind(1, std::string_view(tag));
+    StepBuilt(s);
+  }
+
+  // Binds what `builder` holds as ?2 t0, ?3 t1, ?4 n, ?5 data (?1 is the caller's) and runs `s`.
+  void StepBuilt(Statement& s) {
     s.Bind(2, builder.first_t());
     s.Bind(3, builder.last_t());
     s.Bind(4, static_cast<std::int64_t>(builder.size()));
@@ -450,25 +458,24 @@ struct SqliteTrackStore::Impl {
     s.Step();
   }
 
-  void InsertChunk(const std::string& tag, const std::vector<TimedText>& fixes, std::size_t begin,
-                   std::size_t end) {
+  void Build(const std::vector<TimedText>& fixes, std::size_t begin, std::size_t end) {
     builder.Clear();
     for (std::size_t i = begin; i < end; ++i) builder.Add(fixes[i].t, fixes[i].json);
+  }
+
+  void InsertChunk(const std::string& tag, const std::vector<TimedText>& fixes, std::size_t begin,
+                   std::size_t end) {
+    Build(fixes, begin, end);
     InsertBuilt(tag);
   }
 
   void UpdateChunk(std::int64_t id, const std::vector<TimedText>& fixes, std::size_t begin,
                    std::size_t end) {
-    builder.Clear();
-    for (std::size_t i = begin; i < end; ++i) builder.Add(fixes[i].t, fixes[i].json);
+    Build(fixes, begin, end);
     Statement& s = W(kUpdateChunk);
     ScopedReset reset(s);
     s.Bind(1, id);
-    s.Bind(2, builder.first_t());
-    s.Bind(3, builder.last_t());
-    s.Bind(4, static_cast<std::int64_t>(builder.size()));
-    s.BindBlob(5, builder.Finish());
-    s.Step();
+    StepBuilt(s);
   }
 
   // Rewrites chunk `id` as `fixes` (sorted, unique), split into pieces of chunk_fixes when it grew
@@ -999,7 +1006,8 @@ std::vector<TagRecord> SqliteTrackStore::Tags() {
     ScopedReset reset(s);
     while (s.Step()) out.push_back(ReadTag(s));
   }
-  for (TagRecord& tag : out) impl_->OverlayTail(&tag);
+  std::lock_guard<std::mutex> lock(impl_->tails_mu);
+  for (TagRecord& tag : out) impl_->OverlayTailLocked(&tag);
   return out;
 }
 

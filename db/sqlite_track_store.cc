@@ -12,6 +12,12 @@
 // tag's last chunk. A fix at or before the last chunk's end (a late or repeated one) is merged into
 // its chunk directly, inside the Write. Readers copy a tag's tail first, then read chunks only
 // below the tail's first time: a tail sealed meanwhile is then read once, from the copy.
+//
+// WAL checkpoints run on a thread of the store's own with its own connection (CheckpointLoop), so
+// a commit is a WAL append and nothing else; their last round holds the writer for a moment so
+// that the WAL can start again from its beginning.
+#include <sqlite3.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -22,6 +28,7 @@
 #include <map>
 #include <mutex>
 #include <string>
+#include <thread>
 #include <unordered_map>
 #include <unordered_set>
 #include <utility>
@@ -262,6 +269,7 @@ struct SqliteTrackStore::Impl {
     std::int64_t first_log = 0;                           // the log row that holds its oldest entry
     Clock::time_point opened;
     std::uint64_t generation = 0;  // tells a reopened tail from the one open_order names
+    int seal_at = 0;               // sealed once it holds this many fixes
 
     std::size_t size() const { return index.size(); }
     bool empty() const { return index.empty(); }
@@ -428,7 +436,23 @@ struct SqliteTrackStore::Impl {
     bool known = false;      // it has a tags row
     Tail* tail = nullptr;    // its entry in `tails` (node pointers are stable), null when none
     int seal = -1;           // its index in the running Write's seals, -1 when not sealed
+    bool had_tail = false;   // a tail was opened for it since the store was opened
   };
+
+  // How many fixes a new tail of `tag` holds before it is sealed: chunk_fixes, except for the
+  // tag's first tail since the open, which seals at a count between chunk_fixes / 2 and
+  // chunk_fixes taken from a hash of the tag. Tags that start together (a server start, a fleet
+  // switched on) and report at one rate would otherwise all seal in the same transaction, for
+  // ever: at 2 000 tags x 10 Hz one write in 64 sealed ~1 000 chunks and took 80-230 ms (ingest
+  // answered 503: rows late past the flush interval); spread, each write seals a few.
+  int SealAt(const std::string& tag, WriterTag* w) const {
+    const int n = std::max(1, options.chunk_fixes);
+    if (w->had_tail) return n;
+    w->had_tail = true;
+    const int lo = std::max(1, (n + 1) / 2);
+    return lo +
+           static_cast<int>(std::hash<std::string>{}(tag) % static_cast<std::size_t>(n - lo + 1));
+  }
 
   double LastT1(WriterTag& w, const std::string& tag) {
     if (!w.t1_loaded) {
@@ -555,6 +579,7 @@ struct SqliteTrackStore::Impl {
   // (tails, caches) changes only after the commit.
   void WriteImpl(const WriteBatch* batches, std::size_t count, bool seal_all,
                  double seal_older_than = -kInf) {
+    AwaitCheckpointHold();
     std::lock_guard<std::mutex> lock(write_mu);
     const Clock::time_point now = Clock::now();
     const auto max_age = std::chrono::duration_cast<Clock::duration>(
@@ -773,10 +798,11 @@ struct SqliteTrackStore::Impl {
       tail.first_log = log_id;
       tail.opened = now;
       tail.generation = ++generations;
+      tail.seal_at = SealAt(tag, w);
       open_order.emplace_back(tail.generation, tag);
     }
     tail.Insert(t, record);
-    if (static_cast<int>(tail.size()) == options.chunk_fixes) full.insert(tag);
+    if (static_cast<int>(tail.size()) >= tail.seal_at) full.insert(tag);
     w->known = true;
   }
 
@@ -831,6 +857,122 @@ struct SqliteTrackStore::Impl {
   std::condition_variable pool_cv;
   std::vector<std::unique_ptr<ReadConnection>> reads;
   std::vector<ReadConnection*> free_reads;
+
+  // ---- WAL checkpoints on a thread of their own (options.checkpoint_pages > 0) ----
+
+  // SQLite calls this after each of the writer's commits (in the writer's thread) with the WAL's
+  // length in pages; installing it turns SQLite's auto-checkpoint off for the connection.
+  static int OnWalCommit(void* arg, sqlite3* /*db*/, const char* /*schema*/, int pages) {
+    Impl& im = *static_cast<Impl*>(arg);
+    bool wake = false;
+    {
+      std::lock_guard<std::mutex> lock(im.ckpt_mu);
+      im.stats.wal_pages = pages;
+      wake = pages >= im.options.checkpoint_pages && !im.ckpt_wanted;
+      if (wake) im.ckpt_wanted = true;
+    }
+    if (wake) im.ckpt_cv.notify_all();
+    return SQLITE_OK;
+  }
+
+  void StartCheckpointer() {
+    ckpt_conn =
+        std::make_unique<Connection>(path, Connection::Mode::kReadWrite, options.busy_timeout_ms);
+    // A connection opens the file (and learns it is in WAL mode) on its first read; until then a
+    // checkpoint on it does nothing.
+    ckpt_conn->QueryInt("PRAGMA schema_version", "open the checkpoint connection");
+    sqlite3_wal_hook(writer->get(), &Impl::OnWalCommit, this);
+    checkpointer = std::thread([this] { CheckpointLoop(); });
+  }
+
+  // A write waits here (before write_mu) while a checkpoint's last round holds the writer.
+  void AwaitCheckpointHold() {
+    std::unique_lock<std::mutex> lock(ckpt_mu);
+    ckpt_cv.wait(lock, [this] { return !ckpt_hold; });
+  }
+
+  void StopCheckpointer() {
+    if (!checkpointer.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lock(ckpt_mu);
+      ckpt_stop = true;
+    }
+    ckpt_cv.notify_all();
+    checkpointer.join();
+  }
+
+  // One PASSIVE checkpoint: copies what is committed, without waiting for anyone. Returns false
+  // when it failed (counted, as a full disk or an I/O error would be; the next commit past
+  // checkpoint_pages tries again, and the WAL keeps every page meanwhile).
+  bool CheckpointRound(int* wal, int* copied) {
+    std::lock_guard<std::mutex> run(ckpt_run_mu);
+    const int rc = sqlite3_wal_checkpoint_v2(ckpt_conn->get(), nullptr, SQLITE_CHECKPOINT_PASSIVE,
+                                             wal, copied);
+    std::lock_guard<std::mutex> lock(ckpt_mu);
+    stats.checkpoints += 1;
+    // SQLITE_BUSY: another process's connection checkpoints (a sqlite3 shell closing): not ours.
+    if (rc != SQLITE_OK && rc != SQLITE_BUSY) stats.checkpoint_errors += 1;
+    return rc == SQLITE_OK;
+  }
+
+  void CheckpointLoop() {
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> lock(ckpt_mu);
+        ckpt_cv.wait(lock, [this] { return ckpt_stop || ckpt_wanted; });
+        if (ckpt_stop) return;
+      }
+      const Clock::time_point start = Clock::now();
+      int wal = 0, copied = 0;
+      // The writer commits while a round runs: rounds until little is left (each copies what
+      // was committed during the one before) ...
+      const auto behind = [&] {
+        std::lock_guard<std::mutex> lock(ckpt_mu);
+        return stats.wal_pages - copied;  // pages committed since the round's start
+      };
+      bool ok = CheckpointRound(&wal, &copied);
+      for (int i = 0; ok && i < 4 && behind() > options.checkpoint_pages / 4; ++i) {
+        ok = CheckpointRound(&wal, &copied);
+      }
+      double held_ms = 0.0;
+      if (ok) {
+        // ... then the rest with the writer held between two writes: the checkpoint completes,
+        // and the next write starts the WAL again from its beginning. (The flag, not write_mu
+        // alone: a writer that writes back to back would take the mutex again at once.)
+        {
+          std::lock_guard<std::mutex> lock(ckpt_mu);
+          ckpt_hold = true;
+        }
+        {
+          std::lock_guard<std::mutex> hold(write_mu);
+          const Clock::time_point held = Clock::now();
+          CheckpointRound(&wal, &copied);
+          held_ms = std::chrono::duration<double, std::milli>(Clock::now() - held).count();
+        }
+        {
+          std::lock_guard<std::mutex> lock(ckpt_mu);
+          ckpt_hold = false;
+        }
+        ckpt_cv.notify_all();
+      }
+      const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+      std::lock_guard<std::mutex> lock(ckpt_mu);
+      ckpt_wanted = false;
+      stats.checkpoint_last_ms = ms;
+      stats.checkpoint_max_ms = std::max(stats.checkpoint_max_ms, ms);
+      stats.writer_held_max_ms = std::max(stats.writer_held_max_ms, held_ms);
+    }
+  }
+
+  std::unique_ptr<Connection> ckpt_conn;  // the checkpointer's own connection
+  std::mutex ckpt_run_mu;                 // one checkpoint at a time (the thread's, Checkpoint())
+  mutable std::mutex ckpt_mu;             // the fields below
+  std::condition_variable ckpt_cv;
+  bool ckpt_wanted = false;
+  bool ckpt_hold = false;  // the last round runs: writes wait
+  bool ckpt_stop = false;
+  StoreStats stats;
+  std::thread checkpointer;
 };
 
 SqliteTrackStore::SqliteTrackStore(const std::string& path, SqliteOptions options)
@@ -867,12 +1009,16 @@ SqliteTrackStore::SqliteTrackStore(const std::string& path, SqliteOptions option
   im.ApplyReadPragmas(w);
   schema::MigrateTo(w, schema::kCurrentVersion);
   im.PrepareWriteStatements();
-  std::lock_guard<std::mutex> lock(im.write_mu);
-  im.ReplayLog();
+  {
+    std::lock_guard<std::mutex> lock(im.write_mu);
+    im.ReplayLog();
+  }
+  if (!options.read_only && options.checkpoint_pages > 0) im.StartCheckpointer();
 }
 
 SqliteTrackStore::~SqliteTrackStore() {
   if (impl_->options.read_only) return;
+  impl_->StopCheckpointer();
   // Seal every tail, so the file holds chunks only after a clean stop. On failure the fixes stay
   // in the log, which the next open replays.
   try {
@@ -886,7 +1032,18 @@ const std::string& SqliteTrackStore::path() const { return impl_->path; }
 void SqliteTrackStore::Checkpoint() {
   Impl& im = *impl_;
   std::lock_guard<std::mutex> lock(im.write_mu);
+  std::lock_guard<std::mutex> run(im.ckpt_run_mu);
   im.writer->Exec("PRAGMA wal_checkpoint(TRUNCATE)", "checkpoint");
+}
+
+StoreStats SqliteTrackStore::Stats() const {
+  StoreStats out;
+  {
+    std::lock_guard<std::mutex> lock(impl_->ckpt_mu);
+    out = impl_->stats;
+  }
+  out.sqlite_memory_bytes = sqlite3_memory_used();
+  return out;
 }
 
 int SqliteTrackStore::CurrentSchemaVersion() { return schema::kCurrentVersion; }

@@ -68,6 +68,17 @@ struct TrackJsonPage {
   std::optional<double> next;  // as TrackPage::next
 };
 
+// What a store says of itself on /metrics (zeros where it has nothing to say).
+struct StoreStats {
+  std::int64_t checkpoints = 0;        // WAL checkpoint rounds run
+  std::int64_t checkpoint_errors = 0;  // rounds that failed (retried at the next trigger)
+  double checkpoint_last_ms = 0.0;     // duration of the last checkpoint (all its rounds)
+  double checkpoint_max_ms = 0.0;
+  double writer_held_max_ms = 0.0;       // longest a write waited for a checkpoint's last round
+  std::int64_t wal_pages = 0;            // the WAL's length after the last commit, pages
+  std::int64_t sqlite_memory_bytes = 0;  // SQLite's heap in this process (page caches, statements)
+};
+
 // Visitor of a scan: return false to stop. The Fix is reused between calls (copy what you keep).
 using FixVisitor = std::function<bool(const core::Fix& fix)>;
 // Visitor of a scan of JSON texts (one Fix object each, no newline); valid during the call only.
@@ -114,6 +125,8 @@ class TrackStore {
                                      const FixJsonVisitor& visit);
   // Number of stored fixes (a count(*): for tests and metrics, not for a hot path).
   virtual std::int64_t CountFixes() = 0;
+  // Counters and gauges for /metrics; any thread.
+  virtual StoreStats Stats() const { return {}; }
 };
 
 struct SqliteOptions {
@@ -133,6 +146,13 @@ struct SqliteOptions {
   // open) and in memory (a few kB a tag). Larger chunks: fewer, larger rows and more memory.
   int chunk_fixes = 32;
   double chunk_max_age_s = 10.0;
+  // WAL checkpoints (the WAL's pages copied into the file, then fsync) run on a thread of their
+  // own once the WAL holds this many pages, so a commit never waits for one: in the writing
+  // thread (SQLite's auto-checkpoint) they made one commit in ~40 take 120-260 ms on this VM and
+  // rows late past the flush interval. The last round, a few pages, holds the writer so that the
+  // checkpoint completes and the WAL restarts from its start (else it grows for ever). 0: SQLite's
+  // auto-checkpoint of 1000 pages in the writing thread.
+  int checkpoint_pages = 1000;
 };
 
 // SQLite, WAL journal, synchronous=NORMAL (a committed transaction survives a process crash; the
@@ -167,6 +187,7 @@ class SqliteTrackStore final : public TrackStore {
   std::int64_t ScanTrackJson(const std::vector<std::string>& tags, double from, double to,
                              const FixJsonVisitor& visit) override;
   std::int64_t CountFixes() override;
+  StoreStats Stats() const override;
 
   // Seals every open chunk (also done by the destructor of a writable store). For tests and tools.
   void SealAll();

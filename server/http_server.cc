@@ -540,6 +540,25 @@ struct HttpServer::Impl {
       gauge("rtls_db_write_latency_max_ms", "Max batch write latency, ms.", s.max_write_ms);
       gauge("rtls_db_healthy", "1 when the store works.", h.ok ? 1.0 : 0.0);
     }
+    if (ctx.store != nullptr) {
+      const db::StoreStats st = ctx.store->Stats();
+      AppendMetric("rtls_db_checkpoints_total", "counter",
+                   "WAL checkpoint rounds (off the writer's thread).",
+                   static_cast<double>(st.checkpoints), &out);
+      AppendMetric("rtls_db_checkpoint_errors_total", "counter",
+                   "WAL checkpoint rounds that failed.", static_cast<double>(st.checkpoint_errors),
+                   &out);
+      gauge("rtls_db_checkpoint_last_ms", "Duration of the last WAL checkpoint, ms.",
+            st.checkpoint_last_ms);
+      gauge("rtls_db_checkpoint_max_ms", "Longest WAL checkpoint, ms.", st.checkpoint_max_ms);
+      gauge("rtls_db_checkpoint_writer_held_max_ms",
+            "Longest a write waited for a checkpoint's last round, ms.", st.writer_held_max_ms);
+      gauge("rtls_db_wal_pages", "WAL length after the last commit, pages.",
+            static_cast<double>(st.wal_pages));
+      gauge("rtls_db_sqlite_memory_bytes",
+            "SQLite's heap in the process (page caches, statements), bytes.",
+            static_cast<double>(st.sqlite_memory_bytes));
+    }
     return out;
   }
 };

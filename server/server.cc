@@ -152,6 +152,7 @@ core::Status Server::Start(const ServerOptions& options) {
     db::SqliteOptions store_options;
     store_options.chunk_fixes = s.settings.chunk_fixes;
     store_options.chunk_max_age_s = s.settings.chunk_max_age_s;
+    store_options.checkpoint_pages = s.settings.checkpoint_pages;
     s.store = std::make_unique<db::SqliteTrackStore>(options.db_path, store_options);
   } catch (const db::DbError& e) {
     return core::Status::Error("--db " + options.db_path + ": " + e.what());

@@ -205,6 +205,7 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
   r.Bool("store_raw_reports", &s->store_raw_reports);
   r.Integer("chunk_fixes", 1, 4096, &s->chunk_fixes);
   r.Number("chunk_max_age_s", 0.0, 3600.0, &s->chunk_max_age_s);
+  r.Integer("checkpoint_pages", 0, 1 << 20, &s->checkpoint_pages);
   bool store_fix_json = false;  // no effect since schema v4 (every fix's text is stored); accepted
   r.Bool("store_fix_json", &store_fix_json);
   if (const json* http = r.Object("http")) {

@@ -66,6 +66,7 @@ struct Settings {
   bool store_raw_reports = false;
   int chunk_fixes = 32;                     // db::SqliteOptions: fixes a stored chunk holds
   double chunk_max_age_s = 10.0;            // ... and how long a chunk stays open at most
+  int checkpoint_pages = 1000;              // db::SqliteOptions: WAL pages that start a checkpoint
   HttpSettings http;
   WsSettings ws;
   IngestLimits limits;

@@ -422,5 +422,60 @@ TEST(SqliteTrackStore, AnInMemoryDatabaseIsRefusedBecauseReadersNeedAFile) {
   EXPECT_THROW(SqliteTrackStore(":memory:"), DbError);
 }
 
+// Tags that start together do not all seal in the same write: a tag's first chunk closes at a
+// count between chunk_fixes / 2 and chunk_fixes (from a hash of its id), later ones at chunk_fixes.
+TEST(SqliteTrackStore, TagsThatStartTogetherSealTheirFirstChunksSpreadOut) {
+  TempDir dir;
+  const std::string path = dir.File("t.db");
+  SqliteOptions options;
+  options.chunk_fixes = 32;
+  SqliteTrackStore store(path, options);
+  Connection c(path, Connection::Mode::kReadOnly, 1000);
+  std::vector<std::int64_t> chunks;  // chunks in the file after each write
+  for (int w = 0; w < 32 + 32; ++w) {
+    std::vector<core::Fix> fixes;
+    for (int tag = 0; tag < 100; ++tag)
+      fixes.push_back(SampleFix("tag-" + std::to_string(tag), kT0 + w, w));
+    store.Write(Batch(fixes));
+    chunks.push_back(c.QueryInt("SELECT count(*) FROM track_chunks", "test"));
+  }
+  EXPECT_EQ(chunks.at(14), 0);  // nothing seals below chunk_fixes / 2 (the 16th write seals)
+  std::int64_t most = 0;        // most chunks sealed by one write
+  for (std::size_t w = 1; w < chunks.size(); ++w) most = std::max(most, chunks[w] - chunks[w - 1]);
+  EXPECT_LT(most, 30);
+  EXPECT_GE(chunks.at(32), 100);  // every tag's first chunk by its 33rd fix
+  EXPECT_EQ(store.CountFixes(), 64 * 100);
+}
+
+// Checkpoints run on the store's own thread: they happen (the file grows, the WAL does not), and
+// the WAL starts again from its beginning instead of growing with every commit.
+TEST(SqliteTrackStore, CheckpointsOffTheWriterKeepTheWalBounded) {
+  TempDir dir;
+  const std::string path = dir.File("t.db");
+  SqliteOptions options;
+  options.checkpoint_pages = 64;
+  SqliteTrackStore store(path, options);
+  double t = kT0;
+  for (int w = 0; w < 400; ++w) {
+    std::vector<core::Fix> fixes;
+    for (int tag = 0; tag < 50; ++tag)
+      fixes.push_back(SampleFix("tag-" + std::to_string(tag), t, w));
+    store.Write(Batch(fixes));
+    t += 0.1;
+  }
+  // The last checkpoint may end after the last write: one more commit shows where the WAL is.
+  testing::WaitFor([&] {
+    store.Write(Batch({SampleFix("probe", t += 0.1)}));
+    return store.Stats().wal_pages < 4 * 64;
+  });
+  const StoreStats stats = store.Stats();
+  EXPECT_GT(stats.checkpoints, 0);
+  EXPECT_EQ(stats.checkpoint_errors, 0);
+  EXPECT_LT(stats.wal_pages, 4 * 64);  // restarted: a few commits since, not the whole run
+  EXPECT_GT(stats.sqlite_memory_bytes, 0);
+  EXPECT_GT(std::filesystem::file_size(path), std::uintmax_t{64 * 4096});
+  EXPECT_GE(store.CountFixes(), 400 * 50 + 1);
+}
+
 }  // namespace
 }  // namespace rtls::db

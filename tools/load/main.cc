@@ -768,6 +768,7 @@ struct IntervalRow {
   std::int64_t overload = 0, errors = 0;
   double p50_ms = 0, p99_ms = 0, max_ms = 0;
   double rss_mb = 0, anon_mb = 0, cpu_cores = 0;
+  double sqlite_mb = 0;  // SQLite's heap (rtls_db_sqlite_memory_bytes): bounded page caches
   double engine_queue = 0, db_queue = 0;
 };
 
@@ -926,6 +927,7 @@ int Run(const Options& o) {
         r.stored_per_s = (Metric(*m_now, "rtls_db_fixes_written_total") - Metric(m_last, "rtls_db_fixes_written_total")) / r.seconds;
         r.engine_queue = Metric(*m_now, "rtls_engine_queue_depth");
         r.db_queue = Metric(*m_now, "rtls_db_queue_rows");
+        r.sqlite_mb = Metric(*m_now, "rtls_db_sqlite_memory_bytes") / 1048576.0;
         m_last = *m_now;
       }
       r.p50_ms = lat_now.Quantile(0.5, &lat_before) * 1e3;
@@ -1188,12 +1190,15 @@ int Run(const Options& o) {
     row("", "(#n: the n-th thread started, #0 main; which is which: gdb -p PID -batch -ex 'thread apply all bt')");
   }
   if (!rows.empty()) {
-    std::printf("\n  %7s %9s %9s %9s %9s %6s %6s %8s %8s %8s %8s %8s %5s %8s\n", "t (s)", "sent/s", "accept/s",
-                "stored/s", "live/s", "503", "errors", "p50 ms", "p99 ms", "max ms", "RSS MB", "anon MB", "CPU", "queue");
+    std::printf("\n  %7s %9s %9s %9s %9s %6s %6s %8s %8s %8s %8s %8s %9s %5s %8s\n", "t (s)",
+                "sent/s", "accept/s", "stored/s", "live/s", "503", "errors", "p50 ms", "p99 ms",
+                "max ms", "RSS MB", "anon MB", "sqlite MB", "CPU", "queue");
     for (const IntervalRow& r : rows) {
-      std::printf("  %7.1f %9.0f %9.0f %9.0f %9.0f %6" PRId64 " %6" PRId64 " %8.1f %8.1f %8.1f %8.1f %8.1f %5.2f %8.0f\n",
-                  r.t_end, r.sent_per_s, r.accepted_per_s, r.stored_per_s, r.live_per_s, r.overload, r.errors,
-                  r.p50_ms, r.p99_ms, r.max_ms, r.rss_mb, r.anon_mb, r.cpu_cores, r.engine_queue);
+      std::printf("  %7.1f %9.0f %9.0f %9.0f %9.0f %6" PRId64 " %6" PRId64
+                  " %8.1f %8.1f %8.1f %8.1f %8.1f %9.1f %5.2f %8.0f\n",
+                  r.t_end, r.sent_per_s, r.accepted_per_s, r.stored_per_s, r.live_per_s, r.overload,
+                  r.errors, r.p50_ms, r.p99_ms, r.max_ms, r.rss_mb, r.anon_mb, r.sqlite_mb,
+                  r.cpu_cores, r.engine_queue);
     }
   }
   if (!query_stats.empty()) {
@@ -1219,6 +1224,9 @@ int Run(const Options& o) {
       const IntervalRow& last = rows.back();
       const double growth = (last.rss_mb - first.rss_mb) * 1048576.0 / o.tags;
       const double anon_growth = (last.anon_mb - first.anon_mb) * 1048576.0 / o.tags;
+      // SQLite's part of the heap (page caches, bounded by cache_kib a connection): shown, to tell
+      // caches filling from a leak; the verdict is on the whole heap.
+      const double sqlite_growth = (last.sqlite_mb - first.sqlite_mb) * 1048576.0 / o.tags;
       double p99_min = first.p99_ms, p99_max = first.p99_ms;
       for (std::size_t i = base; i < rows.size(); ++i) {
         const IntervalRow& r = rows[i];
@@ -1229,15 +1237,23 @@ int Run(const Options& o) {
       // which the kernel can drop, so it is shown but not judged.
       const bool flat = anon_growth <= 1024.0;
       const bool stable = !o.live || last.p99_ms <= 2.0 * first.p99_ms + 20.0;
-      std::printf("  soak: memory %s (RssAnon %.1f MB at %.0f s -> %.1f MB at %.0f s, %.0f bytes/tag; RSS %.1f -> %.1f MB, "
-                  "%.0f bytes/tag)\n",
-                  flat ? "flat" : "GROWS", first.anon_mb, first.t_end, last.anon_mb, last.t_end, anon_growth,
-                  first.rss_mb, last.rss_mb, growth);
+      std::printf(
+          "  soak: memory %s (RssAnon %.1f MB at %.0f s -> %.1f MB at %.0f s, %.0f bytes/tag, of "
+          "which SQLite "
+          "%.1f -> %.1f MB, %.0f bytes/tag; RSS %.1f -> %.1f MB, %.0f bytes/tag)\n",
+          flat ? "flat" : "GROWS", first.anon_mb, first.t_end, last.anon_mb, last.t_end,
+          anon_growth, first.sqlite_mb, last.sqlite_mb, sqlite_growth, first.rss_mb, last.rss_mb,
+          growth);
       std::printf("  soak: latency %s (p99 first %.1f ms, last %.1f ms, range %.1f..%.1f ms)\n",
                   stable ? "stable" : "UNSTABLE", first.p99_ms, last.p99_ms, p99_min, p99_max);
-      soak = {{"memory_flat", flat}, {"rss_growth_per_tag_bytes", growth},
-              {"anon_growth_per_tag_bytes", anon_growth}, {"latency_stable", stable},
-              {"p99_first_ms", first.p99_ms}, {"p99_last_ms", last.p99_ms}, {"p99_min_ms", p99_min},
+      soak = {{"memory_flat", flat},
+              {"rss_growth_per_tag_bytes", growth},
+              {"anon_growth_per_tag_bytes", anon_growth},
+              {"sqlite_growth_per_tag_bytes", sqlite_growth},
+              {"latency_stable", stable},
+              {"p99_first_ms", first.p99_ms},
+              {"p99_last_ms", last.p99_ms},
+              {"p99_min_ms", p99_min},
               {"p99_max_ms", p99_max}};
       if ((!flat || !stable) && exit_code != 1) exit_code = 6;
     }
@@ -1282,12 +1298,22 @@ int Run(const Options& o) {
     out["server"]["threads"] = threads;
     json j_rows = json::array();
     for (const IntervalRow& r : rows) {
-      j_rows.push_back({{"t", r.t_end}, {"sent_per_s", r.sent_per_s}, {"accepted_per_s", r.accepted_per_s},
-                        {"stored_per_s", r.stored_per_s}, {"live_per_s", r.live_per_s}, {"overload_503", r.overload},
-                        {"errors", r.errors}, {"p50_ms", r.p50_ms}, {"p99_ms", r.p99_ms}, {"max_ms", r.max_ms},
-                        {"rss_bytes", r.rss_mb * 1048576.0}, {"anon_bytes", r.anon_mb * 1048576.0},
+      j_rows.push_back({{"t", r.t_end},
+                        {"sent_per_s", r.sent_per_s},
+                        {"accepted_per_s", r.accepted_per_s},
+                        {"stored_per_s", r.stored_per_s},
+                        {"live_per_s", r.live_per_s},
+                        {"overload_503", r.overload},
+                        {"errors", r.errors},
+                        {"p50_ms", r.p50_ms},
+                        {"p99_ms", r.p99_ms},
+                        {"max_ms", r.max_ms},
+                        {"rss_bytes", r.rss_mb * 1048576.0},
+                        {"anon_bytes", r.anon_mb * 1048576.0},
+                        {"sqlite_bytes", r.sqlite_mb * 1048576.0},
                         {"cpu_cores", r.cpu_cores},
-                        {"engine_queue", r.engine_queue}, {"db_queue", r.db_queue}});
+                        {"engine_queue", r.engine_queue},
+                        {"db_queue", r.db_queue}});
     }
     out["intervals"] = j_rows;
     json j_q = json::object();

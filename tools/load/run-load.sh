@@ -2,6 +2,7 @@
 # End-to-end load run: starts rtls-server on a fresh temporary db with tools/load/load-server.json
 # (or $RTLS_LOAD_CONFIG) and config/load-warehouse.json (or $RTLS_LOAD_SITE), runs rtls-load against
 # it with the given arguments, stops the server (SIGTERM: it flushes), and prints rtls-load's table.
+# RTLS_LOAD_SERVER_LOG=FILE keeps a copy of the server's output.
 # Builds nothing.
 #
 #   tools/load/run-load.sh BUILD_DIR [rtls-load options...]
@@ -37,6 +38,7 @@ cleanup() {
     kill -TERM "$server_pid" 2>/dev/null || true
     wait "$server_pid" 2>/dev/null || true
   fi
+  if [[ -n "${RTLS_LOAD_SERVER_LOG:-}" ]]; then cp "$tmp/server.log" "$RTLS_LOAD_SERVER_LOG" || true; fi
   rm -rf "$tmp"
 }
 trap cleanup EXIT

@@ -382,24 +382,27 @@ TEST(SqliteTrackStore, UnsealedFixesComeBackFromTheLogAtOpen) {
   TempDir dir;
   const std::string path = dir.File("t.db");
   SqliteOptions options;
-  options.chunk_fixes = 4;
+  options.chunk_fixes = 4;  // a tag's first chunk closes at 2-4 fixes, later ones at 4
   {
     SqliteTrackStore store(path, options);
-    store.Write(Batch({SampleFix("a", kT0 + 0), SampleFix("a", kT0 + 1), SampleFix("a", kT0 + 3)}));
-    store.Write(Batch({SampleFix("a", kT0 + 2, 2), SampleFix("b", kT0 + 9, 9)}));
-    store.Write(Batch({SampleFix("a", kT0 + 4, 4), SampleFix("a", kT0 + 5, 5)}));  // seals 0..3
+    store.Write(Batch({SampleFix("a", kT0 + 0), SampleFix("a", kT0 + 1), SampleFix("a", kT0 + 2),
+                       SampleFix("a", kT0 + 3)}));
+    store.Write(Batch({SampleFix("a", kT0 + 5, 5), SampleFix("b", kT0 + 9, 9)}));  // seals 0..3
+    store.Write(Batch({SampleFix("a", kT0 + 4, 4), SampleFix("a", kT0 + 6, 6)}));  // 4 before 5
     // What the destructor seals is left unsealed here: a copy of the file as it is now is what a
     // crash would leave (WAL and all).
     store.Checkpoint();
     std::filesystem::copy_file(path, dir.File("crashed.db"));
   }
+  Connection c(dir.File("crashed.db"), Connection::Mode::kReadOnly, 1000);
+  EXPECT_EQ(c.QueryInt("SELECT n FROM track_chunks WHERE tag = 'a'", "test"), 4);  // 4..6: the log
   SqliteTrackStore reopened(dir.File("crashed.db"), options);
   const TrackPage a = reopened.Track("a", 0, 2e9, 100);
-  ASSERT_EQ(a.points.size(), 6u);
-  for (int i = 0; i < 6; ++i) EXPECT_EQ(a.points[static_cast<std::size_t>(i)].t, kT0 + i);
-  ExpectSameFix(a.points[2], SampleFix("a", kT0 + 2, 2));
+  ASSERT_EQ(a.points.size(), 7u);
+  for (int i = 0; i < 7; ++i) EXPECT_EQ(a.points[static_cast<std::size_t>(i)].t, kT0 + i);
+  ExpectSameFix(a.points[4], SampleFix("a", kT0 + 4, 4));
   ExpectSameFix(reopened.Track("b", 0, 2e9, 100).points.at(0), SampleFix("b", kT0 + 9, 9));
-  EXPECT_EQ(reopened.CountFixes(), 7);
+  EXPECT_EQ(reopened.CountFixes(), 8);
   EXPECT_EQ(reopened.LatestFixes().size(), 2u);
 }
 

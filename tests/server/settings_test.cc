@@ -23,6 +23,8 @@ TEST(Settings, TheDocumentedFileParsesAndMatchesTheDefaults) {
   EXPECT_EQ(s.http.threads, defaults.http.threads);
   EXPECT_EQ(s.limits.max_body_bytes, defaults.limits.max_body_bytes);
   EXPECT_EQ(s.ws.batch_ms, defaults.ws.batch_ms);
+  EXPECT_EQ(s.chunk_fixes, defaults.chunk_fixes);
+  EXPECT_EQ(s.checkpoint_pages, defaults.checkpoint_pages);
   EXPECT_TRUE(s.cors_origins.empty());
 }
 
@@ -32,7 +34,7 @@ TEST(Settings, KeysOverrideTheDefaults) {
       R"({"tokens":{"ingest":"i","read":"r"},"twr_formula":"sds","twr_window_ms":80,
           "solver":{"loss":"huber","rejection":"ransac"},"strict_tags":true,
           "http":{"threads":4},"limits":{"max_reports_per_body":5},"cors_origins":["*"],
-          "_comment":"ignored"})",
+          "checkpoint_pages":0,"_comment":"ignored"})",
       &s);
   ASSERT_TRUE(status.ok()) << status.message();
   EXPECT_EQ(s.tokens.ingest, "i");
@@ -45,6 +47,7 @@ TEST(Settings, KeysOverrideTheDefaults) {
   EXPECT_EQ(s.http.threads, 4);
   EXPECT_EQ(s.limits.max_reports, 5u);
   EXPECT_EQ(s.cors_origins.size(), 1u);
+  EXPECT_EQ(s.checkpoint_pages, 0);  // SQLite's own auto-checkpoint
 }
 
 TEST(Settings, AnUnknownKeyIsRefusedNamingItsPath) {

@@ -29,6 +29,13 @@ WriteBatch Batch(std::vector<core::Fix> fixes, double recv_t = kT0 + 1.0) {
   return b;
 }
 
+// One fix at `t` for each of tags "tag-0" .. "tag-<n-1>" (value i), as one batch.
+WriteBatch TagsAt(int n, double t, int i) {
+  std::vector<core::Fix> fixes;
+  for (int tag = 0; tag < n; ++tag) fixes.push_back(SampleFix("tag-" + std::to_string(tag), t, i));
+  return Batch(std::move(fixes));
+}
+
 TEST(SqliteTrackStore, EveryFieldOfAFixRoundTrips) {
   TempDir dir;
   SqliteTrackStore store(dir.File("t.db"));
@@ -436,10 +443,7 @@ TEST(SqliteTrackStore, TagsThatStartTogetherSealTheirFirstChunksSpreadOut) {
   Connection c(path, Connection::Mode::kReadOnly, 1000);
   std::vector<std::int64_t> chunks;  // chunks in the file after each write
   for (int w = 0; w < 32 + 32; ++w) {
-    std::vector<core::Fix> fixes;
-    for (int tag = 0; tag < 100; ++tag)
-      fixes.push_back(SampleFix("tag-" + std::to_string(tag), kT0 + w, w));
-    store.Write(Batch(fixes));
+    store.Write(TagsAt(100, kT0 + w, w));
     chunks.push_back(c.QueryInt("SELECT count(*) FROM track_chunks", "test"));
   }
   EXPECT_EQ(chunks.at(14), 0);  // nothing seals below chunk_fixes / 2 (the 16th write seals)
@@ -460,10 +464,7 @@ TEST(SqliteTrackStore, CheckpointsOffTheWriterKeepTheWalBounded) {
   SqliteTrackStore store(path, options);
   double t = kT0;
   for (int w = 0; w < 400; ++w) {
-    std::vector<core::Fix> fixes;
-    for (int tag = 0; tag < 50; ++tag)
-      fixes.push_back(SampleFix("tag-" + std::to_string(tag), t, w));
-    store.Write(Batch(fixes));
+    store.Write(TagsAt(50, t, w));
     t += 0.1;
   }
   // The last checkpoint may end after the last write: one more commit shows where the WAL is.

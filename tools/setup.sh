@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what the project needs on Debian 12 (only what is missing), then configures and builds.
 # Used by tools/run.sh and tools/test.sh; safe to run again.
+#   RTLS_BUILD_TARGETS="rtls-server" builds only those targets (tools/run.sh); default: everything.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,6 +17,7 @@ missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+echo "setup: [1/4] Debian packages (${#PACKAGES[@]} needed, ${#missing[@]} missing)"
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"
   SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
@@ -27,9 +29,16 @@ fi
 if [ "${RTLS_SETUP_NO_BUILD:-0}" = 1 ]; then exit 0; fi
 
 # The map page's npm packages (and, for the browser tests, Chromium): RTLS_WITH_WEB=1.
-if [ "${RTLS_WITH_WEB:-0}" = 1 ]; then bash tools/web-setup.sh; fi
+if [ "${RTLS_WITH_WEB:-0}" = 1 ]; then
+  echo "setup: [2/4] the map page's npm packages"
+  bash tools/web-setup.sh
+fi
 
 BUILD_DIR=${RTLS_BUILD_DIR:-build}
+echo "setup: [3/4] configure ($BUILD_DIR/)"
 cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=${RTLS_BUILD_TYPE:-RelWithDebInfo} \
   ${RTLS_CMAKE_ARGS:-} >/dev/null
-cmake --build "$BUILD_DIR" -j"$(nproc)"
+targets=()
+for t in ${RTLS_BUILD_TARGETS:-}; do targets+=(--target "$t"); done
+echo "setup: [4/4] build ${RTLS_BUILD_TARGETS:-every target} on $(nproc) cores (ninja counts [done/total])"
+cmake --build "$BUILD_DIR" -j"$(nproc)" "${targets[@]}"

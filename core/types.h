@@ -16,8 +16,9 @@ using Mat3 = Eigen::Matrix3d;
 inline constexpr double kSpeedOfLight = 299792458.0;
 
 // The result of an operation on data that may be bad: ok, or a message naming what is wrong.
-// Core code returns these instead of throwing (STYLE.md, Errors).
-class Status {
+// Core code returns these instead of throwing (STYLE.md, Errors). [[nodiscard]]: a Status that
+// nobody reads is an error nobody sees.
+class [[nodiscard]] Status {
  public:
   Status() = default;
   static Status Ok() { return Status(); }

@@ -33,7 +33,7 @@
 namespace rtls::server {
 
 struct PipelineOptions {
-  std::size_t queue_capacity = 100000;  // measurements waiting for the engine
+  std::size_t queue_capacity = 20000;  // measurements waiting for the engine (settings use this default)
   // Admission by age: Submit answers kQueueLate while the oldest batch not yet handed to the writer
   // was received this long ago or longer. Unset: half the writer's flush_interval (the engine's
   // share; the writer has the other half), no limit without a writer. 0: no limit.

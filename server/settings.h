@@ -13,7 +13,9 @@
 
 #include "core/engine.h"
 #include "core/types.h"
+#include "db/track_writer.h"
 #include "server/codec.h"
+#include "server/pipeline.h"
 
 namespace rtls::server {
 
@@ -56,10 +58,13 @@ struct SimulateSettings {
 
 struct Settings {
   Tokens tokens;
-  int flush_interval_ms = 200;              // db commit interval (CONTRACT.md section 7)
-  std::size_t batch_rows = 1000;            // db rows per transaction at most
-  std::size_t engine_queue_capacity = 20000;  // measurements waiting for the engine; then 503
-  std::size_t writer_queue_capacity = 200000;  // fix rows waiting for the db; then 503
+  // Each default is the component's own (one place): the settings file only overrides it.
+  int flush_interval_ms =  // db commit interval (CONTRACT.md section 7)
+      static_cast<int>(db::TrackWriterOptions{}.flush_interval.count());
+  std::size_t batch_rows = db::TrackWriterOptions{}.batch_rows;  // db rows per transaction at most
+  // Measurements waiting for the engine, fix rows waiting for the db; then 503.
+  std::size_t engine_queue_capacity = PipelineOptions{}.queue_capacity;
+  std::size_t writer_queue_capacity = db::TrackWriterOptions{}.queue_capacity;
   int tick_interval_ms = 20;                // engine Tick period (closes TWR epochs)
   core::EngineOptions engine;               // twr formula, twr window, solver, tracking, margins
   double retention_days = 0.0;              // 0 keeps everything

@@ -26,7 +26,7 @@
 #include "core/engine.h"
 #include "core/fix_json.h"
 #include "core/site.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db/track_writer.h"
 #include "server/auth.h"
 #include "server/codec.h"

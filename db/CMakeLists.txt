@@ -9,7 +9,12 @@ add_library(rtls_db STATIC
   export.cc
   schema.cc
   sqlite.cc
+  sqlite_checkpointer.cc
+  sqlite_chunks.cc
+  sqlite_read_pool.cc
+  sqlite_tails.cc
   sqlite_track_store.cc
+  sqlite_write_path.cc
   track_chunk.cc
   track_json.cc
   track_writer.cc)

@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "db/error.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db/track_writer.h"
 #include "server/auth.h"
 #include "server/http_server.h"

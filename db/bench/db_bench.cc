@@ -18,7 +18,7 @@
 #include "core/fix_json.h"
 #include "db/export.h"
 #include "db/track_json.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db/track_writer.h"
 
 #include <httplib.h>

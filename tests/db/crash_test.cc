@@ -8,7 +8,7 @@
 
 #include <chrono>
 
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db/track_writer.h"
 #include "db_test_util.h"
 

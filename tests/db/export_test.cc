@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 
 namespace rtls::db {

@@ -5,7 +5,7 @@
 #include "core/fix_json.h"
 #include "db/export.h"
 #include "db/sqlite.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 
 namespace rtls::db {

@@ -9,7 +9,7 @@
 #include "core/fix_json.h"
 #include "db/sqlite.h"
 #include "db/track_json.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 
 namespace rtls::db {

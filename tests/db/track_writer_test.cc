@@ -6,7 +6,7 @@
 #include <chrono>
 
 #include "db/sqlite.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 
 namespace rtls::db {

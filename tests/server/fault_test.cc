@@ -36,7 +36,7 @@
 #include <utility>
 #include <vector>
 
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 
 namespace rtls::server {
 namespace {

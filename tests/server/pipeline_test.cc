@@ -19,7 +19,7 @@
 #include <vector>
 
 #include "db/sqlite.h"
-#include "db/track_store.h"
+#include "db/sqlite_track_store.h"
 #include "db/track_writer.h"
 #include "server/ingest.h"
 #include "test_harness.h"

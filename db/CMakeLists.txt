@@ -1,12 +1,17 @@
-# rtls_db: schema and migrations, the batched track writer, queries and export, over SQLite.
-# SQLite stays PRIVATE: db/'s public headers only forward-declare its types.
+# rtls_db: schema and migrations, the batched track writer, queries and export, over SQLite or
+# PostgreSQL. SQLite and libpq stay PRIVATE: db/'s public headers only forward-declare their types.
 find_package(SQLite3 REQUIRED)
 # LZ4 compresses the stored chunks' texts (Debian liblz4-dev).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)
+# libpq (Debian libpq-dev) for the PostgreSQL store; PRIVATE like SQLite.
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 add_library(rtls_db STATIC
   export.cc
+  open_track_store.cc
+  pg.cc
+  pg_track_store.cc
   schema.cc
   sqlite.cc
   sqlite_checkpointer.cc
@@ -20,7 +25,7 @@ add_library(rtls_db STATIC
   track_writer.cc)
 target_link_libraries(rtls_db
   PUBLIC rtls_core Threads::Threads
-  PRIVATE SQLite::SQLite3 PkgConfig::LZ4 rtls_warnings)
+  PRIVATE SQLite::SQLite3 PkgConfig::LZ4 PkgConfig::LIBPQ rtls_warnings)
 
 # The storage benchmark is a plain program (it prints rows/s and ms; nothing asserts a time). It is
 # defined here rather than in bench/, whose glob links only core and sim.

@@ -1,0 +1,690 @@
+// PgTrackStore: one write connection (the writer thread's) with a session staging table, and a
+// pool of read connections. Schema v1 (created at the first open; docs/postgresql.md):
+//   fixes(tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected text[], residual,
+//         source, filtered, json) PRIMARY KEY (tag, t), PARTITION BY RANGE (t): fixes_YYYYMMDD,
+//         one a UTC day [day * 86400, (day + 1) * 86400)
+//   tags(id, kind, first_seen, last_seen), items(tag, ...), raw_reports(id, recv_t, ...)
+//   rtls_meta(key, value): schema_version
+// Text columns are COLLATE "C" so that ORDER BY is byte order, as SQLite's and std::sort's.
+#include "db/pg_track_store.h"
+
+#include <algorithm>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <mutex>
+#include <set>
+#include <string>
+#include <unordered_map>
+#include <utility>
+
+#include "core/fix_json.h"
+#include "db/pg.h"
+
+namespace rtls::db {
+namespace {
+
+constexpr int kSchemaVersion = 1;
+constexpr double kDay = 86400.0;
+// Partitions are named for years 1..9999; a fix outside them is not stored (as a non-finite t).
+constexpr std::int64_t kMinDay = -719162;  // 0001-01-01
+constexpr std::int64_t kMaxDay = 2932896;  // 9999-12-31
+
+constexpr const char* kSchema = R"sql(
+SET LOCAL client_min_messages = warning;
+SELECT pg_advisory_xact_lock(7263512);  -- nodes starting together create it once
+CREATE TABLE IF NOT EXISTS rtls_meta (key text PRIMARY KEY, value text NOT NULL);
+CREATE TABLE IF NOT EXISTS fixes (
+  tag text COLLATE "C" NOT NULL,
+  t double precision NOT NULL,
+  x double precision, y double precision, z double precision,
+  cov_xx double precision, cov_xy double precision, cov_yy double precision,
+  zone text COLLATE "C",
+  anchors integer NOT NULL,
+  rejected text[] NOT NULL,
+  residual double precision,
+  source text NOT NULL,
+  filtered boolean NOT NULL,
+  json text NOT NULL,
+  PRIMARY KEY (tag, t)
+) PARTITION BY RANGE (t);
+CREATE TABLE IF NOT EXISTS tags (
+  id text COLLATE "C" PRIMARY KEY,
+  kind text NOT NULL DEFAULT 'unknown',
+  first_seen double precision,
+  last_seen double precision);
+CREATE TABLE IF NOT EXISTS items (
+  tag text COLLATE "C" PRIMARY KEY,
+  x double precision NOT NULL, y double precision NOT NULL, z double precision NOT NULL,
+  sigma double precision NOT NULL, since double precision NOT NULL,
+  shelf text, zone text, updated double precision NOT NULL);
+CREATE TABLE IF NOT EXISTS raw_reports (
+  id bigserial PRIMARY KEY,
+  recv_t double precision NOT NULL,
+  tag text COLLATE "C" NOT NULL,
+  t double precision NOT NULL,
+  type text NOT NULL,
+  body text NOT NULL);
+CREATE INDEX IF NOT EXISTS raw_reports_recv_t ON raw_reports (recv_t);
+CREATE OR REPLACE VIEW fixes_time AS SELECT to_timestamp(t) AS time, * FROM fixes;
+INSERT INTO rtls_meta (key, value) VALUES ('schema_version', '1') ON CONFLICT (key) DO NOTHING;
+)sql";
+
+constexpr const char* kStage = R"sql(
+CREATE TEMP TABLE IF NOT EXISTS fixes_stage (
+  seq bigint NOT NULL, tag text COLLATE "C" NOT NULL, t double precision NOT NULL,
+  x double precision, y double precision, z double precision,
+  cov_xx double precision, cov_xy double precision, cov_yy double precision,
+  zone text, anchors integer NOT NULL, rejected text[] NOT NULL, residual double precision,
+  source text NOT NULL, filtered boolean NOT NULL, json text NOT NULL) ON COMMIT DELETE ROWS
+)sql";
+
+constexpr const char* kCopyStage =
+    "COPY fixes_stage (seq, tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, "
+    "residual, source, filtered, json) FROM STDIN";
+// The last of a batch's equal (tag, t) wins, and so does the batch over a stored row.
+constexpr const char* kUpsertFixes =
+    "INSERT INTO fixes (tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, "
+    "residual, source, filtered, json) "
+    "SELECT DISTINCT ON (tag, t) tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, "
+    "rejected, residual, source, filtered, json FROM fixes_stage ORDER BY tag, t, seq DESC "
+    "ON CONFLICT (tag, t) DO UPDATE SET x = excluded.x, y = excluded.y, z = excluded.z, "
+    "cov_xx = excluded.cov_xx, cov_xy = excluded.cov_xy, cov_yy = excluded.cov_yy, "
+    "zone = excluded.zone, anchors = excluded.anchors, rejected = excluded.rejected, "
+    "residual = excluded.residual, source = excluded.source, filtered = excluded.filtered, "
+    "json = excluded.json";
+constexpr const char* kUpsertTagSpans =
+    "INSERT INTO tags (id, kind, first_seen, last_seen) "
+    "SELECT tag, 'unknown', min(t), max(t) FROM fixes_stage GROUP BY tag "
+    "ON CONFLICT (id) DO UPDATE SET first_seen = least(tags.first_seen, excluded.first_seen), "
+    "last_seen = greatest(tags.last_seen, excluded.last_seen) "
+    "WHERE tags.first_seen IS NULL OR excluded.first_seen < tags.first_seen "
+    "OR excluded.last_seen > tags.last_seen";
+constexpr const char* kUpsertTagKind =
+    "INSERT INTO tags (id, kind) VALUES ($1, $2) ON CONFLICT (id) DO UPDATE SET kind = "
+    "excluded.kind";
+constexpr const char* kUpsertItem =
+    "INSERT INTO items (tag, x, y, z, sigma, since, shelf, zone, updated) VALUES ($1, $2, $3, $4, "
+    "$5, $6, $7, $8, $9) ON CONFLICT (tag) DO UPDATE SET x = excluded.x, y = excluded.y, z = "
+    "excluded.z, sigma = excluded.sigma, since = excluded.since, shelf = excluded.shelf, zone = "
+    "excluded.zone, updated = excluded.updated";
+constexpr const char* kCopyRaw = "COPY raw_reports (recv_t, tag, t, type, body) FROM STDIN";
+constexpr const char* kFixColumns =
+    "t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, residual, source, filtered";
+
+double WallClockNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+std::string Num(double v) {
+  std::string s;
+  pg::AppendCopyDouble(v, &s);
+  return s;
+}
+
+// Days since 1970-01-01 -> "YYYYMMDD" (Howard Hinnant's civil_from_days).
+std::string DayName(std::int64_t z) {
+  z += 719468;
+  const std::int64_t era = (z >= 0 ? z : z - 146096) / 146097;
+  const std::int64_t doe = z - era * 146097;
+  const std::int64_t yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+  const std::int64_t doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+  const std::int64_t mp = (5 * doy + 2) / 153;
+  const std::int64_t d = doy - (153 * mp + 2) / 5 + 1;
+  const std::int64_t m = mp < 10 ? mp + 3 : mp - 9;
+  const std::int64_t y = yoe + era * 400 + (m <= 2 ? 1 : 0);
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "%04d%02d%02d", static_cast<int>(y), static_cast<int>(m),
+                static_cast<int>(d));
+  return buf;
+}
+
+// "YYYYMMDD" -> days since 1970-01-01 (days_from_civil); nullopt when it is not one.
+std::optional<std::int64_t> DayOfName(std::string_view s) {
+  if (s.size() != 8 || !std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+    return std::nullopt;
+  }
+  std::int64_t y = std::stoll(std::string(s.substr(0, 4)));
+  const std::int64_t m = std::stoll(std::string(s.substr(4, 2)));
+  const std::int64_t d = std::stoll(std::string(s.substr(6, 2)));
+  y -= m <= 2 ? 1 : 0;
+  const std::int64_t era = (y >= 0 ? y : y - 399) / 400;
+  const std::int64_t yoe = y - era * 400;
+  const std::int64_t doy = (153 * (m > 2 ? m - 3 : m + 9) + 2) / 5 + d - 1;
+  const std::int64_t doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+  return era * 146097 + doe - 719468;
+}
+
+std::int64_t DayOf(double t) { return static_cast<std::int64_t>(std::floor(t / kDay)); }
+
+// A text[] value as PostgreSQL prints it: {a,"b c","d\"e"} -> elements.
+std::vector<std::string> ParseTextArray(std::string_view s) {
+  std::vector<std::string> out;
+  if (s.size() < 2 || s.front() != '{' || s.back() != '}') return out;
+  s = s.substr(1, s.size() - 2);
+  std::size_t i = 0;
+  while (i < s.size()) {
+    std::string e;
+    if (s[i] == '"') {
+      ++i;
+      while (i < s.size() && s[i] != '"') {
+        if (s[i] == '\\' && i + 1 < s.size()) ++i;
+        e.push_back(s[i++]);
+      }
+      ++i;  // closing quote
+    } else {
+      while (i < s.size() && s[i] != ',') e.push_back(s[i++]);
+    }
+    out.push_back(std::move(e));
+    if (i < s.size() && s[i] == ',') ++i;
+  }
+  return out;
+}
+
+// The array literal of `v` with every element quoted (then COPY-escaped by the caller).
+void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out) {
+  out->push_back('{');
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    if (i > 0) out->push_back(',');
+    out->push_back('"');
+    for (const char c : v[i]) {
+      if (c == '"' || c == '\\') out->push_back('\\');
+      out->push_back(c);
+    }
+    out->push_back('"');
+  }
+  out->push_back('}');
+}
+
+void AppendCopyNumberOrNull(double v, std::string* out) {
+  if (std::isfinite(v)) {
+    pg::AppendCopyDouble(v, out);
+  } else {
+    out->append("\\N");  // the contract writes null for a non-finite number; SQL gets NULL
+  }
+}
+
+core::FixSource SourceOf(std::string_view s) {
+  if (s == "twr") return core::FixSource::kTwr;
+  if (s == "tdoa") return core::FixSource::kTdoa;
+  return core::FixSource::kRanges;
+}
+
+// Row `r` of a kFixColumns result (columns from `c`) into *fix (tag set by the caller).
+void ReadFix(const pg::Result& res, int r, core::Fix* fix) {
+  fix->t = res.Double(r, 0);
+  fix->pos = core::Vec3(res.Double(r, 1), res.Double(r, 2), res.Double(r, 3));
+  const double xx = res.Double(r, 4), xy = res.Double(r, 5), yy = res.Double(r, 6);
+  fix->cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
+  fix->zone = std::string(res.Text(r, 7));
+  fix->anchors = static_cast<int>(res.Int(r, 8));
+  fix->rejected = ParseTextArray(res.Text(r, 9));
+  fix->residual = res.Double(r, 10);
+  fix->source = SourceOf(res.Text(r, 11));
+  fix->filtered = res.Bool(r, 12);
+}
+
+TagRecord ReadTag(const pg::Result& res, int r) {
+  TagRecord tag;
+  tag.id = std::string(res.Text(r, 0));
+  tag.kind = std::string(res.Text(r, 1));
+  tag.first_seen = res.IsNull(r, 2) ? 0.0 : res.Double(r, 2);
+  tag.last_seen = res.IsNull(r, 3) ? 0.0 : res.Double(r, 3);
+  return tag;
+}
+
+ItemRecord ReadItem(const pg::Result& res, int r) {
+  ItemRecord item;
+  item.tag = std::string(res.Text(r, 0));
+  item.pos = core::Vec3(res.Double(r, 1), res.Double(r, 2), res.Double(r, 3));
+  item.sigma = res.Double(r, 4);
+  item.since = res.Double(r, 5);
+  item.shelf = std::string(res.Text(r, 6));
+  item.zone = std::string(res.Text(r, 7));
+  item.updated = res.Double(r, 8);
+  return item;
+}
+
+}  // namespace
+
+struct PgTrackStore::Impl {
+  Impl(std::string c, PgOptions o) : conninfo(std::move(c)), options(o) {}
+
+  // Borrows a read connection for a scope (reopened first when it went bad).
+  class Lease {
+   public:
+    explicit Lease(Impl* impl) : impl_(impl), conn_(impl->Acquire()) {}
+    ~Lease() { impl_->Release(conn_); }
+    Lease(const Lease&) = delete;
+    Lease& operator=(const Lease&) = delete;
+    pg::Connection* operator->() const { return conn_; }
+
+   private:
+    Impl* impl_;
+    pg::Connection* conn_;
+  };
+
+  pg::Connection* Acquire() {
+    pg::Connection* conn = nullptr;
+    {
+      std::unique_lock<std::mutex> lock(pool_mu);
+      for (;;) {
+        if (!free_reads.empty()) {
+          conn = free_reads.back();
+          free_reads.pop_back();
+          break;
+        }
+        if (static_cast<int>(reads.size()) < std::max(1, options.read_connections)) {
+          reads.push_back(std::make_unique<pg::Connection>(conninfo));
+          conn = reads.back().get();
+          break;
+        }
+        pool_cv.wait(lock);
+      }
+    }
+    try {
+      conn->EnsureOpen();
+    } catch (...) {
+      Release(conn);
+      throw;
+    }
+    return conn;
+  }
+
+  void Release(pg::Connection* conn) {
+    {
+      std::lock_guard<std::mutex> lock(pool_mu);
+      free_reads.push_back(conn);
+    }
+    pool_cv.notify_one();
+  }
+
+  // The writer's connection, reopened (and its staging table made again) when it went bad.
+  pg::Connection& W() {
+    if (writer->EnsureOpen()) stage_ready = false;
+    if (!stage_ready) {
+      writer->Exec(kStage, "create staging table");
+      stage_ready = true;
+    }
+    return *writer;
+  }
+
+  void LoadPartitions() {
+    partitions.clear();
+    pg::Result r = writer->Exec(
+        "SELECT c.relname FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid "
+        "WHERE i.inhparent = 'fixes'::regclass",
+        "list partitions");
+    for (int i = 0; i < r.rows(); ++i) {
+      const std::string_view name = r.Text(i, 0);
+      if (name.substr(0, 6) != "fixes_") continue;
+      if (const auto day = DayOfName(name.substr(6))) partitions.insert(*day);
+    }
+  }
+
+  // Creates the partitions of `days` (and partitions_ahead days after the last) not made yet.
+  void EnsurePartitions(const std::set<std::int64_t>& days) {
+    if (days.empty()) return;
+    std::set<std::int64_t> want = days;
+    for (int i = 1; i <= options.partitions_ahead; ++i) {
+      if (*days.rbegin() + i <= kMaxDay) want.insert(*days.rbegin() + i);
+    }
+    for (const std::int64_t day : want) {
+      if (partitions.count(day) != 0) continue;
+      const std::string name = "fixes_" + DayName(day);
+      // IF NOT EXISTS: another node may have made it meanwhile (same name, same bounds).
+      W().Exec("CREATE TABLE IF NOT EXISTS " + name + " PARTITION OF fixes FOR VALUES FROM (" +
+                   Num(static_cast<double>(day) * kDay) + ") TO (" +
+                   Num(static_cast<double>(day + 1) * kDay) + ")",
+               "create partition " + name);
+      partitions.insert(day);
+    }
+  }
+
+  // One page of `tag`'s fixes in [from, to] (at most `limit` + 1 rows: the extra row's t is the
+  // next page's start). `columns`: kFixColumns or "t, json".
+  pg::Result Page(const char* columns, const std::string& tag, double from, double to,
+                  int limit) {
+    const std::string sql = std::string("SELECT ") + columns +
+                            " FROM fixes WHERE tag = $1 AND t >= $2::float8 AND t <= $3::float8 "
+                            "ORDER BY t LIMIT $4";
+    const std::string f = Num(from), t = Num(to), n = std::to_string(limit + 1);
+    Lease lease(this);
+    return lease->Exec(sql, {tag.c_str(), f.c_str(), t.c_str(), n.c_str()}, "read track");
+  }
+
+  std::vector<std::string> ScanIds(const std::vector<std::string>& tags) {
+    std::vector<std::string> ids = tags;
+    if (ids.empty()) {
+      Lease lease(this);
+      pg::Result r = lease->Exec("SELECT id FROM tags ORDER BY id", "list tags");
+      for (int i = 0; i < r.rows(); ++i) ids.emplace_back(r.Text(i, 0));
+    } else {
+      std::sort(ids.begin(), ids.end());
+      ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+    }
+    return ids;
+  }
+
+  std::string conninfo;
+  PgOptions options;
+
+  std::mutex write_mu;  // Write / DeleteOlderThan: one at a time even if misused
+  std::unique_ptr<pg::Connection> writer;
+  bool stage_ready = false;
+  std::set<std::int64_t> partitions;  // days with a partition (under write_mu)
+  std::string copy_buf;
+  std::string json_buf;
+
+  std::mutex pool_mu;
+  std::condition_variable pool_cv;
+  std::vector<std::unique_ptr<pg::Connection>> reads;
+  std::vector<pg::Connection*> free_reads;
+};
+
+PgTrackStore::PgTrackStore(const std::string& conninfo, PgOptions options)
+    : impl_(std::make_unique<Impl>(conninfo, options)) {
+  Impl& im = *impl_;
+  im.writer = std::make_unique<pg::Connection>(conninfo);
+  {
+    pg::Transaction tx(*im.writer);
+    im.writer->Exec(kSchema, "create schema");
+    tx.Commit();
+  }
+  pg::Result v = im.writer->Exec("SELECT value FROM rtls_meta WHERE key = 'schema_version'",
+                                 "read schema version");
+  const int version = v.rows() == 1 ? std::stoi(std::string(v.Text(0, 0))) : 0;
+  if (version > kSchemaVersion) {
+    throw DbError(0, "postgresql store has schema version " + std::to_string(version) +
+                         ", newer than this build's " + std::to_string(kSchemaVersion));
+  }
+  std::lock_guard<std::mutex> lock(im.write_mu);
+  im.LoadPartitions();
+  im.W();
+}
+
+PgTrackStore::~PgTrackStore() = default;
+
+int PgTrackStore::CurrentSchemaVersion() { return kSchemaVersion; }
+
+void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
+  Impl& im = *impl_;
+  std::lock_guard<std::mutex> lock(im.write_mu);
+  // The rows for COPY, and the days they fall in.
+  std::string& buf = im.copy_buf;
+  buf.clear();
+  std::set<std::int64_t> days;
+  std::int64_t seq = 0;
+  for (std::size_t b = 0; b < count; ++b) {
+    for (const core::Fix& f : batches[b].fixes) {
+      if (!std::isfinite(f.t)) continue;  // cannot be ordered or asked for; the codec refuses it
+      const std::int64_t day = DayOf(f.t);
+      if (day < kMinDay || day > kMaxDay) continue;
+      days.insert(day);
+      buf.append(std::to_string(seq++));
+      buf.push_back('\t');
+      pg::AppendCopyText(f.tag, &buf);
+      buf.push_back('\t');
+      pg::AppendCopyDouble(f.t, &buf);
+      for (const double v : {f.pos.x(), f.pos.y(), f.pos.z(), f.cov(0, 0), f.cov(0, 1), f.cov(1, 1)}) {
+        buf.push_back('\t');
+        AppendCopyNumberOrNull(v, &buf);
+      }
+      buf.push_back('\t');
+      if (f.zone.empty()) {
+        buf.append("\\N");
+      } else {
+        pg::AppendCopyText(f.zone, &buf);
+      }
+      buf.push_back('\t');
+      buf.append(std::to_string(f.anchors));
+      buf.push_back('\t');
+      im.json_buf.clear();
+      AppendArrayLiteral(f.rejected, &im.json_buf);
+      pg::AppendCopyText(im.json_buf, &buf);
+      buf.push_back('\t');
+      AppendCopyNumberOrNull(f.residual, &buf);
+      buf.push_back('\t');
+      buf.append(core::FixSourceName(f.source));
+      buf.append(f.filtered ? "\tt\t" : "\tf\t");
+      im.json_buf.clear();
+      core::AppendFixJson(f, &im.json_buf);
+      pg::AppendCopyText(im.json_buf, &buf);
+      buf.push_back('\n');
+    }
+  }
+  im.EnsurePartitions(days);
+  pg::Connection& w = im.W();
+  pg::Transaction tx(w);
+  for (std::size_t b = 0; b < count; ++b) {
+    for (const TagRecord& tag : batches[b].tags) {
+      const std::string kind = tag.kind.empty() ? "unknown" : tag.kind;
+      w.Exec(kUpsertTagKind, {tag.id.c_str(), kind.c_str()}, "upsert tag kind");
+    }
+  }
+  if (seq > 0) {
+    w.CopyIn(kCopyStage, buf, "copy fixes");
+    w.Exec(kUpsertFixes, "upsert fixes");
+    w.Exec(kUpsertTagSpans, "upsert tag spans");
+  }
+  const double wall = WallClockNow();
+  std::string raw;
+  for (std::size_t b = 0; b < count; ++b) {
+    const WriteBatch& batch = batches[b];
+    for (const ItemRecord& item : batch.items) {
+      const std::string x = Num(item.pos.x()), y = Num(item.pos.y()), z = Num(item.pos.z()),
+                        sigma = Num(item.sigma), since = Num(item.since),
+                        updated = Num(item.updated);
+      w.Exec(kUpsertItem,
+             {item.tag.c_str(), x.c_str(), y.c_str(), z.c_str(), sigma.c_str(), since.c_str(),
+              item.shelf.empty() ? nullptr : item.shelf.c_str(),
+              item.zone.empty() ? nullptr : item.zone.c_str(), updated.c_str()},
+             "upsert item");
+    }
+    const double recv_t = batch.recv_t != 0.0 ? batch.recv_t : wall;
+    for (const RawReport& r : batch.raw) {
+      pg::AppendCopyDouble(r.recv_t != 0.0 ? r.recv_t : recv_t, &raw);
+      raw.push_back('\t');
+      pg::AppendCopyText(r.tag, &raw);
+      raw.push_back('\t');
+      pg::AppendCopyDouble(r.t, &raw);
+      raw.push_back('\t');
+      pg::AppendCopyText(r.type, &raw);
+      raw.push_back('\t');
+      pg::AppendCopyText(r.body, &raw);
+      raw.push_back('\n');
+    }
+  }
+  if (!raw.empty()) w.CopyIn(kCopyRaw, raw, "copy raw reports");
+  tx.Commit();
+}
+
+std::int64_t PgTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_rows) {
+  Impl& im = *impl_;
+  if (max_rows <= 0) return 0;
+  std::lock_guard<std::mutex> lock(im.write_mu);
+  pg::Connection& w = im.W();
+  im.LoadPartitions();  // another node's retention may have dropped some
+  std::int64_t deleted = 0;
+  const std::int64_t cut_day = DayOf(cutoff);
+  // Whole days before the cutoff's: dropped (each counted first, for the metrics).
+  for (auto it = im.partitions.begin(); it != im.partitions.end() && *it < cut_day;) {
+    const std::string name = "fixes_" + DayName(*it);
+    pg::Transaction tx(w);
+    pg::Result n = w.Exec("SELECT count(*) FROM " + name, "count partition " + name);
+    w.Exec("DROP TABLE IF EXISTS " + name, "drop partition " + name);
+    tx.Commit();
+    deleted += n.Int(0, 0);
+    it = im.partitions.erase(it);
+  }
+  // The cutoff's own day: its older rows, at most the budget's rest.
+  if (deleted < max_rows && im.partitions.count(cut_day) != 0) {
+    const std::string name = "fixes_" + DayName(cut_day);
+    const std::string c = Num(cutoff), n = std::to_string(max_rows - deleted);
+    pg::Result r = w.Exec("DELETE FROM " + name + " WHERE ctid = ANY(ARRAY(SELECT ctid FROM " +
+                              name + " WHERE t < $1::float8 LIMIT $2))",
+                          {c.c_str(), n.c_str()}, "delete old fixes");
+    deleted += r.Affected();
+  }
+  if (deleted < max_rows) {
+    const std::string c = Num(cutoff), n = std::to_string(max_rows - deleted);
+    pg::Result r = w.Exec(
+        "DELETE FROM raw_reports WHERE id IN (SELECT id FROM raw_reports WHERE recv_t < "
+        "$1::float8 LIMIT $2)",
+        {c.c_str(), n.c_str()}, "delete old raw reports");
+    deleted += r.Affected();
+  }
+  return deleted;
+}
+
+TrackPage PgTrackStore::Track(const std::string& tag, double from, double to, int limit) {
+  if (limit < 1) limit = 1;
+  TrackPage page;
+  const pg::Result r = impl_->Page(kFixColumns, tag, from, to, limit);
+  const int n = std::min(r.rows(), limit);
+  page.points.resize(static_cast<std::size_t>(n));
+  for (int i = 0; i < n; ++i) {
+    core::Fix& f = page.points[static_cast<std::size_t>(i)];
+    f.tag = tag;
+    ReadFix(r, i, &f);
+  }
+  if (r.rows() > limit) page.next = r.Double(limit, 0);
+  return page;
+}
+
+TrackJsonPage PgTrackStore::AppendTrackPoints(const std::string& tag, double from, double to,
+                                              int limit, std::string* out) {
+  if (limit < 1) limit = 1;
+  TrackJsonPage page;
+  const pg::Result r = impl_->Page("t, json", tag, from, to, limit);
+  const int n = std::min(r.rows(), limit);
+  std::size_t bytes = 0;
+  for (int i = 0; i < n; ++i) bytes += r.Text(i, 1).size() + 1;
+  out->reserve(out->size() + bytes);
+  for (int i = 0; i < n; ++i) {
+    if (i > 0) out->push_back(',');
+    out->append(r.Text(i, 1));
+  }
+  page.points = static_cast<std::size_t>(n);
+  if (r.rows() > limit) page.next = r.Double(limit, 0);
+  return page;
+}
+
+std::vector<TagRecord> PgTrackStore::Tags() {
+  Impl::Lease lease(impl_.get());
+  pg::Result r =
+      lease->Exec("SELECT id, kind, first_seen, last_seen FROM tags ORDER BY id", "list tags");
+  std::vector<TagRecord> out;
+  out.reserve(static_cast<std::size_t>(r.rows()));
+  for (int i = 0; i < r.rows(); ++i) out.push_back(ReadTag(r, i));
+  return out;
+}
+
+std::optional<TagRecord> PgTrackStore::Tag(const std::string& id) {
+  Impl::Lease lease(impl_.get());
+  pg::Result r = lease->Exec("SELECT id, kind, first_seen, last_seen FROM tags WHERE id = $1",
+                             {id.c_str()}, "read tag");
+  if (r.rows() == 0) return std::nullopt;
+  return ReadTag(r, 0);
+}
+
+std::vector<ItemRecord> PgTrackStore::Items() {
+  Impl::Lease lease(impl_.get());
+  pg::Result r = lease->Exec(
+      "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items ORDER BY tag",
+      "list items");
+  std::vector<ItemRecord> out;
+  for (int i = 0; i < r.rows(); ++i) out.push_back(ReadItem(r, i));
+  return out;
+}
+
+std::optional<ItemRecord> PgTrackStore::Item(const std::string& tag) {
+  Impl::Lease lease(impl_.get());
+  pg::Result r = lease->Exec(
+      "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items WHERE tag = $1",
+      {tag.c_str()}, "read item");
+  if (r.rows() == 0) return std::nullopt;
+  return ReadItem(r, 0);
+}
+
+std::vector<core::Fix> PgTrackStore::LatestFixes() {
+  Impl::Lease lease(impl_.get());
+  // Per tag, its last row by the (tag, t) index of each partition.
+  pg::Result r = lease->Exec(std::string("SELECT g.id, f.* FROM tags g CROSS JOIN LATERAL (SELECT ") +
+                                 kFixColumns +
+                                 " FROM fixes WHERE tag = g.id ORDER BY t DESC LIMIT 1) f "
+                                 "ORDER BY g.id",
+                             "read latest fixes");
+  std::vector<core::Fix> out(static_cast<std::size_t>(r.rows()));
+  for (int i = 0; i < r.rows(); ++i) {
+    core::Fix& f = out[static_cast<std::size_t>(i)];
+    f.tag = std::string(r.Text(i, 0));
+    // ReadFix reads columns 0..12; here they start at 1.
+    f.t = r.Double(i, 1);
+    f.pos = core::Vec3(r.Double(i, 2), r.Double(i, 3), r.Double(i, 4));
+    const double xx = r.Double(i, 5), xy = r.Double(i, 6), yy = r.Double(i, 7);
+    f.cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
+    f.zone = std::string(r.Text(i, 8));
+    f.anchors = static_cast<int>(r.Int(i, 9));
+    f.rejected = ParseTextArray(r.Text(i, 10));
+    f.residual = r.Double(i, 11);
+    f.source = SourceOf(r.Text(i, 12));
+    f.filtered = r.Bool(i, 13);
+  }
+  return out;
+}
+
+std::int64_t PgTrackStore::ScanTracks(const std::vector<std::string>& tags, double from,
+                                      double to, const FixVisitor& visit) {
+  std::int64_t n = 0;
+  for (const std::string& tag : impl_->ScanIds(tags)) {
+    double start = from;
+    for (;;) {
+      // A page at a time; the connection is back in the pool before the visitor runs.
+      TrackPage page = Track(tag, start, to, impl_->options.scan_page_rows);
+      for (const core::Fix& f : page.points) {
+        ++n;
+        if (!visit(f)) return n;
+      }
+      if (!page.next) break;
+      start = *page.next;
+    }
+  }
+  return n;
+}
+
+std::int64_t PgTrackStore::ScanTrackJson(const std::vector<std::string>& tags, double from,
+                                         double to, const FixJsonVisitor& visit) {
+  std::int64_t n = 0;
+  for (const std::string& tag : impl_->ScanIds(tags)) {
+    double start = from;
+    for (;;) {
+      const int limit = std::max(1, impl_->options.scan_page_rows);
+      const pg::Result r = impl_->Page("t, json", tag, start, to, limit);
+      const int rows = std::min(r.rows(), limit);
+      for (int i = 0; i < rows; ++i) {
+        ++n;
+        if (!visit(r.Text(i, 1))) return n;
+      }
+      if (r.rows() <= limit) break;
+      start = r.Double(limit, 0);
+    }
+  }
+  return n;
+}
+
+std::int64_t PgTrackStore::CountFixes() {
+  Impl::Lease lease(impl_.get());
+  pg::Result r = lease->Exec("SELECT count(*) FROM fixes", "count fixes");
+  return r.Int(0, 0);
+}
+
+std::vector<std::string> PgTrackStore::Partitions() {
+  std::lock_guard<std::mutex> lock(impl_->write_mu);
+  impl_->LoadPartitions();
+  std::vector<std::string> out;
+  for (const std::int64_t day : impl_->partitions) out.push_back("fixes_" + DayName(day));
+  return out;
+}
+
+}  // namespace rtls::db

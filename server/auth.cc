@@ -21,8 +21,11 @@ AuthResult Authorizer::Check(Access access, std::string_view token) const {
   const std::string& needed = access == Access::kRead     ? tokens_.read
                               : access == Access::kIngest ? tokens_.ingest
                                                           : tokens_.admin;
-  // An unset token leaves that kind of access open (a server without tokens is an open server).
-  if (needed.empty()) return AuthResult::kOk;
+  // An unset token leaves that kind of access open (a server without tokens is an open server),
+  // except admin access: once any token is set, a change needs the admin token, and with none
+  // set nobody may change anything (an admin route added later is not open by accident).
+  const bool any_token = !tokens_.read.empty() || !tokens_.ingest.empty() || !tokens_.admin.empty();
+  if (needed.empty() && !(access == Access::kAdmin && any_token)) return AuthResult::kOk;
   if (token.empty()) return AuthResult::kMissing;
   // Evaluate every comparison so that the time does not tell which token matched.
   const bool is_needed = !needed.empty() && ConstantTimeEquals(token, needed);

@@ -32,6 +32,23 @@ int PollOne(int fd, short events, std::chrono::milliseconds timeout) {
   }
 }
 
+const char* Reason(int status) {
+  switch (status) {
+    case 400: return "Bad Request";
+    case 408: return "Request Timeout";
+    case 411: return "Length Required";
+    case 413: return "Payload Too Large";
+    case 415: return "Unsupported Media Type";
+    case 417: return "Expectation Failed";
+    case 421: return "Misdirected Request";
+    case 431: return "Request Header Fields Too Large";
+    case 501: return "Not Implemented";
+    case 503: return "Service Unavailable";
+    case 505: return "HTTP Version Not Supported";
+    default: return "Error";
+  }
+}
+
 void IpAndPort(const sockaddr_storage& addr, socklen_t len, std::string& ip, int& port) {
   char host[NI_MAXHOST];
   char serv[NI_MAXSERV];
@@ -168,6 +185,7 @@ class Connection final : public httplib::Stream {
  public:
   Connection(int fd, ConnectionServer* owner) : fd_(fd), owner_(owner) {}
   ~Connection() override {
+    Release();
     ::shutdown(fd_, SHUT_RDWR);
     ::close(fd_);
     owner_->Closed(counted_);
@@ -215,14 +233,18 @@ class Connection final : public httplib::Stream {
 
   socket_t socket() const override { return fd_; }
 
-  // Reads what the socket holds without waiting. False at end of stream or on an error.
+  // Reads what the socket holds without waiting, up to a little past what the current request
+  // needs (a head: max_head_bytes; an accepted head: its body). False at end of stream or on an
+  // error.
   bool ReadAvailable() {
     char chunk[16384];
+    const std::size_t want =
+        head_complete_ ? head_len_ + body_len_ : owner_->options_.front_door.max_head_bytes + 1;
     for (;;) {
+      if (buf_.size() - off_ >= want) return true;
       const ssize_t n = ::recv(fd_, chunk, sizeof(chunk), MSG_DONTWAIT);
       if (n > 0) {
         buf_.append(chunk, static_cast<std::size_t>(n));
-        if (buf_.size() - off_ > ConnectionServer::kMaxHeadBytes) return true;
         if (static_cast<std::size_t>(n) < sizeof(chunk)) return true;
         continue;
       }
@@ -234,37 +256,89 @@ class Connection final : public httplib::Stream {
 
   bool HasBytes() const { return off_ < buf_.size(); }
 
-  // True once the buffered bytes hold a whole request head, or more bytes than a head may have
-  // (left to httplib to refuse). Scans each byte once.
-  bool HeadReady() {
-    if (head_complete_) return true;
-    for (std::size_t i = std::max(off_, scan_); i < buf_.size(); ++i) {
-      if (buf_[i] != '\n') continue;
-      const std::size_t k = i - off_;  // bytes of this request before i
-      if ((k >= 1 && buf_[i - 1] == '\n') ||
-          (k >= 3 && buf_[i - 1] == '\r' && buf_[i - 2] == '\n' && buf_[i - 3] == '\r')) {
-        head_complete_ = true;
-        break;
+  enum class Step { kMore, kReady, kRefuse };
+
+  // After a read: kReady once the buffered bytes hold a whole request (its head accepted by the
+  // front door and its Content-Length bytes); kRefuse when the front door refuses it (refusal()
+  // is the answer); kMore otherwise. Scans each byte of a head once.
+  Step Advance(Clock::time_point now) {
+    const ConnectionOptions& options = owner_->options_;
+    if (!head_complete_) {
+      std::size_t end = std::string::npos;
+      for (std::size_t i = std::max(off_, scan_); i < buf_.size(); ++i) {
+        if (buf_[i] != '\n') continue;
+        const std::size_t k = i - off_;  // bytes of this request before i
+        if ((k >= 1 && buf_[i - 1] == '\n') ||
+            (k >= 3 && buf_[i - 1] == '\r' && buf_[i - 2] == '\n' && buf_[i - 3] == '\r')) {
+          end = i + 1;
+          break;
+        }
+      }
+      scan_ = buf_.size();
+      if (end == std::string::npos) {
+        if (buf_.size() - off_ <= options.front_door.max_head_bytes) return Step::kMore;
+        return Refusal(431, "head: no end within " + std::to_string(options.front_door.max_head_bytes) +
+                                " bytes", "headers_too_large");
+      }
+      head_complete_ = true;
+      head_len_ = end - off_;
+      const HeadVerdict verdict =
+          CheckHead(std::string_view(buf_).substr(off_, head_len_), options.front_door);
+      if (verdict.status != 0) return Refusal(verdict.status, verdict.message, verdict.code);
+      body_len_ = verdict.body_bytes;
+      if (body_len_ > 0) {
+        if (!owner_->ReserveBody(body_len_)) {
+          body_len_ = 0;
+          return Refusal(503, "body: too many bodies are being received, retry", "busy");
+        }
+        reserved_ = body_len_;
+        body_start_ = now;
+        body_deadline_limit_ = now + owner_->read_timeout_ + RateTime(body_len_);
+        if (verdict.expect_at != std::string_view::npos) {
+          // Answer 100 here (the body is read here), and rename the header so that httplib does
+          // not answer it again: "Expect" -> "X-Seen" (same length).
+          static constexpr char kContinue[] = "HTTP/1.1 100 Continue\r\n\r\n";
+          (void)::send(fd_, kContinue, sizeof(kContinue) - 1, MSG_NOSIGNAL | MSG_DONTWAIT);
+          buf_.replace(off_ + verdict.expect_at, 6, "X-Seen");
+        }
       }
     }
-    scan_ = buf_.size();
-    return head_complete_ || buf_.size() - off_ > ConnectionServer::kMaxHeadBytes;
+    const std::size_t have = buf_.size() - off_;
+    if (have >= head_len_ + body_len_) return Step::kReady;
+    // A body on its way: due at the minimum rate of what has come so far, after the grace.
+    const std::size_t got = have - head_len_;
+    deadline_ = std::min(body_deadline_limit_, body_start_ + owner_->read_timeout_ + RateTime(got + 1));
+    park_deadline_ = deadline_;
+    in_body_ = true;
+    return Step::kMore;
   }
 
-  // Before process_request: with the whole head buffered, later reads are the body's (each timed
-  // by read_timeout); otherwise the head deadline still holds.
+  // The answer of a refused request (head and JSON body; Connection: close).
+  const std::string& refusal() const { return refusal_; }
+
+  // Before process_request: the whole request is buffered, so reads no longer wait on deadlines.
   void BeginRequest() {
-    if (head_complete_) deadline_ = {};
+    deadline_ = {};
     last_used_ = Clock::now();
   }
 
   // After process_request: the next request's head starts at the first unread byte.
   void EndRequest() {
     head_complete_ = false;
+    in_body_ = false;
+    head_len_ = 0;
+    body_len_ = 0;
+    Release();
     scan_ = off_;
     ++served_;
   }
 
+  bool in_body() const { return in_body_; }
+
+  // Called with the owner's stats: a body too slow (the caller answers 408).
+  Step BodyTimedOut() {
+    return Refusal(408, "body: slower than http.min_body_rate_bytes_s", "request_timeout");
+  }
   std::size_t served() const { return served_; }
   bool timed_out() const { return timed_out_; }
 
@@ -275,8 +349,27 @@ class Connection final : public httplib::Stream {
   Clock::time_point parked_since_{};
   Clock::time_point last_used_ = Clock::now();  // accept, then each request's start
   Clock::time_point park_deadline_{};
+  Clock::time_point linger_until_{};  // a refused connection closes by then
 
  private:
+  std::chrono::milliseconds RateTime(std::size_t bytes) const {
+    const std::size_t rate = std::max<std::size_t>(1, owner_->options_.min_body_rate);
+    return std::chrono::milliseconds(static_cast<std::int64_t>(bytes / rate * 1000 + bytes % rate * 1000 / rate));
+  }
+
+  Step Refusal(int status, const std::string& message, const std::string& code) {
+    const std::string body = ErrorJson(message, code);
+    refusal_ = "HTTP/1.1 " + std::to_string(status) + " " + Reason(status) +
+               "\r\nContent-Type: application/json\r\nConnection: close\r\nContent-Length: " +
+               std::to_string(body.size()) + "\r\n\r\n" + body;
+    return Step::kRefuse;
+  }
+
+  void Release() {
+    if (reserved_ > 0) owner_->ReleaseBody(reserved_);
+    reserved_ = 0;
+  }
+
   // Waits (read_timeout, and the head deadline) for bytes and appends them. False on timeout,
   // end of stream or error.
   bool Fill() {
@@ -305,7 +398,12 @@ class Connection final : public httplib::Stream {
   }
 
   void Compact() {
-    buf_.clear();
+    // A large body's buffer is not kept for the connection's keep-alive life.
+    if (buf_.capacity() > (std::size_t{64} << 10)) {
+      std::string().swap(buf_);
+    } else {
+      buf_.clear();
+    }
     off_ = 0;
     scan_ = 0;
   }
@@ -317,12 +415,22 @@ class Connection final : public httplib::Stream {
   std::size_t scan_ = 0;
   std::size_t served_ = 0;
   bool head_complete_ = false;
+  bool in_body_ = false;
   bool timed_out_ = false;
+  std::size_t head_len_ = 0;
+  std::size_t body_len_ = 0;
+  std::size_t reserved_ = 0;
+  Clock::time_point body_start_{};
+  Clock::time_point body_deadline_limit_{};
+  std::string refusal_;
 };
 
 // ---------------------------------------------------------------------------------------------
-// Parker: one thread polling every parked connection. Readable: read what came; a complete head
-// goes to the pool. Past its deadline: closed. Thread-safe; Stop() closes what is still parked.
+// Parker: one thread polling every parked connection. Readable: read what came; a complete
+// request (head accepted, body buffered) goes to the pool, a refused one is answered and lingers.
+// Past its deadline: closed (a body too slow is answered 408 first). Lingering connections (a
+// refusal sent, the write side shut) are read and the bytes dropped until the client closes or
+// kLinger passes. Thread-safe; Stop() closes what is still parked or lingering.
 
 class Parker {
  public:
@@ -347,16 +455,32 @@ class Parker {
     return true;
   }
 
+  // Takes a connection whose refusal was sent (write side shut): closed after kLinger or when
+  // the client closes, whichever comes first.
+  void Linger(std::shared_ptr<Connection> conn) {
+    conn->linger_until_ = Clock::now() + ConnectionServer::kLinger;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_) return;  // closes here
+      lingering_.push_back(std::move(conn));
+    }
+    Wake();
+  }
+
   // Takes the least recently used parked connection out (the one whose last request, or accept,
-  // is oldest; closed on the parker's thread, where it is polled): false when none is parked. The
+  // is oldest; closed on the parker's thread, where it is polled): false when none is parked
+  // but those receiving a body. The
   // caller holds the owner's count mutex.
   bool EvictOldest() {
     {
       std::lock_guard<std::mutex> lock(mu_);
-      if (parked_.empty()) return false;
-      auto it = std::min_element(parked_.begin(), parked_.end(), [](const auto& a, const auto& b) {
-        return a->last_used_ < b->last_used_;
-      });
+      // A connection receiving a body is not evicted (the min rate bounds its stay).
+      auto it = parked_.end();
+      for (auto c = parked_.begin(); c != parked_.end(); ++c) {
+        if ((*c)->in_body()) continue;
+        if (it == parked_.end() || (*c)->last_used_ < (*it)->last_used_) it = c;
+      }
+      if (it == parked_.end()) return false;
       std::shared_ptr<Connection> oldest = std::move(*it);
       parked_.erase(it);
       oldest->parked_ = false;
@@ -385,7 +509,9 @@ class Parker {
       std::lock_guard<std::mutex> lock(mu_);
       drop.swap(parked_);
       for (auto& c : to_close_) drop.push_back(std::move(c));
+      for (auto& c : lingering_) drop.push_back(std::move(c));
       to_close_.clear();
+      lingering_.clear();
     }
     drop.clear();  // closes them, outside the lock
   }
@@ -398,11 +524,27 @@ class Parker {
     }
   }
 
+  // Reads and drops what a lingering connection's client sends (at most 1 MiB a round): false
+  // when the client has closed or the socket failed.
+  static bool Drain(int fd) {
+    char sink[16384];
+    for (int i = 0; i < 64; ++i) {
+      const ssize_t n = ::recv(fd, sink, sizeof(sink), MSG_DONTWAIT);
+      if (n > 0) continue;
+      if (n == 0) return false;
+      if (errno == EINTR) continue;
+      return errno == EAGAIN || errno == EWOULDBLOCK;
+    }
+    return true;
+  }
+
   void Run() {
     std::vector<pollfd> fds;
     std::vector<std::shared_ptr<Connection>> polled;
+    std::vector<std::shared_ptr<Connection>> lingered;
     std::vector<std::shared_ptr<Connection>> drop;
     std::vector<std::shared_ptr<Connection>> ready;
+    std::vector<std::shared_ptr<Connection>> refused;
     for (;;) {
       Clock::time_point next = Clock::now() + std::chrono::seconds(1);
       {
@@ -410,12 +552,17 @@ class Parker {
         if (stopping_) return;
         drop.swap(to_close_);
         polled = parked_;
+        lingered = lingering_;
       }
       drop.clear();
       fds.assign(1, pollfd{wake_fd_, POLLIN, 0});
       for (const auto& c : polled) {
         fds.push_back(pollfd{c->socket(), POLLIN, 0});
         next = std::min(next, c->park_deadline_);
+      }
+      for (const auto& c : lingered) {
+        fds.push_back(pollfd{c->socket(), POLLIN, 0});
+        next = std::min(next, c->linger_until_);
       }
       const auto wait = std::chrono::duration_cast<std::chrono::milliseconds>(next - Clock::now());
       const int r = ::poll(fds.data(), fds.size(), static_cast<int>(std::max<std::int64_t>(0, wait.count()) + 1));
@@ -436,20 +583,31 @@ class Parker {
             const bool had_bytes = c.HasBytes();
             if (!c.ReadAvailable()) {
               remove = true;  // closed by the client, or an error
-            } else if (c.HeadReady()) {
-              remove = true;
-              ready.push_back(polled[i]);
-            } else if (!had_bytes && c.HasBytes() && c.idle_keep_alive_) {
-              // The next request began: its head is due within read_timeout.
-              c.idle_keep_alive_ = false;
-              c.deadline_ = now + owner_->read_timeout_;
-              c.park_deadline_ = c.deadline_;
+            } else {
+              if (!had_bytes && c.HasBytes() && c.idle_keep_alive_) {
+                // The next request began: its head is due within read_timeout.
+                c.idle_keep_alive_ = false;
+                c.deadline_ = now + owner_->read_timeout_;
+                c.park_deadline_ = c.deadline_;
+              }
+              const Connection::Step step = c.Advance(now);
+              if (step == Connection::Step::kReady) {
+                remove = true;
+                ready.push_back(polled[i]);
+              } else if (step == Connection::Step::kRefuse) {
+                remove = true;
+                refused.push_back(polled[i]);
+              }
             }
           }
           if (!remove && now >= c.park_deadline_) {
             remove = true;
             if (c.idle_keep_alive_) {
               owner_->idle_closed_.fetch_add(1, std::memory_order_relaxed);
+            } else if (c.in_body()) {
+              owner_->body_timeouts_.fetch_add(1, std::memory_order_relaxed);
+              c.BodyTimedOut();
+              refused.push_back(polled[i]);
             } else {
               owner_->timed_out_.fetch_add(1, std::memory_order_relaxed);
             }
@@ -459,10 +617,21 @@ class Parker {
             parked_.erase(std::find(parked_.begin(), parked_.end(), polled[i]));
           }
         }
+        const std::size_t base = polled.size() + 1;
+        for (std::size_t i = 0; i < lingered.size(); ++i) {
+          Connection& c = *lingered[i];
+          const bool open = fds[base + i].revents == 0 || Drain(c.socket());
+          if (!open || now >= c.linger_until_) {
+            lingering_.erase(std::find(lingering_.begin(), lingering_.end(), lingered[i]));
+          }
+        }
       }
       polled.clear();  // the ones removed and not ready close here, outside the lock
+      lingered.clear();
       for (auto& c : ready) owner_->Dispatch(std::move(c));
       ready.clear();
+      for (auto& c : refused) owner_->Reject(std::move(c));
+      refused.clear();
     }
   }
 
@@ -470,6 +639,7 @@ class Parker {
   int wake_fd_ = -1;
   mutable std::mutex mu_;
   std::vector<std::shared_ptr<Connection>> parked_;
+  std::vector<std::shared_ptr<Connection>> lingering_;
   std::vector<std::shared_ptr<Connection>> to_close_;
   bool stopping_ = false;
   std::thread thread_;
@@ -485,6 +655,8 @@ ConnectionServer::ConnectionServer(ConnectionOptions options) : options_(options
     write_timeout_ = std::chrono::milliseconds(write_timeout_sec_ * 1000 + write_timeout_usec_ / 1000);
     keep_alive_timeout_ = std::chrono::milliseconds(keep_alive_timeout_sec_ * 1000);
     keep_alive_max_ = std::max<std::size_t>(1, keep_alive_max_count_);
+    // The socket listens already, with httplib's compiled-in backlog of 5: listen() again sets ours.
+    if (svr_sock_ != INVALID_SOCKET) (void)::listen(svr_sock_, options_.listen_backlog);
     parker_ = std::make_unique<Parker>(this);
     auto* pool = new ElasticPool(options_.threads, options_.max_threads, kThreadIdleRetire,
                                  [this] {
@@ -516,7 +688,31 @@ ConnectionStats ConnectionServer::stats() const {
   s.evicted = evicted_.load(std::memory_order_relaxed);
   s.timed_out = timed_out_.load(std::memory_order_relaxed);
   s.idle_closed = idle_closed_.load(std::memory_order_relaxed);
+  s.front_door_refused = front_door_refused_.load(std::memory_order_relaxed);
+  s.body_timeouts = body_timeouts_.load(std::memory_order_relaxed);
+  s.pending_body_bytes = pending_body_bytes_.load(std::memory_order_relaxed);
   return s;
+}
+
+bool ConnectionServer::ReserveBody(std::size_t bytes) {
+  std::size_t current = pending_body_bytes_.load(std::memory_order_relaxed);
+  do {
+    if (current + bytes > options_.max_pending_body_bytes) return false;
+  } while (!pending_body_bytes_.compare_exchange_weak(current, current + bytes, std::memory_order_relaxed));
+  return true;
+}
+
+void ConnectionServer::ReleaseBody(std::size_t bytes) {
+  pending_body_bytes_.fetch_sub(bytes, std::memory_order_relaxed);
+}
+
+void ConnectionServer::Reject(std::shared_ptr<Connection> conn) {
+  front_door_refused_.fetch_add(1, std::memory_order_relaxed);
+  const std::string& answer = conn->refusal();
+  // Small, into an empty send buffer: one non-blocking send (a client that does not read loses it).
+  (void)::send(conn->socket(), answer.data(), answer.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+  ::shutdown(conn->socket(), SHUT_WR);
+  parker_->Linger(std::move(conn));
 }
 
 void ConnectionServer::Closed(bool counted) {
@@ -548,10 +744,16 @@ bool ConnectionServer::process_and_close_socket(socket_t sock) {
   conn->deadline_ = Clock::now() + read_timeout_;  // the first head is due within read_timeout
   conn->park_deadline_ = conn->deadline_;
   if (!conn->ReadAvailable()) return false;
-  if (conn->HeadReady()) {
-    Serve(std::move(conn));
-  } else {
-    Park(std::move(conn), false);
+  switch (conn->Advance(Clock::now())) {
+    case Connection::Step::kReady:
+      Serve(std::move(conn));
+      break;
+    case Connection::Step::kRefuse:
+      Reject(std::move(conn));
+      break;
+    case Connection::Step::kMore:
+      Park(std::move(conn), false);
+      break;
   }
   return true;
 }
@@ -582,12 +784,18 @@ void ConnectionServer::Serve(std::shared_ptr<Connection> conn) {
     if (conn->timed_out()) timed_out_.fetch_add(1, std::memory_order_relaxed);
     if (!ok || closed || last || conn->timed_out()) return;
     if (!conn->ReadAvailable()) return;
-    if (conn->HeadReady()) continue;  // pipelined
     if (!conn->HasBytes()) {
       Park(std::move(conn), true);
+      return;
+    }
+    const Clock::time_point now = Clock::now();
+    conn->deadline_ = now + read_timeout_;  // the next head's deadline (a body's replaces it)
+    conn->park_deadline_ = conn->deadline_;
+    const Connection::Step step = conn->Advance(now);
+    if (step == Connection::Step::kReady) continue;  // pipelined
+    if (step == Connection::Step::kRefuse) {
+      Reject(std::move(conn));
     } else {
-      conn->deadline_ = Clock::now() + read_timeout_;
-      conn->park_deadline_ = conn->deadline_;
       Park(std::move(conn), false);
     }
     return;

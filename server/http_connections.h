@@ -21,6 +21,15 @@
 //  - At most `max_connections` open connections: a new one beyond it closes the longest-parked
 //    connection (idle keep-alive, or one still sending its head); when none is parked, every one
 //    being busy, the new one is answered 503 and closed.
+//  - The front door (front_door.h, issue #19): each complete head is checked before httplib sees
+//    it; a refused one is answered here (400/411/413/415/421/431/501/505, with Connection: close)
+//    and the connection lingers briefly on the parker (reading and dropping what the client still
+//    sends, so that it reads the answer) before it closes. A head that grows past max_head_bytes
+//    without ending is 431. An accepted request with a body stays parked until its Content-Length
+//    bytes are buffered, so a worker never waits on a body: the body must keep up a minimum rate
+//    (min_body_rate bytes/s after a read_timeout grace; else 408), and the bodies being buffered
+//    may announce at most max_pending_body_bytes in all (else 503). httplib then parses a request
+//    that is wholly in memory, of a length it was told.
 #pragma once
 
 #include <httplib.h>
@@ -37,6 +46,8 @@
 #include <mutex>
 #include <thread>
 #include <vector>
+
+#include "server/front_door.h"
 
 namespace rtls::server {
 
@@ -83,6 +94,10 @@ struct ConnectionOptions {
   std::size_t threads = 16;          // workers kept ready
   std::size_t max_threads = 64;      // workers at most (at least `threads`)
   std::size_t max_connections = 512;
+  FrontDoorLimits front_door;
+  std::size_t min_body_rate = 16384;               // bytes/s a body must keep up after the grace
+  std::size_t max_pending_body_bytes = 256u << 20;  // announced bodies being buffered, in all
+  int listen_backlog = 1024;                       // httplib's compiled-in backlog is 5
 };
 
 struct ConnectionStats {
@@ -95,6 +110,9 @@ struct ConnectionStats {
   std::int64_t evicted = 0;   // parked connections closed to make room for a new one
   std::int64_t timed_out = 0; // closed for read_timeout (head too slow, or nothing sent)
   std::int64_t idle_closed = 0;  // idle keep-alive connections closed after keep_alive_timeout
+  std::int64_t front_door_refused = 0;  // heads refused by the front door (4xx/5xx and close)
+  std::int64_t body_timeouts = 0;       // bodies below the minimum rate (408)
+  std::size_t pending_body_bytes = 0;   // announced bytes of the bodies being buffered
 };
 
 class Connection;
@@ -111,7 +129,7 @@ class ConnectionServer final : public httplib::Server {
   ConnectionStats stats() const;
 
   static constexpr std::chrono::milliseconds kThreadIdleRetire{10000};
-  static constexpr std::size_t kMaxHeadBytes = 64 * 1024;  // more without a head end: given to httplib (414/400)
+  static constexpr std::chrono::milliseconds kLinger{1000};  // a refused connection, at most
 
  private:
   friend class Connection;
@@ -123,7 +141,11 @@ class ConnectionServer final : public httplib::Server {
   bool Park(std::shared_ptr<Connection> conn, bool idle_keep_alive);
   void Dispatch(std::shared_ptr<Connection> conn);
   void Refuse(socket_t sock);
+  // Sends the connection's refusal and hands it to the parker to linger and close.
+  void Reject(std::shared_ptr<Connection> conn);
   void Closed(bool counted);  // a Connection's destructor
+  bool ReserveBody(std::size_t bytes);
+  void ReleaseBody(std::size_t bytes);
 
   const ConnectionOptions options_;
   std::unique_ptr<Parker> parker_;
@@ -140,6 +162,9 @@ class ConnectionServer final : public httplib::Server {
   std::atomic<std::int64_t> evicted_{0};
   std::atomic<std::int64_t> timed_out_{0};
   std::atomic<std::int64_t> idle_closed_{0};
+  std::atomic<std::int64_t> front_door_refused_{0};
+  std::atomic<std::int64_t> body_timeouts_{0};
+  std::atomic<std::size_t> pending_body_bytes_{0};
 };
 
 }  // namespace rtls::server

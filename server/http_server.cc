@@ -50,6 +50,19 @@ QueryParams Params(const httplib::Request& req) {
   return out;
 }
 
+// Static files: a decoded NUL would let a suffix after it pick the content type
+// (/README.md%00.html as text/html); dot segments (.git, .env) are never served; of
+// web/node_modules only what the page loads (<package>/dist/).
+std::optional<int> StaticPathRefusal(const std::string& path) {
+  if (path.find('\0') != std::string::npos) return 400;
+  if (path.find("/.") != std::string::npos) return 404;
+  if (path.rfind("/node_modules/", 0) == 0) {
+    const std::size_t pkg_end = path.find('/', 14);
+    if (pkg_end == std::string::npos || path.compare(pkg_end, 6, "/dist/") != 0) return 404;
+  }
+  return std::nullopt;
+}
+
 bool IsDirectory(const std::string& path) {
   struct stat st {};
   return !path.empty() && stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
@@ -88,11 +101,19 @@ const char* StatusCode(int status) {
 struct HttpServer::Impl {
   Impl(HttpContext c, std::string b, int p) : ctx(std::move(c)), bind(std::move(b)), requested_port(p) {}
 
-  static ConnectionOptions Connections(const HttpSettings& http) {
+  static ConnectionOptions Connections(const Settings& settings) {
+    const HttpSettings& http = settings.http;
     ConnectionOptions o;
+    o.front_door.max_body_bytes = settings.limits.max_body_bytes;
     o.threads = static_cast<std::size_t>(http.threads);
     o.max_threads = static_cast<std::size_t>(std::max(http.threads, http.max_threads));
     o.max_connections = static_cast<std::size_t>(http.max_connections);
+    o.front_door.max_head_bytes = http.max_head_bytes;
+    o.front_door.max_header_lines = http.max_header_lines;
+    o.front_door.allowed_hosts = http.allowed_hosts;
+    o.min_body_rate = http.min_body_rate_bytes_s;
+    o.max_pending_body_bytes = http.max_pending_body_bytes;
+    o.listen_backlog = http.listen_backlog;
     return o;
   }
 
@@ -100,7 +121,7 @@ struct HttpServer::Impl {
   const std::string bind;
   const int requested_port;
   // Idle keep-alive connections and slow heads hold no worker: see http_connections.h.
-  ConnectionServer svr{Connections(ctx.settings->http)};
+  ConnectionServer svr{Connections(*ctx.settings)};
   std::thread thread;
   std::atomic<bool> listen_returned{false};  // set by `thread` when listen_after_bind returns
   int port = 0;
@@ -137,6 +158,10 @@ struct HttpServer::Impl {
         res.set_header("Access-Control-Allow-Origin", origin);
         res.set_header("Access-Control-Expose-Headers", "Retry-After, Content-Disposition");
         res.set_header("Vary", "Origin");
+      }
+      if (const std::optional<int> refused = StaticPathRefusal(req.path)) {
+        SendError(res, *refused, "path: not served", StatusCode(*refused));
+        return httplib::Server::HandlerResponse::Handled;
       }
       const std::optional<Access> access = AccessFor(req);
       if (!access) return httplib::Server::HandlerResponse::Unhandled;
@@ -263,7 +288,15 @@ struct HttpServer::Impl {
       const core::Site& site = ctx.pipeline->site();
       std::vector<std::string> ids;
       for (const core::Zone& z : site.zones) ids.push_back(z.id);
-      const double t_now = ctx.pipeline->LatestTime();
+      // Live against the receive clock: a latest t ahead of it (a store written before
+      // limits.max_future_s had its default) moves no window.
+      double t_now = ctx.pipeline->LatestTime();
+      const double future = ctx.settings->limits.max_future_s;
+      if (future > 0.0) {
+        const double wall =
+            std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+        t_now = std::min(t_now, wall + future);
+      }
       auto stats = ctx.pipeline->Query<std::vector<core::ZoneStats>>(
           [ids, t_now](const core::Engine& engine) {
             std::vector<core::ZoneStats> out;
@@ -456,6 +489,13 @@ struct HttpServer::Impl {
     counter("rtls_http_read_timeouts_total", "HTTP connections cut for read_timeout_s.", c.timed_out);
     counter("rtls_http_idle_closed_total", "Keep-alive connections closed after keep_alive_timeout_s.",
             c.idle_closed);
+    counter("rtls_http_front_door_refused_total",
+            "Requests refused before parsing (framing, size, encoding, media type, Host).",
+            c.front_door_refused);
+    counter("rtls_http_body_timeouts_total", "Bodies slower than min_body_rate_bytes_s (408).",
+            c.body_timeouts);
+    gauge("rtls_http_pending_body_bytes", "Announced bytes of the bodies being received.",
+          c.pending_body_bytes);
     return out;
   }
 

@@ -9,6 +9,7 @@
 #include <cstring>
 #include <optional>
 #include <pthread.h>
+#include <sys/resource.h>
 #include <string>
 
 #include "server/server.h"
@@ -115,6 +116,14 @@ int main(int argc, char** argv) {
   // (RssAnon at 300 s 47.7 MB with the default, 27.4 MB with 2 arenas, 20 000 fixes/s). Small
   // allocations go through each thread's cache anyway. MALLOC_ARENA_MAX in the environment wins.
   if (std::getenv("MALLOC_ARENA_MAX") == nullptr) mallopt(M_ARENA_MAX, 2);
+
+  // Connections cost a descriptor each (HTTP and WebSocket caps are in the hundreds): the soft
+  // limit (often 1024) up to the hard one.
+  rlimit nofile{};
+  if (getrlimit(RLIMIT_NOFILE, &nofile) == 0 && nofile.rlim_cur < nofile.rlim_max) {
+    nofile.rlim_cur = nofile.rlim_max;
+    (void)setrlimit(RLIMIT_NOFILE, &nofile);
+  }
 
   // Every thread the server starts inherits this mask, so SIGINT/SIGTERM reach sigwait below only.
   sigset_t signals;

@@ -194,6 +194,8 @@ core::Status Server::Start(const ServerOptions& options) {
   ws_options.port = options.ws_port.value_or(options.http_port == 0 ? 0 : options.http_port + 1);
   ws_options.ws = s.settings.ws;
   ws_options.max_frame_bytes = s.settings.limits.max_body_bytes;
+  ws_options.cors_origins = s.settings.cors_origins;
+  ws_options.allowed_hosts = s.settings.http.allowed_hosts;
   s.ws = std::make_unique<WsServer>(ws_options, s.auth.get(), s.ingestor.get(), s.pipeline.get(),
                                     &s.metrics);
   WsServer* ws = s.ws.get();

@@ -218,6 +218,13 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     h.Integer("read_timeout_s", 1, 3600, &s->http.read_timeout_s);
     h.Integer("write_timeout_s", 1, 3600, &s->http.write_timeout_s);
     h.String("bind", &s->http.bind);
+    h.Integer("max_head_bytes", 1024, 1 << 24, &s->http.max_head_bytes);
+    h.Integer("max_header_lines", 8, 10000, &s->http.max_header_lines);
+    h.Integer("min_body_rate_bytes_s", 1, kBig, &s->http.min_body_rate_bytes_s);
+    h.Integer("max_pending_body_bytes", 1024, std::numeric_limits<std::int64_t>::max(),
+              &s->http.max_pending_body_bytes);
+    h.Integer("listen_backlog", 1, 65535, &s->http.listen_backlog);
+    h.StringList("allowed_hosts", &s->http.allowed_hosts);
     h.RefuseUnknown();
   }
   if (const json* ws = r.Object("ws")) {
@@ -227,6 +234,11 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     w.Integer("send_queue_bytes", 1024, kBig, &s->ws.send_queue_bytes);
     w.Integer("batch_ms", 1, 10000, &s->ws.batch_ms);
     w.Integer("ping_interval_s", 1, 3600, &s->ws.ping_interval_s);
+    w.Integer("max_connections", 1, 100000, &s->ws.max_connections);
+    w.Integer("max_handshakes_per_address", 1, 100000, &s->ws.max_handshakes_per_address);
+    w.Integer("handshake_timeout_s", 1, 60, &s->ws.handshake_timeout_s);
+    w.Integer("max_live_message_bytes", 256, kBig, &s->ws.max_live_message_bytes);
+    w.Integer("max_subscribe_tags", 1, 1000000, &s->ws.max_subscribe_tags);
     w.RefuseUnknown();
   }
   if (const json* limits = r.Object("limits")) {

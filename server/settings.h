@@ -33,6 +33,14 @@ struct HttpSettings {
   int read_timeout_s = 5;          // slow clients (slowloris) are cut after this
   int write_timeout_s = 5;
   std::string bind = "0.0.0.0";    // address both ports listen on
+  // The front door (front_door.h): checked on every request head before httplib reads it.
+  std::size_t max_head_bytes = 64 * 1024;  // request line and headers; more is 431
+  std::size_t max_header_lines = 100;      // more is 431
+  std::size_t min_body_rate_bytes_s = 16384;  // after read_timeout_s; slower bodies are 408
+  std::size_t max_pending_body_bytes = 256u << 20;  // bodies being received, in all; then 503
+  int listen_backlog = 1024;
+  // Host names (no port) both ports answer to; empty: any. Set against DNS rebinding.
+  std::vector<std::string> allowed_hosts;
 };
 
 struct WsSettings {
@@ -42,7 +50,22 @@ struct WsSettings {
   std::size_t send_queue_bytes = 8u << 20;
   int batch_ms = 25;                 // live fixes wait at most this long for their batch
   int ping_interval_s = 30;
+  // The WebSocket front door (ws_server.h).
+  int max_connections = 256;         // open WebSocket connections (handshaking or not); more closed
+  int max_handshakes_per_address = 64;  // connections of one address still in their handshake
+  int handshake_timeout_s = 3;       // a handshake not complete by then is closed
+  std::size_t max_live_message_bytes = 65536;  // /ws/live client messages (subscribe)
+  std::size_t max_subscribe_tags = 1024;       // ids in one subscribe
 };
+
+// The ingest limits with the server's defaults: a report more than 5 minutes ahead of the
+// server's clock is refused (a gateway clock in 2100 or "t": 1e308 would otherwise move the
+// latest time, and with it every zone's live window, for good).
+inline IngestLimits ServerIngestLimits() {
+  IngestLimits limits;
+  limits.max_future_s = 300.0;
+  return limits;
+}
 
 struct SimulateSettings {
   double rate_hz = 10.0;           // reports per second of each moving tag under --simulate
@@ -69,7 +92,7 @@ struct Settings {
   int checkpoint_pages = 1000;              // db::SqliteOptions: WAL pages that start a checkpoint
   HttpSettings http;
   WsSettings ws;
-  IngestLimits limits;
+  IngestLimits limits = ServerIngestLimits();
   std::vector<std::string> cors_origins;    // empty: no CORS headers; "*" allows any origin
   std::string web_root;                     // "" = the built-in default (see server.h)
   SimulateSettings simulate;

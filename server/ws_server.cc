@@ -1,10 +1,12 @@
 #include "server/ws_server.h"
 
 #include <atomic>
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <deque>
 #include <future>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <set>
@@ -23,6 +25,7 @@
 
 #include "core/fix_json.h"
 #include "server/codec.h"
+#include "server/front_door.h"
 
 namespace rtls::server {
 namespace {
@@ -115,11 +118,39 @@ struct LiveBatch {
 
 namespace {
 
+// Every Session counts in `open` from its construction to its destruction, and in
+// `handshaking[address]` until its handshake ends. Thread safe.
+struct ConnectionCaps {
+  std::mutex mu;
+  int open = 0;
+  std::map<std::string, int> handshaking;
+
+  // Takes a place for a new connection from `address`; false when a cap is reached.
+  bool Admit(const std::string& address, int max_open, int max_handshaking) {
+    std::lock_guard<std::mutex> lock(mu);
+    if (open >= max_open) return false;
+    auto it = handshaking.find(address);
+    if (it != handshaking.end() && it->second >= max_handshaking) return false;
+    ++handshaking[address];
+    ++open;
+    return true;
+  }
+  void HandshakeEnded(const std::string& address) {
+    std::lock_guard<std::mutex> lock(mu);
+    auto it = handshaking.find(address);
+    if (it != handshaking.end() && --it->second <= 0) handshaking.erase(it);
+  }
+  void Left() {
+    std::lock_guard<std::mutex> lock(mu);
+    --open;
+  }
+};
+
 class Session : public std::enable_shared_from_this<Session> {
  public:
   enum class Kind { kUnknown, kLive, kIngest };
 
-  Session(tcp::socket socket, WsServer::Impl* server);
+  Session(tcp::socket socket, WsServer::Impl* server, std::string address);
   ~Session();
 
   void Run();
@@ -141,6 +172,8 @@ class Session : public std::enable_shared_from_this<Session> {
   void OnWrite(beast::error_code ec);
   bool Wants(const std::string& tag) const { return !filter_ || filter_->count(tag) > 0; }
   void SendSnapshot();
+  void HandshakeDone();  // leaves the per-address handshake count
+  bool OriginAllowed(std::string* why) const;
 
   websocket::stream<beast::tcp_stream> ws_;
   WsServer::Impl* server_;  // outlives every session's handlers (see Impl::Stop)
@@ -153,6 +186,11 @@ class Session : public std::enable_shared_from_this<Session> {
   bool writing_ = false;
   bool closed_ = false;
   bool counted_ = false;
+  std::shared_ptr<ConnectionCaps> caps_;
+  std::string address_;             // the peer's address, for the handshake count
+  bool handshaking_ = true;
+  Message snapshot_;                // the snapshot queued and not yet sent (one at a time)
+  bool snapshot_again_ = false;     // a subscribe came meanwhile: one more snapshot after it
   std::optional<std::set<std::string>> filter_;  // subscribe: only these tags
 };
 
@@ -161,7 +199,8 @@ class Session : public std::enable_shared_from_this<Session> {
 struct WsServer::Impl {
   Impl(WsServerOptions o, const Authorizer* a, const Ingestor* i, const Pipeline* p, Metrics* m)
       : options(std::move(o)), auth(a), ingestor(i), pipeline(p), metrics(m),
-        acceptor(net::make_strand(ioc)), batch_timer(ioc), ping_timer(ioc) {}
+        acceptor(net::make_strand(ioc)), batch_timer(ioc), ping_timer(ioc),
+        accept_timer(acceptor.get_executor()) {}
 
   // Declared first: destroyed last, after the acceptor and timers that use it; the sessions'
   // pending handlers die with it (they only touch `metrics`, which outlives the server).
@@ -174,6 +213,7 @@ struct WsServer::Impl {
   tcp::acceptor acceptor;
   net::steady_timer batch_timer;
   net::steady_timer ping_timer;
+  net::steady_timer accept_timer;  // backs off after an accept error (EMFILE)
   std::vector<std::thread> threads;
   int port = 0;
   bool started = false;
@@ -181,6 +221,10 @@ struct WsServer::Impl {
 
   std::mutex sessions_mu;
   std::vector<std::weak_ptr<Session>> sessions;
+
+  // The connection caps (shared with the sessions, which may outlive the rest of Impl while the
+  // io_context is destroyed).
+  std::shared_ptr<ConnectionCaps> caps = std::make_shared<ConnectionCaps>();
 
   std::mutex pending_mu;
   std::vector<core::Fix> pending_fixes;
@@ -209,9 +253,21 @@ struct WsServer::Impl {
     acceptor.async_accept(net::make_strand(ioc), [this](beast::error_code ec, tcp::socket socket) {
       if (ec) {
         if (ec == net::error::operation_aborted || stopping) return;
+        // Out of descriptors (EMFILE, ENFILE) or another error: accepting again at once would
+        // spin on the same error; wait a little for connections to close.
+        accept_timer.expires_after(std::chrono::milliseconds(100));
+        accept_timer.async_wait([this](beast::error_code e) {
+          if (!e && !stopping) DoAccept();
+        });
+        return;
+      }
+      beast::error_code ignored;
+      const std::string address = socket.remote_endpoint(ignored).address().to_string();
+      if (!caps->Admit(address, options.ws.max_connections, options.ws.max_handshakes_per_address)) {
+        socket.close(ignored);  // beyond a cap: closed before anything is read
       } else {
-        socket.set_option(tcp::no_delay(true), ec);
-        std::make_shared<Session>(std::move(socket), this)->Run();
+        socket.set_option(tcp::no_delay(true), ignored);
+        std::make_shared<Session>(std::move(socket), this, address)->Run();
       }
       if (!stopping) DoAccept();
     });
@@ -264,15 +320,46 @@ struct WsServer::Impl {
 
 namespace {
 
-Session::Session(tcp::socket socket, WsServer::Impl* server)
-    : ws_(std::move(socket)), server_(server) {}
+Session::Session(tcp::socket socket, WsServer::Impl* server, std::string address)
+    : ws_(std::move(socket)), server_(server), caps_(server->caps), address_(std::move(address)) {}
 
 Session::~Session() {
   if (counted_) server_->metrics->ws_clients.fetch_sub(1, std::memory_order_relaxed);
+  HandshakeDone();
+  caps_->Left();
+}
+
+void Session::HandshakeDone() {
+  if (!handshaking_) return;
+  handshaking_ = false;
+  caps_->HandshakeEnded(address_);
+}
+
+bool Session::OriginAllowed(std::string* why) const {
+  const std::string host = HostOf(std::string(req_[http::field::host]));
+  const std::vector<std::string>& hosts = server_->options.allowed_hosts;
+  if (!hosts.empty() && std::find(hosts.begin(), hosts.end(), host) == hosts.end()) {
+    *why = "Host: \"" + host + "\" is not one of http.allowed_hosts";
+    return false;
+  }
+  // No Origin: not a browser (a gateway, a script); browsers always send one on a WebSocket.
+  const std::string origin(req_[http::field::origin]);
+  if (req_.find(http::field::origin) == req_.end()) return true;
+  for (const std::string& allowed : server_->options.cors_origins) {
+    if (allowed == "*" || allowed == origin) return true;
+  }
+  // The page's own server: the Origin's host is the one this request was sent to (the ports
+  // differ, HTTP's and WebSocket's).
+  const std::size_t scheme = origin.find("://");
+  if (scheme != std::string::npos && !host.empty() && HostOf(origin.substr(scheme + 3)) == host) {
+    return true;
+  }
+  *why = "Origin: \"" + origin.substr(0, 200) + "\" is neither this server nor one of cors_origins";
+  return false;
 }
 
 void Session::Run() {
-  beast::get_lowest_layer(ws_).expires_after(std::chrono::seconds(10));
+  beast::get_lowest_layer(ws_).expires_after(std::chrono::seconds(server_->options.ws.handshake_timeout_s));
   http::async_read(ws_.next_layer(), buffer_, req_,
                    [self = shared_from_this()](beast::error_code ec, std::size_t) {
                      self->OnRequest(ec);
@@ -295,6 +382,8 @@ void Session::Reject(http::status status, std::string body) {
 
 void Session::OnRequest(beast::error_code ec) {
   if (ec) return;
+  std::string why;
+  if (!OriginAllowed(&why)) return Reject(http::status::forbidden, ErrorJson(why, "forbidden_origin"));
   const std::string target(req_.target());
   const std::size_t q = target.find('?');
   const std::string path = target.substr(0, q);
@@ -323,11 +412,16 @@ void Session::OnRequest(beast::error_code ec) {
   }
   beast::get_lowest_layer(ws_).expires_never();
   ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
-  ws_.read_message_max(server_->options.max_frame_bytes);
+  ws_.read_message_max(kind_ == Kind::kLive ? server_->options.ws.max_live_message_bytes
+                                             : server_->options.max_frame_bytes);
+  ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
+    res.set(http::field::server, "rtls-server");  // not Beast's name and version
+  }));
   ws_.async_accept(req_, [self = shared_from_this()](beast::error_code e) { self->OnAccept(e); });
 }
 
 void Session::OnAccept(beast::error_code ec) {
+  HandshakeDone();
   if (ec) return;
   counted_ = true;
   server_->metrics->ws_clients.fetch_add(1, std::memory_order_relaxed);
@@ -338,12 +432,17 @@ void Session::OnAccept(beast::error_code ec) {
 }
 
 void Session::SendSnapshot() {
+  if (snapshot_) {
+    snapshot_again_ = true;  // one waits to be sent already: a fresh one after it
+    return;
+  }
   const std::vector<core::Fix> latest = server_->pipeline->LatestFixes();
   std::vector<const core::Fix*> chosen;
   for (const core::Fix& f : latest) {
     if (Wants(f.tag)) chosen.push_back(&f);
   }
-  Enqueue(std::make_shared<const std::string>(FixesMessage("snapshot", chosen)));
+  snapshot_ = std::make_shared<const std::string>(FixesMessage("snapshot", chosen));
+  Enqueue(snapshot_);
 }
 
 void Session::DoRead() {
@@ -390,6 +489,11 @@ void Session::HandleLiveText(const std::string& text) {
   } else if (!tags->is_array()) {
     return Enqueue(std::make_shared<const std::string>(
         ErrorJson("tags: expected an array of tag ids", "invalid_message")));
+  } else if (tags->size() > server_->options.ws.max_subscribe_tags) {
+    return Enqueue(std::make_shared<const std::string>(ErrorJson(
+        "tags: more than " + std::to_string(server_->options.ws.max_subscribe_tags) +
+            " ids (ws.max_subscribe_tags)",
+        "invalid_message")));
   } else {
     std::set<std::string> wanted;
     for (std::size_t i = 0; i < tags->size(); ++i) {
@@ -478,7 +582,15 @@ void Session::OnWrite(beast::error_code ec) {
   server_->metrics->ws_messages_sent.fetch_add(1, std::memory_order_relaxed);
   if (!queue_.empty()) {
     queued_bytes_ -= queue_.front()->size();
+    const bool was_snapshot = queue_.front() == snapshot_;
     queue_.pop_front();
+    if (was_snapshot) {
+      snapshot_.reset();
+      if (snapshot_again_) {
+        snapshot_again_ = false;
+        SendSnapshot();
+      }
+    }
   }
   if (!queue_.empty() && !closed_) DoWrite();
 }
@@ -523,6 +635,7 @@ void WsServer::Stop() {
   net::post(s.acceptor.get_executor(), [&s, done] {
     beast::error_code ignored;
     s.acceptor.close(ignored);
+    s.accept_timer.cancel();
     s.batch_timer.cancel();
     s.ping_timer.cancel();
     for (auto& session : s.Live()) session->Close();

@@ -4,11 +4,22 @@
 //
 // A live client that does not read cannot hold up the others: each has a bounded send queue and is
 // dropped when it overflows (counted in metrics).
+//
+// The front door (issue #19), checked for every path before the path is looked at, so that a path
+// added later (omlox /v2/ws/socket) has it too: at most ws.max_connections connections (a new one
+// beyond is closed at once) and ws.max_handshakes_per_address of one address still handshaking;
+// the handshake within ws.handshake_timeout_s; a browser's Origin must be this server's own host
+// or one of cors_origins ("*": any), and Host one of http.allowed_hosts where that is set (403
+// otherwise: a web page elsewhere cannot read positions or inject reports through a visitor's
+// browser); accept errors (EMFILE) back off instead of spinning. /ws/live messages are at most
+// ws.max_live_message_bytes, a subscribe lists at most ws.max_subscribe_tags ids, and a client has
+// at most one snapshot waiting to be sent.
 #pragma once
 
 #include <cstddef>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "core/engine.h"
 #include "core/types.h"
@@ -25,6 +36,8 @@ struct WsServerOptions {
   int port = 0;  // 0: a free port (read it back with port())
   WsSettings ws;
   std::size_t max_frame_bytes = 4u << 20;  // larger ingest frames close the connection (1009)
+  std::vector<std::string> cors_origins;   // Origins allowed besides the server's own host
+  std::vector<std::string> allowed_hosts;  // Host names answered; empty: any
 };
 
 class WsServer {

@@ -81,6 +81,15 @@ if(TARGET rtls-load AND TARGET rtls-server)
   endforeach()
 endif()
 
+# tests/server/front_door_probe_test.cc probes the built rtls-server as a child process (issue #19): its
+# peak RSS from /proc, /healthz during each probe; zlib builds the compressed body bombs.
+if(TARGET server_front_door_probe_test AND TARGET rtls-server)
+  find_package(ZLIB REQUIRED)
+  target_compile_definitions(server_front_door_probe_test PRIVATE RTLS_SERVER_BINARY="$<TARGET_FILE:rtls-server>")
+  target_link_libraries(server_front_door_probe_test PRIVATE ZLIB::ZLIB)
+  add_dependencies(server_front_door_probe_test rtls-server)
+endif()
+
 # tests/server/fault_test.cc runs the built rtls-server as a child process (kill -9 during ingest,
 # disk full, a write lock held by another connection) and opens the file with SQLite afterwards.
 if(TARGET server_fault_test AND TARGET rtls-server)

@@ -25,6 +25,8 @@ if(TARGET rtls_server_lib)
   rtls_fuzz_target(report rtls_server_lib)
   # Query parameters of track and export (server/query_params.h); checks its error JSON with nlohmann.
   rtls_fuzz_target(query rtls_server_lib)
+  # The front door's request head checks (server/front_door.h).
+  rtls_fuzz_target(front_door rtls_server_lib)
   target_link_libraries(query_fuzz_replay PRIVATE nlohmann_json::nlohmann_json)
   if(RTLS_FUZZ)
     target_link_libraries(query_fuzzer PRIVATE nlohmann_json::nlohmann_json)

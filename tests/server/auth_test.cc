@@ -35,6 +35,15 @@ TEST(Auth, OnlyTheConfiguredKindsAreGuarded) {
   EXPECT_EQ(auth.Check(Access::kIngest, ""), AuthResult::kMissing);
 }
 
+TEST(Auth, WithAnyTokenSetAdminAccessNeedsTheAdminTokenEvenWhenNoneIsSet) {
+  const Authorizer auth(Tokens{"in", "rd", ""});
+  EXPECT_EQ(auth.Check(Access::kAdmin, ""), AuthResult::kMissing);
+  EXPECT_EQ(auth.Check(Access::kAdmin, "rd"), AuthResult::kWrongKind);
+  EXPECT_EQ(auth.Check(Access::kAdmin, "in"), AuthResult::kWrongKind);
+  EXPECT_EQ(auth.Check(Access::kAdmin, "guess"), AuthResult::kInvalid);
+  EXPECT_EQ(auth.Check(Access::kRead, "rd"), AuthResult::kOk);
+}
+
 TEST(Auth, ReadsTheBearerTokenOfAnAuthorizationHeader) {
   EXPECT_EQ(BearerToken("Bearer abc"), "abc");
   EXPECT_EQ(BearerToken("bearer  abc "), "abc");

@@ -26,6 +26,19 @@ TEST(Settings, TheDocumentedFileParsesAndMatchesTheDefaults) {
   EXPECT_EQ(s.chunk_fixes, defaults.chunk_fixes);
   EXPECT_EQ(s.checkpoint_pages, defaults.checkpoint_pages);
   EXPECT_TRUE(s.cors_origins.empty());
+  // The front door's (issue #19).
+  EXPECT_EQ(s.http.max_head_bytes, defaults.http.max_head_bytes);
+  EXPECT_EQ(s.http.max_header_lines, defaults.http.max_header_lines);
+  EXPECT_EQ(s.http.min_body_rate_bytes_s, defaults.http.min_body_rate_bytes_s);
+  EXPECT_EQ(s.http.max_pending_body_bytes, defaults.http.max_pending_body_bytes);
+  EXPECT_EQ(s.http.listen_backlog, defaults.http.listen_backlog);
+  EXPECT_EQ(s.ws.max_connections, defaults.ws.max_connections);
+  EXPECT_EQ(s.ws.max_handshakes_per_address, defaults.ws.max_handshakes_per_address);
+  EXPECT_EQ(s.ws.handshake_timeout_s, defaults.ws.handshake_timeout_s);
+  EXPECT_EQ(s.ws.max_live_message_bytes, defaults.ws.max_live_message_bytes);
+  EXPECT_EQ(s.ws.max_subscribe_tags, defaults.ws.max_subscribe_tags);
+  EXPECT_DOUBLE_EQ(s.limits.max_future_s, defaults.limits.max_future_s);
+  EXPECT_GT(defaults.limits.max_future_s, 0.0);
 }
 
 TEST(Settings, KeysOverrideTheDefaults) {

@@ -17,10 +17,17 @@ function(rtls_web_test name)
   set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300 LABELS web RESOURCE_LOCK chromium)
 endfunction()
 
-# The page's pure geometry (ellipse, CDFs, Cramer-Rao heatmap) under node's test runner: needs node only.
+# The page's pure modules (geometry, formatting, liveness, search, zone ranking, tracks, labels, colours)
+# under node's test runner, one ctest per tests/web/<name>_test.mjs (web_<name>): needs node only.
 if(RTLS_NODE)
-  add_test(NAME web_geometry COMMAND ${RTLS_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/geometry_test.mjs)
-  set_tests_properties(web_geometry PROPERTIES LABELS web TIMEOUT 60)
+  file(GLOB _web_units CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.mjs)
+  list(REMOVE_ITEM _web_units ${_web_test})  # the browser test, below
+  foreach(_unit ${_web_units})
+    get_filename_component(_name ${_unit} NAME_WE)
+    string(REGEX REPLACE "_test$" "" _name ${_name})
+    add_test(NAME web_${_name} COMMAND ${RTLS_NODE} --test ${_unit})
+    set_tests_properties(web_${_name} PROPERTIES LABELS web TIMEOUT 60)
+  endforeach()
 endif()
 
 # Against the contract fixture (tests/web/fixture_server.mjs): deterministic, needs no C++ target.

@@ -1,0 +1,114 @@
+// The floor plan: the Leaflet map in the site's metres (L.CRS.Simple, a LatLng is (y, x)), its panes and
+// layer groups, and the site's shelves, aisles, zones, anchors and reference points from GET /api/v1/site.
+// Leaflet's minified build (index.html loads it as a classic script before the modules): a third of the
+// bytes of its ES module source, which matters where the server compresses each static file on the fly.
+import { esc, fmt } from './format.js';
+import { state, $, ZONE_PALETTE } from './state.js';
+
+const L = window.L;
+export const ll = (x, y) => L.latLng(y, x);
+
+export const map = L.map('map', {
+  crs: L.CRS.Simple, zoomSnap: 0.25, zoomDelta: 0.5, wheelPxPerZoomLevel: 90, minZoom: -3, maxZoom: 7,
+  attributionControl: false, preferCanvas: false,
+});
+map.createPane('floor').style.zIndex = 200;
+map.createPane('heat').style.zIndex = 250;
+map.createPane('plan').style.zIndex = 300;
+map.createPane('live').style.zIndex = 420;
+export const liveRenderer = L.canvas({ padding: 0.3, pane: 'live' });
+L.control.scale({ metric: true, imperial: false, maxWidth: 160, position: 'bottomright' }).addTo(map);
+const FitControl = L.Control.extend({
+  options: { position: 'topleft' },
+  onAdd() {
+    const div = L.DomUtil.create('div', 'leaflet-bar map-fit');
+    const a = L.DomUtil.create('a', '', div);
+    a.href = '#'; a.title = 'Fit to site'; a.id = 'fit-site'; a.setAttribute('role', 'button');
+    a.innerHTML = '<svg viewBox="0 0 16 16" width="14" height="14" style="vertical-align:-2px"><path d="M1 5V1h4M11 1h4v4M15 11v4h-4M5 15H1v-4" fill="none" stroke="currentColor" stroke-width="2"/></svg>';
+    L.DomEvent.on(a, 'click', (e) => { L.DomEvent.preventDefault(e); fitSite(); });
+    L.DomEvent.disableClickPropagation(div);
+    return div;
+  },
+});
+new FitControl().addTo(map);
+export const layers = {
+  floor: L.layerGroup().addTo(map), zones: L.layerGroup().addTo(map), plan: L.layerGroup().addTo(map),
+  anchors: L.layerGroup().addTo(map), live: L.layerGroup().addTo(map), history: L.layerGroup().addTo(map),
+  heat: null,
+};
+let siteBounds = null;
+export function fitSite() { if (siteBounds) map.fitBounds(siteBounds, { padding: [16, 16] }); }
+
+// Shelf labels only where they fit; anchor and vehicle labels from a middle zoom on.
+function updateLabelClasses() {
+  const z = map.getZoom(), c = map.getContainer().classList;
+  c.toggle('hide-shelf-labels', z < 2.75);
+  c.toggle('hide-anchor-labels', z < 2);
+  c.toggle('hide-veh-labels', z < 1);
+}
+map.on('zoomend', updateLabelClasses);
+
+export function aisleQuads(polyline, width) {
+  const out = [];
+  for (let i = 0; i + 1 < polyline.length; i++) {
+    const [x1, y1] = polyline[i], [x2, y2] = polyline[i + 1];
+    const len = Math.hypot(x2 - x1, y2 - y1) || 1, nx = (-(y2 - y1) / len) * width / 2, ny = ((x2 - x1) / len) * width / 2;
+    out.push([ll(x1 + nx, y1 + ny), ll(x2 + nx, y2 + ny), ll(x2 - nx, y2 - ny), ll(x1 - nx, y1 - ny)]);
+  }
+  return out;
+}
+
+export function drawSite(site) {
+  $('site-name').textContent = site.name || 'site';
+  document.title = `RTLS – ${site.name || 'live map'}`;
+  const [x0, y0] = site.bounds.min, [x1, y1] = site.bounds.max;
+  siteBounds = L.latLngBounds(ll(x0, y0), ll(x1, y1));
+  map.setMaxBounds(siteBounds.pad(0.6));
+  fitSite();  // first: until the map has a view, layers are added later and have no element yet
+  L.rectangle(siteBounds, { pane: 'floor', color: '#2b384b', weight: 1, fillColor: '#161e29', fillOpacity: 1, interactive: false })
+    .addTo(layers.floor);
+  for (const a of site.aisles || []) {
+    for (const q of aisleQuads(a.polyline, a.width || 2)) {
+      L.polygon(q, { pane: 'floor', stroke: false, fillColor: '#1f2a38', fillOpacity: 1, interactive: false }).addTo(layers.floor);
+    }
+    L.polyline(a.polyline.map(([x, y]) => ll(x, y)), { pane: 'floor', color: '#3a4a60', weight: 1, dashArray: '6 6', interactive: false, className: 'aisle' })
+      .addTo(layers.floor);
+  }
+  (site.zones || []).forEach((z, i) => {
+    const color = ZONE_PALETTE[i % ZONE_PALETTE.length];
+    state.zoneColor.set(z.id, color);
+    const poly = L.polygon(z.polygon.map(([x, y]) => ll(x, y)), {
+      pane: 'floor', color, weight: 1.2, opacity: 0.7, dashArray: '4 4', fillColor: color, fillOpacity: 0.08, className: 'zone',
+    }).addTo(layers.zones);
+    poly.bindTooltip(esc(z.name || z.id), { permanent: true, direction: 'center', className: 'zone-label', opacity: 0.9 });
+    poly.getElement()?.setAttribute('data-zone-id', z.id);
+    poly.on('click', () => document.querySelector(`.zone-card[data-zone-id="${CSS.escape(z.id)}"]`)?.scrollIntoView({ block: 'nearest', behavior: 'smooth' }));
+    const tip = poly.getTooltip()?.getElement(); if (tip) tip.style.setProperty('--zc', color);
+  });
+  for (const s of site.shelves || []) {
+    const poly = L.polygon(s.polygon.map(([x, y]) => ll(x, y)), {
+      pane: 'plan', color: '#55698a', weight: 1, fillColor: '#33435a', fillOpacity: 1, className: 'shelf',
+    });
+    poly.addTo(layers.plan);
+    poly.getElement()?.setAttribute('data-shelf-id', s.id);
+    poly.bindTooltip(esc(s.id), { permanent: true, direction: 'center', className: 'shelf-label' });
+    poly.on('click', () => poly.openTooltip());
+  }
+  for (const a of site.anchors || []) {
+    const m = L.marker(ll(a.pos[0], a.pos[1]), {
+      icon: L.divIcon({ className: '', html: `<div class="anchor-icon" data-anchor-id="${esc(a.id)}"></div>`, iconSize: [12, 11], iconAnchor: [6, 7] }),
+      keyboard: false, title: `${a.id} (z ${fmt(a.pos[2], 1)} m)`,
+    }).addTo(layers.anchors);
+    m.bindTooltip(esc(a.id), { permanent: true, direction: 'bottom', offset: [0, 4], className: 'anchor-label' });
+  }
+  // Reference tags: their surveyed position as a small cross (their live fix is drawn over it).
+  for (const t of site.tags || []) {
+    if (t.kind === 'reference' && t.pos) {
+      const [x, y] = t.pos, d = 0.35;
+      L.polyline([[ll(x - d, y), ll(x + d, y)], [ll(x, y - d), ll(x, y + d)]], { pane: 'plan', color: '#2fd4c0', weight: 1.5, interactive: false })
+        .addTo(layers.plan);
+    }
+  }
+  updateLabelClasses();
+}
+

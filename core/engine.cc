@@ -11,6 +11,7 @@
 #include <utility>
 
 #include "core/bounds.h"
+#include "core/height_solver.h"
 #include "core/lane_constraint.h"
 #include "core/ranging.h"
 #include "core/site_geometry.h"
@@ -42,13 +43,24 @@ struct PendingTwr {
   std::vector<double> distances;
 };
 
+// The latest range of a tag to one anchor: a track of a tag that ranges one anchor at a time
+// starts from the latest range to each anchor within EngineOptions::range_init_window.
+struct RecentRange {
+  int anchor = -1;
+  double t = 0.0;
+  RangeObservation obs;
+};
+
 struct TagState {
   std::string id;
   TagKind kind = TagKind::kUnknown;
   const TagInfo* info = nullptr;  // nullptr for tags the site does not list
   bool has_fix = false;
   Fix last;
+  // One of the two runs for a tracked tag: 3D for a tag solved in 3D, else 2D at its height.
   std::unique_ptr<Tracker> tracker;
+  std::unique_ptr<Tracker3D> tracker3d;
+  std::vector<RecentRange> recent;  // one entry per anchor heard, newest range each
   std::unique_ptr<LaneConstraint> lane;
   std::unique_ptr<StaticItemEstimator> item;
   PendingTwr twr;
@@ -83,11 +95,15 @@ struct Engine::Impl {
   // Tags with an open TWR epoch, so that Tick costs the open epochs, not every tag of the site.
   std::vector<TagState*> open_twr;
   bool anchors_allow_3d = false;
+  // Every anchor at about one height (ceiling): ranging tags are solved in 3D on the tags' side of
+  // the anchors' plane (height_solver.h).
+  bool anchors_one_height = false;
   double live_width = 1.0;  // s of measurement time a live bucket holds
   // Scratch buffers, reused so that a steady stream allocates nothing per epoch.
   std::vector<RangeObservation> range_obs;
   std::vector<int> obs_anchor;
   std::vector<ArrivalObservation> arrival_obs;
+  std::vector<RangeObservation> recent_obs;
   std::vector<PairObservation> pair_obs;
 
   Impl(Site s, EngineOptions o) : site(std::move(s)), options(std::move(o)) {
@@ -102,6 +118,12 @@ struct Engine::Impl {
       zmax = std::max(zmax, a.pos.z());
     }
     anchors_allow_3d = site.anchors.size() >= 5 && zmax - zmin >= 1.5;
+    if (!anchors_allow_3d) {
+      std::vector<Vec3> pos;
+      for (const Anchor& a : site.anchors) pos.push_back(a.pos);
+      anchors_one_height = AnchorsAtOneHeight(pos.data(), static_cast<int>(pos.size()),
+                                              HeightSolverOptions().max_plane_spread);
+    }
 
     zones.resize(site.zones.size());
     live_width = std::max(1.0, options.live_window / 600.0);
@@ -162,8 +184,12 @@ struct Engine::Impl {
         (s.kind == TagKind::kAgv || s.kind == TagKind::kPerson || s.kind == TagKind::kUnknown)) {
       TrackerOptions to = options.tracker;
       to.height = TagHeight(s);
-      s.tracker = std::make_unique<Tracker>(to);
-      if (s.kind == TagKind::kAgv && !site.aisles.empty() && options.lane_constraint) {
+      if (Track3D(s)) {
+        s.tracker3d = std::make_unique<Tracker3D>(to);
+      } else {
+        s.tracker = std::make_unique<Tracker>(to);
+      }
+      if (s.tracker && s.kind == TagKind::kAgv && !site.aisles.empty() && options.lane_constraint) {
         s.lane = std::make_unique<LaneConstraint>(&site, options.lane);
       }
     }
@@ -179,9 +205,24 @@ struct Engine::Impl {
   double TagHeight(const TagState& s) const {
     return s.info && s.info->height ? *s.info->height : site.tag_height;
   }
-  // A tag with a listed height is solved in 2D at it; others in 3D where the anchors allow.
+  // A tag with a listed height is solved in 2D at it; others in 3D where the anchors allow: spread
+  // in height, or (ranges) all at about one height with the tag on one side of them.
   bool Solve3D(const TagState& s) const {
     return anchors_allow_3d && !(s.info && s.info->height);
+  }
+  bool SolveHeight(const TagState& s) const {
+    return anchors_one_height && !(s.info && s.info->height);
+  }
+  // The tracker's dimension: 3D where the tag's epochs are solved in 3D (TDOA with anchors at one
+  // height is solved in 2D, so a TDOA site's tags track in 2D there).
+  bool Track3D(const TagState& s) const {
+    return Solve3D(s) || (SolveHeight(s) && site.radio.mode == RadioMode::kTwr);
+  }
+  bool TrackValid(const TagState& s) const {
+    return s.tracker ? s.tracker->valid() : s.tracker3d && s.tracker3d->valid();
+  }
+  double TrackTime(const TagState& s) const {
+    return s.tracker ? s.tracker->time() : s.tracker3d ? s.tracker3d->time() : 0.0;
   }
 
   Status FindTag(const std::string& id, TagState** out) {
@@ -383,25 +424,64 @@ struct Engine::Impl {
   // The tracker's prediction seeds the solver: it saves the linear start and keeps the solution on
   // the right branch where the geometry is ambiguous.
   const Vec3* InitialGuess(const TagState& tag, double t) {
-    if (!tag.tracker || !tag.tracker->valid() || t < tag.tracker->time() ||
-        t - tag.tracker->time() > 0.5) {
-      return nullptr;
-    }
-    guess_ = tag.tracker->PositionAt(t);
+    if (!TrackValid(tag) || t < TrackTime(tag) || t - TrackTime(tag) > 0.5) return nullptr;
+    guess_ = tag.tracker ? tag.tracker->PositionAt(t) : tag.tracker3d->PositionAt(t);
     return &guess_;
   }
   Vec3 guess_ = Vec3::Zero();
 
-  void SolveRanges(TagState& tag, double t, FixSource source, EngineOutput* out) {
-    const int n = static_cast<int>(range_obs.size());
-    const bool three_d = Solve3D(tag);
+  // One epoch of ranges in range_obs: solved in 3D, at one height's side, or in 2D.
+  Solution SolveEpoch(const TagState& tag, double t, const RangeObservation* obs, int n) {
     const double height = TagHeight(tag);
     const Vec3* initial = InitialGuess(tag, t);
-    Solution sol = three_d ? SolveToa3D(range_obs.data(), n, options.solver, initial)
-                           : SolveToa2D(range_obs.data(), n, height, options.solver, initial);
-    if (three_d && sol.status == SolveStatus::kDegenerateGeometry) {
-      sol = SolveToa2D(range_obs.data(), n, height, options.solver, initial);
+    Solution sol;
+    if (Solve3D(tag)) {
+      sol = SolveToa3D(obs, n, options.solver, initial);
+    } else if (SolveHeight(tag)) {
+      HeightSolverOptions ho;
+      ho.tags_above = site.tags_above_anchors;
+      ho.prior_z = height;
+      ho.prior_sigma = options.height_prior_sigma;
+      sol = SolveToaHeight(obs, n, options.solver, ho, initial);
+    } else {
+      return SolveToa2D(obs, n, height, options.solver, initial);
     }
+    if (sol.status == SolveStatus::kDegenerateGeometry) {
+      sol = SolveToa2D(obs, n, height, options.solver, initial);
+    }
+    return sol;
+  }
+
+  // Keeps the newest range to each anchor (for starting a track from one-anchor reports).
+  void RememberRanges(TagState& tag, double t) {
+    if (!tag.tracker && !tag.tracker3d) return;
+    for (size_t i = 0; i < range_obs.size(); ++i) {
+      auto it = std::find_if(tag.recent.begin(), tag.recent.end(),
+                             [&](const RecentRange& r) { return r.anchor == obs_anchor[i]; });
+      if (it == tag.recent.end()) it = tag.recent.insert(tag.recent.end(), RecentRange());
+      if (it->anchor >= 0 && it->t > t) continue;  // an older report arriving late
+      it->anchor = obs_anchor[i];
+      it->t = t;
+      it->obs = range_obs[i];
+    }
+  }
+
+  // A fix from the newest range to each anchor within range_init_window before t: what starts
+  // the track of a tag that ranges one anchor at a time (no epoch has enough ranges).
+  Solution SolveRecent(const TagState& tag, double t) {
+    recent_obs.clear();
+    for (const RecentRange& r : tag.recent) {
+      if (r.anchor < 0 || r.t > t || t - r.t > options.range_init_window) continue;
+      if (recent_obs.size() >= static_cast<size_t>(kMaxAnchorsPerEpoch)) break;
+      recent_obs.push_back(r.obs);
+    }
+    return SolveEpoch(tag, t, recent_obs.data(), static_cast<int>(recent_obs.size()));
+  }
+
+  void SolveRanges(TagState& tag, double t, FixSource source, EngineOutput* out) {
+    const int n = static_cast<int>(range_obs.size());
+    const Solution sol = SolveEpoch(tag, t, range_obs.data(), n);
+    RememberRanges(tag, t);
     Publish(tag, t, source, sol, /*range_fallback=*/true, out);
     if (tag.item && sol.ok()) tag.item->Push(t, sol, range_obs);
   }
@@ -423,30 +503,9 @@ struct Engine::Impl {
     }
     bool have = false;
     if (tag.tracker) {
-      Tracker& tr = *tag.tracker;
-      TrackUpdate u = TrackUpdate::kNotInitialized;
-      if (sol.ok()) {
-        u = tr.UpdateFix(t, sol.pos, sol.cov);
-      } else if (range_fallback && tr.valid() && t >= tr.time()) {
-        // Too few anchors for a fix: the ranges still correct the track one by one.
-        int used = 0;
-        for (const RangeObservation& o : range_obs) {
-          if (Applied(tr.UpdateRange(t, o.anchor, o.range, o.sigma))) ++used;
-        }
-        // Every range gated: nothing was measured, and a bare prediction is no fix.
-        if (used == 0) return;
-        u = TrackUpdate::kAccepted;
-        fix.anchors = used;
-        fix.residual = 0.0;
-      }
-      if (u == TrackUpdate::kInitialized && tag.lane) tag.lane->Reset();
-      if (Applied(u) && tag.lane) tag.lane->Apply(t, &tr);
-      if (tr.valid() && std::abs(tr.time() - t) < 1e-9 && u != TrackUpdate::kOutOfOrder) {
-        fix.pos = tr.position();
-        fix.cov = tr.position_covariance();
-        fix.filtered = true;
-        have = true;
-      }
+      if (!Track(*tag.tracker, tag, t, sol, range_fallback, &fix, &have)) return;
+    } else if (tag.tracker3d) {
+      if (!Track(*tag.tracker3d, tag, t, sol, range_fallback, &fix, &have)) return;
     }
     if (!have && sol.ok()) {
       fix.pos = sol.pos;
@@ -463,6 +522,61 @@ struct Engine::Impl {
     tag.last = fix;
     tag.has_fix = true;
     out->fixes.push_back(std::move(fix));
+  }
+
+  // The tracker's part of Publish: the fix, or the ranges one by one where the epoch has too few
+  // for a fix (a track not yet running starts from the recent ranges of every anchor). Sets *have
+  // with the track's state in *fix; false: nothing to publish (every range gated).
+  template <int kDim>
+  bool Track(KalmanTracker<kDim>& tr, TagState& tag, double t, const Solution& sol,
+             bool range_fallback, Fix* fix, bool* have) {
+    TrackUpdate u = TrackUpdate::kNotInitialized;
+    if (sol.ok()) {
+      Vec3 pos = sol.pos;
+      Mat3 cov = sol.cov;
+      if (kDim == 3 && !(cov(2, 2) > 0.0)) {
+        // A 2D fallback fix in a 3D track: its height says little (the tag's or the track's).
+        if (tr.valid() && t >= tr.time()) pos.z() = tr.PositionAt(t).z();
+        const double s = std::max(options.height_prior_sigma, 0.5);
+        cov(2, 2) = s * s;
+      }
+      u = tr.UpdateFix(t, pos, cov);
+    } else if (range_fallback && !tr.valid()) {
+      const Solution start = SolveRecent(tag, t);
+      if (!start.ok()) return false;
+      Vec3 pos = start.pos;
+      Mat3 cov = start.cov;
+      if (kDim == 3 && !(cov(2, 2) > 0.0)) {
+        const double s = std::max(options.height_prior_sigma, 0.5);
+        cov(2, 2) = s * s;
+      }
+      u = tr.UpdateFix(t, pos, cov);
+      fix->anchors = start.used;
+      fix->residual = start.residual_rms;
+    } else if (range_fallback && tr.valid() && t >= tr.time()) {
+      // Too few anchors for a fix: the ranges still correct the track one by one.
+      int used = 0;
+      for (const RangeObservation& o : range_obs) {
+        const double sigma = o.nlos_hint ? o.sigma * kNlosHintSigmaFactor : o.sigma;
+        if (Applied(tr.UpdateRange(t, o.anchor, o.range, sigma))) ++used;
+      }
+      // Every range gated: nothing was measured, and a bare prediction is no fix.
+      if (used == 0) return false;
+      u = TrackUpdate::kAccepted;
+      fix->anchors = used;
+      fix->residual = 0.0;
+    }
+    if constexpr (kDim == 2) {
+      if (u == TrackUpdate::kInitialized && tag.lane) tag.lane->Reset();
+      if (Applied(u) && tag.lane) tag.lane->Apply(t, &tr);
+    }
+    if (tr.valid() && std::abs(tr.time() - t) < 1e-9 && u != TrackUpdate::kOutOfOrder) {
+      fix->pos = tr.position();
+      fix->cov = tr.position_covariance();
+      fix->filtered = true;
+      *have = true;
+    }
+    return true;
   }
 
   void UpdateZoneMembership(TagState& tag, const Fix& fix, EngineOutput* out) {

@@ -33,6 +33,15 @@ inline SolverOptions DefaultEngineSolverOptions() {
   return o;
 }
 
+// The tracker as the Engine runs it: range updates Huber-weighted (k = 1.345, 95 % efficiency at
+// Gaussian noise), since a tag that ranges one anchor at a time has no epoch to vote an NLOS
+// range out (on inrol-3d-twr: 3D RMSE 0.154 -> 0.146 m, docs/accuracy-real.md).
+inline TrackerOptions DefaultEngineTrackerOptions() {
+  TrackerOptions o;
+  o.range_huber = 1.345;
+  return o;
+}
+
 // What the zones' predicted accuracy assumes a tag can use: the Cramer-Rao bound at each point of
 // a zone outside the racks, from the anchors in line of sight (no rack in between) within
 // max_range, at most max_links of them (TOA; the nearest), as a TWR tag ranges with a few anchors
@@ -48,7 +57,13 @@ struct EngineOptions {
   double twr_window = 0.05;      // s of receive time before a TWR epoch closes by itself
   SolverOptions solver = DefaultEngineSolverOptions();
   bool tracking = true;          // run a tracker for agv / person / unknown tags
-  TrackerOptions tracker;        // its height is set per tag
+  TrackerOptions tracker = DefaultEngineTrackerOptions();  // its height is set per tag
+  // m: sigma of the prior on a tag's height (the site's tag_height) when the anchors all hang at
+  // about one height and the height is solved from the ranges; 0: no prior.
+  double height_prior_sigma = 1.5;
+  // s: a track of a tag that ranges one anchor at a time starts from the newest range to each
+  // anchor within this window (no epoch of such a tag has enough ranges for a fix).
+  double range_init_window = 0.3;
   bool lane_constraint = true;   // AGVs: soft constraint to the aisle they drive along
   LaneOptions lane;
   StaticItemOptions item;        // items' dwell detection and batch; height and seed are set per tag

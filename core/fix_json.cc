@@ -3,6 +3,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 
 namespace rtls::core {
 
@@ -47,6 +48,11 @@ void AppendJsonNumber(double v, std::string* out) {
   out->append(buf, res.ptr);
 }
 
+bool HasSigmaZ(const Fix& fix) {
+  const double zz = fix.cov(2, 2);
+  return std::isfinite(zz) && zz >= std::numeric_limits<double>::min();
+}
+
 void AppendFixJson(const Fix& fix, std::string* out) {
   out->append("{\"tag\":");
   AppendJsonString(fix.tag, out);
@@ -58,6 +64,10 @@ void AppendFixJson(const Fix& fix, std::string* out) {
   AppendJsonNumber(fix.pos.y(), out);
   out->append(",\"z\":");
   AppendJsonNumber(fix.pos.z(), out);
+  if (HasSigmaZ(fix)) {
+    out->append(",\"sigma_z\":");
+    AppendJsonNumber(std::sqrt(fix.cov(2, 2)), out);
+  }
   out->append(",\"cov\":[");
   AppendJsonNumber(fix.cov(0, 0), out);
   out->push_back(',');

@@ -482,6 +482,10 @@ Status ParseSite(std::string_view json_text, Site* site) {
   if (const Json* th = Find(root, "tag_height")) {
     if (Status s = ReadNumber(*th, "tag_height", &out.tag_height); !s) return s;
   }
+  if (const Json* above = Find(root, "tags_above_anchors")) {
+    if (!above->is_boolean()) return Err("tags_above_anchors", "expected true or false");
+    out.tags_above_anchors = above->get<bool>();
+  }
   if (Status s = ParseAnchors(root, &out); !s) return s;
   if (Status s = ParseShelves(root, &out); !s) return s;
   if (Status s = ParseAisles(root, &out); !s) return s;
@@ -510,6 +514,7 @@ std::string SiteToJson(const Site& site, int indent) {
   j["name"] = site.name;
   j["bounds"] = {{"min", Point(site.bounds_min)}, {"max", Point(site.bounds_max)}};
   j["tag_height"] = site.tag_height;
+  if (site.tags_above_anchors) j["tags_above_anchors"] = true;
   OrderedJson anchors = OrderedJson::array();
   for (const Anchor& a : site.anchors) {
     OrderedJson o;

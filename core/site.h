@@ -61,6 +61,8 @@ struct Site {
   Vec2 bounds_min = Vec2::Zero();
   Vec2 bounds_max = Vec2::Zero();
   double tag_height = 1.0;
+  // v1.1: with every anchor at about one height, tags are below them unless this is set.
+  bool tags_above_anchors = false;
   std::vector<Anchor> anchors;
   std::vector<Shelf> shelves;
   std::vector<Aisle> aisles;

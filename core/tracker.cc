@@ -4,6 +4,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace rtls::core {
 
@@ -254,11 +255,35 @@ TrackUpdate KalmanTracker<kDim>::UpdateRange(double t, const Vec3& anchor, doubl
   innovation(0) = range - predicted;
   Eigen::Matrix<double, 1, 1> r;
   r(0) = sigma * sigma;
+  double gate = options_.range_gate;
   double nis = 0.0;
+  if (options_.range_huber > 0.0) {
+    // Huber: beyond k sigmas of its innovation's spread a range counts with weight k / e, i.e.
+    // S / w = S e / k, its influence growing as sqrt(e) rather than e (a long NLOS range that
+    // passes the gate pulls the track less). The gate still judges the unweighted NIS.
+    const double hph = (h * p_ * h.transpose())(0);
+    const double s = hph + r(0);
+    if (!(s > 0.0)) return TrackUpdate::kInvalid;
+    const double e = std::abs(innovation(0)) / std::sqrt(s);
+    const double k = options_.range_huber;
+    if (!(e * e <= gate)) {
+      last_nis_ = e * e;
+      last_nis_dof_ = 1;
+      FeedManoeuvreDetector(e * e, 1, options_.range_gate);
+      return TrackUpdate::kGated;
+    }
+    if (e > k) {
+      r(0) = s * e / k - hph;
+      nis = e * e;
+    }
+    gate = std::numeric_limits<double>::infinity();
+  }
+  double weighted_nis = 0.0;
   bool gated = false;
-  if (!Correct<1>(innovation, h, r, options_.range_gate, true, &nis, &gated)) {
+  if (!Correct<1>(innovation, h, r, gate, true, &weighted_nis, &gated)) {
     return TrackUpdate::kInvalid;
   }
+  if (nis == 0.0) nis = weighted_nis;
   last_nis_ = nis;
   last_nis_dof_ = 1;
   FeedManoeuvreDetector(nis, 1, options_.range_gate);

@@ -5,7 +5,8 @@
 //   motion  p' = p + v dt, v' = v + w, w white acceleration of PSD q = accel_sigma^2:
 //           Q(dt) = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I]   (Bar-Shalom's CWNA model)
 //   fix     z = p + n, n ~ N(0, R) with R the fix's covariance
-//   range   d = |p - a| + n, n ~ N(0, sigma^2); EKF with H = [(p - a)^T / |p - a|, 0]
+//   range   d = |p - a| + n, n ~ N(0, sigma^2); EKF with H = [(p - a)^T / |p - a|, 0]; optionally
+//           Huber-weighted (range_huber): one anchor at a time has no epoch to vote outliers out
 //
 // Every update is gated on its normalised innovation squared (NIS, chi-square with the
 // measurement's dimension as degrees of freedom); a fix that would need an implausible speed is
@@ -34,6 +35,9 @@ struct TrackerOptions {
   double fix_gate = 13.82;       // NIS gate for a 2D fix: chi-square(2) 99.9 %
   double fix_gate_3d = 16.27;    // NIS gate for a 3D fix: chi-square(3) 99.9 %
   double range_gate = 10.83;     // NIS gate for one range: chi-square(1) 99.9 %
+  // Huber threshold k (in sigmas of the innovation) for range updates: a range beyond it counts
+  // with weight k / e; 0: plain Kalman update (inside the gate).
+  double range_huber = 0.0;
   double max_gap = 2.0;          // s without an accepted update after which the track is lost
   // Refused fixes in a row after which the track restarts at the latest one.
   int max_consecutive_rejected = 5;

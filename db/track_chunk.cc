@@ -2,11 +2,13 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <cstring>
 #include <limits>
 
 #include <lz4.h>
 
+#include "core/fix_json.h"
 #include "db/error.h"
 
 namespace rtls::db::chunk {
@@ -176,7 +178,10 @@ void AppendRecord(const core::Fix& f, std::string* out) {
   for (const std::string& id : f.rejected) PutName(id, 0xff, "rejected anchor id", out);
   Put(f.residual, out);
   Put(static_cast<std::uint8_t>(f.source), out);
-  Put(static_cast<std::uint8_t>(f.filtered ? 1 : 0), out);
+  // Bit 0: filtered; bit 1: a z variance follows (a fix solved in 3D, contract v1.1 sigma_z).
+  const bool zz = core::HasSigmaZ(f);
+  Put(static_cast<std::uint8_t>((f.filtered ? 1 : 0) | (zz ? 2 : 0)), out);
+  if (zz) Put(f.cov(2, 2), out);
 }
 
 bool ReadRecord(std::string_view* in, core::Fix* f) {
@@ -202,9 +207,16 @@ bool ReadRecord(std::string_view* in, core::Fix* f) {
   }
   std::uint8_t source = 0, filtered = 0;
   if (!Take(in, &f->residual) || !Take(in, &source) || !Take(in, &filtered)) return false;
-  if (source > static_cast<std::uint8_t>(core::FixSource::kTdoa) || filtered > 1) return false;
+  if (source > static_cast<std::uint8_t>(core::FixSource::kTdoa) || filtered > 3) return false;
   f->source = static_cast<core::FixSource>(source);
-  f->filtered = filtered == 1;
+  f->filtered = (filtered & 1) != 0;
+  if (filtered & 2) {
+    double zz = 0.0;
+    if (!Take(in, &zz) || !std::isfinite(zz) || !(zz >= std::numeric_limits<double>::min())) {
+      return false;
+    }
+    f->cov(2, 2) = zz;
+  }
   return true;
 }
 
@@ -300,12 +312,22 @@ bool ParseFixJson(std::string_view json, core::Fix* f) {
   double x = 0, y = 0, z = 0, xx = 0, xy = 0, yy = 0;
   if (!r.Lit("{\"tag\":") || !r.String(&f->tag) || !r.Lit(",\"t\":") || !r.Number(&f->t) ||
       !r.Lit(",\"x\":") || !r.Number(&x) || !r.Lit(",\"y\":") || !r.Number(&y) ||
-      !r.Lit(",\"z\":") || !r.Number(&z) || !r.Lit(",\"cov\":[") || !r.Number(&xx) || !r.Lit(",") ||
+      !r.Lit(",\"z\":") || !r.Number(&z)) {
+    return false;
+  }
+  double zz = 0.0;
+  if (r.Lit(",\"sigma_z\":")) {
+    double sz = 0.0;
+    if (!r.Number(&sz) || !std::isfinite(sz) || !(sz > 0.0)) return false;
+    zz = sz * sz;
+    if (!std::isfinite(zz) || !(zz >= std::numeric_limits<double>::min())) return false;
+  }
+  if (!r.Lit(",\"cov\":[") || !r.Number(&xx) || !r.Lit(",") ||
       !r.Number(&xy) || !r.Lit(",") || !r.Number(&yy) || !r.Lit("],\"zone\":")) {
     return false;
   }
   f->pos = core::Vec3(x, y, z);
-  f->cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
+  f->cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, zz;
   if (r.Lit("null")) {
     f->zone.clear();
   } else if (!r.String(&f->zone)) {

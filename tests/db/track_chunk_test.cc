@@ -25,7 +25,9 @@ TEST(FixJsonParse, ReadsBackEveryFieldTheTextCarries) {
     core::Fix back;
     ASSERT_TRUE(ParseFixJson(core::FixToJson(f), &back)) << core::FixToJson(f);
     ExpectSameFix(back, f);
-    EXPECT_EQ(back.cov(2, 2), 0.0);  // the text has the horizontal part only
+    // The text has the horizontal part and sigma_z (v1.1): zz comes back to its last bit or so.
+    EXPECT_NEAR(back.cov(2, 2), f.cov(2, 2), 1e-15 * f.cov(2, 2));
+    EXPECT_EQ(back.cov(0, 2), 0.0);
   }
 }
 
@@ -72,6 +74,38 @@ TEST(FixRecord, RoundTripsAndRefusesEveryTruncation) {
     core::Fix f;
     EXPECT_FALSE(ReadRecord(&cut, &f)) << n;
   }
+}
+
+// v1.1 sigma_z: a fix solved in 3D keeps its z variance through the record (exactly) and the text
+// (as sigma_z); one at a known height (zz 0) has neither, and a record written before v1.1
+// (flags 0 or 1) reads as before.
+TEST(FixRecord, AFixSolvedIn3DKeepsItsHeightSigmaThroughRecordAndText) {
+  core::Fix f = SampleFix("agv-1", kT0, 2);
+  f.cov(2, 2) = 0.0625;
+  std::string bytes;
+  AppendRecord(f, &bytes);
+  std::string_view in(bytes);
+  core::Fix back;
+  ASSERT_TRUE(ReadRecord(&in, &back));
+  EXPECT_EQ(back.cov(2, 2), 0.0625);
+  const std::string text = core::FixToJson(back);
+  EXPECT_NE(text.find(R"("sigma_z":0.25,)"), std::string::npos) << text;
+  core::Fix parsed;
+  ASSERT_TRUE(ParseFixJson(text, &parsed));
+  EXPECT_EQ(parsed.cov(2, 2), 0.0625);
+  EXPECT_EQ(core::FixToJson(parsed), text);
+  f.cov(2, 2) = 0.0;
+  std::string flat;
+  AppendRecord(f, &flat);
+  EXPECT_EQ(flat.size() + 8, bytes.size());  // no z variance stored
+  std::string_view fin(flat);
+  ASSERT_TRUE(ReadRecord(&fin, &back));
+  EXPECT_EQ(back.cov(2, 2), 0.0);
+  EXPECT_EQ(core::FixToJson(back).find("sigma_z"), std::string::npos);
+  EXPECT_FALSE(ParseFixJson(R"({"tag":"a","t":1,"x":0,"y":0,"z":0,"sigma_z":-1,"cov":[1,0,1],)"
+                            R"("zone":null,"anchors":0,"rejected":[],"residual":0,)"
+                            R"("source":"ranges","filtered":false})",
+                            &parsed));
 }
 
 TEST(FixRecord, ANameTooLongForItsLengthFieldIsAnError) {

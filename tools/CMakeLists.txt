@@ -1,6 +1,6 @@
 # Programs on top of the libraries: the papers' evaluation.
 if(TARGET rtls_sim)
-  add_library(rtls_eval STATIC eval/experiments.cc)
+  add_library(rtls_eval STATIC eval/experiments.cc eval/real.cc)
   target_link_libraries(rtls_eval PUBLIC rtls_core rtls_sim PRIVATE rtls_warnings)
   add_executable(rtls-eval eval/main.cc)
   target_link_libraries(rtls-eval PRIVATE rtls_eval rtls_warnings)

@@ -1,6 +1,8 @@
 // rtls-eval: rebuilds both papers' experiments in simulation and writes each table as Markdown
 // (all in one file) and CSV.
 //   rtls-eval [--out DIR] [--seed N] [--quick] [--config-dir DIR]
+//   rtls-eval --real DATA_DIR [--out DIR]: the public recordings instead (tools/eval/real.h),
+//   one table in DIR/accuracy-real.md and its CSV.
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -11,6 +13,7 @@
 
 #include "core/site.h"
 #include "tools/eval/experiments.h"
+#include "tools/eval/real.h"
 
 namespace {
 
@@ -33,6 +36,7 @@ int main(int argc, char** argv) {
   std::string out_dir = "eval-out";
   std::string config_dir = RTLS_CONFIG_DIR;
   rtls::eval::EvalOptions options;
+  std::string real_dir;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> std::string {
@@ -46,10 +50,29 @@ int main(int argc, char** argv) {
     else if (arg == "--seed") options.seed = std::strtoull(value().c_str(), nullptr, 10);
     else if (arg == "--quick") options.quick = true;
     else if (arg == "--config-dir") config_dir = value();
+    else if (arg == "--real") real_dir = value();
     else {
-      std::cerr << "usage: rtls-eval [--out DIR] [--seed N] [--quick] [--config-dir DIR]\n";
+      std::cerr << "usage: rtls-eval [--out DIR] [--seed N] [--quick] [--config-dir DIR]\n"
+                   "       rtls-eval --real DATA_DIR [--out DIR]\n";
       return 2;
     }
+  }
+  if (!real_dir.empty()) {
+    std::string log;
+    const auto recordings = rtls::eval::LoadRealRecordings(real_dir, &log);
+    std::cerr << log;
+    if (recordings.empty()) {
+      std::cerr << "rtls-eval: no recording found under " << real_dir << "\n";
+      return 1;
+    }
+    ::mkdir(out_dir.c_str(), 0755);
+    const rtls::eval::Table t = rtls::eval::RunReal(recordings, options).table;
+    const std::string text = t.ToMarkdown();
+    std::cout << text;
+    std::ofstream(out_dir + "/accuracy-real.md") << text;
+    std::ofstream(out_dir + "/" + t.id + ".csv") << t.ToCsv();
+    std::cout << "written: " << out_dir << "/accuracy-real.md and " << t.id << ".csv\n";
+    return 0;
   }
   rtls::core::Site agri, greenhouse;
   if (!LoadSite(config_dir + "/agri-warehouse.json", &agri) ||

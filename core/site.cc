@@ -130,6 +130,10 @@ Status ParseAnchors(const Json& root, Site* site) {
     if (const Json* bias = Find(a, "bias")) {
       if (Status s = ReadNumber(*bias, path + ".bias", &anchor.bias); !s) return s;
     }
+    if (const Json* surveyed = Find(a, "surveyed")) {
+      if (!surveyed->is_boolean()) return Err(path + ".surveyed", "expected true or false");
+      anchor.surveyed = surveyed->get<bool>();
+    }
     site->anchors.push_back(std::move(anchor));
   }
   return Status::Ok();
@@ -516,6 +520,7 @@ std::string SiteToJson(const Site& site, int indent) {
     o["id"] = a.id;
     o["pos"] = Point(a.pos);
     if (a.bias != 0.0) o["bias"] = a.bias;
+    if (a.surveyed) o["surveyed"] = true;
     anchors.push_back(std::move(o));
   }
   j["anchors"] = std::move(anchors);

@@ -15,6 +15,9 @@ struct Anchor {
   std::string id;
   Vec3 pos = Vec3::Zero();
   double bias = 0.0;  // range bias (antenna delay) in metres, subtracted from measured ranges
+  // Optional `"surveyed": true`: the position was measured (total station, laser): the anchors'
+  // self-survey holds it fixed; three or more of them fix its frame (docs/anchors.md).
+  bool surveyed = false;
 };
 
 struct Shelf {

@@ -23,5 +23,6 @@ if(RTLS_BUILD_BENCH)
   # It talks HTTP to the real server (--server) with cpp-httplib's client.
   pkg_check_modules(DB_BENCH_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
   add_executable(db_bench bench/db_bench.cc)
-  target_link_libraries(db_bench PRIVATE rtls_db rtls_warnings PkgConfig::DB_BENCH_HTTPLIB)
+  # rtls_server_lib: the track answer's body is built as the server builds it (server/wire.h).
+  target_link_libraries(db_bench PRIVATE rtls_db rtls_server_lib rtls_warnings PkgConfig::DB_BENCH_HTTPLIB)
 endif()

@@ -25,19 +25,4 @@ std::int64_t TrackStore::ScanTrackJson(const std::vector<std::string>& tags, dou
   });
 }
 
-void AppendTrackJson(TrackStore& store, const std::string& tag, double from, double to, int limit,
-                     std::string* out) {
-  out->append("{\"tag\":");
-  core::AppendJsonString(tag, out);
-  out->append(",\"points\":[");
-  const TrackJsonPage page = store.AppendTrackPoints(tag, from, to, limit, out);
-  out->append("],\"next\":");
-  if (page.next) {
-    core::AppendJsonNumber(*page.next, out);
-  } else {
-    out->append("null");
-  }
-  out->push_back('}');
-}
-
 }  // namespace rtls::db

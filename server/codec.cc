@@ -8,14 +8,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "core/fix_json.h"
 #include "core/ranging.h"
 
 namespace rtls::server {
 namespace {
 
-using core::AppendJsonNumber;
-using core::AppendJsonString;
 using nlohmann::json;
 
 // A report's validation failure: the path of the bad field and the reason.
@@ -850,98 +847,6 @@ DecodeResult DecodeReports(std::string_view body, bool ndjson, const DecodeConte
   out.total = doc.size();
   out.measurements.reserve(doc.size());
   for (std::size_t i = 0; i < doc.size(); ++i) DecodeOne(&decoder, doc[i], i, context.keep_raw, &out);
-  return out;
-}
-
-std::string IngestReplyJson(std::size_t accepted, const std::vector<RejectedReport>& rejected) {
-  std::string out = "{\"accepted\":" + std::to_string(accepted) + ",\"rejected\":[";
-  for (std::size_t i = 0; i < rejected.size(); ++i) {
-    if (i > 0) out.push_back(',');
-    out += "{\"index\":" + std::to_string(rejected[i].index) + ",\"error\":";
-    AppendJsonString(rejected[i].error, &out);
-    out.push_back('}');
-  }
-  out += "]}";
-  return out;
-}
-
-std::string ErrorJson(std::string_view message, std::string_view code) {
-  std::string out = "{\"error\":";
-  AppendJsonString(message, &out);
-  out += ",\"code\":";
-  AppendJsonString(code, &out);
-  out.push_back('}');
-  return out;
-}
-
-std::string FixesJson(const std::vector<core::Fix>& fixes) {
-  std::string out = "[";
-  out.reserve(fixes.size() * 200 + 2);
-  for (std::size_t i = 0; i < fixes.size(); ++i) {
-    if (i > 0) out.push_back(',');
-    core::AppendFixJson(fixes[i], &out);
-  }
-  out.push_back(']');
-  return out;
-}
-
-std::string ZoneStatsJson(const core::ZoneStats& s) {
-  std::string out = "{\"predicted\":{\"rmse\":";
-  AppendJsonNumber(s.predicted_rmse, &out);
-  out += ",\"cep95\":";
-  AppendJsonNumber(s.predicted_cep95, &out);
-  out += "},\"measured\":{\"n\":" + std::to_string(s.measured.n) + ",\"mean\":";
-  AppendJsonNumber(s.measured.mean, &out);
-  out += ",\"rmse\":";
-  AppendJsonNumber(s.measured.rmse, &out);
-  out += ",\"cep50\":";
-  AppendJsonNumber(s.measured.cep50, &out);
-  out += ",\"cep95\":";
-  AppendJsonNumber(s.measured.cep95, &out);
-  out += ",\"within\":{";
-  for (std::size_t i = 0; i < s.measured.within.size(); ++i) {
-    if (i > 0) out.push_back(',');
-    // Keys as the contract writes them: "0.08", "0.15".
-    char key[32];
-    std::snprintf(key, sizeof(key), "%g", s.measured.within[i].first);
-    AppendJsonString(key, &out);
-    out.push_back(':');
-    AppendJsonNumber(s.measured.within[i].second, &out);
-  }
-  out += "}},\"live\":{\"fixes_per_s\":";
-  AppendJsonNumber(s.fixes_per_s, &out);
-  out += ",\"residual_rms\":";
-  AppendJsonNumber(s.residual_rms, &out);
-  out += ",\"outlier_share\":";
-  AppendJsonNumber(s.outlier_share, &out);
-  out += "}}";
-  return out;
-}
-
-std::string ItemJson(const core::ItemEstimate& item) {
-  std::string out = "{\"pos\":[";
-  AppendJsonNumber(item.pos.x(), &out);
-  out.push_back(',');
-  AppendJsonNumber(item.pos.y(), &out);
-  out.push_back(',');
-  AppendJsonNumber(item.pos.z(), &out);
-  out += "],\"sigma\":";
-  AppendJsonNumber(item.sigma, &out);
-  out += ",\"since\":";
-  AppendJsonNumber(item.since, &out);
-  out += ",\"shelf\":";
-  if (item.shelf.empty()) {
-    out += "null";
-  } else {
-    AppendJsonString(item.shelf, &out);
-  }
-  out += ",\"zone\":";
-  if (item.zone.empty()) {
-    out += "null";
-  } else {
-    AppendJsonString(item.zone, &out);
-  }
-  out.push_back('}');
   return out;
 }
 

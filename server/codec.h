@@ -1,6 +1,6 @@
-// The wire codec (CONTRACT.md sections 2, 3, 5): ingest bodies -> core::Measurement, and the
-// answers' JSON. Decoding validates report by report and names the bad field, so one bad report
-// never stops the others. Stateless and thread safe: parsing runs on the connection threads.
+// The ingest codec (CONTRACT.md section 2): ingest bodies -> core::Measurement; the answers' JSON
+// is written in server/wire.h. Decoding validates report by report and names the bad field, so one
+// bad report never stops the others. Stateless and thread safe: parsing runs on the connection threads.
 #pragma once
 
 #include <cstddef>
@@ -12,6 +12,7 @@
 #include "core/fix.h"
 #include "core/measurement.h"
 #include "core/site.h"
+#include "server/wire.h"  // the answers' JSON (IngestReplyJson, ErrorJson, ...)
 
 namespace rtls::server {
 
@@ -80,20 +81,5 @@ struct DecodeContext {
 // goes through the nlohmann DOM path, which is the reference and writes every error message.
 DecodeResult DecodeReports(std::string_view body, bool ndjson, const DecodeContext& context,
                            double recv_time = 0.0);
-
-// {"accepted": N, "rejected": [{"index": I, "error": "..."}]}
-std::string IngestReplyJson(std::size_t accepted, const std::vector<RejectedReport>& rejected);
-
-// {"error": "...", "code": "..."} (CONTRACT.md section 5).
-std::string ErrorJson(std::string_view message, std::string_view code);
-
-// A JSON array of Fix objects, encoded by core's AppendFixJson (the one Fix encoder).
-std::string FixesJson(const std::vector<core::Fix>& fixes);
-
-// The ZoneStats object of CONTRACT.md section 3.
-std::string ZoneStatsJson(const core::ZoneStats& stats);
-
-// The `item` object of GET /api/v1/tags/{id}.
-std::string ItemJson(const core::ItemEstimate& item);
 
 }  // namespace rtls::server

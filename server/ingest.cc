@@ -3,6 +3,8 @@
 #include <chrono>
 #include <utility>
 
+#include "server/wire.h"
+
 namespace rtls::server {
 namespace {
 
@@ -57,11 +59,8 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
         default: why = "the server is stopping"; break;
       }
       constexpr int kRetryAfterS = 1;
-      std::string json = ErrorJson(
-          "overloaded: " + why + "; nothing of this body was accepted, retry it", "overloaded");
-      // The WebSocket reply has no header: the hint goes in the body too.
-      json.pop_back();
-      json += ",\"retry_after_s\":" + std::to_string(kRetryAfterS) + "}";
+      std::string json = OverloadedJson(
+          "overloaded: " + why + "; nothing of this body was accepted, retry it", kRetryAfterS);
       return {503, std::move(json), kRetryAfterS};
     }
   }

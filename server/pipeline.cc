@@ -13,6 +13,8 @@
 #include <utility>
 #include <variant>
 
+#include "server/item_records.h"
+
 namespace rtls::server {
 namespace {
 
@@ -196,15 +198,7 @@ struct Pipeline::Impl {
         }
         if (kind == core::TagKind::kItem) {
           if (const auto item = engine.Item(f.tag)) {
-            db::ItemRecord rec;
-            rec.tag = f.tag;
-            rec.pos = item->pos;
-            rec.sigma = item->sigma;
-            rec.since = item->since;
-            rec.shelf = item->shelf;
-            rec.zone = item->zone;
-            rec.updated = f.t;
-            batch.items.push_back(std::move(rec));
+            batch.items.push_back(ItemRecordOf(f.tag, *item, f.t));
           }
         }
       }

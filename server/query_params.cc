@@ -5,8 +5,8 @@
 #include <set>
 #include <system_error>
 
-#include "core/fix_json.h"
 #include "core/site.h"
+#include "server/wire.h"
 
 namespace rtls::server {
 namespace {
@@ -101,14 +101,7 @@ std::string Decode(std::string_view s) {
 
 }  // namespace
 
-std::string QueryError::Json() const {
-  std::string out = "{\"error\":";
-  core::AppendJsonString(message, &out);
-  out += ",\"code\":\"bad_parameter\",\"param\":";
-  core::AppendJsonString(param, &out);
-  out.push_back('}');
-  return out;
-}
+std::string QueryError::Json() const { return BadParameterJson(message, param); }
 
 bool ParseFiniteNumber(std::string_view text, double* out) {
   if (text.empty()) return false;

@@ -21,8 +21,8 @@
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
 
-#include "core/fix_json.h"
 #include "server/codec.h"
+#include "server/wire.h"
 
 namespace rtls::server {
 namespace {
@@ -74,33 +74,6 @@ std::string QueryValue(std::string_view query, std::string_view key) {
     query.remove_prefix(amp + 1);
   }
   return {};
-}
-
-std::string FixesMessage(const char* type, const std::vector<const core::Fix*>& fixes) {
-  std::string out;
-  out.reserve(32 + 300 * fixes.size());  // ~270 B a fix: one allocation for a 100 ms batch
-  out += "{\"type\":\"";
-  out += type;
-  out += "\",\"fixes\":[";
-  bool first = true;
-  for (const core::Fix* f : fixes) {
-    if (!first) out.push_back(',');
-    first = false;
-    core::AppendFixJson(*f, &out);
-  }
-  out += "]}";
-  return out;
-}
-
-std::string ZoneMessage(const core::ZoneEvent& e) {
-  std::string out = "{\"type\":\"zone\",\"tag\":";
-  core::AppendJsonString(e.tag, &out);
-  out += ",\"zone\":";
-  core::AppendJsonString(e.zone, &out);
-  out += e.enter ? ",\"event\":\"enter\",\"t\":" : ",\"event\":\"exit\",\"t\":";
-  core::AppendJsonNumber(e.t, &out);
-  out.push_back('}');
-  return out;
 }
 
 // One live batch, shared by every session's strand.
@@ -230,7 +203,7 @@ struct WsServer::Impl {
     ping_timer.expires_after(std::chrono::seconds(options.ws.ping_interval_s));
     ping_timer.async_wait([this](beast::error_code ec) {
       if (ec || stopping) return;
-      auto ping = std::make_shared<const std::string>("{\"type\":\"ping\"}");
+      auto ping = std::make_shared<const std::string>(LivePingMessage());
       for (auto& s : Live()) {
         if (s->kind() == Session::Kind::kLive) s->DeliverMessage(ping);
       }
@@ -250,10 +223,10 @@ struct WsServer::Impl {
       std::vector<const core::Fix*> all;
       all.reserve(batch->fixes.size());
       for (const core::Fix& f : batch->fixes) all.push_back(&f);
-      batch->all_fixes = std::make_shared<const std::string>(FixesMessage("fixes", all));
+      batch->all_fixes = std::make_shared<const std::string>(LiveFixesMessage("fixes", all));
     }
     for (const core::ZoneEvent& e : batch->events) {
-      batch->all_events.push_back(std::make_shared<const std::string>(ZoneMessage(e)));
+      batch->all_events.push_back(std::make_shared<const std::string>(LiveZoneMessage(e)));
     }
     std::shared_ptr<const LiveBatch> shared = batch;
     for (auto& s : Live()) {
@@ -343,7 +316,7 @@ void Session::SendSnapshot() {
   for (const core::Fix& f : latest) {
     if (Wants(f.tag)) chosen.push_back(&f);
   }
-  Enqueue(std::make_shared<const std::string>(FixesMessage("snapshot", chosen)));
+  Enqueue(std::make_shared<const std::string>(LiveFixesMessage("snapshot", chosen)));
 }
 
 void Session::DoRead() {
@@ -418,7 +391,7 @@ void Session::DeliverBatch(std::shared_ptr<const LiveBatch> batch) {
           if (self->Wants(f.tag)) chosen.push_back(&f);
         }
         if (!chosen.empty()) {
-          self->Enqueue(std::make_shared<const std::string>(FixesMessage("fixes", chosen)));
+          self->Enqueue(std::make_shared<const std::string>(LiveFixesMessage("fixes", chosen)));
         }
       }
     }

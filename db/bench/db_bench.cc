@@ -20,6 +20,7 @@
 #include "db/track_json.h"
 #include "db/track_store.h"
 #include "db/track_writer.h"
+#include "server/wire.h"
 
 #include <httplib.h>
 // clang-format on
@@ -321,14 +322,20 @@ void BenchQuery(const Args& args, rtls::db::SqliteTrackStore& store, int tags) {
     const Clock::time_point start2 = Clock::now();
     const double cpu2 = ThreadCpuSeconds();
     std::string body;
-    rtls::db::AppendTrackJson(store, tag, kT0, kT0 + 3600.0, kHour + 10, &body);
+    rtls::server::AppendTrackJson(
+        tag,
+        [&](std::string* o) {
+          const rtls::db::TrackJsonPage p = store.AppendTrackPoints(tag, kT0, kT0 + 3600.0, kHour + 10, o);
+          return rtls::server::TrackPoints{p.points, p.next};
+        },
+        &body);
     json_ms.Add(Seconds(Clock::now() - start2) * 1e3);
     json_cpu.Add((ThreadCpuSeconds() - cpu2) * 1e3);
     bytes = body.size();
   }
   std::printf(
       "query, one tag's hour (%zu points): store read as Fix values median %.2f ms (CPU %.2f ms); "
-      "Fix JSON encoding alone CPU %.2f ms; REST body (AppendTrackJson, %.1f MB) median %.2f ms "
+      "Fix JSON encoding alone CPU %.2f ms; REST body (server::AppendTrackJson, %.1f MB) median %.2f ms "
       "(CPU %.2f ms, min %.2f)\n",
       points, ms.Get(), cpu_ms.Get(), enc_ms.Get(), static_cast<double>(bytes) / 1e6, json_ms.Get(),
       json_cpu.Get(), json_cpu.Min());

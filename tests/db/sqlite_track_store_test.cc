@@ -137,16 +137,11 @@ TEST_P(TrackJsonAnswer, IsTheEncodingOfTrackPageForPageAndSurvivesAReplace) {
       if (i > 0) expected += ",";
       expected += core::FixToJson(page.points[i]);
     }
-    expected += "],\"next\":";
-    if (page.next) {
-      core::AppendJsonNumber(*page.next, &expected);
-    } else {
-      expected += "null";
-    }
-    expected += "}";
-    std::string got;
-    AppendTrackJson(store, "agv-1", cursor, kT0 + 100, 25, &got);
+    std::string got = "{\"tag\":\"agv-1\",\"points\":[";
+    const TrackJsonPage text_page = store.AppendTrackPoints("agv-1", cursor, kT0 + 100, 25, &got);
     EXPECT_EQ(got, expected);
+    EXPECT_EQ(text_page.points, page.points.size());
+    EXPECT_EQ(text_page.next, page.next);
     total += page.points.size();
     ++pages;
     if (!page.next) break;
@@ -161,11 +156,13 @@ TEST_P(TrackJsonAnswer, IsTheEncodingOfTrackPageForPageAndSurvivesAReplace) {
                 SampleFix("agv-1", kT0 + 0.3, 43), /*full_cov=*/false);
   EXPECT_EQ(store.CountFixes(), 71);
   std::string one;
-  AppendTrackJson(store, "agv-1", kT0 + 0.5, kT0 + 0.5, 1, &one);
-  EXPECT_NE(one.find(core::FixToJson(SampleFix("agv-1", kT0 + 0.5, 42))), std::string::npos);
+  store.AppendTrackPoints("agv-1", kT0 + 0.5, kT0 + 0.5, 1, &one);
+  EXPECT_EQ(one, core::FixToJson(SampleFix("agv-1", kT0 + 0.5, 42)));
   std::string none;
-  AppendTrackJson(store, "nobody", 0, 2e9, 10, &none);
-  EXPECT_EQ(none, "{\"tag\":\"nobody\",\"points\":[],\"next\":null}");
+  const TrackJsonPage empty = store.AppendTrackPoints("nobody", 0, 2e9, 10, &none);
+  EXPECT_EQ(none, "");
+  EXPECT_EQ(empty.points, 0u);
+  EXPECT_FALSE(empty.next.has_value());
 }
 
 INSTANTIATE_TEST_SUITE_P(SqliteTrackStore, TrackJsonAnswer, ::testing::Bool(),

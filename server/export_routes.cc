@@ -1,0 +1,74 @@
+// GET /api/v1/export (CONTRACT.md section 3): the stored tracks as CSV, GeoJSON or NDJSON, streamed
+// chunk by chunk (db/export.h writes the formats), optionally smoothed.
+#include <cstdio>
+#include <exception>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/smoother.h"
+#include "db/export.h"
+#include "server/routes.h"
+
+namespace rtls::server {
+namespace {
+
+// Replaces each track's fixes with the fixed-interval smoother's (core/smoother.h).
+db::TrackTransform SmoothTransform(const core::Site& site) {
+  return [&site](std::vector<core::Fix>* track) {
+    if (track->size() < 2) return;
+    core::SmootherOptions options;
+    const core::TagInfo* info = site.FindTag(track->front().tag);
+    options.tracker.height = info && info->height ? *info->height : site.tag_height;
+    std::vector<core::TrackPoint> points;
+    points.reserve(track->size());
+    for (const core::Fix& f : *track) points.push_back({f.t, f.pos, f.cov});
+    const std::vector<core::SmoothedPoint> smoothed = core::SmoothTrack(points, options);
+    for (std::size_t i = 0; i < track->size() && i < smoothed.size(); ++i) {
+      if (!smoothed[i].valid) continue;
+      (*track)[i].pos = smoothed[i].pos;
+      (*track)[i].cov = smoothed[i].cov;
+      (*track)[i].filtered = true;
+    }
+  };
+}
+
+}  // namespace
+
+void RegisterExportRoutes(const RouteContext& rc) {
+  const HttpContext* ctx = rc.ctx;
+  rc.svr->Get("/api/v1/export", [ctx](const httplib::Request& req, httplib::Response& res) {
+    ExportQuery query;
+    QueryError bad;
+    if (!ParseExportQuery(Params(req), &query, &bad)) return SendJson(res, 400, bad.Json());
+    db::ExportRequest request;
+    request.from = query.from;
+    request.to = query.to;
+    request.format = query.format;
+    request.tags = std::move(query.tags);
+    if (query.smoothed) request.transform = SmoothTransform(ctx->pipeline->site());
+    const std::string format = db::ExportFormatName(request.format);
+    if (ctx->store == nullptr) return SendError(res, 503, "store: no track store", "no_store");
+    db::TrackStore* store = ctx->store;
+    const std::string content_type = db::ExportContentType(request.format);
+    const std::string extension = format == "geojson" ? "geojson" : format;
+    res.set_header("Content-Disposition", "attachment; filename=\"tracks." + extension + "\"");
+    res.set_chunked_content_provider(
+        content_type, [store, request](std::size_t, httplib::DataSink& sink) {
+          try {
+            db::ExportTracks(*store, request, [&sink](std::string_view chunk) {
+              return sink.write(chunk.data(), chunk.size());
+            });
+          } catch (const std::exception& e) {
+            // Headers are gone already: end the stream short; the client sees a broken chunked
+            // body rather than a silently truncated file.
+            std::fprintf(stderr, "rtls-server: export failed: %s\n", e.what());
+            return false;
+          }
+          sink.done();
+          return true;
+        });
+  });
+}
+
+}  // namespace rtls::server

@@ -1,0 +1,29 @@
+// GET /api/v1/zones: the site's zones with their live and predicted statistics.
+#include <string>
+#include <vector>
+
+#include "server/routes.h"
+#include "server/wire.h"
+
+namespace rtls::server {
+
+void RegisterZoneRoutes(const RouteContext& rc) {
+  const HttpContext* ctx = rc.ctx;
+  rc.svr->Get("/api/v1/zones", [ctx](const httplib::Request&, httplib::Response& res) {
+    const core::Site& site = ctx->pipeline->site();
+    std::vector<std::string> ids;
+    for (const core::Zone& z : site.zones) ids.push_back(z.id);
+    const double t_now = ctx->pipeline->LatestTime();
+    auto stats = ctx->pipeline->Query<std::vector<core::ZoneStats>>(
+        [ids, t_now](const core::Engine& engine) {
+          std::vector<core::ZoneStats> out;
+          for (const std::string& id : ids) out.push_back(engine.Stats(id, t_now));
+          return out;
+        },
+        kQueryTimeout);
+    if (!stats) return SendError(res, 503, "zones: the engine is busy, retry", "busy");
+    SendJson(res, 200, ZonesJson(site.zones, *stats));
+  });
+}
+
+}  // namespace rtls::server

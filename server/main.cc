@@ -1,5 +1,5 @@
-// rtls-server --site FILE [--db FILE] [--port N] [--ws-port N] [--config FILE] [--simulate]
-// (CONTRACT.md section 0). Exit status: 0 after a clean stop, 1 when the server cannot start,
+// rtls-server --site FILE [--db FILE | --store URI] [--port N] [--ws-port N] [--config FILE]
+// [--simulate] (CONTRACT.md section 0). Exit status: 0 after a clean stop, 1 when the server cannot start,
 // 2 for a bad command line.
 #include <malloc.h>
 
@@ -11,15 +11,17 @@
 #include <pthread.h>
 #include <string>
 
+#include "db/open_track_store.h"
 #include "server/server.h"
 
 namespace {
 
 constexpr const char* kUsage =
-    "usage: rtls-server --site FILE [--db FILE] [--port N] [--ws-port N] [--config FILE] "
-    "[--simulate]\n"
+    "usage: rtls-server --site FILE [--db FILE | --store URI] [--port N] [--ws-port N] "
+    "[--config FILE] [--simulate]\n"
     "  --site FILE     the site file (anchors, shelves, zones, tags; required)\n"
-    "  --db FILE       the SQLite track store (default rtls.db)\n"
+    "  --db FILE       the SQLite track store (default rtls.db): --store sqlite:FILE\n"
+    "  --store URI     sqlite:FILE or postgresql://[user[:password]@]host[:port]/dbname\n"
     "  --port N        HTTP port (default 8080; 0 takes a free port)\n"
     "  --ws-port N     WebSocket port (default HTTP port + 1; 0 takes a free port)\n"
     "  --config FILE   server settings (see config/server.md)\n"
@@ -66,7 +68,8 @@ int main(int argc, char** argv) {
       options.simulate = true;
       continue;
     }
-    const bool takes_value = arg == "--site" || arg == "--db" || arg == "--port" ||
+    const bool takes_value = arg == "--site" || arg == "--db" || arg == "--store" ||
+                             arg == "--port" ||
                              arg == "--ws-port" || arg == "--config";
     if (!takes_value) return UsageError("unknown argument \"" + arg + "\"");
     std::string value;
@@ -81,9 +84,14 @@ int main(int argc, char** argv) {
       if (have_site) return UsageError("--site given twice");
       options.site_path = value;
       have_site = true;
-    } else if (arg == "--db") {
-      if (have_db) return UsageError("--db given twice");
-      options.db_path = value;
+    } else if (arg == "--db" || arg == "--store") {
+      if (have_db) return UsageError(arg + ": give one of --db and --store, once");
+      std::string why;
+      if (arg == "--store" && !rtls::db::ValidStoreUri(value, &why)) {
+        return UsageError("--store: " + why);
+      }
+      // ServerOptions::db_path holds a store URI (sqlite:, postgresql://) or a file.
+      options.db_path = arg == "--db" ? "sqlite:" + value : value;
       have_db = true;
     } else if (arg == "--config") {
       if (have_config) return UsageError("--config given twice");

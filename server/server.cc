@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "db/error.h"
-#include "db/sqlite_track_store.h"
+#include "db/open_track_store.h"
 #include "db/track_writer.h"
 #include "server/auth.h"
 #include "server/http_server.h"
@@ -65,7 +65,7 @@ std::string DefaultWebRoot() {
 struct Server::Impl {
   Settings settings;
   Metrics metrics;
-  std::unique_ptr<db::SqliteTrackStore> store;
+  std::unique_ptr<db::TrackStore> store;
   std::unique_ptr<db::TrackWriter> writer;
   std::unique_ptr<Pipeline> pipeline;
   std::unique_ptr<Authorizer> auth;
@@ -147,15 +147,21 @@ core::Status Server::Start(const ServerOptions& options) {
     if (!parsed.ok()) return core::Status::Error(options.site_path + ": " + parsed.message());
   }
 
-  // Storage.
+  // Storage: db_path is a store URI (--store, or --db as sqlite:FILE) or a file (tests).
+  std::string why;
+  const bool is_uri = db::ValidStoreUri(options.db_path, &why);
+  const std::string store_uri = is_uri ? options.db_path : "sqlite:" + options.db_path;
+  const bool is_file = store_uri.rfind("sqlite:", 0) == 0;
+  const std::string store_name =
+      is_file ? "--db " + store_uri.substr(7) : "--store " + db::RedactStoreUri(store_uri);
   try {
-    db::SqliteOptions store_options;
-    store_options.chunk_fixes = s.settings.chunk_fixes;
-    store_options.chunk_max_age_s = s.settings.chunk_max_age_s;
-    store_options.checkpoint_pages = s.settings.checkpoint_pages;
-    s.store = std::make_unique<db::SqliteTrackStore>(options.db_path, store_options);
+    db::StoreOptions store_options;
+    store_options.sqlite.chunk_fixes = s.settings.chunk_fixes;
+    store_options.sqlite.chunk_max_age_s = s.settings.chunk_max_age_s;
+    store_options.sqlite.checkpoint_pages = s.settings.checkpoint_pages;
+    s.store = db::OpenTrackStore(store_uri, store_options);
   } catch (const db::DbError& e) {
-    return core::Status::Error("--db " + options.db_path + ": " + e.what());
+    return core::Status::Error(store_name + ": " + e.what());
   }
   db::TrackWriterOptions writer_options;
   writer_options.flush_interval = std::chrono::milliseconds(s.settings.flush_interval_ms);
@@ -176,7 +182,7 @@ core::Status Server::Start(const ServerOptions& options) {
     s.pipeline.reset();
     s.writer.reset();
     s.store.reset();
-    return core::Status::Error("--db " + options.db_path + ": " + e.what());
+    return core::Status::Error(store_name + ": " + e.what());
   }
 
   s.auth = std::make_unique<Authorizer>(s.settings.tokens);
@@ -226,7 +232,7 @@ core::Status Server::Start(const ServerOptions& options) {
   if (!options.quiet) {
     std::printf("rtls-server: site \"%s\" (%zu anchors, %zu tags, %zu zones), db %s\n",
                 site.name.c_str(), site.anchors.size(), site.tags.size(), site.zones.size(),
-                options.db_path.c_str());
+                db::RedactStoreUri(store_uri).c_str());
     std::printf("rtls-server: HTTP on port %d, WebSocket on port %d (/ws/live, /ws/ingest)%s\n",
                 s.http->port(), s.ws->port(), options.simulate ? ", simulating" : "");
     std::printf("rtls-server: open http://localhost:%d/\n", s.http->port());

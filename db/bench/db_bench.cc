@@ -10,6 +10,10 @@
 // Usage: db_bench [--rows N (1000000)] [--dir D (/tmp)] [--reps N (9)]
 //                 [--only insert,size,query,export,rest] [--server PATH --site FILE] [--keep]
 //                 [--tags N (rows / 36000)] [--chunk-fixes N (the store's default)]
+//                 [--store URI (a SQLite file in --dir)] [--batch N (1000)]
+// --store postgresql://... measures PgTrackStore instead (give it an empty database: the rows are
+// written into it and left there; "size" is SQLite's only); --batch sets the rows of each direct
+// transaction of the insert section.
 // Deterministic data (no random numbers): N rows over N / 36000 tags, 10 Hz, interleaved by time.
 // --tags spreads them over more tags (10000: a large warehouse's write pattern; the query section
 // then reads one tag's whole track, shorter than an hour).
@@ -18,6 +22,7 @@
 #include "core/fix_json.h"
 #include "db/export.h"
 #include "db/track_json.h"
+#include "db/open_track_store.h"
 #include "db/sqlite_track_store.h"
 #include "db/track_writer.h"
 
@@ -111,6 +116,8 @@ struct Args {
   bool keep = false;    // --keep: leave the database file for a look afterwards
   int tags = 0;         // --tags: 0 = rows / kHour
   int chunk_fixes = 0;  // --chunk-fixes: 0 = SqliteOptions' default
+  std::string store;    // --store: a store URI; "" = a SQLite file in `dir`
+  int batch = 1000;     // --batch: rows of a direct transaction in the insert section
   bool Want(const std::string& what) const { return only.empty() || only.count(what) > 0; }
 };
 
@@ -141,6 +148,10 @@ bool ParseArgs(int argc, char** argv, Args* args) {
       args->site = value("--site");
     } else if (a == "--tags") {
       args->tags = std::max(1, std::atoi(value("--tags")));
+    } else if (a == "--store") {
+      args->store = value("--store");
+    } else if (a == "--batch") {
+      args->batch = std::max(1, std::atoi(value("--batch")));
     } else if (a == "--chunk-fixes") {
       args->chunk_fixes = std::max(1, std::atoi(value("--chunk-fixes")));
     } else {
@@ -163,7 +174,7 @@ class ServerProcess {
     if (pid_ == 0) {
       dup2(out[1], 1);
       close(out[0]);
-      execl(args.server.c_str(), args.server.c_str(), "--site", args.site.c_str(), "--db",
+      execl(args.server.c_str(), args.server.c_str(), "--site", args.site.c_str(), "--store",
             db.c_str(), "--port", "0", "--ws-port", "0", static_cast<char*>(nullptr));
       _exit(127);
     }
@@ -219,8 +230,8 @@ class ServerProcess {
   std::thread drain_;
 };
 
-void BenchInsert(rtls::db::SqliteTrackStore& store, int tags, int per_tag) {
-  // 1. Direct batches of 1000 rows, interleaved by time as a live feed writes them, while another
+void BenchInsert(rtls::db::TrackStore& store, int tags, int per_tag, int batch_rows) {
+  // 1. Direct batches of 1000 rows (--batch), interleaved by time as a live feed writes them, while another
   // thread reads one tag's recent track every 100 ms (a dashboard): the WAL must let both go on.
   std::atomic<bool> done{false};
   std::atomic<long> reads{0};
@@ -239,11 +250,11 @@ void BenchInsert(rtls::db::SqliteTrackStore& store, int tags, int per_tag) {
   for (int i = 0; i < per_tag; ++i) {
     for (int tag = 0; tag < tags; ++tag) {
       batch.fixes.push_back(MakeFix(tag, i));
-      if (batch.fixes.size() == 1000) {
+      if (batch.fixes.size() == static_cast<std::size_t>(batch_rows)) {
         const Clock::time_point t0 = Clock::now();
         store.Write(batch);
         commit_ms.Add(Seconds(Clock::now() - t0) * 1e3);
-        written += 1000;
+        written += batch_rows;
         batch.fixes.clear();
       }
     }
@@ -259,10 +270,10 @@ void BenchInsert(rtls::db::SqliteTrackStore& store, int tags, int per_tag) {
   const double worst =
       commit_ms.v.empty() ? 0.0 : *std::max_element(commit_ms.v.begin(), commit_ms.v.end());
   std::printf(
-      "insert, direct 1000-row transactions: %ld rows in %.2f s = %.0f rows/s wall; writer thread "
+      "insert, direct %d-row transactions: %ld rows in %.2f s = %.0f rows/s wall; writer thread "
       "CPU %.2f s = %.0f rows per CPU-s (fix generation included); transaction median %.2f ms, "
       "max %.2f ms; %ld reads beside it\n",
-      written, s, static_cast<double>(written) / s, cpu, static_cast<double>(written) / cpu,
+      batch_rows, written, s, static_cast<double>(written) / s, cpu, static_cast<double>(written) / cpu,
       commit_ms.Get(), worst, reads.load());
 
   // 2. Through the TrackWriter (its thread, queue and batching), 200 000 more rows of 20 fresh
@@ -297,7 +308,7 @@ void BenchInsert(rtls::db::SqliteTrackStore& store, int tags, int per_tag) {
   }
 }
 
-void BenchQuery(const Args& args, rtls::db::SqliteTrackStore& store, int tags) {
+void BenchQuery(const Args& args, rtls::db::TrackStore& store, int tags) {
   Median ms, cpu_ms, enc_ms, json_ms, json_cpu;
   std::size_t points = 0, bytes = 0;
   std::string out;
@@ -338,7 +349,7 @@ void BenchQuery(const Args& args, rtls::db::SqliteTrackStore& store, int tags) {
               Seconds(Clock::now() - start) * 1e3);
 }
 
-void BenchExport(const Args& args, rtls::db::SqliteTrackStore& store, int tags) {
+void BenchExport(const Args& args, rtls::db::TrackStore& store, int tags) {
   for (rtls::db::ExportFormat format :
        {rtls::db::ExportFormat::kCsv, rtls::db::ExportFormat::kNdjson,
         rtls::db::ExportFormat::kGeoJson}) {
@@ -445,17 +456,22 @@ int main(int argc, char** argv) {
   const int tags = args.tags > 0 ? args.tags : static_cast<int>(std::max(1L, args.rows / kHour));
   const int per_tag = static_cast<int>(args.rows / tags);
   args.rows = static_cast<long>(tags) * per_tag;
-  const std::string path = args.dir + "/db_bench_" + std::to_string(getpid()) + ".db";
-  RemoveDb(path);
-  std::printf("db_bench: %d tags x %d fixes (10 Hz) = %ld rows, file %s\n", tags, per_tag,
-              args.rows, path.c_str());
+  const bool sqlite = args.store.empty() || args.store.rfind("sqlite:", 0) == 0;
+  const std::string path = !args.store.empty() ? (sqlite ? args.store.substr(7) : "")
+                                               : args.dir + "/db_bench_" +
+                                                     std::to_string(getpid()) + ".db";
+  if (sqlite) RemoveDb(path);
+  std::printf("db_bench: %d tags x %d fixes (10 Hz) = %ld rows, store %s\n", tags, per_tag,
+              args.rows, sqlite ? path.c_str() : rtls::db::RedactStoreUri(args.store).c_str());
   {
-    rtls::db::SqliteOptions options;
-    if (args.chunk_fixes > 0) options.chunk_fixes = args.chunk_fixes;
-    std::printf("db_bench: chunks of %d fixes\n", options.chunk_fixes);
-    rtls::db::SqliteTrackStore store(path, options);
+    rtls::db::StoreOptions options;
+    if (args.chunk_fixes > 0) options.sqlite.chunk_fixes = args.chunk_fixes;
+    if (sqlite) std::printf("db_bench: chunks of %d fixes\n", options.sqlite.chunk_fixes);
+    const std::unique_ptr<rtls::db::TrackStore> opened =
+        rtls::db::OpenTrackStore(sqlite ? "sqlite:" + path : args.store, options);
+    rtls::db::TrackStore& store = *opened;
     if (args.Want("insert") || args.Want("size")) {
-      BenchInsert(store, tags, per_tag);
+      BenchInsert(store, tags, per_tag, args.batch);
     } else {
       // The other sections need the rows; written as fast as possible, not timed.
       rtls::db::WriteBatch batch;
@@ -470,8 +486,9 @@ int main(int argc, char** argv) {
       }
       if (!batch.fixes.empty()) store.Write(batch);
     }
-    if (args.Want("size")) {
-      store.Checkpoint();
+    auto* sqlite_store = dynamic_cast<rtls::db::SqliteTrackStore*>(&store);
+    if (args.Want("size") && sqlite_store != nullptr) {
+      sqlite_store->Checkpoint();
       const long long bytes = FileBytes(path) + FileBytes(path + "-wal");
       const double fixes = static_cast<double>(store.CountFixes());
       std::printf(
@@ -481,7 +498,9 @@ int main(int argc, char** argv) {
     if (args.Want("query")) BenchQuery(args, store, tags);
     if (args.Want("export")) BenchExport(args, store, tags);
   }
-  if (args.Want("rest") && !args.server.empty()) BenchRest(args, path, tags);
-  if (!args.keep) RemoveDb(path);
+  if (args.Want("rest") && !args.server.empty()) {
+    BenchRest(args, sqlite ? "sqlite:" + path : args.store, tags);
+  }
+  if (!args.keep && sqlite) RemoveDb(path);
   return 0;
 }

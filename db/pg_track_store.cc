@@ -12,6 +12,8 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
+#include <cstdlib>
+#include <map>
 #include <mutex>
 #include <set>
 #include <string>
@@ -25,6 +27,8 @@ namespace rtls::db {
 namespace {
 
 constexpr int kSchemaVersion = 1;
+// SQLSTATE 23505 unique_violation as DbError codes it (base 36, db/pg.cc).
+const int kUniqueViolation = static_cast<int>(std::strtol("23505", nullptr, 36));
 constexpr double kDay = 86400.0;
 // Partitions are named for years 1..9999; a fix outside them is not stored (as a non-finite t).
 constexpr std::int64_t kMinDay = -719162;  // 0001-01-01
@@ -72,15 +76,21 @@ INSERT INTO rtls_meta (key, value) VALUES ('schema_version', '1') ON CONFLICT (k
 
 constexpr const char* kStage = R"sql(
 CREATE TEMP TABLE IF NOT EXISTS fixes_stage (
-  seq bigint NOT NULL, tag text COLLATE "C" NOT NULL, t double precision NOT NULL,
+  seq bigserial, tag text COLLATE "C" NOT NULL, t double precision NOT NULL,
   x double precision, y double precision, z double precision,
   cov_xx double precision, cov_xy double precision, cov_yy double precision,
   zone text, anchors integer NOT NULL, rejected text[] NOT NULL, residual double precision,
   source text NOT NULL, filtered boolean NOT NULL, json text NOT NULL) ON COMMIT DELETE ROWS
 )sql";
 
+// The rows of a Write go straight into `fixes` (COPY routes them to their partitions) when none
+// of them is stored yet, the usual case; when one is (a redelivery: the COPY fails on the key)
+// they go through the staging table and an upsert. The staging rows' seq keeps their order.
+constexpr const char* kCopyFixes =
+    "COPY fixes (tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, residual, "
+    "source, filtered, json) FROM STDIN";
 constexpr const char* kCopyStage =
-    "COPY fixes_stage (seq, tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, "
+    "COPY fixes_stage (tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, "
     "residual, source, filtered, json) FROM STDIN";
 // The last of a batch's equal (tag, t) wins, and so does the batch over a stored row.
 constexpr const char* kUpsertFixes =
@@ -93,9 +103,11 @@ constexpr const char* kUpsertFixes =
     "zone = excluded.zone, anchors = excluded.anchors, rejected = excluded.rejected, "
     "residual = excluded.residual, source = excluded.source, filtered = excluded.filtered, "
     "json = excluded.json";
+// $1 text[] of tags, $2 and $3 float8[] of their first and last t in the Write.
 constexpr const char* kUpsertTagSpans =
     "INSERT INTO tags (id, kind, first_seen, last_seen) "
-    "SELECT tag, 'unknown', min(t), max(t) FROM fixes_stage GROUP BY tag "
+    "SELECT u.id, 'unknown', u.f, u.l FROM unnest($1::text[], $2::float8[], $3::float8[]) "
+    "AS u(id, f, l) "
     "ON CONFLICT (id) DO UPDATE SET first_seen = least(tags.first_seen, excluded.first_seen), "
     "last_seen = greatest(tags.last_seen, excluded.last_seen) "
     "WHERE tags.first_seen IS NULL OR excluded.first_seen < tags.first_seen "
@@ -373,6 +385,8 @@ struct PgTrackStore::Impl {
   std::unique_ptr<pg::Connection> writer;
   bool stage_ready = false;
   std::set<std::int64_t> partitions;  // days with a partition (under write_mu)
+  bool partitions_stale = false;      // a write failed: read the list again
+  std::map<std::string, std::pair<double, double>> spans;  // a Write's tags: first and last t
   std::string copy_buf;
   std::string json_buf;
 
@@ -413,16 +427,19 @@ void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
   // The rows for COPY, and the days they fall in.
   std::string& buf = im.copy_buf;
   buf.clear();
+  im.spans.clear();
   std::set<std::int64_t> days;
-  std::int64_t seq = 0;
   for (std::size_t b = 0; b < count; ++b) {
     for (const core::Fix& f : batches[b].fixes) {
       if (!std::isfinite(f.t)) continue;  // cannot be ordered or asked for; the codec refuses it
       const std::int64_t day = DayOf(f.t);
       if (day < kMinDay || day > kMaxDay) continue;
       days.insert(day);
-      buf.append(std::to_string(seq++));
-      buf.push_back('\t');
+      auto [span, fresh] = im.spans.try_emplace(f.tag, f.t, f.t);
+      if (!fresh) {
+        span->second.first = std::min(span->second.first, f.t);
+        span->second.second = std::max(span->second.second, f.t);
+      }
       pg::AppendCopyText(f.tag, &buf);
       buf.push_back('\t');
       pg::AppendCopyDouble(f.t, &buf);
@@ -453,7 +470,24 @@ void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
       buf.push_back('\n');
     }
   }
-  im.EnsurePartitions(days);
+  // After a failed write the partition list is read again: another node's retention may have
+  // dropped a day this one still thought it had (the insert then finds no partition).
+  if (im.partitions_stale) {
+    im.LoadPartitions();
+    im.partitions_stale = false;
+  }
+  try {
+    im.EnsurePartitions(days);
+    WriteLocked(batches, count);
+  } catch (const DbError&) {
+    im.partitions_stale = true;
+    throw;
+  }
+}
+
+void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
+  Impl& im = *impl_;
+  const std::string& buf = im.copy_buf;
   pg::Connection& w = im.W();
   pg::Transaction tx(w);
   for (std::size_t b = 0; b < count; ++b) {
@@ -462,10 +496,43 @@ void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
       w.Exec(kUpsertTagKind, {tag.id.c_str(), kind.c_str()}, "upsert tag kind");
     }
   }
-  if (seq > 0) {
-    w.CopyIn(kCopyStage, buf, "copy fixes");
-    w.Exec(kUpsertFixes, "upsert fixes");
-    w.Exec(kUpsertTagSpans, "upsert tag spans");
+  if (!buf.empty()) {
+    bool copied = false;
+    if (im.options.direct_copy) {
+      w.Exec("SAVEPOINT copy_fixes", "savepoint");
+      try {
+        w.CopyIn(kCopyFixes, buf, "copy fixes");
+        copied = true;
+      } catch (const DbError& e) {
+        if (e.code() != kUniqueViolation) throw;
+        w.Exec("ROLLBACK TO SAVEPOINT copy_fixes", "rollback to savepoint");
+      }
+      if (copied) w.Exec("RELEASE SAVEPOINT copy_fixes", "release savepoint");
+    }
+    if (!copied) {
+      w.CopyIn(kCopyStage, buf, "copy fixes to the staging table");
+      w.Exec(kUpsertFixes, "upsert fixes");
+    }
+    std::string ids = "{", firsts = "{", lasts = "{";
+    for (const auto& [tag, span] : im.spans) {
+      if (ids.size() > 1) {
+        ids.push_back(',');
+        firsts.push_back(',');
+        lasts.push_back(',');
+      }
+      ids.push_back('"');
+      for (const char c : tag) {
+        if (c == '"' || c == '\\') ids.push_back('\\');
+        ids.push_back(c);
+      }
+      ids.push_back('"');
+      pg::AppendCopyDouble(span.first, &firsts);
+      pg::AppendCopyDouble(span.second, &lasts);
+    }
+    ids.push_back('}');
+    firsts.push_back('}');
+    lasts.push_back('}');
+    w.Exec(kUpsertTagSpans, {ids.c_str(), firsts.c_str(), lasts.c_str()}, "upsert tag spans");
   }
   const double wall = WallClockNow();
   std::string raw;

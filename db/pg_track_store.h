@@ -22,6 +22,9 @@ struct PgOptions {
   int read_connections = 4;  // pool size; more concurrent readers wait for a free one
   int partitions_ahead = 1;  // days after the newest fix's day created in advance
   int scan_page_rows = 4096;  // rows a scan reads at a time (no connection held while visiting)
+  // A Write COPYs straight into the table and takes the staging upsert only when a row is stored
+  // already; false: always the staging upsert (for comparison).
+  bool direct_copy = true;
 };
 
 // Thread safety as TrackStore's: one writer (its own connection), readers from a pool. A lost
@@ -59,6 +62,8 @@ class PgTrackStore final : public TrackStore {
   static int CurrentSchemaVersion();
 
  private:
+  // The transaction of a Write whose COPY rows are ready (under the write mutex).
+  void WriteLocked(const WriteBatch* batches, std::size_t count);
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

@@ -211,6 +211,22 @@ TEST(PgTrackStore, RetentionDropsWholeDayPartitionsAndTrimsTheDayOfTheCutoff) {
   EXPECT_EQ(pg.CountFixes(), 19);
 }
 
+TEST(PgTrackStore, AWriterRecoversWhenAnotherNodesRetentionDroppedItsPartition) {
+  RTLS_PG_URI(uri);
+  PgTrackStore a(uri);
+  PgTrackStore b(uri);
+  WriteBatch first;
+  first.fixes.push_back(SampleFix("a", kT0, 0));
+  a.Write(first);
+  EXPECT_EQ(b.DeleteOlderThan(kT0 + 3 * kDay, 100), 1);  // b drops the day a wrote to
+  WriteBatch again;
+  again.fixes.push_back(SampleFix("a", kT0 + 1, 1));
+  // a still thinks the day's partition is there: its first try fails (the writer retries) ...
+  EXPECT_THROW(a.Write(again), DbError);
+  a.Write(again);  // ... and the retry reads the partitions again and makes it
+  EXPECT_EQ(b.CountFixes(), 1);
+}
+
 TEST(PgTrackStore, RetentionWithinOneDayHonoursTheRowBudget) {
   RTLS_PG_URI(uri);
   PgTrackStore pg(uri);

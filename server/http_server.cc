@@ -21,6 +21,7 @@
 #include "db/error.h"
 #include "db/export.h"
 #include "db/track_json.h"
+#include "server/accuracy_routes.h"
 #include "server/codec.h"
 #include "server/http_connections.h"
 #include "server/query_params.h"
@@ -258,6 +259,8 @@ struct HttpServer::Impl {
             return sink.write(data->data() + offset, n);
           });
     });
+
+    RegisterAccuracyRoutes(svr, ctx);
 
     svr.Get("/api/v1/zones", [this](const httplib::Request&, httplib::Response& res) {
       const core::Site& site = ctx.pipeline->site();

@@ -4,18 +4,21 @@
 //   api.js       REST client (token, errors)           state.js    shared state and settings
 //   floorplan.js the map and the site's plan           live.js     live layer and counters
 //   feed.js      /ws/live with reconnect               heatmap.js  predicted-accuracy heatmap
-//   panels.js    zones, events, search, selection, history and playback
-//   format.js, geometry.js: pure, tested under node (tests/web/*_test.mjs)
+//   panels.js    zones, anchors, events, search, selection, history and playback
+//   pure, tested under node (tests/web/*_test.mjs): format.js, geometry.js, liveness.js, search.js,
+//   zones.js (ranking), track.js (gaps, time bins), labels.js (declutter), palette.js (colours)
 import { api, params } from './api.js';
 import { drawSite } from './floorplan.js';
 import { connectLive, setFeed } from './feed.js';
 import './heatmap.js';
-import { frame, ingest, newestT } from './live.js';
-import { fillSearchList, refreshZones, selectTag } from './panels.js';
+import { ingest, newestT, tick } from './live.js';
+import { fillSearchList, refreshAnchors, refreshZones, selectTag, setPanel } from './panels.js';
 import { state, $, ZONE_REFRESH_MS } from './state.js';
 
 // ---- start ----------------------------------------------------------------------------------------------
 async function start() {
+  // A small screen starts with the panel folded away, so the map keeps the width (a selection opens it).
+  setPanel(window.innerWidth >= 1200);
   try {
     const [config, site] = await Promise.all([api('api/v1/config').catch(() => ({})), api('api/v1/site')]);
     state.config = config; state.site = site;
@@ -37,7 +40,9 @@ async function start() {
   fillSearchList();
   setInterval(fillSearchList, 30000);
   connectLive();
-  requestAnimationFrame(frame);
+  setInterval(tick, 500);
+  refreshAnchors();
+  setInterval(refreshAnchors, 10000);
   refreshZones();  // the engine may take a while to answer; the map does not wait for it
   setInterval(refreshZones, ZONE_REFRESH_MS);
   if (params.get('tag')) selectTag(params.get('tag'), true);

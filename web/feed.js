@@ -1,19 +1,25 @@
 // The live feed: /ws/live on the port GET /api/v1/config names, reconnecting by itself with a capped
-// exponential backoff (0.5 s doubling to 15 s, +-20 % jitter); 45 s of silence counts as a dead link.
+// exponential backoff (0.5 s doubling to 15 s, +-20 % jitter). Liveness comes from the data
+// (liveness.js): the pill says "Live" only while fixes or pings arrive; with nothing for STALE_MS it
+// asks /healthz once a second, and a server that answers neither (paused, hung) turns the page "Stale"
+// within a few seconds, long before its socket closes. 45 s of silence closes the socket.
 import { token } from './api.js';
-import { clock } from './format.js';
+import { age, clock } from './format.js';
 import { map } from './floorplan.js';
+import { feedState, STALE_MS } from './liveness.js';
 import { ingest, newestT } from './live.js';
 import { addZoneEvent } from './panels.js';
 import { state, $, FEED_SILENCE_MS } from './state.js';
 
 let reconnectTimer = null, countdownTimer = null, silenceTimer = null, downSince = null;
+let connected = false;
+
 export function setFeed(s, text) {
   state.feed = s;
   const c = $('conn');
   c.className = `conn conn-${s}`;
   $('conn-text').textContent = text;
-  map.getContainer().classList.toggle('feed-down', s === 'down');
+  map.getContainer().classList.toggle('feed-down', s === 'down' || s === 'stale');
 }
 function wsUrl() {
   const cfg = state.config || {};
@@ -33,7 +39,8 @@ export function connectLive() {
   try { ws = new WebSocket(wsUrl()); } catch (e) { scheduleReconnect(String(e)); return; }
   state.ws = ws;
   ws.onopen = () => {
-    state.attempt = 0; downSince = null;
+    state.attempt = 0; downSince = null; connected = true;
+    state.lastMsgMs = performance.now();
     clearInterval(countdownTimer);
     $('feed-banner').hidden = true;
     setFeed('live', 'Live');
@@ -41,13 +48,14 @@ export function connectLive() {
   };
   ws.onmessage = (ev) => {
     armSilence();
-    let m; try { m = JSON.parse(ev.data); } catch { return; }
     const now = performance.now();
+    state.lastMsgMs = now;
+    let m; try { m = JSON.parse(ev.data); } catch { return; }
     if (m.type === 'snapshot') ingest(m.fixes || [], now, newestT(m.fixes));
     else if (m.type === 'fixes') ingest(m.fixes || [], now);
     else if (m.type === 'zone') addZoneEvent(m);
   };
-  ws.onclose = () => { if (state.ws === ws) { state.ws = null; clearTimeout(silenceTimer); scheduleReconnect(); } };
+  ws.onclose = () => { if (state.ws === ws) { state.ws = null; connected = false; clearTimeout(silenceTimer); scheduleReconnect(); } };
   ws.onerror = () => { /* onclose follows */ };
 }
 function scheduleReconnect() {
@@ -68,3 +76,44 @@ function scheduleReconnect() {
   reconnectTimer = setTimeout(connectLive, delay);
 }
 
+// The health probe: only while the feed is silent (a busy feed needs no probe), one at a time, with a
+// timeout below the stale time so that a paused server cannot keep an old answer fresh.
+let probing = false;
+async function probe() {
+  if (probing || !connected) return;
+  if (state.lastMsgMs != null && performance.now() - state.lastMsgMs < 1000) return;
+  probing = true;
+  const ctl = new AbortController(), timer = setTimeout(() => ctl.abort(), 1500);
+  try {
+    const r = await fetch('healthz', { cache: 'no-store', signal: ctl.signal });
+    if (r.ok) state.lastProbeMs = performance.now();
+  } catch { /* no answer: that is the point */ }
+  clearTimeout(timer);
+  probing = false;
+}
+
+// Four times a second: the pill from the data's ages, with the newest fix's age beside it.
+function updateLiveness() {
+  const now = performance.now();
+  if (!connected) return;  // connectLive / scheduleReconnect own the pill and banner then
+  const s = feedState({ connected, lastMsgMs: state.lastMsgMs, lastProbeMs: state.lastProbeMs, nowMs: now });
+  const fixAge = state.lastFixRx != null ? (now - state.lastFixRx) / 1000 : null;
+  const silentFor = state.lastMsgMs != null ? (now - state.lastMsgMs) / 1000 : null;
+  $('fix-age').textContent = fixAge == null ? 'no fix yet' : `newest fix ${age(fixAge)} ago`;
+  const banner = $('feed-banner');
+  if (s === 'live') {
+    if (state.feed !== 'live') setFeed('live', 'Live');
+    banner.hidden = true;
+  } else if (s === 'quiet') {
+    if (state.feed !== 'quiet') setFeed('quiet', 'Live · quiet');
+    banner.hidden = true;
+  } else {
+    setFeed('stale', 'Stale');
+    banner.hidden = false;
+    banner.textContent = `No data from the server for ${age(silentFor)} and no answer to its health check — it may be paused or ` +
+      `overloaded. Positions on the map are ${fixAge == null ? 'old' : `${age(fixAge)}`} old.`;
+  }
+}
+setInterval(updateLiveness, 250);
+setInterval(probe, 1000);
+export { STALE_MS };

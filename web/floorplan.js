@@ -3,6 +3,8 @@
 // Leaflet's minified build (index.html loads it as a classic script before the modules): a third of the
 // bytes of its ES module source, which matters where the server compresses each static file on the fly.
 import { esc, fmt } from './format.js';
+import { declutter } from './labels.js';
+import { KIND_COLOR } from './palette.js';
 import { state, $, ZONE_PALETTE } from './state.js';
 
 const L = window.L;
@@ -12,6 +14,7 @@ export const map = L.map('map', {
   crs: L.CRS.Simple, zoomSnap: 0.25, zoomDelta: 0.5, wheelPxPerZoomLevel: 90, minZoom: -3, maxZoom: 7,
   attributionControl: false, preferCanvas: false,
 });
+state.map = map;  // for the console and the browser tests
 map.createPane('floor').style.zIndex = 200;
 map.createPane('heat').style.zIndex = 250;
 map.createPane('plan').style.zIndex = 300;
@@ -37,7 +40,14 @@ export const layers = {
   heat: null,
 };
 let siteBounds = null;
-export function fitSite() { if (siteBounds) map.fitBounds(siteBounds, { padding: [16, 16] }); }
+// Leaflet snaps fitBounds to whole zooms without 3D transforms (L_DISABLE_3D, index.html); the plan has
+// no tiles, so a quarter-step zoom fits the site to the view instead.
+export function fitBounds(b, pad = 16, maxZoom = 7) {
+  const s = map.getSize(), sw = b.getSouthWest(), ne = b.getNorthEast();
+  const z = Math.log2(Math.min((s.x - 2 * pad) / Math.max(1e-6, ne.lng - sw.lng), (s.y - 2 * pad) / Math.max(1e-6, ne.lat - sw.lat)));
+  map.setView(b.getCenter(), Math.min(maxZoom, Math.floor(z * 4) / 4), { animate: false });
+}
+export function fitSite() { if (siteBounds) fitBounds(siteBounds); }
 
 // Shelf labels only where they fit; anchor and vehicle labels from a middle zoom on.
 function updateLabelClasses() {
@@ -47,6 +57,33 @@ function updateLabelClasses() {
   c.toggle('hide-veh-labels', z < 1);
 }
 map.on('zoomend', updateLabelClasses);
+
+// Label decluttering (labels.js): of overlapping labels the more important one stays (the selected tag,
+// then vehicles, zones, anchors, shelves). The plan's labels only move with the view, so their boxes
+// are measured once per view; the vehicles' labels are drawn on the marker canvas (live.js), which
+// passes their boxes in and draws the ones this returns true for.
+let staticBoxes = null;
+map.on('moveend zoomend resize', () => { staticBoxes = null; });
+const PRIO = { 'shelf-label': 0, 'anchor-label': 1, 'zone-label': 2 };
+function measureStatic() {
+  const c = map.getContainer().getBoundingClientRect(), out = [];
+  for (const el of map.getContainer().querySelectorAll('.leaflet-tooltip.shelf-label, .leaflet-tooltip.anchor-label, .leaflet-tooltip.zone-label')) {
+    const r = el.getBoundingClientRect();
+    const cls = ['shelf-label', 'anchor-label', 'zone-label'].find((k) => el.classList.contains(k));
+    out.push({ el, x: r.x - c.x, y: r.y - c.y, w: r.width, h: r.height, prio: PRIO[cls] });
+  }
+  return out;
+}
+export function declutterLabels(extra = []) {
+  if (!staticBoxes) staticBoxes = measureStatic();
+  const boxes = staticBoxes.concat(extra);
+  const shown = declutter(boxes);
+  for (let i = 0; i < staticBoxes.length; i++) {
+    const v = shown[i] ? '' : 'hidden';
+    if (staticBoxes[i].el.style.visibility !== v) staticBoxes[i].el.style.visibility = v;
+  }
+  return shown.slice(staticBoxes.length);
+}
 
 export function aisleQuads(polyline, width) {
   const out = [];
@@ -96,16 +133,18 @@ export function drawSite(site) {
   }
   for (const a of site.anchors || []) {
     const m = L.marker(ll(a.pos[0], a.pos[1]), {
-      icon: L.divIcon({ className: '', html: `<div class="anchor-icon" data-anchor-id="${esc(a.id)}"></div>`, iconSize: [12, 11], iconAnchor: [6, 7] }),
+      icon: L.divIcon({ className: '', html: `<div class="anchor-icon" data-anchor-id="${esc(a.id)}"><span class="anchor-mark"></span></div>`, iconSize: [12, 11], iconAnchor: [6, 7] }),
       keyboard: false, title: `${a.id} (z ${fmt(a.pos[2], 1)} m)`,
     }).addTo(layers.anchors);
     m.bindTooltip(esc(a.id), { permanent: true, direction: 'bottom', offset: [0, 4], className: 'anchor-label' });
+    m.on('click', () => state.onAnchorClick?.(a.id));  // panels.js sets it (no import cycle with the map)
+    state.anchorMarkers.set(a.id, m);
   }
   // Reference tags: their surveyed position as a small cross (their live fix is drawn over it).
   for (const t of site.tags || []) {
     if (t.kind === 'reference' && t.pos) {
       const [x, y] = t.pos, d = 0.35;
-      L.polyline([[ll(x - d, y), ll(x + d, y)], [ll(x, y - d), ll(x, y + d)]], { pane: 'plan', color: '#2fd4c0', weight: 1.5, interactive: false })
+      L.polyline([[ll(x - d, y), ll(x + d, y)], [ll(x, y - d), ll(x, y + d)]], { pane: 'plan', color: KIND_COLOR.reference, weight: 1.5, interactive: false })
         .addTo(layers.plan);
     }
   }

@@ -1,47 +1,154 @@
-// The live layer: one entry per tag with its marker, trail and 95 % ellipse, updated in place from the
-// feed's fixes (ingest marks tags dirty; one requestAnimationFrame pass draws them), and the top bar's
-// counters.
+// The live layer: one entry per tag, updated in place from the feed's fixes. Cost (issue #20.11): the
+// many markers (items, reference tags, and every vehicle's trail and 95 % ellipse) are drawn by one
+// canvas layer (MarkerCanvas), only when data changed them, never per animation frame; AGVs and people
+// are a few DOM markers (icon, heading, label) moved in 2D (L_DISABLE_3D: no layer per marker).
+// ingest() marks tags dirty and asks for one draw pass, at most every DRAW_MS.
 import { api } from './api.js';
-import { esc } from './format.js';
-import { covAxes, ellipseXY } from './geometry.js';
-import { ll, layers, liveRenderer } from './floorplan.js';
-import { advancePlayback, fillSearchList, renderSelection, selectTag } from './panels.js';
-import { state, $, KIND_COLOR, MOVING, STALE_SECONDS, TRAIL_MAX_POINTS, TRAIL_SECONDS } from './state.js';
+import { ellipseXY } from './geometry.js';
+import { declutterLabels, ll, map } from './floorplan.js';
+import { countTags, TAG_LIVE_MS } from './liveness.js';
+import { KIND_COLOR } from './palette.js';
+import { fillSearchList, renderSelection, selectTag } from './panels.js';
+import { state, $, MOVING, STALE_SECONDS, TRAIL_MAX_POINTS, TRAIL_SECONDS } from './state.js';
 
 const L = window.L;
+const DRAW_MS = 100;
+const labelWidth = new Map();  // the feed batches fixes every 100 ms: drawing more often shows nothing new
 
-function vehicleIcon(id, kind) {
-  const color = KIND_COLOR[kind] || KIND_COLOR.unknown;
-  const body = kind === 'person'
-    ? `<circle cx="11" cy="11" r="6" fill="${color}" stroke="#0e131a" stroke-width="1.5"/>`
-    : `<rect x="4" y="5" width="14" height="12" rx="2.5" fill="${color}" stroke="#0e131a" stroke-width="1.5"/>`;
-  // The arrow points along +x (east) when not rotated; it is rotated to the heading.
-  const html = `<div class="veh veh-${kind}" data-tag-id="${esc(id)}"><svg viewBox="0 0 22 22" width="22" height="22">` +
-    `<g class="hdg">${body}<path d="M20.5 11 L14.5 7.2 L14.5 14.8 Z" fill="#fff" stroke="#0e131a" stroke-width="1"/></g></svg>` +
-    `<span class="veh-label">${esc(id)}</span></div>`;
-  return L.divIcon({ className: '', html, iconSize: [22, 22], iconAnchor: [11, 11] });
-}
+// One canvas for every tag marker, trail, ellipse and vehicle label. Redrawn on data (draw()) and when
+// the view changes; in between the browser only composites it. Shapes beside colours: AGV square with
+// its heading arrow, person circle, unknown ringed circle, item small square, reference diamond.
+const MarkerCanvas = L.Layer.extend({
+  onAdd(m) {
+    this._canvas = L.DomUtil.create('canvas', 'marker-canvas');
+    m.getPane('live').appendChild(this._canvas);
+    m.on('moveend zoomend resize viewreset', this._reset, this);
+    m.on('zoomstart', this._hide, this);
+    this._reset();
+  },
+  onRemove(m) { this._canvas.remove(); m.off('moveend zoomend resize viewreset', this._reset, this); m.off('zoomstart', this._hide, this); },
+  _hide() { this._canvas.style.visibility = 'hidden'; },
+  _reset() {
+    const size = map.getSize(), dpr = window.devicePixelRatio || 1;
+    this._origin = map.containerPointToLayerPoint([0, 0]);
+    L.DomUtil.setPosition(this._canvas, this._origin);
+    this._canvas.width = size.x * dpr; this._canvas.height = size.y * dpr;
+    this._canvas.style.width = `${size.x}px`; this._canvas.style.height = `${size.y}px`;
+    this._canvas.style.visibility = '';
+    this.draw();
+  },
+  draw() {
+    const c = this._canvas;
+    if (!c) return;
+    const ctx = c.getContext('2d'), dpr = window.devicePixelRatio || 1;
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    ctx.clearRect(0, 0, c.width, c.height);
+    const size = map.getSize();
+    this.drawn = 0;
+    // Vehicles' 20 s trails and 95 % ellipses first, under every marker.
+    const pt = (x, y) => map.latLngToContainerPoint(ll(x, y));
+    for (const e of state.tags.values()) {
+      if (!e.vehicle || !e.fix || !e.shown || !e.marker._map) continue;
+      const color = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
+      ctx.globalAlpha = e.stale ? 0.3 : 0.6; ctx.strokeStyle = color; ctx.lineWidth = 2;
+      ctx.beginPath();
+      e.trail.forEach(([x, y], i) => { const p = pt(x, y); if (i) ctx.lineTo(p.x, p.y); else ctx.moveTo(p.x, p.y); });
+      ctx.stroke();
+      const f = e.fix;
+      if (Array.isArray(f.cov) && f.cov.length === 3) {
+        const ring = ellipseXY(f.x, f.y, f.cov).map(([x, y]) => pt(x, y));
+        const a = ring[0], b = ring[Math.floor(ring.length / 4)];
+        if (Math.max(Math.hypot(a.x - ring[ring.length >> 1].x, a.y - ring[ring.length >> 1].y), Math.hypot(b.x - ring[(3 * ring.length) >> 2].x, b.y - ring[(3 * ring.length) >> 2].y)) > 3) {
+          ctx.beginPath(); ring.forEach((p, i) => (i ? ctx.lineTo(p.x, p.y) : ctx.moveTo(p.x, p.y))); ctx.closePath();
+          ctx.globalAlpha = 0.15; ctx.fillStyle = color; ctx.fill(); ctx.globalAlpha = 0.8; ctx.lineWidth = 1; ctx.stroke();
+        }
+      }
+    }
+    const now = performance.now(), vehicles = [];
+    for (const e of state.tags.values()) {
+      if (!e.fix || !e.shown || !e.marker._map) continue;
+      const p = map.latLngToContainerPoint(ll(e.fix.x, e.fix.y));
+      if (p.x < -20 || p.y < -20 || p.x > size.x + 20 || p.y > size.y + 20) { e.px = null; continue; }
+      e.px = p;
+      if (e.vehicle) { vehicles.push(e); continue; }
+      ctx.globalAlpha = e.silent ? 0.35 : 1;
+      ctx.fillStyle = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
+      ctx.strokeStyle = '#0e131a'; ctx.lineWidth = 1;
+      ctx.beginPath();
+      if (e.kind === 'reference') { const r = 5.5; ctx.moveTo(p.x, p.y - r); ctx.lineTo(p.x + r, p.y); ctx.lineTo(p.x, p.y + r); ctx.lineTo(p.x - r, p.y); ctx.closePath(); }
+      else if (e.kind === 'item') ctx.rect(p.x - 3.5, p.y - 3.5, 7, 7);
+      else ctx.arc(p.x, p.y, 4, 0, 2 * Math.PI);
+      ctx.fill(); ctx.stroke();
+      this.drawn++;
+    }
+    for (const e of vehicles) {
+      const p = e.px, color = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
+      ctx.globalAlpha = (now - e.rx) / 1000 > STALE_SECONDS ? 0.45 : 1;
+      ctx.save(); ctx.translate(p.x, p.y);
+      if (e.heading != null) ctx.rotate(-e.heading);  // the map's y is up, the canvas's down
+      ctx.lineWidth = 1.5; ctx.strokeStyle = '#0e131a'; ctx.fillStyle = color;
+      ctx.beginPath();
+      if (e.kind === 'person') ctx.arc(0, 0, 6, 0, 2 * Math.PI);
+      else if (e.kind === 'unknown') ctx.arc(0, 0, 5.5, 0, 2 * Math.PI);
+      else ctx.roundRect ? ctx.roundRect(-7, -6, 14, 12, 2.5) : ctx.rect(-7, -6, 14, 12);
+      ctx.fill();
+      if (e.kind === 'unknown') { ctx.strokeStyle = '#f2f2f2'; }
+      ctx.stroke();
+      ctx.beginPath(); ctx.moveTo(9.5, 0); ctx.lineTo(3.5, -3.8); ctx.lineTo(3.5, 3.8); ctx.closePath();  // heading arrow
+      ctx.fillStyle = '#fff'; ctx.fill(); ctx.lineWidth = 1; ctx.strokeStyle = '#0e131a'; ctx.stroke();
+      ctx.restore();
+      this.drawn++;
+    }
+    // Vehicle labels, decluttered together with the plan's labels (floorplan.js).
+    ctx.globalAlpha = 1;
+    ctx.font = '700 10.5px system-ui, -apple-system, "Segoe UI", Roboto, "Noto Sans", "DejaVu Sans", sans-serif';
+    const boxes = map.getZoom() < 1 ? [] : vehicles.map((e) => {
+      let w = labelWidth.get(e.id);
+      if (!w) { w = ctx.measureText(e.id).width + 4; labelWidth.set(e.id, w); }
+      return { id: e.id, x: e.px.x + 10, y: e.px.y - 22, w, h: 14, prio: state.selected === e.id ? 5 : 3 };
+    });
+    const shown = declutterLabels(boxes);
+    state.vehLabels = [];
+    boxes.forEach((b, i) => {
+      if (!shown[i]) return;
+      ctx.fillStyle = 'rgba(14, 19, 26, 0.85)'; ctx.fillRect(b.x, b.y, b.w, b.h);
+      ctx.fillStyle = '#d8dfe9'; ctx.fillText(b.id, b.x + 2, b.y + 11);
+      state.vehLabels.push(b);
+    });
+    ctx.globalAlpha = 1;
+  },
+  // The canvas marker nearest to a container point, within `r` px.
+  pick(pt, r = 8) {
+    let best = null, bd = Infinity;
+    for (const e of state.tags.values()) {
+      if (!e.px || !e.shown || !e.marker._map) continue;
+      const d = (e.px.x - pt.x) ** 2 + (e.px.y - pt.y) ** 2, rr = e.vehicle ? r + 4 : r;
+      if (d < rr * rr && d - (e.vehicle ? 40 : 0) < bd) { bd = d - (e.vehicle ? 40 : 0); best = e; }
+    }
+    return best;
+  },
+});
+export const markerCanvas = new MarkerCanvas();
+markerCanvas.addTo(map);
+map.on('click', (ev) => { const e = markerCanvas.pick(ev.containerPoint); if (e) selectTag(e.id); });
+map.on('mousemove', (ev) => {
+  const e = markerCanvas.pick(ev.containerPoint);
+  map.getContainer().style.cursor = e ? 'pointer' : '';
+  map.getContainer().title = e ? `${e.id} (${e.kind})` : '';
+});
+
+export function kindShown(kind) { return !state.hiddenKinds.has(kind === 'unknown' ? 'unknown' : kind); }
 
 export function tagEntry(id) {
   let e = state.tags.get(id);
   if (e) return e;
   const kind = state.kinds.get(id) || 'unknown';
-  e = { id, kind, fix: null, trail: [], heading: null, marker: null, trailLine: null, ellipse: null, lastDrawn: 0, stale: false };
-  const color = KIND_COLOR[kind] || KIND_COLOR.unknown;
-  if (MOVING.has(kind)) {
-    e.trailLine = L.polyline([], { renderer: liveRenderer, color, weight: 2, opacity: 0.55, interactive: false });
-    e.ellipse = L.polygon([], { renderer: liveRenderer, color, weight: 1, opacity: 0.8, fillColor: color, fillOpacity: 0.15, interactive: false });
-    e.marker = L.marker(ll(0, 0), { icon: vehicleIcon(id, kind), keyboard: false, zIndexOffset: 500 });
-    e.trailLine.addTo(layers.live); e.ellipse.addTo(layers.live);
-  } else {
-    const opts = kind === 'reference'
-      ? { radius: 5, color: '#0e131a', weight: 1.5, fillColor: color, fillOpacity: 1 }
-      : { radius: 3.5, color: '#0e131a', weight: 1, fillColor: color, fillOpacity: 0.95 };
-    e.marker = L.circleMarker(ll(0, 0), { ...opts, renderer: liveRenderer });
-  }
+  e = { id, kind, fix: null, trail: [], heading: null, marker: null, vehicle: false, stale: false, shown: kindShown(kind), rx: null };
+  e.vehicle = MOVING.has(kind);  // a trail, a heading and a label
+  e.canvasMarker = true;
+  // Drawn by the marker canvas; `marker._map` is set while the tag is on the map (the tests read it).
+  e.marker = { _map: null, getElement: () => null, remove() { this._map = null; } };
   if (kind === 'unknown') refreshKindsSoon();
-  e.marker.on('click', () => selectTag(id));
-  e.marker.bindTooltip(esc(id), { direction: 'top', offset: [0, -6] });
   state.tags.set(id, e);
   return e;
 }
@@ -58,9 +165,9 @@ function refreshKindsSoon() {
         state.kinds.set(t.id, t.kind);
         const e = state.tags.get(t.id);
         if (e && e.kind !== t.kind) {
-          for (const l of [e.marker, e.trailLine, e.ellipse]) l?.remove();
+          removeEntry(e);
           state.tags.delete(t.id);
-          if (e.fix) { ingest([e.fix], e.rx); }
+          if (e.fix) ingest([e.fix], e.rx);
         }
       }
       fillSearchList();
@@ -68,6 +175,7 @@ function refreshKindsSoon() {
     kindsTimer = null;
   }, 2000);
 }
+function removeEntry(e) { e.marker._map = null; }
 
 // `now`: performance.now() at receipt. A snapshot's fixes carry their own ages: `refT` is the newest t in
 // it, and a fix that much older counts as received that much earlier. Ages on the page are measured in
@@ -80,12 +188,11 @@ export function ingest(fixes, now, refT = null) {
     if (prev && f.t < prev.t) continue;  // late duplicate
     e.fix = f;
     e.rx = refT == null ? now : now - 1000 * Math.max(0, refT - f.t);
+    if (refT == null) state.lastFixRx = now;
+    countFix(f, now);
     // Resting tags (items, references) report often without moving: redraw only a visible change.
-    if (!e.trailLine && prev && e.marker._map && Math.abs(f.x - prev.x) < 0.005 && Math.abs(f.y - prev.y) < 0.005) {
-      countFix(f, now);
-      continue;
-    }
-    if (e.trailLine) {
+    if (!e.vehicle && prev && e.marker._map && Math.abs(f.x - prev.x) < 0.005 && Math.abs(f.y - prev.y) < 0.005 && !e.silent) continue;
+    if (e.vehicle) {
       e.trail.push([f.x, f.y, f.t]);
       const cut = f.t - TRAIL_SECONDS;
       let k = 0; while (k < e.trail.length && e.trail[k][2] < cut) k++;
@@ -101,63 +208,106 @@ export function ingest(fixes, now, refT = null) {
       }
     }
     state.dirty.add(f.tag);
-    countFix(f, now);
   }
+  requestDraw();
 }
 export function newestT(fixes) { let t = -Infinity; for (const f of fixes || []) if (f && f.t > t) t = f.t; return t; }
+
+// What this page saw per zone over the last minute: fixes, anchors used and anchors rejected (the
+// zone ranking's reasons), and per anchor how often fixes rejected it (the anchors view).
 function countFix(f, now) {
   state.fixTimes.push(now);
-  if (f.zone) { let a = state.zoneFixTimes.get(f.zone); if (!a) state.zoneFixTimes.set(f.zone, (a = [])); a.push(now); }
+  if (f.zone) {
+    let a = state.zoneFixTimes.get(f.zone); if (!a) state.zoneFixTimes.set(f.zone, (a = [])); a.push(now);
+    if (MOVING.has(state.kinds.get(f.tag) || 'unknown') || (state.kinds.get(f.tag) === 'reference')) {
+      let z = state.zoneSeen.get(f.zone); if (!z) state.zoneSeen.set(f.zone, (z = []));
+      z.push([now, f.anchors || 0, f.rejected || null]);
+    }
+  }
+  if (f.rejected?.length) for (const a of f.rejected) state.anchorRejects.push([now, a]);
+  state.anchorFixes.push(now);
   if (state.selected === f.tag) state.selectionDirty = true;
+}
+export function zoneSeenSummary(now = performance.now()) {
+  const out = new Map(), cut = now - 60000;
+  for (const [zone, rows] of state.zoneSeen) {
+    let k = 0; while (k < rows.length && rows[k][0] < cut) k++;
+    if (k) rows.splice(0, k);
+    const s = { fixes: rows.length, anchorsSum: 0, rejected: new Map() };
+    for (const [, n, rej] of rows) { s.anchorsSum += n; if (rej) for (const a of rej) s.rejected.set(a, (s.rejected.get(a) || 0) + 1); }
+    out.set(zone, s);
+  }
+  return out;
 }
 
 function drawTag(e) {
-  const f = e.fix;
-  const pos = ll(f.x, f.y);
-  if (!e.marker._map) e.marker.addTo(layers.live);
-  e.marker.setLatLng(pos);
-  if (state.highlight && state.selected === e.id) state.highlight.setLatLng(pos);
-  if (e.trailLine) {
-    e.trailLine.setLatLngs(e.trail.map(([x, y]) => ll(x, y)));
-    if (Array.isArray(f.cov) && f.cov.length === 3) e.ellipse.setLatLngs(ellipseXY(f.x, f.y, f.cov).map(([x, y]) => ll(x, y)));
-    const el = e.marker.getElement();
-    if (el) {
-      if (e.heading != null) { const g = el.querySelector('.hdg'); if (g) g.setAttribute('transform', `rotate(${(-e.heading * 180) / Math.PI} 11 11)`); }
-      if (e.stale) { el.querySelector('.veh')?.classList.remove('stale'); e.stale = false; }
-    }
-  }
+  e.marker._map = e.shown ? map : null;
+  if (e.vehicle && e.shown && state.highlight && state.selected === e.id) state.highlight.setLatLng(ll(e.fix.x, e.fix.y));
+  if (e.vehicle && e.shown && state.follow && state.selected === e.id) follow(ll(e.fix.x, e.fix.y));
 }
 
-let lastPanelTick = 0;
-export function frame(ts) {
-  if (state.dirty.size) {
-    for (const id of state.dirty) { const e = state.tags.get(id); if (e && e.fix) drawTag(e); }
-    state.dirty.clear();
+// Follow mode: keep the selected tag inside the middle 60 % of the view, panning when it leaves it.
+function follow(pos) {
+  const p = map.latLngToContainerPoint(pos), s = map.getSize();
+  if (p.x < 0.2 * s.x || p.x > 0.8 * s.x || p.y < 0.2 * s.y || p.y > 0.8 * s.y) map.panTo(pos, { animate: true, duration: 0.4 });
+}
+
+let drawTimer = null, lastDraw = 0;
+export function requestDraw() {
+  if (drawTimer) return;
+  const wait = Math.max(0, DRAW_MS - (performance.now() - lastDraw));
+  drawTimer = setTimeout(() => requestAnimationFrame(drawPass), wait);
+}
+export function drawPass() {
+  drawTimer = null;
+  lastDraw = performance.now();
+  state.draws = (state.draws || 0) + 1;
+  const any = state.dirty.size > 0;
+  for (const id of state.dirty) {
+    const e = state.tags.get(id);
+    if (!e || !e.fix) continue;
+    drawTag(e);
   }
-  if (state.play.on) advancePlayback(ts);
-  if (ts - lastPanelTick > 250) {
-    lastPanelTick = ts;
-    if (state.selectionDirty) { state.selectionDirty = false; renderSelection(); }
-    updateCounters();
-  }
-  requestAnimationFrame(frame);
+  state.dirty.clear();
+  if (any) markerCanvas.draw();
+}
+// Everything again (a filter changed, playback ended).
+export function redrawAll() {
+  for (const e of state.tags.values()) { e.shown = kindShown(e.kind); if (e.fix) state.dirty.add(e.id); }
+  requestDraw();
+}
+
+// Twice a second: the counters, faded markers, and the selection's figures.
+export function tick() {
+  if (state.selectionDirty) { state.selectionDirty = false; renderSelection(); }
+  updateCounters();
 }
 
 function updateCounters() {
   const now = performance.now(), cut = now - 5000;
   let k = 0; while (k < state.fixTimes.length && state.fixTimes[k] < cut) k++;
   if (k) state.fixTimes.splice(0, k);
+  for (const arr of [state.anchorRejects, state.anchorFixes]) {
+    let j = 0; while (j < arr.length && (arr[j][0] ?? arr[j]) < now - 60000) j++;
+    if (j) arr.splice(0, j);
+  }
   $('fix-rate').textContent = (state.fixTimes.length / 5).toFixed(1);
-  let live = 0;
+  const rx = [];
+  let canvasChanged = false;
   for (const e of state.tags.values()) {
     if (!e.fix) continue;
+    rx.push(e.rx);
     const age = (now - e.rx) / 1000;
-    if (age < 60 || !MOVING.has(e.kind)) live++;
-    if (e.trailLine && age > STALE_SECONDS && !e.stale) {
-      const el = e.marker.getElement()?.querySelector('.veh');
-      if (el) { el.classList.add('stale'); e.stale = true; }
-    }
+    const silent = now - e.rx > TAG_LIVE_MS;
+    if (e.canvasMarker && silent !== !!e.silent) { e.silent = silent; canvasChanged = true; }
+    else e.silent = silent;
+    const stale = e.vehicle && age > STALE_SECONDS;
+    if (stale !== !!e.stale) { e.stale = stale; canvasChanged = true; }
   }
+  if (canvasChanged) markerCanvas.draw();
+  const { live, silent } = countTags(rx, now);
+  state.counts = { live, silent };
   $('count-tags').textContent = String(live);
+  $('count-silent').textContent = String(silent);
+  $('count-silent-wrap').hidden = silent === 0;
 }
-

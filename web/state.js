@@ -13,10 +13,13 @@ export const state = {
   selected: null, selectedInfo: null, history: null, play: { on: false, t: 0, last: 0 },
   dirty: new Set(), fixTimes: [], zoneFixTimes: new Map(), feed: 'connecting', ws: null, attempt: 0,
   highlight: null, selectionDirty: false,
+  // liveness (liveness.js): receive times (performance.now()) of the last message, fix and health answer
+  lastMsgMs: null, lastFixRx: null, lastProbeMs: null, counts: { live: 0, silent: 0 },
+  hiddenKinds: new Set(), follow: false,
+  zoneSeen: new Map(), anchorRejects: [], anchorFixes: [], anchorHealth: null, anchorMarkers: new Map(),
 };
 window.rtls = state;
 
 export const $ = (id) => document.getElementById(id);
 export const ZONE_PALETTE = ['#3ea6ff', '#3ecf8e', '#f2b53a', '#c77dff', '#ff7a90', '#2fd4c0', '#ffa552', '#9fb4ff'];
-export const KIND_COLOR = { agv: '#ff9f1c', person: '#c77dff', item: '#e9d45c', reference: '#2fd4c0', unknown: '#a0acbd' };
 export const MOVING = new Set(['agv', 'person', 'unknown']);

@@ -14,7 +14,7 @@ function(rtls_web_test name)
     add_test(NAME ${name} COMMAND ${RTLS_SH} -c "echo 'skipped: node not found (run tools/web-setup.sh)'; exit 77")
   endif()
   # One Chromium at a time: the machines have few cores.
-  set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300 LABELS web RESOURCE_LOCK chromium)
+  set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 480 LABELS web RESOURCE_LOCK chromium)
 endfunction()
 
 # The page's pure modules (geometry, formatting, liveness, search, zone ranking, tracks, labels, colours)

@@ -12,6 +12,7 @@ import crypto from 'node:crypto';
 import fs from 'node:fs';
 import path from 'node:path';
 import url from 'node:url';
+import { crbRmse } from '../../web/geometry.js';
 
 const here = path.dirname(url.fileURLToPath(import.meta.url));
 const webRoot = path.resolve(here, '../../web');
@@ -187,6 +188,18 @@ const server = http.createServer((req, res) => {
   if (p === '/api/v1/config') return send(res, 200, { http_port: server.address().port, ws_port: wsServer.address().port, version: 'fixture', solver: 'fixture' });
   if (p === '/api/v1/site') return send(res, 200, site);
   if (p === '/api/v1/zones') return send(res, 200, site.zones.map((z, k) => ({ ...z, stats: zoneStats(z, k) })));
+  // The predicted-accuracy grid (docs/api-extensions.md); the fixture's bound is the plain CRB of every
+  // anchor within 50 m (no racks), which is all the page needs to draw and read out.
+  if (p === '/api/v1/accuracy/grid') {
+    const step = 0.5, [x0, y0] = site.bounds.min, [x1, y1] = site.bounds.max;
+    const nx = Math.floor((x1 - x0) / step) + 1, ny = Math.floor((y1 - y0) / step) + 1, rmse = [], cep95 = [];
+    for (let j = 0; j < ny; j++) for (let i = 0; i < nx; i++) {
+      const v = crbRmse(site, x0 + i * step, y0 + j * step);
+      rmse.push(Number.isFinite(v) ? Math.round(v * 1e4) / 1e4 : null); cep95.push(Number.isFinite(v) ? Math.round(v * 1.73 * 1e4) / 1e4 : null);
+    }
+    return send(res, 200, { zone: null, origin: [x0, y0], step, nx, ny, height: site.tag_height ?? 1, model: 'toa', max_range: 50, max_links: 0,
+      line_of_sight: false, rmse, cep95 });
+  }
   if (p === '/api/v1/positions') return send(res, 200, [...latest.values()]);
   if (p === '/api/v1/tags') return send(res, 200, site.tags.map((t) => ({ id: t.id, kind: t.kind, last: latest.get(t.id) || null })));
   let m = p.match(/^\/api\/v1\/tags\/([A-Za-z0-9._:-]+)$/);

@@ -5,7 +5,8 @@
 //
 //   node tests/web/map_test.mjs --server build/server/rtls-server --site config/demo-warehouse.json [--out DIR]
 //   node tests/web/map_test.mjs --fixture [--out DIR]
-//   options: --screenshot FILE (also save the final view there, e.g. docs/screenshot.png), --headed
+//   options: --screenshot FILE (also save the final view there, e.g. docs/screenshot.png), --docs DIR (the
+//   map-*.png screenshots of docs/map.md), --headed
 //   env: RTLS_CHROMIUM (default /usr/bin/chromium)
 // Exit codes: 0 all checks passed, 1 a check failed, 77 skipped (no chromium, no node_modules, no server
 // binary or site file): ctest's SKIP_RETURN_CODE.
@@ -28,6 +29,7 @@ const serverBin = opt('--server');
 const siteFile = opt('--site', path.join(repo, 'config/demo-warehouse.json'));
 const outDir = path.resolve(opt('--out', path.join(os.tmpdir(), `rtls-web-test-${process.pid}`)));
 const screenshotFile = opt('--screenshot');
+const docsDir = opt('--docs') ? path.resolve(opt('--docs')) : null;  // README-grade screenshots go there (e.g. docs/)
 const chromiumPath = process.env.RTLS_CHROMIUM || '/usr/bin/chromium';
 const pwEntry = path.join(repo, 'web/node_modules/playwright-core/index.mjs');
 
@@ -78,7 +80,7 @@ async function cleanup() {
   }
   for (const d of tmpDirs) fs.rmSync(d, { recursive: true, force: true });
 }
-const hardStop = setTimeout(async () => { log('not ok - the whole test took over 270 s'); await cleanup(); process.exit(1); }, 270000);
+const hardStop = setTimeout(async () => { log('not ok - the whole test took over 420 s'); await cleanup(); process.exit(1); }, 420000);
 process.on('SIGTERM', async () => { await cleanup(); process.exit(1); });
 
 // Starts a server and returns its base URL once /healthz answers. The HTTP port is parsed from the
@@ -126,6 +128,30 @@ async function fetchTrack(base, id, from, to) {
     cursor = r.next;
   }
   return pts;
+}
+
+
+// CPU ticks (USER_HZ) of every Chromium process below this one, by pid, with its --type (browser, renderer,
+// gpu-process, utility...): /proc/<pid>/stat fields 14 and 15 are utime and stime.
+function chromiumCpu() {
+  const procs = new Map();
+  for (const d of fs.readdirSync('/proc')) {
+    if (!/^\d+$/.test(d)) continue;
+    try {
+      const stat = fs.readFileSync(`/proc/${d}/stat`, 'utf8');
+      const rest = stat.slice(stat.lastIndexOf(')') + 2).split(' ');
+      procs.set(Number(d), { ppid: Number(rest[1]), ticks: Number(rest[11]) + Number(rest[12]), cmd: fs.readFileSync(`/proc/${d}/cmdline`, 'utf8') });
+    } catch { /* gone */ }
+  }
+  const out = new Map();
+  for (const [pid, p] of procs) {
+    let q = p.ppid, mine = false;
+    for (let i = 0; i < 20 && q > 1; i++) { if (q === process.pid) { mine = true; break; } q = procs.get(q)?.ppid ?? 0; }
+    if (!mine || !/chrom/i.test(p.cmd)) continue;
+    const type = (p.cmd.match(/--type=([\w-]+)/) || [null, 'browser'])[1];
+    out.set(pid, { ticks: p.ticks, type });
+  }
+  return out;
 }
 
 // ---- run ------------------------------------------------------------------------------------------------
@@ -190,10 +216,11 @@ try {
   const agvIds = site.tags.filter((t) => t.kind === 'agv').map((t) => t.id);
   await check('AGV markers move between two screenshots', async () => {
     assert(agvIds.length > 0, 'the site lists no AGV');
-    await poll('AGV markers on the map', () => page.$$eval('.veh-agv[data-tag-id]', (els) => els.length > 0), 20000);
+    // Markers are drawn on one canvas: where the page drew each AGV (container pixels) is in window.rtls.
+    await poll('AGV markers on the map', () => page.evaluate(() => [...window.rtls.tags.values()].some((e) => e.kind === 'agv' && e.px && e.marker._map)), 20000);
     const where = () => page.evaluate(() => {
       const out = {};
-      for (const el of document.querySelectorAll('.veh-agv[data-tag-id]')) { const r = el.getBoundingClientRect(); out[el.dataset.tagId] = [r.x + r.width / 2, r.y + r.height / 2]; }
+      for (const e of window.rtls.tags.values()) if (e.kind === 'agv' && e.px && e.marker._map) out[e.id] = [e.px.x, e.px.y];
       const s = document.querySelector('path.shelf')?.getBoundingClientRect();
       return { agv: out, shelf: s ? [s.x, s.y] : null };
     });
@@ -376,6 +403,370 @@ try {
     });
   }
 
+
+  // ---- issue #20: the map tells the truth at a glance -------------------------------------------------
+  const agvQuery = (id) => id.toUpperCase().replace(/[-_]+/g, ' ').replace(/\b0+(\d)/g, '$1');  // agv-03 -> "AGV 3"
+  const spaced = (id) => id.toLowerCase().replace(/^([a-z]+)0*(\d)/, '$1 $2');                 // R12 -> "r 12"
+
+  await check('search forgives case, spaces and leading zeros: "AGV 3" style finds the AGV, with suggestions', async () => {
+    const id = agvIds.find((x) => /0\d/.test(x)) || agvIds[0];
+    const q = agvQuery(id);
+    await page.fill('#search', '');
+    await page.type('#search', q);
+    await page.waitForSelector('#search-suggest:not([hidden]) li[data-i]', { timeout: 5000 });
+    const first = await page.textContent('#search-suggest li[data-i="0"] b');
+    assert(first === id, `first suggestion for "${q}" is ${first}, expected ${id}`);
+    const n = await page.$$eval('#search-suggest li[data-i]', (els) => els.length);
+    await page.press('#search', 'Enter');
+    await poll(`${id} selected`, async () => (await page.textContent('#sel-id')) === id, 5000);
+    return `"${q}" -> ${id} (${n} suggestions)`;
+  });
+
+  await check('search finds a shelf and a zone and shows them on the map', async () => {
+    const shelf = site.shelves[Math.min(site.shelves.length - 1, 11)].id, zone = site.zones[Math.min(site.zones.length - 1, 3)].id;
+    const out = [];
+    for (const [type, id] of [['shelf', shelf], ['zone', zone]]) {
+      const q = spaced(id);
+      await page.fill('#search', '');
+      await page.type('#search', q);
+      await page.waitForSelector('#search-suggest li[data-i]', { timeout: 5000 });
+      await page.press('#search', 'Enter');
+      await page.waitForSelector(`path.search-hit[data-hit="${type}:${id}"]`, { timeout: 5000 });
+      const title = await page.textContent('#place-title');
+      assert(title.includes(id), `the panel names "${title}" for ${type} ${id}`);
+      out.push(`"${q}" -> ${title}`);
+    }
+    await page.click('#place-close');
+    await page.fill('#search', 'no-such-thing-here');
+    await page.waitForSelector('#search-suggest li.none', { timeout: 5000 });
+    await page.fill('#search', '');
+    return out.join('; ');
+  });
+
+  await check('a tag the server does not know is asked for once, not every 5 s, and the page says so', async () => {
+    let asked = 0;
+    const onReq = (r) => { if (r.url().includes('/api/v1/tags/no-such-tag-9')) asked++; };
+    page.on('request', onReq);
+    await page.evaluate(() => window.rtls.selectTag('no-such-tag-9'));
+    await poll('the error row', async () => /No tag/.test(await page.textContent('#sel-details')), 5000);
+    await page.waitForTimeout(6500);  // past one refresh period: a retry loop would have asked again
+    page.off('request', onReq);
+    assert(asked === 1, `asked ${asked} times`);
+    await page.evaluate(() => window.rtls.selectTag(null));
+    return `asked ${asked} time in 6.5 s`;
+  });
+
+  await check('kind filters hide the items and show them again; other kinds stay', async () => {
+    const shownItems = () => page.evaluate(() => [...window.rtls.tags.values()].filter((e) => e.kind === 'item' && e.marker._map).length);
+    const before = await shownItems();
+    assert(before > 0, 'no item on the map to hide');
+    await page.uncheck('input[data-kind-filter="item"]');
+    await poll('the items to go', async () => (await shownItems()) === 0, 5000);
+    const agvs = await page.evaluate(() => [...window.rtls.tags.values()].filter((e) => e.kind === 'agv' && e.marker._map).length);
+    assert(agvs > 0, 'the AGVs went with the items');
+    await page.check('input[data-kind-filter="item"]');
+    await poll('the items to come back', async () => (await shownItems()) === before, 5000);
+    return `${before} items hidden and shown, ${agvs} AGVs kept`;
+  });
+
+  await check('follow keeps a moving AGV in view for 20 s at close zoom', async () => {
+    // The AGV that moved most over 2 s: a parked one would not test following.
+    const p0 = new Map((await getJson(base, '/api/v1/positions')).map((f) => [f.tag, f]));
+    await new Promise((r) => setTimeout(r, 2000));
+    const p1 = await getJson(base, '/api/v1/positions');
+    let id = agvIds[0], best = -1;
+    for (const f of p1) { const a = p0.get(f.tag); if (a && agvIds.includes(f.tag)) { const d = Math.hypot(f.x - a.x, f.y - a.y); if (d > best) { best = d; id = f.tag; } } }
+    await page.evaluate((t) => window.rtls.selectTag(t, true), id);
+    await page.evaluate(() => window.rtls.map.setZoom(5, { animate: false }));
+    await page.check('#follow');
+    const start = await page.evaluate((t) => window.rtls.tags.get(t).fix, id);
+    const c0 = await page.evaluate(() => window.rtls.map.getCenter());
+    let out = 0, samples = 0, maxOff = 0;
+    for (let i = 0; i < 40; i++) {
+      await page.waitForTimeout(500);
+      const r = await page.evaluate((t) => {
+        const m = document.querySelector('#map').getBoundingClientRect(), e = window.rtls.tags.get(t);
+        if (!e || !e.fix) return null;
+        const q = window.rtls.map.latLngToContainerPoint([e.fix.y, e.fix.x]), cx = m.x + q.x, cy = m.y + q.y;
+        return { inside: cx >= m.x && cx <= m.x + m.width && cy >= m.y && cy <= m.y + m.height, off: Math.max(Math.abs(cx - (m.x + m.width / 2)) / m.width, Math.abs(cy - (m.y + m.height / 2)) / m.height) };
+      }, id);
+      samples++;
+      if (!r || !r.inside) out++; else maxOff = Math.max(maxOff, r.off);
+    }
+    const end = await page.evaluate((t) => window.rtls.tags.get(t).fix, id);
+    const c1 = await page.evaluate(() => window.rtls.map.getCenter());
+    const panned = Math.hypot(c1.lng - c0.lng, c1.lat - c0.lat);
+    const moved = Math.hypot(end.x - start.x, end.y - start.y);
+    const viewW = await page.evaluate(() => { const b = window.rtls.map.getBounds(); return b.getEast() - b.getWest(); });
+    await page.uncheck('#follow');
+    await page.evaluate(() => window.rtls.selectTag(null));
+    await page.click('#fit-site');
+    assert(out === 0, `${id} was out of view in ${out} of ${samples} samples`);
+    // A map that did not move while the tag did 3 m or more: following did nothing.
+    assert(moved >= 3, `${id} moved only ${moved.toFixed(1)} m in 20 s: following was not tested`);
+    assert(panned >= 0.3 * moved, `the map panned ${panned.toFixed(1)} m while ${id} moved ${moved.toFixed(1)} m`);
+    return `${id} moved ${moved.toFixed(1)} m, the map panned ${panned.toFixed(1)} m (view ${viewW.toFixed(0)} m wide), in view in ${samples}/${samples} samples, at most ${(maxOff * 100).toFixed(0)} % off centre`;
+  });
+
+  await check('the heatmap draws the server\'s prediction: the value read at a point is the server\'s for that cell', async () => {
+    const g = await getJson(base, '/api/v1/accuracy/grid');
+    await page.check('#heatmap-toggle');
+    await page.waitForSelector('img.heatmap', { timeout: 30000 });
+    // Three cells: the best, the worst, and one in the middle of the covered range.
+    const cov = [];
+    g.rmse.forEach((v, k) => { if (v != null) cov.push([v, k]); });
+    cov.sort((a, b) => a[0] - b[0]);
+    // Only cells drawn in the middle of the map, clear of its controls, the legend and the readout.
+    const inner = await page.evaluate((cells) => {
+      const s = window.rtls.map.getSize();
+      return cells.filter(([, x, y]) => { const q = window.rtls.map.latLngToContainerPoint([y, x]); return q.x > 0.3 * s.x && q.x < 0.9 * s.x && q.y > 0.15 * s.y && q.y < 0.85 * s.y; });
+    }, cov.map(([v, k]) => [v, g.origin[0] + (k % g.nx) * g.step, g.origin[1] + Math.floor(k / g.nx) * g.step]));
+    assert(inner.length > 10, 'no heatmap cell in the middle of the map');
+    const picks = [inner[0], inner[Math.floor(inner.length / 2)], inner[inner.length - 1]];
+    const rect = await page.evaluate(() => { const r = document.querySelector('#map').getBoundingClientRect(); return { x: r.x, y: r.y }; });
+    const read = [];
+    for (const [v, x, y] of picks) {
+      const p = await page.evaluate(([xx, yy]) => { const q = window.rtls.map.latLngToContainerPoint([yy, xx]); return { x: q.x, y: q.y }; }, [x, y]);
+      await page.evaluate(() => { document.querySelector('#heat-readout').textContent = ''; });
+      await page.mouse.move(rect.x + p.x, rect.y + p.y);
+      const text = await poll('the readout', async () => { const t = await page.textContent('#heat-readout'); return /RMSE/.test(t) ? t : null; }, 3000, 50);
+      const shown = Number(text.match(/RMSE ([\d.]+) cm/)[1]);
+      assert(Math.abs(shown - v * 100) <= 0.051, `at (${x}, ${y}) the page reads ${shown} cm, the server ${(v * 100).toFixed(2)} cm`);
+      read.push(`(${x}, ${y}): ${shown} cm`);
+    }
+    if (!fixture) {
+      // One source of truth: every zone's predicted RMSE is the mean of the same prediction over the zone.
+      const zones = await getJson(base, '/api/v1/zones');
+      for (const z of zones) {
+        const zg = await getJson(base, `/api/v1/accuracy/grid?zone=${encodeURIComponent(z.id)}`);
+        assert(Math.abs(zg.mean_rmse - z.stats.predicted.rmse) < 1e-4, `zone ${z.id}: grid mean ${zg.mean_rmse}, zone panel ${z.stats.predicted.rmse}`);
+      }
+      assert(cov[cov.length - 1][0] > 2 * cov[0][0], 'the prediction is flat over the site');
+    }
+    return `${read.join('; ')}; ${cov.length} covered cells, ${(cov[0][0] * 100).toFixed(1)}-${(cov[cov.length - 1][0] * 100).toFixed(1)} cm`;
+  });
+  if (docsDir) await page.screenshot({ path: path.join(docsDir, 'map-heatmap.png') });
+  await page.uncheck('#heatmap-toggle');
+
+  await check('zones are ranked worst first against their requirement, with a reason for every bad zone', async () => {
+    await poll('ranked zone cards', () => page.$$eval('.zone-card[data-rank]', (els, n) => els.length === n, site.zones.length), 30000, 250);
+    await page.waitForTimeout(5500);  // one more refresh, with this page's own minute of fixes behind it
+    const cards = await page.$$eval('.zone-card', (els) => els.map((e) => ({
+      id: e.dataset.zoneId, status: e.dataset.status, fig: e.querySelector('.zfig')?.textContent || '',
+      reasons: [...e.querySelectorAll('li[data-reason]')].map((li) => li.textContent), note: e.querySelector('.znote')?.textContent || '',
+    })));
+    const ratio = (c) => { const m = c.fig.match(/\(([\d.]+)×\)/); return m ? Number(m[1]) : Infinity; };
+    for (let i = 1; i < cards.length; i++) assert(ratio(cards[i]) <= ratio(cards[i - 1]) + 1e-9, `card ${i} (${cards[i].id}, ${ratio(cards[i])}) ranked below ${cards[i - 1].id} (${ratio(cards[i - 1])})`);
+    const bad = cards.filter((c) => c.status === 'bad');
+    for (const c of bad) assert(c.reasons.length > 0, `bad zone ${c.id} has no reason`);
+    if (!fixture) assert(bad.length > 0, 'no zone misses the requirement: nothing was explained');
+    return cards.map((c) => `${c.id} ${ratio(c)}× ${c.status}${c.reasons.length ? ` [${c.reasons.join('; ')}]` : ''}`).join(' | ');
+  });
+  if (docsDir) {
+    const bad = await page.$('.zone-card[data-status="bad"]');
+    if (bad) {
+      await page.check('#heatmap-toggle');
+      await page.waitForSelector('img.heatmap', { timeout: 30000 });
+      await bad.click();  // fits the zone
+      await page.waitForTimeout(600);
+      await page.screenshot({ path: path.join(docsDir, 'map-bad-zone.png') });
+      await page.uncheck('#heatmap-toggle');
+      await page.click('#fit-site');
+    }
+  }
+
+  if (!fixture) {
+    await check('playback breaks the track at a gap, colours it by time and pauses the live layer', async () => {
+      // A tag of our own, heard for 10 s, silent for 30 s, heard for 10 s more (ranges from its true place).
+      const id = 'gaptest-1', h = site.tag_height ?? 1, now = Date.now() / 1000, t0 = now - 100, reports = [];
+      for (const [off, x0] of [[0, 10], [40, 30]]) {
+        for (let k = 0; k < 50; k++) {
+          const x = x0 + 0.1 * k, y = 1.2, t = t0 + off + 0.2 * k;
+          const ranges = site.anchors.filter((a) => Math.hypot(a.pos[0] - x, a.pos[1] - y) < 30)
+            .map((a) => ({ anchor: a.id, d: Math.hypot(a.pos[0] - x, a.pos[1] - y, (a.pos[2] ?? h) - h) }));
+          reports.push({ type: 'ranges', tag: id, t, ranges });
+        }
+      }
+      const r = await fetch(`${base}/api/v1/reports`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(reports) });
+      const ack = await r.json();
+      assert(r.status === 202 && ack.accepted === reports.length, `POST answered ${r.status} ${JSON.stringify(ack).slice(0, 200)}`);
+      await poll('the stored track', async () => (await fetchTrack(base, id, t0 - 1, t0 + 60)).length >= 80, 20000, 250);
+      await page.evaluate((t) => window.rtls.selectTag(t), id);
+      await poll('a loaded history', async () => {
+        const s = await page.textContent('#hist-status');
+        if (/^No fixes/.test(s)) await page.click('[data-range="300"]');
+        return /^\d+ fixes/.test(s);
+      }, 20000, 300);
+      const hs = await page.evaluate(() => ({ segs: window.rtls.history.segments.map((s) => s.length), lines: window.rtls.history.lines }));
+      const status = await page.textContent('#hist-status');
+      assert(hs.segs.length === 2, `the track has ${hs.segs.length} pieces (${hs.segs.join(', ')}), expected 2`);
+      assert(/1 gap/.test(status), `status reads "${status}"`);
+      const colours = await page.evaluate(() => window.rtls.history.colours);
+      assert(colours >= 2, `the track is drawn in ${colours} colour(s)`);
+      await page.click('#play');
+      await page.waitForSelector('#map.playing, .playing #map, #map-wrap #map.playing', { timeout: 3000 }).catch(() => {});
+      const paused = await page.evaluate(() => document.querySelector('#map').classList.contains('playing') && !document.querySelector('#play-note').hidden);
+      await page.click('#play');
+      assert(paused, 'the live layer was not paused while playing');
+      return `${hs.segs.join(' + ')} fixes in 2 pieces, ${hs.lines} time-coloured lines (${colours} colours); ${status.trim()}`;
+    });
+    await page.evaluate(() => window.rtls.selectTag(null));
+  }
+
+  await check('no two labels overlap at the default zoom', async () => {
+    await page.click('#fit-site');
+    await page.waitForTimeout(700);
+    const r = await page.evaluate(() => {
+      const els = [...document.querySelectorAll('.leaflet-tooltip.shelf-label, .leaflet-tooltip.zone-label, .leaflet-tooltip.anchor-label')];
+      const m = document.querySelector('#map').getBoundingClientRect();
+      // The vehicles' labels as the marker canvas drew them (container pixels).
+      const shown = (window.rtls.vehLabels || []).map((b) => ({ t: b.id, x: m.x + b.x, y: m.y + b.y, w: b.w, h: b.h }));
+      let hidden = 0;
+      for (const el of els) {
+        const cs = getComputedStyle(el), b = el.getBoundingClientRect();
+        if (cs.display === 'none' || b.width === 0) continue;
+        if (cs.visibility === 'hidden') { hidden++; continue; }
+        shown.push({ t: el.textContent, x: b.x, y: b.y, w: b.width, h: b.height });
+      }
+      const pairs = [];
+      for (let i = 0; i < shown.length; i++) for (let j = i + 1; j < shown.length; j++) {
+        const a = shown[i], b = shown[j];
+        if (a.x < b.x + b.w - 0.5 && b.x < a.x + a.w - 0.5 && a.y < b.y + b.h - 0.5 && b.y < a.y + a.h - 0.5) pairs.push(`${a.t}/${b.t}`);
+      }
+      return { shown: shown.length, hidden, pairs, veh: (window.rtls.vehLabels || []).length };
+    });
+    assert(r.pairs.length === 0, `${r.pairs.length} overlapping pairs: ${r.pairs.slice(0, 8).join(', ')}`);
+    assert(r.shown > 0, 'no label shown at all');
+    return `${r.shown} labels shown (${r.veh} vehicle labels), ${r.hidden} plan labels hidden to declutter, 0 overlapping`;
+  });
+
+  await check('colours: text contrast at least 4.5:1, kind colours distinct under deuteranopia', async () => {
+    const pal = await import(url.pathToFileURL(path.join(repo, 'web/palette.js')).href);
+    const samples = await page.evaluate(() => {
+      const parse = (c) => { const m = c.match(/[\d.]+/g); return m ? m.map(Number) : null; };
+      const bgOf = (el) => {
+        for (let e = el; e; e = e.parentElement) {
+          const c = parse(getComputedStyle(e).backgroundColor);
+          if (c && (c.length < 4 || c[3] > 0.5)) return c.slice(0, 3);
+          if (e.classList?.contains('leaflet-container')) return [22, 30, 41];  // the floor under the map's labels
+        }
+        return [14, 19, 26];
+      };
+      const out = [];
+      const sel = '.topbar .stat, #conn-text, .legend label, .legend div, .zone-card .zname, .zone-card .zfig, .zone-card td, .zone-card th, .zone-card li, .zone-card .zstatus, .details dt, .details dd, .leaflet-tooltip.zone-label, .veh-label, #zones-summary, .sec-head h2';
+      for (const el of document.querySelectorAll(sel)) {
+        const cs = getComputedStyle(el), b = el.getBoundingClientRect();
+        if (cs.display === 'none' || cs.visibility === 'hidden' || b.width === 0 || !el.textContent.trim()) continue;
+        out.push({ what: `${el.className || el.tagName} "${el.textContent.trim().slice(0, 20)}"`, fg: parse(cs.color).slice(0, 3), bg: bgOf(el) });
+      }
+      const kinds = {};
+      for (const k of ['agv', 'person', 'item', 'ref']) kinds[k] = parse(getComputedStyle(document.querySelector(`.sw-${k}`)).backgroundColor).slice(0, 3);
+      return { out, kinds };
+    });
+    let worst = { c: 99 };
+    for (const s of samples.out) { const c = pal.contrast(s.fg, s.bg); if (c < worst.c) worst = { c, s }; }
+    assert(worst.c >= 4.5, `contrast ${worst.c.toFixed(2)}:1 for ${worst.s?.what} (${worst.s?.fg} on ${worst.s?.bg})`);
+    const names = Object.keys(samples.kinds);
+    let closest = { d: 1e9 };
+    for (let i = 0; i < names.length; i++) for (let j = i + 1; j < names.length; j++) {
+      const d = pal.deltaE(pal.deuteranopia(samples.kinds[names[i]]), pal.deuteranopia(samples.kinds[names[j]]));
+      if (d < closest.d) closest = { d, pair: `${names[i]}/${names[j]}` };
+    }
+    assert(closest.d >= 20, `under deuteranopia ${closest.pair} differ by only ${closest.d.toFixed(1)} (CIE76)`);
+    return `${samples.out.length} text samples, lowest contrast ${worst.c.toFixed(1)}:1; closest kinds under deuteranopia ${closest.pair} dE ${closest.d.toFixed(0)}`;
+  });
+
+  await check('at 1024x768 the map keeps at least 70 % of the width with the panel collapsed', async () => {
+    const p2 = await browserCtx.newPage();
+    await p2.setViewportSize({ width: 1024, height: 768 });
+    await p2.goto(`${base}/`);
+    await p2.waitForSelector('body[data-ready="1"]', { timeout: 20000 });
+    const share = () => p2.evaluate(() => document.querySelector('#map').getBoundingClientRect().width / window.innerWidth);
+    const legend = () => p2.evaluate(() => document.querySelector('#legend').getBoundingClientRect().width / document.querySelector('#map').getBoundingClientRect().width);
+    const start = await share();
+    await p2.click('#panel-toggle');
+    await p2.waitForTimeout(300);
+    const open = await share();
+    await p2.click('#panel-toggle');
+    await p2.waitForTimeout(300);
+    const collapsed = await share(), leg = await legend();
+    if (docsDir) await p2.screenshot({ path: path.join(docsDir, 'map-1024.png') });
+    await p2.close();
+    assert(collapsed >= 0.7, `collapsed, the map has ${(collapsed * 100).toFixed(0)} % of the width`);
+    assert(open < collapsed, 'the panel toggle changed nothing');
+    return `map ${(start * 100).toFixed(0)} % at start, ${(open * 100).toFixed(0)} % with the panel open, ${(collapsed * 100).toFixed(0)} % collapsed; legend ${(leg * 100).toFixed(0)} % of the map`;
+  });
+
+  await check('browser CPU over 30 s live with nothing selected (measured, not asserted)', async () => {
+    await page.evaluate(() => window.rtls.selectTag(null));
+    await page.click('#fit-site');
+    await page.waitForTimeout(1000);
+    const d0 = await page.evaluate(() => window.rtls.draws || 0);
+    const c0 = chromiumCpu(), w0 = Date.now();
+    await page.waitForTimeout(30000);
+    const c1 = chromiumCpu(), w1 = Date.now();
+    const d1 = await page.evaluate(() => window.rtls.draws || 0);
+    const wall = (w1 - w0) / 1000, byProc = {};
+    let total = 0;
+    for (const [pid, v] of c1) { const d = v.ticks - (c0.get(pid)?.ticks ?? v.ticks); total += d; byProc[v.type] = (byProc[v.type] || 0) + d; }
+    const hz = 100;  // USER_HZ
+    const pctOf = (t) => ((100 * t) / hz / wall).toFixed(1);
+    const counts = await page.evaluate(() => window.rtls.counts);
+    log(`# browser CPU over ${wall.toFixed(1)} s live, nothing selected: ${pctOf(total)} % of one core (${Object.entries(byProc).map(([k, v]) => `${k} ${pctOf(v)} %`).join(', ')}); ${d1 - d0} draw passes (${((d1 - d0) / wall).toFixed(1)}/s); ${counts.live} tags live`);
+    return `${pctOf(total)} % of one core`;
+  });
+
+  await check('anchors view: an anchor opens its detail panel, coloured by the health GET /api/v1/anchors gives (or says it has none)', async () => {
+    // The anchor nearest the site's middle: clear of the legend and the map's controls.
+    const mid = [(site.bounds.min[0] + site.bounds.max[0]) / 2, (site.bounds.min[1] + site.bounds.max[1]) / 2];
+    const a = site.anchors.slice().sort((p, q) => Math.hypot(p.pos[0] - mid[0], p.pos[1] - mid[1]) - Math.hypot(q.pos[0] - mid[0], q.pos[1] - mid[1]))[0];
+    await page.click('#fit-site');
+    const r = await fetch(`${base}/api/v1/anchors`);
+    const health = r.ok ? await r.json() : null;
+    await page.click(`[data-anchor-id="${a.id}"]`);
+    await page.waitForSelector('#anchor-sel:not([hidden])', { timeout: 5000 });
+    assert((await page.textContent('#anchor-id')) === a.id, 'the panel shows another anchor');
+    const pos = (await page.textContent('#anchor-details [data-field="Position"]')).split(',').map(parseFloat);
+    assert(Math.hypot(pos[0] - a.pos[0], pos[1] - a.pos[1]) < 0.01, `position ${pos} vs ${a.pos}`);
+    let note;
+    if (health) {
+      const want = health.find((h) => h.id === a.id)?.health?.state;
+      await poll('the anchor coloured by its health', async () => (await page.getAttribute(`[data-anchor-id="${a.id}"]`, 'data-health')) === want, 15000, 250);
+      note = `${a.id}: ${want} as the API says`;
+    } else {
+      assert(r.status === 404, `GET /api/v1/anchors answered ${r.status}`);
+      const t = await page.textContent('#anchor-details');
+      assert(/not served/.test(t), `details read "${t}"`);
+      note = `${a.id}: the server has no GET /api/v1/anchors (404); the panel says so and shows the page's own figures`;
+    }
+    await page.click('#anchor-close');
+    return note;
+  });
+
+  await check('a paused server (SIGSTOP) turns the page stale within 5 s, the count falls to 0 live with every tag silent, and it recovers', async () => {
+    await page.waitForSelector('#conn.conn-live', { timeout: 20000 });
+    const age0 = await page.textContent('#fix-age');
+    assert(/newest fix \d/.test(age0), `the pill shows "${age0}"`);
+    const positioned = await page.evaluate(() => [...window.rtls.tags.values()].filter((e) => e.fix).length);
+    srv.child.kill('SIGSTOP');
+    const t0 = Date.now();
+    let staleAfter;
+    try {
+      await page.waitForSelector('#conn.conn-stale', { timeout: 5000 });
+      staleAfter = (Date.now() - t0) / 1000;
+      const banner = await page.textContent('#feed-banner');
+      assert(/No data from the server/.test(banner), `banner reads "${banner}"`);
+      if (docsDir) await page.screenshot({ path: path.join(docsDir, 'map-stale.png') });
+      // Past the 10 s a tag counts as live: nothing was heard, so nothing is live.
+      await page.waitForTimeout(Math.max(0, 11000 - (Date.now() - t0)));
+      const live = Number(await page.textContent('#count-tags')), silent = Number(await page.textContent('#count-silent'));
+      assert(live === 0 && silent === positioned, `paused 11 s: ${live} live, ${silent} silent of ${positioned}`);
+    } finally { srv.child.kill('SIGCONT'); }
+    await page.waitForSelector('#conn.conn-live', { timeout: 20000 });
+    await poll('tags live again', async () => Number(await page.textContent('#count-tags')) > 0, 15000, 250);
+    return `stale after ${staleAfter.toFixed(1)} s; ${positioned} tags silent at 11 s; live again ${((Date.now() - t0) / 1000).toFixed(1)} s after the pause began`;
+  });
+
   if (fixture) {
     await check('zone enter/exit events from the feed are listed', async () => {
       await page.waitForSelector('#event-list li', { timeout: 45000 });
@@ -418,9 +809,28 @@ try {
     // Expected: the refused handshakes while the fixture drops the feed, the token page's first 401, and a
     // 503 "engine busy, retry" the page retries by itself.
     const errs = pageErrors.filter((e) => !/401 \(Unauthorized\)/.test(e) && !/WebSocket connection to .* failed/.test(e) &&
-      !/status of 503/.test(e));
+      !/status of 503/.test(e) && !/status of 404/.test(e));  // 404: GET /api/v1/anchors where a server has none
     assert(errs.length === 0, `page errors: ${errs.slice(0, 5).join(' | ')}`);
   });
+
+  // The views of docs/map.md: the supervisor's (nothing selected), and an AGV's history playing back.
+  if (docsDir) {
+    await page.evaluate(() => window.rtls.selectTag(null));
+    await page.click('#fit-site');
+    await page.waitForTimeout(1500);
+    await page.screenshot({ path: path.join(docsDir, 'map-supervisor.png') });
+    await page.fill('#search', agv);
+    await page.press('#search', 'Enter');
+    await poll('a loaded history', async () => /^\d+ fixes/.test(await page.textContent('#hist-status')), 15000, 200);
+    await page.click('[data-range="900"]');
+    await poll('a loaded history', async () => /^\d+ fixes/.test(await page.textContent('#hist-status')), 15000, 200);
+    await page.click('#fit-site');
+    await page.selectOption('#play-speed', '30');
+    await page.click('#play');
+    await page.waitForTimeout(2500);
+    await page.screenshot({ path: path.join(docsDir, 'map-playback.png') });
+    await page.click('#play');
+  }
 
   // The view for the README: the whole site, an AGV selected with its history loaded.
   await check('screenshot of the dashboard', async () => {

@@ -1,0 +1,182 @@
+// GET /api/v1/accuracy/grid[?step=M][&zone=ID]: the Cramer-Rao bound per cell, computed exactly as the
+// engine predicts its zones' accuracy (core/engine.cc, EngineOptions::prediction): cells inside a rack
+// left out, only anchors within max_range and in line of sight (no rack prism between anchor and tag),
+// at most max_links of them (TOA, the nearest). Without `zone` the grid spans the site's bounds at
+// `step` (default 0.5 m); with it, the zone's polygon at the engine's own 1 m step, so that its
+// mean_rmse is the zone's stats.predicted.rmse. The site is fixed while the server runs: each answer
+// is computed once and kept.
+#include "server/accuracy_routes.h"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/bounds.h"
+#include "core/fix_json.h"
+#include "core/site.h"
+#include "core/site_geometry.h"
+#include "server/codec.h"
+#include "server/http_server.h"
+
+// After Eigen (core/bounds.h): httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen's headers.
+#include <httplib.h>
+
+namespace rtls::server {
+namespace {
+
+void Send(httplib::Response& res, int status, std::string body) {
+  res.status = status;
+  res.set_content(std::move(body), "application/json");
+}
+
+// The engine's prediction settings (core/engine.cc builds its zones' grids the same way).
+core::GridOptions PredictionGrid(const core::Site& site, const core::PredictionOptions& prediction,
+                                 const std::vector<core::Vec3>& anchors, const core::LosIndex& los,
+                                 double step) {
+  core::GridOptions grid;
+  grid.step = step;
+  grid.height = site.tag_height;
+  const bool tdoa = site.radio.mode == core::RadioMode::kTdoa;
+  grid.model = tdoa ? core::BoundModel::kTdoa : core::BoundModel::kToa;
+  grid.sigma = tdoa ? site.radio.tdoa_sigma / std::sqrt(2.0) : site.radio.range_sigma;
+  grid.max_range = prediction.max_range;
+  grid.usable_anchors = [&site, &anchors, &los, prediction, tdoa](const core::Vec2& cell,
+                                                                  std::vector<core::Vec3>* usable) {
+    for (const core::Shelf& shelf : site.shelves) {
+      if (shelf.height > 0.0 && core::PointInPolygon(shelf.polygon, cell)) return false;  // a rack
+    }
+    const core::Vec3 p(cell.x(), cell.y(), site.tag_height);
+    for (const core::Vec3& a : anchors) {
+      if ((a - p).norm() > prediction.max_range) continue;
+      if (prediction.line_of_sight && los.Blocked(a, p)) continue;
+      usable->push_back(a);
+    }
+    const auto keep = static_cast<std::size_t>(std::max(0, prediction.max_links));
+    if (!tdoa && keep > 0 && usable->size() > keep) {
+      std::partial_sort(usable->begin(), usable->begin() + static_cast<std::ptrdiff_t>(keep),
+                        usable->end(), [&p](const core::Vec3& a, const core::Vec3& b) {
+                          return (a - p).squaredNorm() < (b - p).squaredNorm();
+                        });
+      usable->resize(keep);
+    }
+    return true;
+  };
+  return grid;
+}
+
+void AppendCells(const std::vector<double>& values, std::string* out) {
+  out->push_back('[');
+  for (std::size_t i = 0; i < values.size(); ++i) {
+    if (i > 0) out->push_back(',');
+    if (values[i] < 0.0) {
+      *out += "null";
+    } else {
+      // 0.1 mm is far below any bound drawn; it keeps a 16 000-cell answer near 100 kB.
+      core::AppendJsonNumber(std::round(values[i] * 1e4) / 1e4, out);
+    }
+  }
+  out->push_back(']');
+}
+
+std::string GridJson(const core::Site& site, const core::PredictionOptions& prediction,
+                     const core::AccuracyGrid& g, const std::string& zone) {
+  std::string out = "{\"zone\":";
+  if (zone.empty()) {
+    out += "null";
+  } else {
+    core::AppendJsonString(zone, &out);
+  }
+  out += ",\"origin\":[";
+  core::AppendJsonNumber(g.origin.x(), &out);
+  out.push_back(',');
+  core::AppendJsonNumber(g.origin.y(), &out);
+  out += "],\"step\":";
+  core::AppendJsonNumber(g.step, &out);
+  out += ",\"nx\":" + std::to_string(g.nx) + ",\"ny\":" + std::to_string(g.ny);
+  out += ",\"height\":";
+  core::AppendJsonNumber(site.tag_height, &out);
+  out += ",\"model\":";
+  out += site.radio.mode == core::RadioMode::kTdoa ? "\"tdoa\"" : "\"toa\"";
+  out += ",\"max_range\":";
+  core::AppendJsonNumber(prediction.max_range, &out);
+  out += ",\"max_links\":" + std::to_string(prediction.max_links);
+  out += std::string(",\"line_of_sight\":") + (prediction.line_of_sight ? "true" : "false");
+  out += ",\"cells\":" + std::to_string(g.cells) + ",\"covered\":" + std::to_string(g.covered);
+  out += ",\"mean_rmse\":";
+  core::AppendJsonNumber(g.mean_rmse, &out);
+  out += ",\"mean_cep95\":";
+  core::AppendJsonNumber(g.mean_cep95, &out);
+  out += ",\"rmse\":";
+  AppendCells(g.rmse, &out);
+  out += ",\"cep95\":";
+  AppendCells(g.cep95, &out);
+  out.push_back('}');
+  return out;
+}
+
+struct Cache {
+  std::mutex mu;
+  std::map<std::pair<std::string, long>, std::shared_ptr<const std::string>> answers;
+  std::unique_ptr<core::LosIndex> los;  // built on first use
+};
+
+}  // namespace
+
+void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
+  auto cache = std::make_shared<Cache>();
+  svr.Get("/api/v1/accuracy/grid", [&ctx, cache](const httplib::Request& req, httplib::Response& res) {
+    const core::Site& site = ctx.pipeline->site();
+    const core::PredictionOptions& prediction = ctx.settings->engine.prediction;
+    for (const auto& [name, value] : req.params) {
+      if (name != "step" && name != "zone") {
+        return Send(res, 400, ErrorJson("unknown parameter " + name + " (step, zone)", "bad_request"));
+      }
+    }
+    std::string zone = req.has_param("zone") ? req.get_param_value("zone") : "";
+    double step = zone.empty() ? 0.5 : 1.0;
+    if (req.has_param("step")) {
+      const std::string v = req.get_param_value("step");
+      char* end = nullptr;
+      step = std::strtod(v.c_str(), &end);
+      if (v.empty() || end != v.c_str() + v.size() || !std::isfinite(step) || step < 0.25 || step > 10.0) {
+        return Send(res, 400, ErrorJson("step: expected metres between 0.25 and 10", "bad_request"));
+      }
+    }
+    std::vector<core::Vec2> polygon;
+    if (zone.empty()) {
+      const core::Vec2 lo = site.bounds_min, hi = site.bounds_max;
+      polygon = {lo, {hi.x(), lo.y()}, hi, {lo.x(), hi.y()}};
+    } else {
+      const auto it = std::find_if(site.zones.begin(), site.zones.end(),
+                                   [&zone](const core::Zone& z) { return z.id == zone; });
+      if (it == site.zones.end()) {
+        return Send(res, 404, ErrorJson("zone: no zone " + zone + " in the site", "not_found"));
+      }
+      polygon = it->polygon;
+    }
+    const std::pair<std::string, long> key(zone, std::lround(step * 1000.0));
+    std::lock_guard<std::mutex> lock(cache->mu);  // one computation at a time; later ones are cached
+    auto found = cache->answers.find(key);
+    if (found == cache->answers.end()) {
+      if (!cache->los) cache->los = std::make_unique<core::LosIndex>(site);
+      std::vector<core::Vec3> anchors;
+      anchors.reserve(site.anchors.size());
+      for (const core::Anchor& a : site.anchors) anchors.push_back(a.pos);
+      const core::GridOptions options = PredictionGrid(site, prediction, anchors, *cache->los, step);
+      const core::AccuracyGrid g = core::PredictAccuracyGrid(anchors, polygon, options);
+      found = cache->answers
+                  .emplace(key, std::make_shared<const std::string>(GridJson(site, prediction, g, zone)))
+                  .first;
+    }
+    const std::shared_ptr<const std::string> body = found->second;
+    res.status = 200;
+    res.set_content(*body, "application/json");
+  });
+}
+
+}  // namespace rtls::server

@@ -76,7 +76,7 @@ void AppendCells(const std::vector<double>& values, std::string* out) {
     if (values[i] < 0.0) {
       *out += "null";
     } else {
-      // 0.1 mm is far below any bound drawn; it keeps a 16 000-cell answer near 100 kB.
+      // 0.1 mm is far below any bound drawn; it keeps the demo site's 16 000 cells (two arrays) at 206 kB.
       core::AppendJsonNumber(std::round(values[i] * 1e4) / 1e4, out);
     }
   }

@@ -99,7 +99,9 @@ function updateLiveness() {
   const s = feedState({ connected, lastMsgMs: state.lastMsgMs, lastProbeMs: state.lastProbeMs, nowMs: now });
   const fixAge = state.lastFixRx != null ? (now - state.lastFixRx) / 1000 : null;
   const silentFor = state.lastMsgMs != null ? (now - state.lastMsgMs) / 1000 : null;
-  $('fix-age').textContent = fixAge == null ? 'no fix yet' : `newest fix ${age(fixAge)} ago`;
+  // Whole seconds while live (the text changes once a second, not four times), tenths once it lags.
+  const ageText = fixAge == null ? 'no fix yet' : fixAge < 1 ? 'newest fix < 1 s ago' : `newest fix ${age(fixAge)} ago`;
+  if ($('fix-age').textContent !== ageText) $('fix-age').textContent = ageText;
   const banner = $('feed-banner');
   if (s === 'live') {
     if (state.feed !== 'live') setFeed('live', 'Live');

@@ -12,8 +12,10 @@ import { fillSearchList, renderSelection, selectTag } from './panels.js';
 import { state, $, MOVING, STALE_SECONDS, TRAIL_MAX_POINTS, TRAIL_SECONDS } from './state.js';
 
 const L = window.L;
-const DRAW_MS = 100;
-const labelWidth = new Map();  // the feed batches fixes every 100 ms: drawing more often shows nothing new
+// The feed batches fixes every 100 ms; drawing at most 5 times a second halves the canvas uploads, and an
+// AGV at 1.5 m/s steps 30 cm a draw: 4 px at the whole-site zoom.
+const DRAW_MS = 200;
+const labelWidth = new Map();  // px, per vehicle id: its label measured once
 
 // One canvas for every tag marker, trail, ellipse and vehicle label. Redrawn on data (draw()) and when
 // the view changes; in between the browser only composites it. Shapes beside colours: AGV square with

@@ -477,7 +477,7 @@ try {
     let id = agvIds[0], best = -1;
     for (const f of p1) { const a = p0.get(f.tag); if (a && agvIds.includes(f.tag)) { const d = Math.hypot(f.x - a.x, f.y - a.y); if (d > best) { best = d; id = f.tag; } } }
     await page.evaluate((t) => window.rtls.selectTag(t, true), id);
-    await page.evaluate(() => window.rtls.map.setZoom(5, { animate: false }));
+    await page.evaluate(() => window.rtls.map.setZoom(6, { animate: false }));  // 64 px/m: a view about 19 x 13 m
     await page.check('#follow');
     const start = await page.evaluate((t) => window.rtls.tags.get(t).fix, id);
     const c0 = await page.evaluate(() => window.rtls.map.getCenter());
@@ -497,14 +497,15 @@ try {
     const c1 = await page.evaluate(() => window.rtls.map.getCenter());
     const panned = Math.hypot(c1.lng - c0.lng, c1.lat - c0.lat);
     const moved = Math.hypot(end.x - start.x, end.y - start.y);
-    const viewW = await page.evaluate(() => { const b = window.rtls.map.getBounds(); return b.getEast() - b.getWest(); });
+    const [viewW, viewH] = await page.evaluate(() => { const b = window.rtls.map.getBounds(); return [b.getEast() - b.getWest(), b.getNorth() - b.getSouth()]; });
     await page.uncheck('#follow');
     await page.evaluate(() => window.rtls.selectTag(null));
     await page.click('#fit-site');
     assert(out === 0, `${id} was out of view in ${out} of ${samples} samples`);
-    // A map that did not move while the tag did 3 m or more: following did nothing.
+    // Follow pans once the tag leaves the middle 60 % of the view: a tag that got farther than that from
+    // where it started must have been followed (a map that did not move: following did nothing).
     assert(moved >= 3, `${id} moved only ${moved.toFixed(1)} m in 20 s: following was not tested`);
-    assert(panned >= 0.3 * moved, `the map panned ${panned.toFixed(1)} m while ${id} moved ${moved.toFixed(1)} m`);
+    if (moved > 0.3 * Math.max(viewW, viewH)) assert(panned > 0.5, `the map panned ${panned.toFixed(1)} m while ${id} moved ${moved.toFixed(1)} m`);
     return `${id} moved ${moved.toFixed(1)} m, the map panned ${panned.toFixed(1)} m (view ${viewW.toFixed(0)} m wide), in view in ${samples}/${samples} samples, at most ${(maxOff * 100).toFixed(0)} % off centre`;
   });
 
@@ -542,6 +543,12 @@ try {
         assert(Math.abs(zg.mean_rmse - z.stats.predicted.rmse) < 1e-4, `zone ${z.id}: grid mean ${zg.mean_rmse}, zone panel ${z.stats.predicted.rmse}`);
       }
       assert(cov[cov.length - 1][0] > 2 * cov[0][0], 'the prediction is flat over the site');
+      // Bad input is named, never a crash: a bad step, an unknown zone, a parameter it does not take.
+      for (const [q, status, field] of [['step=abc', 400, 'step'], ['step=0.01', 400, 'step'], ['zone=NOPE', 404, 'zone'], ['bogus=1', 400, 'bogus']]) {
+        const r = await fetch(`${base}/api/v1/accuracy/grid?${q}`);
+        const j = await r.json();
+        assert(r.status === status && j.error.includes(field) && j.code, `?${q}: ${r.status} ${JSON.stringify(j)}`);
+      }
     }
     return `${read.join('; ')}; ${cov.length} covered cells, ${(cov[0][0] * 100).toFixed(1)}-${(cov[cov.length - 1][0] * 100).toFixed(1)} cm`;
   });
@@ -746,7 +753,7 @@ try {
   await check('a paused server (SIGSTOP) turns the page stale within 5 s, the count falls to 0 live with every tag silent, and it recovers', async () => {
     await page.waitForSelector('#conn.conn-live', { timeout: 20000 });
     const age0 = await page.textContent('#fix-age');
-    assert(/newest fix \d/.test(age0), `the pill shows "${age0}"`);
+    assert(/newest fix (< )?\d/.test(age0), `the pill shows "${age0}"`);
     const positioned = await page.evaluate(() => [...window.rtls.tags.values()].filter((e) => e.fix).length);
     srv.child.kill('SIGSTOP');
     const t0 = Date.now();

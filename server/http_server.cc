@@ -12,6 +12,7 @@
 #include <utility>
 
 #include "db/error.h"
+#include "server/accuracy_routes.h"
 #include "server/http_connections.h"
 #include "server/routes.h"
 #include "server/wire.h"
@@ -146,6 +147,7 @@ struct HttpServer::Impl {
     RegisterExportRoutes(rc);
     RegisterConfigRoutes(rc);
     RegisterHealthRoutes(rc);
+    RegisterAccuracyRoutes(svr, ctx);
     RegisterStaticRoutes(rc);
 
     svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,

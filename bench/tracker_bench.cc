@@ -77,6 +77,28 @@ void BM_TrackerRangeUpdate(benchmark::State& state) {
 }
 BENCHMARK(BM_TrackerRangeUpdate);
 
+// One range at a time into a 3D track (round-robin TWR), anchors on two levels.
+void BM_Tracker3DRangeUpdate(benchmark::State& state) {
+  const Vec3 anchors[8] = {Vec3(0, 0, 0.3),  Vec3(8, 0, 0.3),  Vec3(8, 6, 0.3),  Vec3(0, 6, 0.3),
+                           Vec3(0, 0, 2.4),  Vec3(8, 0, 2.4),  Vec3(8, 6, 2.4),  Vec3(0, 6, 2.4)};
+  const Vec3 tag(4.0, 3.0, 1.4);
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> gauss(0.0, 0.08);
+  std::vector<double> ranges(kInputs);
+  for (int k = 0; k < kInputs; ++k) ranges[k] = (tag - anchors[k % 8]).norm() + gauss(rng);
+  Tracker3D tracker;
+  tracker.UpdateFix(0.0, tag, Mat3::Identity() * 0.01);
+  double t = 0.0;
+  size_t i = 0;
+  for (auto _ : state) {
+    t += 1.0 / 170.0;
+    benchmark::DoNotOptimize(tracker.UpdateRange(t, anchors[i % 8], ranges[i], 0.08));
+    i = (i + 1) % ranges.size();
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_Tracker3DRangeUpdate);
+
 // A fix update followed by the lane constraint on a 20-aisle site (the nearest-lane search is
 // linear in the aisles).
 void BM_TrackerFixUpdateWithLane(benchmark::State& state) {

@@ -262,6 +262,7 @@ export function requestDraw() {
 }
 export function drawPass() {
   drawTimer = null;
+  if (state.play.on) return;  // paused while playing back: the fixes stay dirty until playback stops
   lastDraw = performance.now();
   state.draws = (state.draws || 0) + 1;
   const any = state.dirty.size > 0;

@@ -549,7 +549,7 @@ function playFrame(ts) {
 function setLivePaused(paused) {
   map.getContainer().classList.toggle('playing', paused);
   $('play-note').hidden = !paused;
-  if (!paused) redrawAll(); else redrawAll();
+  if (!paused) redrawAll();  // what arrived while playing is drawn at once
 }
 function stopPlayback() {
   const was = state.play.on;

@@ -529,8 +529,13 @@ try {
     for (const [v, x, y] of picks) {
       const p = await page.evaluate(([xx, yy]) => { const q = window.rtls.map.latLngToContainerPoint([yy, xx]); return { x: q.x, y: q.y }; }, [x, y]);
       await page.evaluate(() => { document.querySelector('#heat-readout').textContent = ''; });
-      await page.mouse.move(rect.x + p.x, rect.y + p.y);
-      const text = await poll('the readout', async () => { const t = await page.textContent('#heat-readout'); return /RMSE/.test(t) ? t : null; }, 3000, 50);
+      // Hover the cell's centre (from a pixel beside it, so that the browser sees a move every time).
+      const text = await poll('the readout', async () => {
+        await page.mouse.move(rect.x + p.x + 2, rect.y + p.y + 2);
+        await page.mouse.move(rect.x + p.x, rect.y + p.y);
+        const t = await page.textContent('#heat-readout');
+        return /RMSE/.test(t) ? t : null;
+      }, 5000, 100);
       const shown = Number(text.match(/RMSE ([\d.]+) cm/)[1]);
       assert(Math.abs(shown - v * 100) <= 0.051, `at (${x}, ${y}) the page reads ${shown} cm, the server ${(v * 100).toFixed(2)} cm`);
       read.push(`(${x}, ${y}): ${shown} cm`);

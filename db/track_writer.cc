@@ -88,6 +88,7 @@ bool TrackWriter::Impl::WriteInflight() {
     ok = false;
   }
   const double ms = Ms(Clock::now() - start);
+  if (ok && options.on_write_seconds) options.on_write_seconds(ms / 1000.0);
   if (!ok) {
     for (std::size_t i = 0; i < inflight.size(); ++i) inflight[i].batch = std::move(batches[i]);
     return false;

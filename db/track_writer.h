@@ -14,6 +14,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -33,6 +34,8 @@ struct TrackWriterOptions {
   std::chrono::milliseconds retry_initial{50};  // backoff after a failed write, doubling ...
   std::chrono::milliseconds retry_max{5000};    // ... up to this
   std::chrono::milliseconds stop_timeout{10000};  // Stop() gives up on a failing store after this
+  // Called on the writer thread after each committed transaction with its duration, s.
+  std::function<void(double)> on_write_seconds;
 };
 
 // Counters for /metrics. Latencies are of one batch's Write (transaction included), in ms.

@@ -17,7 +17,7 @@ std::string ConnectionMetricsText(const ConnectionServer& svr) {
   auto counter = [&out](const char* name, const char* help, std::int64_t v) {
     AppendMetric(name, "counter", help, static_cast<double>(v), &out);
   };
-  gauge("rtls_http_connections", "Open HTTP connections.", c.open);
+  gauge("rtls_http_connections_open", "Open HTTP connections.", c.open);
   gauge("rtls_http_connections_parked", "HTTP connections idle or sending their head (no thread).",
         c.parked);
   gauge("rtls_http_threads", "HTTP worker threads alive.", c.threads);
@@ -70,6 +70,15 @@ std::string MetricsText(const HttpContext& ctx) {
   counter("rtls_sim_reports_total", "Reports fed by the simulator.", m.sim_reports);
   counter("rtls_sim_skipped_total", "Simulated reports skipped while the engine was behind.",
           m.sim_skipped);
+  m.report_to_fix.Append("rtls_report_to_fix_seconds",
+                         "Receive to the engine's fixes handed to the live feed and the writer, "
+                         "per ingest batch, s.",
+                         &out);
+  m.http_request.Append("rtls_http_request_duration_seconds",
+                        "A worker's time on one HTTP request (handler and answer; the body was "
+                        "received before), s.",
+                        &out);
+  m.db_write.Append("rtls_db_write_duration_seconds", "One committed store transaction, s.", &out);
   gauge("rtls_ws_clients", "Connected WebSocket clients.",
         static_cast<double>(m.ws_clients.load(std::memory_order_relaxed)));
   gauge("rtls_engine_queue_depth", "Measurements waiting for the engine.",

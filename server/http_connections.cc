@@ -779,7 +779,11 @@ void ConnectionServer::Serve(std::shared_ptr<Connection> conn) {
     conn->BeginRequest();
     const bool last = conn->served() + 1 >= keep_alive_max_;
     bool closed = false;
+    const Clock::time_point started = Clock::now();
     const bool ok = process_request(*conn, last, closed, nullptr);
+    if (options_.on_request_seconds) {
+      options_.on_request_seconds(std::chrono::duration<double>(Clock::now() - started).count());
+    }
     conn->EndRequest();
     if (conn->timed_out()) timed_out_.fetch_add(1, std::memory_order_relaxed);
     if (!ok || closed || last || conn->timed_out()) return;

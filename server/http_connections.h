@@ -98,6 +98,8 @@ struct ConnectionOptions {
   std::size_t min_body_rate = 16384;               // bytes/s a body must keep up after the grace
   std::size_t max_pending_body_bytes = 256u << 20;  // announced bodies being buffered, in all
   int listen_backlog = 1024;                       // httplib's compiled-in backlog is 5
+  // Called on the worker after each request with its processing time (handler and answer), s.
+  std::function<void(double)> on_request_seconds;
 };
 
 struct ConnectionStats {

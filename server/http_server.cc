@@ -53,9 +53,12 @@ const char* StatusCode(int status) {
 struct HttpServer::Impl {
   Impl(HttpContext c, std::string b, int p) : ctx(std::move(c)), bind(std::move(b)), requested_port(p) {}
 
-  static ConnectionOptions Connections(const Settings& settings) {
+  static ConnectionOptions Connections(const Settings& settings, Metrics* metrics) {
     const HttpSettings& http = settings.http;
     ConnectionOptions o;
+    if (metrics != nullptr) {
+      o.on_request_seconds = [metrics](double v) { metrics->http_request.Observe(v); };
+    }
     o.front_door.max_body_bytes = settings.limits.max_body_bytes;
     o.threads = static_cast<std::size_t>(http.threads);
     o.max_threads = static_cast<std::size_t>(std::max(http.threads, http.max_threads));
@@ -73,7 +76,7 @@ struct HttpServer::Impl {
   const std::string bind;
   const int requested_port;
   // Idle keep-alive connections and slow heads hold no worker: see http_connections.h.
-  ConnectionServer svr{Connections(*ctx.settings)};
+  ConnectionServer svr{Connections(*ctx.settings, ctx.metrics)};
   std::thread thread;
   std::atomic<bool> listen_returned{false};  // set by `thread` when listen_after_bind returns
   int port = 0;

@@ -2,11 +2,28 @@
 // the /metrics handler reads them; no lock, no ordering between counters (each is exact alone).
 #pragma once
 
+#include <array>
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <string>
 
 namespace rtls::server {
+
+// A Prometheus histogram of durations in seconds with fixed buckets (1 ms .. 10 s, about x2.5 a
+// step), lock-free: Observe() from any thread is two relaxed atomic adds and a CAS loop for the sum.
+class DurationHistogram {
+ public:
+  static constexpr std::array<double, 12> kBounds = {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05,
+                                                     0.1,   0.25,   0.5,   1.0,  2.5,   10.0};
+  void Observe(double seconds);
+  // Appends "# HELP", "# TYPE name histogram", the cumulative _bucket{le=...} lines, _sum, _count.
+  void Append(const char* name, const char* help, std::string* out) const;
+
+ private:
+  std::array<std::atomic<std::int64_t>, kBounds.size() + 1> buckets_{};  // last: above 10 s
+  std::atomic<double> sum_{0.0};
+};
 
 struct Metrics {
   std::atomic<std::int64_t> http_requests{0};
@@ -28,6 +45,9 @@ struct Metrics {
   std::atomic<std::int64_t> auth_failures{0};       // 401 and 403 answers
   std::atomic<std::int64_t> sim_reports{0};         // reports fed by --simulate
   std::atomic<std::int64_t> sim_skipped{0};         // simulated reports skipped (engine behind)
+  DurationHistogram report_to_fix;  // receive -> the engine's fixes handed on, per ingest batch
+  DurationHistogram http_request;   // a worker's time on one request (handler and answer)
+  DurationHistogram db_write;       // one committed store transaction of the writer
 };
 
 // Appends one metric in Prometheus text format ("# HELP", "# TYPE", the sample).

@@ -151,7 +151,14 @@ struct Pipeline::Impl {
         engine.Tick(now, &out);
         last_tick = now_steady;
       }
+      const bool produced = !out.fixes.empty();
       Emit(&out, std::move(raw_batch), slice_recv, stop_now);
+      if (produced) {
+        const double handed = WallNow();
+        for (const Batch& b : batches) {
+          if (b.recv > 0.0) metrics->report_to_fix.Observe(std::max(0.0, handed - b.recv));
+        }
+      }
       if (taken > 0) {
         std::lock_guard<std::mutex> lock(mu);
         processed += taken;

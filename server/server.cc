@@ -168,6 +168,7 @@ core::Status Server::Start(const ServerOptions& options) {
   writer_options.batch_rows = s.settings.batch_rows;
   writer_options.queue_capacity = s.settings.writer_queue_capacity;
   writer_options.retention_days = s.settings.retention_days;
+  writer_options.on_write_seconds = [m = &s.metrics](double v) { m->db_write.Observe(v); };
   s.writer = std::make_unique<db::TrackWriter>(s.store.get(), writer_options);
 
   // Pipeline, seeded with what the store already has (a restart keeps /positions).

@@ -104,3 +104,14 @@ if(TARGET server_fault_test AND TARGET rtls-server)
   target_compile_definitions(server_fault_test PRIVATE
                              RTLS_FAULT_PRELOAD="$<TARGET_FILE:rtls_fault_preload>")
 endif()
+
+# /metrics as Prometheus reads it (Debian's python3-prometheus-client): the real server with the
+# simulator, parsed, no name clash, histograms well-formed and filled. Skips (77) without the module.
+# Debian's python3 (/usr/bin), which has Debian's python3-* modules; not a python of PATH's.
+if(TARGET rtls-server AND EXISTS /usr/bin/python3)
+  add_test(NAME server_metrics_prometheus
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/server/metrics_prometheus_test.py
+                   $<TARGET_FILE:rtls-server> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(server_metrics_prometheus PROPERTIES LABELS server SKIP_RETURN_CODE 77
+                       TIMEOUT 180)
+endif()

@@ -10,6 +10,7 @@ PACKAGES=(
   libeigen3-dev libceres-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   libsqlite3-dev sqlite3 liblz4-dev libcpp-httplib-dev libboost-dev libboost-system-dev
   libpq-dev postgresql-15
+  python3-prometheus-client  # tests/server/metrics_prometheus_test.py parses /metrics with it
 )
 # clang and its sanitizer/libFuzzer runtimes for tools/fuzz.sh: RTLS_WITH_CLANG=1 (CI sets it).
 if [ "${RTLS_WITH_CLANG:-0}" = 1 ]; then PACKAGES+=(clang-14 libclang-rt-14-dev); fi

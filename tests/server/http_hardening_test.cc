@@ -232,7 +232,7 @@ TEST(HttpHardening, BeyondMaxConnectionsTheOldestIdleIsClosedOrTheNewOneGets503)
   const auto open_connections = [&kept] {
     if (!kept.Send("GET /metrics HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")) return -1.0;
     const std::string body = BodyOf(kept.ReadResponse());
-    const std::string key = "\nrtls_http_connections ";
+    const std::string key = "\nrtls_http_connections_open ";
     const std::size_t at = body.find(key);
     return at == std::string::npos ? -1.0 : std::atof(body.c_str() + at + key.size());
   };

@@ -210,8 +210,11 @@ struct Engine::Impl {
   bool Solve3D(const TagState& s) const {
     return anchors_allow_3d && !(s.info && s.info->height);
   }
+  // Moving tags only: items and reference tags keep the 2D solve at their height they had (their
+  // estimators average fixes in x, y).
   bool SolveHeight(const TagState& s) const {
-    return anchors_one_height && !(s.info && s.info->height);
+    return anchors_one_height && !(s.info && s.info->height) &&
+           (s.kind == TagKind::kAgv || s.kind == TagKind::kPerson || s.kind == TagKind::kUnknown);
   }
   // The tracker's dimension: 3D where the tag's epochs are solved in 3D (TDOA with anchors at one
   // height is solved in 2D, so a TDOA site's tags track in 2D there).

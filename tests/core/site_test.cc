@@ -101,6 +101,21 @@ TEST(ParseSite, AcceptsATwoNumberPosAtTheTagsHeight) {
   EXPECT_EQ(*site.tags[1].pos, Vec3(3, 4, 0.4));
 }
 
+// v1.1: the tags' side of a plane of anchors; false unless the site says so, kept by SiteToJson.
+TEST(ParseSite, ReadsTagsAboveAnchorsAndWritesItBack) {
+  const std::string text = R"({"bounds": {"min": [0, 0], "max": [9, 9]}, "tags_above_anchors": true,
+      "anchors": [{"id": "a", "pos": [0, 0, 0]}, {"id": "b", "pos": [9, 0, 0]},
+                  {"id": "c", "pos": [0, 9, 0]}, {"id": "d", "pos": [9, 9, 0]}]})";
+  Site site;
+  ASSERT_TRUE(ParseSite(text, &site).ok());
+  EXPECT_TRUE(site.tags_above_anchors);
+  Site back;
+  ASSERT_TRUE(ParseSite(SiteToJson(site), &back).ok());
+  EXPECT_TRUE(back.tags_above_anchors);
+  site.tags_above_anchors = false;
+  EXPECT_EQ(SiteToJson(site).find("tags_above_anchors"), std::string::npos);
+}
+
 TEST(ParseSite, LeavesTheSiteUnchangedOnError) {
   Site site;
   site.name = "before";
@@ -134,6 +149,7 @@ TEST(ParseSite, NamesTheJsonPathOfEveryInlineError) {
       {R"({"bounds": {"min": [0, 0], "max": [9, 9]}, "anchors": [{"id": "a", "pos": [1e999, 0, 3]}]})",
        "site: invalid JSON"},  // the JSON library refuses a number that overflows a double
       {(head + R"(, "tag_height": "high"})"), "tag_height: expected a number"},
+      {(head + R"(, "tags_above_anchors": 1})"), "tags_above_anchors: expected true or false"},
       {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]]}]})"),
        "shelves[0].height: missing"},
       {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 0}]})"),

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "core/fix_json.h"
 #include "db_test_util.h"
 
 namespace rtls::db {
@@ -98,7 +99,9 @@ TEST_F(ExportTest, NdjsonIsOneContractFixALineEqualToTheStoredTrack) {
   while (std::getline(in, line)) {
     ASSERT_LT(n, expected.size());
     const nlohmann::json j = nlohmann::json::parse(line);
-    EXPECT_EQ(j.size(), 12u) << line;  // exactly the contract's members
+    // Exactly the contract's members; v1.1 adds sigma_z to a fix solved in 3D (cov zz > 0).
+    EXPECT_EQ(j.size(), core::HasSigmaZ(expected[n]) ? 13u : 12u) << line;
+    EXPECT_EQ(j.contains("sigma_z"), core::HasSigmaZ(expected[n])) << line;
     ExpectSameFix(FromJson(j), expected[n], /*full_cov=*/false);
     ++n;
   }

@@ -50,7 +50,7 @@ struct TagState {
   Fix last;
   std::unique_ptr<Tracker> tracker;
   std::unique_ptr<LaneConstraint> lane;
-  std::unique_ptr<StaticItemEstimator> item;
+  std::unique_ptr<ItemEstimator> item;
   PendingTwr twr;
   int zone = -1;  // zone index with hysteresis, -1 outside every zone
 };
@@ -89,6 +89,7 @@ struct Engine::Impl {
   std::vector<int> obs_anchor;
   std::vector<ArrivalObservation> arrival_obs;
   std::vector<PairObservation> pair_obs;
+  LosIndex item_los;  // items' line-of-sight check per link (the racks in the way)
 
   Impl(Site s, EngineOptions o) : site(std::move(s)), options(std::move(o)) {
     for (size_t i = 0; i < site.anchors.size(); ++i) {
@@ -144,6 +145,7 @@ struct Engine::Impl {
       zones[z].predicted_rmse = g.mean_rmse;
       zones[z].predicted_cep95 = g.mean_cep95;
     }
+    item_los = LosIndex(site);
     for (const TagInfo& info : site.tags) {
       TagState& state = CreateTag(info.id);
       (void)state;
@@ -168,10 +170,12 @@ struct Engine::Impl {
       }
     }
     if (s.kind == TagKind::kItem) {
-      StaticItemOptions io = options.item;
-      io.height = TagHeight(s);
-      io.seed = std::hash<std::string>()(id);
-      s.item = std::make_unique<StaticItemEstimator>(io);
+      ItemEstimatorOptions io = options.item;
+      // A declared height is solved at; without one the dwell solves z (item.level needs it).
+      if (s.info && s.info->height) io.height = *s.info->height;
+      io.start_height = site.tag_height;
+      io.range_sigma = site.radio.range_sigma;
+      s.item = std::make_unique<ItemEstimator>(io, &site, &item_los);
     }
     return s;
   }
@@ -395,15 +399,29 @@ struct Engine::Impl {
   void SolveRanges(TagState& tag, double t, FixSource source, EngineOutput* out) {
     const int n = static_cast<int>(range_obs.size());
     const bool three_d = Solve3D(tag);
-    const double height = TagHeight(tag);
+    // An item's fix is solved at its dwell's height (its level), not at the site's tag height.
+    const double height = tag.item ? tag.item->SolveHeight() : TagHeight(tag);
     const Vec3* initial = InitialGuess(tag, t);
     Solution sol = three_d ? SolveToa3D(range_obs.data(), n, options.solver, initial)
                            : SolveToa2D(range_obs.data(), n, height, options.solver, initial);
     if (three_d && sol.status == SolveStatus::kDegenerateGeometry) {
       sol = SolveToa2D(range_obs.data(), n, height, options.solver, initial);
     }
+    if (tag.item) {
+      // Items: the estimator first, so that the fix (live feed, store, zone events) carries the
+      // dwell's estimate at once while the item stands, and the single-epoch fix while it moves.
+      const ItemEstimator::State st = tag.item->Push(t, sol, range_obs.data(), n, obs_anchor.data());
+      if (st != ItemEstimator::State::kMoving && tag.item->has_estimate()) {
+        // The dwell's estimate stands even when this epoch's own solve failed.
+        Solution dwell = sol;
+        dwell.status = SolveStatus::kOk;
+        dwell.pos = tag.item->position();
+        dwell.cov = tag.item->covariance();
+        Publish(tag, t, source, dwell, /*range_fallback=*/true, out);
+        return;
+      }
+    }
     Publish(tag, t, source, sol, /*range_fallback=*/true, out);
-    if (tag.item && sol.ok()) tag.item->Push(t, sol, range_obs);
   }
 
   // --- Fix ---
@@ -579,7 +597,7 @@ std::vector<std::string> Engine::Tags() const {
 std::optional<ItemEstimate> Engine::Item(const std::string& tag) const {
   auto it = impl_->tags.find(tag);
   if (it == impl_->tags.end() || !it->second.item) return std::nullopt;
-  return it->second.item->Estimate(&impl_->site);
+  return it->second.item->Estimate();
 }
 
 ZoneStats Engine::Stats(const std::string& zone_id, double t_now) const {

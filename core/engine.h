@@ -19,6 +19,7 @@
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/solution.h"
+#include "core/item_estimator.h"
 #include "core/static_item.h"
 #include "core/stats.h"
 #include "core/tracker.h"
@@ -51,7 +52,7 @@ struct EngineOptions {
   TrackerOptions tracker;        // its height is set per tag
   bool lane_constraint = true;   // AGVs: soft constraint to the aisle they drive along
   LaneOptions lane;
-  StaticItemOptions item;        // items' dwell detection and batch; height and seed are set per tag
+  ItemEstimatorOptions item;     // items' dwell, NLOS and move test; height and sigma set per tag
   double zone_margin = 0.3;      // m: enter a zone when inside by this much, exit when outside by it
   double live_window = 60.0;     // s of measurement time for the zones' live statistics
   bool strict_tags = false;      // reject reports of tags the site does not list

@@ -150,6 +150,14 @@ Status ParseShelves(const Json& root, Site* site) {
     const Json* height = Find(j, "height");
     if (height == nullptr) return Err(path + ".height", "missing");
     if (Status s = ReadNumber(*height, path + ".height", &shelf.height); !s) return s;
+    if (const Json* levels = Find(j, "levels")) {
+      if (!levels->is_array()) return Err(path + ".levels", "expected an array of heights");
+      for (size_t k = 0; k < levels->size(); ++k) {
+        double h = 0.0;
+        if (Status s = ReadNumber((*levels)[k], Index(path + ".levels", k), &h); !s) return s;
+        shelf.levels.push_back(h);
+      }
+    }
     site->shelves.push_back(std::move(shelf));
   }
   return Status::Ok();
@@ -407,6 +415,15 @@ Status ValidateSite(const Site& site) {
     if (!(std::isfinite(sh.height) && sh.height > 0.0)) {
       return Err(path + ".height", "expected a positive finite number");
     }
+    for (size_t k = 0; k < sh.levels.size(); ++k) {
+      const double h = sh.levels[k];
+      if (!(std::isfinite(h) && h >= 0.0 && h < sh.height)) {
+        return Err(Index(path + ".levels", k), "expected a height >= 0 and below the shelf's height");
+      }
+      if (k > 0 && !(h > sh.levels[k - 1])) {
+        return Err(Index(path + ".levels", k), "expected heights in ascending order");
+      }
+    }
   }
   seen.clear();
   for (size_t i = 0; i < site.aisles.size(); ++i) {
@@ -525,6 +542,7 @@ std::string SiteToJson(const Site& site, int indent) {
     o["id"] = s.id;
     o["polygon"] = Points(s.polygon);
     o["height"] = s.height;
+    if (!s.levels.empty()) o["levels"] = s.levels;
     shelves.push_back(std::move(o));
   }
   j["shelves"] = std::move(shelves);

@@ -21,6 +21,10 @@ struct Shelf {
   std::string id;
   std::vector<Vec2> polygon;  // footprint, any orientation, not self-intersecting
   double height = 0.0;        // the prism spans z in [0, height]
+  // Optional: the heights (m above the floor) of the shelf's storage levels, ascending, the first
+  // >= 0 and each below `height`; level k holds what stands at or above levels[k] (minus a small
+  // tolerance) and below levels[k + 1]. Empty: the shelf lists no levels (an item's level is null).
+  std::vector<double> levels = {};
 };
 
 struct Aisle {

@@ -34,6 +34,10 @@ struct ItemEstimate {
   double since = 0.0;  // s, start of the current dwell
   std::string shelf;   // "" when none is near
   std::string zone;    // "" when none
+  // CONTRACT v1.1: "settling" | "at_rest" | "moving", and the shelf level index from the floor
+  // (nullopt: no shelf, or the shelf lists no levels).
+  std::string state = "at_rest";
+  std::optional<int> level;
 };
 
 

@@ -941,6 +941,14 @@ std::string ItemJson(const core::ItemEstimate& item) {
   } else {
     AppendJsonString(item.zone, &out);
   }
+  out += ",\"state\":";
+  AppendJsonString(item.state, &out);
+  out += ",\"level\":";
+  if (item.level) {
+    out += std::to_string(*item.level);
+  } else {
+    out += "null";
+  }
   out.push_back('}');
   return out;
 }

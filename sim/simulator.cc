@@ -140,10 +140,13 @@ Vec2 RandomFreePoint(const core::Site& site, Random* rng) {
 }
 
 // A point just off one face of a random shelf (where an item sits), or a free point without shelves.
-Vec2 RandomShelfFace(const core::Site& site, Random* rng) {
+// *shelf (optional) gets the shelf's index, -1 for a free point.
+Vec2 RandomShelfFace(const core::Site& site, Random* rng, int* shelf = nullptr) {
+  if (shelf != nullptr) *shelf = -1;
   if (site.shelves.empty()) return RandomFreePoint(site, rng);
   for (int tries = 0; tries < 50; ++tries) {
-    const core::Shelf& s = site.shelves[static_cast<size_t>(rng->Index(static_cast<int>(site.shelves.size())))];
+    const int index = rng->Index(static_cast<int>(site.shelves.size()));
+    const core::Shelf& s = site.shelves[static_cast<size_t>(index)];
     const size_t n = s.polygon.size();
     double perimeter = 0.0;
     for (size_t k = 0; k < n; ++k) perimeter += (s.polygon[(k + 1) % n] - s.polygon[k]).norm();
@@ -162,7 +165,10 @@ Vec2 RandomShelfFace(const core::Site& site, Random* rng) {
       // Outward normal: right of the edge for a counter-clockwise polygon.
       const Vec2 normal = orient * Vec2(dir.y(), -dir.x());
       const Vec2 p = a + std::min(pick, len) * dir + 0.15 * normal;
-      if (FreeAt(site, p, 0.05)) return p;
+      if (FreeAt(site, p, 0.05)) {
+        if (shelf != nullptr) *shelf = index;
+        return p;
+      }
       break;
     }
   }
@@ -194,6 +200,7 @@ struct Simulator::Impl {
     std::vector<Vec2> path;  // points still to reach, in order (path[path_index] is next)
     size_t path_index = 0;
     double end_speed = 0.0;  // speed wanted at the end of the path
+    double next_z = -1.0;    // item: the height it is set down at when its carry ends (< 0: same)
     // AGV planner state: the lane and arc length / direction at the end of the current path.
     int lane = -1;
     double lane_s = 0.0;
@@ -236,6 +243,15 @@ struct Simulator::Impl {
     std::make_heap(heap.begin(), heap.end(), Later);
   }
 
+  // An item's height on shelf `shelf` (MotionOptions::item_level_offset), or -1: keep its height.
+  double LevelHeight(const core::TagInfo* info, int shelf, Random* rng) const {
+    const double offset = options.motion.item_level_offset;
+    if (offset < 0.0 || shelf < 0 || (info != nullptr && info->height)) return -1.0;
+    const std::vector<double>& levels = site.shelves[static_cast<size_t>(shelf)].levels;
+    if (levels.empty()) return -1.0;
+    return levels[static_cast<size_t>(rng->Index(static_cast<int>(levels.size())))] + offset;
+  }
+
   void AddTag(const std::string& id) {
     const core::TagInfo* info = site.FindTag(id);
     const std::uint64_t seed = MixSeed(options.seed) ^ HashId(id);
@@ -274,9 +290,13 @@ struct Simulator::Impl {
           t.pos = RandomFreePoint(site, &t.rng);
         }
         break;
-      case Motion::kItem:
-        t.pos = RandomShelfFace(site, &t.rng);
+      case Motion::kItem: {
+        int shelf = -1;
+        t.pos = RandomShelfFace(site, &t.rng, &shelf);
+        const double z = LevelHeight(info, shelf, &t.rng);
+        if (z >= 0.0) t.z = z;
         break;
+      }
       case Motion::kPerson:
         t.pos = RandomFreePoint(site, &t.rng);
         break;
@@ -523,6 +543,8 @@ struct Simulator::Impl {
         if (t.path_index < t.path.size()) {
           t.cruise = mo.item_carry_speed;
           if (Follow(t, dt, 1.0)) {
+            if (t.next_z >= 0.0) t.z = t.next_z;
+            t.next_z = -1.0;
             t.path.clear();
             t.path_index = 0;
             t.speed = 0.0;
@@ -532,7 +554,10 @@ struct Simulator::Impl {
         }
         t.vel.setZero();
         if (mo.item_move_rate > 0.0 && t.rng.Chance(1.0 - std::exp(-mo.item_move_rate * dt))) {
-          CarryPath(t.pos, RandomShelfFace(site, &t.rng), &t.path);
+          int shelf = -1;
+          const Vec2 to = RandomShelfFace(site, &t.rng, &shelf);
+          t.next_z = LevelHeight(site.FindTag(t.id), shelf, &t.rng);
+          CarryPath(t.pos, to, &t.path);
           t.path_index = 0;
           t.end_speed = 0.0;
         }

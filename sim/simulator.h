@@ -32,6 +32,10 @@ struct MotionOptions {
   double person_pause_max = 5.0; // s, pause at each waypoint drawn in [0, max]
   double item_move_rate = 1.0 / 1800.0;  // moves per s per item (mean dwell 30 min)
   double item_carry_speed = 1.2; // m/s while an item is carried to its new shelf
+  // >= 0: an item without a declared height put on a shelf that lists `levels` stands on one of
+  // them (drawn at random) at this height (m) above the level, and is set down at the new shelf's
+  // level when carried (z stays the old one during the carry). < 0: items keep their height.
+  double item_level_offset = -1.0;
 };
 
 struct SimOptions {

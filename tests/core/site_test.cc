@@ -140,6 +140,16 @@ TEST(ParseSite, NamesTheJsonPathOfEveryInlineError) {
        "shelves[0].height: expected a positive finite number"},
       {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [2, 0]], "height": 1}]})"),
        "shelves[0].polygon: the polygon has no area"},
+      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": 1.2}]})"),
+       "shelves[0].levels: expected an array of heights"},
+      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, "x"]}]})"),
+       "shelves[0].levels[1]: expected a number"},
+      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 2, 1.5]}]})"),
+       "shelves[0].levels[2]: expected heights in ascending order"},
+      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [-0.1]}]})"),
+       "shelves[0].levels[0]: expected a height >= 0 and below the shelf's height"},
+      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 5]}]})"),
+       "shelves[0].levels[1]: expected a height >= 0 and below the shelf's height"},
       {(head + R"(, "aisles": [{"id": "a", "polyline": [[0, 0]], "width": 1}]})"),
        "aisles[0].polyline: a polyline needs at least 2 points"},
       {(head + R"(, "aisles": [{"id": "a", "polyline": [[0, 0], [0, 0]], "width": 1}]})"),
@@ -279,6 +289,24 @@ TEST(SiteToJson, RoundTripsTheContractExampleExactly) {
   Site pretty;
   ASSERT_TRUE(ParseSite(SiteToJson(site, 2), &pretty).ok());
   ExpectSameSite(site, pretty);
+}
+
+TEST(ParseSite, ReadsAShelfsLevelsAndWritesThemBack) {
+  Site site;
+  const Status s = ParseSite(R"({"bounds": {"min": [0, 0], "max": [9, 9]},
+      "anchors": [{"id": "a", "pos": [0, 0, 3]}, {"id": "b", "pos": [9, 0, 3]}, {"id": "c", "pos": [0, 9, 3]}],
+      "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 1.2, 2.4]},
+                  {"id": "t", "polygon": [[2, 0], [3, 0], [3, 1]], "height": 2}]})", &site);
+  ASSERT_TRUE(s.ok()) << s.message();
+  ASSERT_EQ(site.shelves.size(), 2u);
+  EXPECT_EQ(site.shelves[0].levels, (std::vector<double>{0.0, 1.2, 2.4}));
+  EXPECT_TRUE(site.shelves[1].levels.empty());
+  Site again;
+  ASSERT_TRUE(ParseSite(SiteToJson(site), &again).ok());
+  EXPECT_EQ(again.shelves[0].levels, site.shelves[0].levels);
+  EXPECT_TRUE(again.shelves[1].levels.empty());
+  // A shelf without levels writes none (the file stays as it was).
+  EXPECT_EQ(SiteToJson(site).find("levels"), SiteToJson(site).rfind("levels"));
 }
 
 TEST(SiteToJson, RoundTripsAwkwardDoubles) {

@@ -450,6 +450,18 @@ TEST(Codec, WritesAnItemWithNullShelfAndZoneWhenNone) {
   EXPECT_EQ(j.at("pos").size(), 3u);
   EXPECT_TRUE(j.at("shelf").is_null());
   EXPECT_TRUE(j.at("zone").is_null());
+  EXPECT_TRUE(j.at("level").is_null());
+}
+
+TEST(Codec, WritesAnItemsStateAndLevel) {
+  core::ItemEstimate item;
+  item.state = "moving";
+  item.level = 2;
+  item.shelf = "R01";
+  const auto j = nlohmann::json::parse(ItemJson(item));
+  EXPECT_EQ(j.at("state"), "moving");
+  EXPECT_EQ(j.at("level"), 2);
+  EXPECT_EQ(j.at("shelf"), "R01");
 }
 
 }  // namespace

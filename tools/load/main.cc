@@ -78,6 +78,12 @@ constexpr const char* kUsage =
     "  --query-every S     every S s: GET /positions, a /track of the last minute, /zones, /metrics\n"
     "  --interval S        a row of the per-interval table every S s (default 10)\n"
     "  --drain-timeout S   wait at most this for the server to catch up after sending (default 30)\n"
+    "  --kind K            agv|item|person|reference|unknown: the kind the server's site lists the\n"
+    "                      tags as (default: not listed, so the server makes them unknown); items\n"
+    "                      stand still (see --moving). The server must be started with the site\n"
+    "                      --print-site writes (run-load.sh does it when it sees --kind)\n"
+    "  --moving SHARE      share of the tags that drive their circle (default 1, 0 for --kind item)\n"
+    "  --print-site        print the site with the tags listed as --kind and exit\n"
     "  --server-pid PID    the server's process (default: the one listening on --port)\n"
     "  --db FILE           the server's SQLite file (size of file + -wal per million fixes)\n"
     "  --token T           Bearer token (ingest and read)\n"
@@ -115,6 +121,9 @@ struct Options {
   std::uint64_t seed = 1;
   std::string json_path;
   bool soak = false;  // also judge memory flatness and latency stability over the intervals
+  std::string kind;     // "": the tags are not listed in the site
+  double moving = -1.0; // share of tags moving; < 0: 1, or 0 for items
+  bool print_site = false;
 };
 
 [[noreturn]] void UsageError(const std::string& message) {
@@ -161,6 +170,11 @@ Options ParseOptions(int argc, char** argv) {
       o.soak = true;
       continue;
     }
+    if (arg == "--print-site") {
+      if (inline_value) UsageError("--print-site takes no value");
+      o.print_site = true;
+      continue;
+    }
     if (arg == "--no-live") {
       if (inline_value) UsageError("--no-live takes no value");
       o.live = false;
@@ -170,7 +184,7 @@ Options ParseOptions(int argc, char** argv) {
         "--port", "--ws-port", "--host", "--site", "--tags", "--rate", "--duration", "--transport",
         "--batch", "--connections", "--linger-ms", "--anchors", "--verify-tags", "--query-every",
         "--interval", "--drain-timeout", "--server-pid", "--db", "--token", "--tag-prefix", "--seed",
-        "--json"};
+        "--json", "--kind", "--moving"};
     bool known = false;
     for (const char* k : kValued) known = known || arg == k;
     if (!known) UsageError("unknown argument \"" + arg + "\"");
@@ -209,7 +223,14 @@ Options ParseOptions(int argc, char** argv) {
       o.tag_prefix = v;
     } else if (arg == "--seed") o.seed = static_cast<std::uint64_t>(ParseInt(arg, v, 0, 1 << 30));
     else if (arg == "--json") o.json_path = v;
+    else if (arg == "--kind") {
+      if (!core::TagKindFromName(v)) {
+        UsageError("--kind: expected agv, item, person, reference or unknown, got \"" + v + "\"");
+      }
+      o.kind = v;
+    } else if (arg == "--moving") o.moving = ParseNumber(arg, v, 0, 1);
   }
+  if (o.moving < 0.0) o.moving = o.kind == "item" ? 0.0 : 1.0;
   // The load goes to this machine only: a load tool pointed elsewhere by mistake is a flood.
   if (o.host != "127.0.0.1" && o.host != "localhost" && o.host != "::1" && o.host.rfind("127.", 0) != 0) {
     UsageError("--host: only loopback addresses (127.0.0.0/8, localhost, ::1), got \"" + o.host + "\"");
@@ -220,6 +241,14 @@ Options ParseOptions(int argc, char** argv) {
 }
 
 // ---- report text ----
+
+// Tag j's id: the prefix and j zero-padded to at least 5 digits ("ld-00042").
+std::string TagId(const Options& o, int j) {
+  const int width = std::max(5, static_cast<int>(std::to_string(o.tags - 1).size()));
+  std::string id = std::to_string(j);
+  id.insert(0, static_cast<std::size_t>(std::max(0, width - static_cast<int>(id.size()))), '0');
+  return o.tag_prefix + id;
+}
 
 // Appends v / 10^decimals with exactly `decimals` digits after the point (v >= 0).
 void AppendFixed(std::int64_t v, int decimals, std::string* out) {
@@ -257,6 +286,7 @@ struct Rng {
 struct TagModel {
   std::string prefix_text;  // {"type":"ranges","tag":"ld-00042","t":
   double home_x = 0, home_y = 0, phase = 0;
+  bool moving = true;       // drives its circle; else stands at home (items)
   std::vector<int> anchors;
 };
 
@@ -264,7 +294,6 @@ class ReportMaker {
  public:
   ReportMaker(const core::Site& site, const Options& o) : site_(site), range_sigma_(site.radio.range_sigma) {
     Rng rng(o.seed);
-    const int width = std::max(5, static_cast<int>(std::to_string(o.tags - 1).size()));
     for (const core::Anchor& a : site.anchors) {
       anchor_text_.push_back("{\"anchor\":\"" + a.id + "\",\"d\":");
     }
@@ -274,9 +303,9 @@ class ReportMaker {
     tags_.resize(static_cast<std::size_t>(o.tags));
     for (int j = 0; j < o.tags; ++j) {
       TagModel& m = tags_[static_cast<std::size_t>(j)];
-      std::string id = std::to_string(j);
-      id.insert(0, static_cast<std::size_t>(std::max(0, width - static_cast<int>(id.size()))), '0');
-      m.prefix_text = "{\"type\":\"ranges\",\"tag\":\"" + o.tag_prefix + id + "\",\"t\":";
+      m.prefix_text = "{\"type\":\"ranges\",\"tag\":\"" + TagId(o, j) + "\",\"t\":";
+      // The first `moving` share of every 1000 tags move: a stable split whatever --tags is.
+      m.moving = (j % 1000) < static_cast<int>(std::lround(o.moving * 1000.0));
       m.home_x = site.bounds_min.x() + margin + rng.Uniform() * std::max(0.0, w);
       m.home_y = site.bounds_min.y() + margin + rng.Uniform() * std::max(0.0, h);
       m.phase = rng.Uniform() * 6.283185307179586;
@@ -294,7 +323,7 @@ class ReportMaker {
   // One NDJSON line: tag j at measurement time t_us (us since the UNIX epoch), `tau` s into the run.
   void Append(int j, std::int64_t t_us, double tau, Rng* rng, std::string* out) const {
     const TagModel& m = tags_[static_cast<std::size_t>(j)];
-    const double angle = m.phase + 0.3 * tau;
+    const double angle = m.phase + (m.moving ? 0.3 * tau : 0.0);
     const double x = m.home_x + 1.5 * std::cos(angle);
     const double y = m.home_y + 1.5 * std::sin(angle);
     out->append(m.prefix_text);
@@ -815,6 +844,21 @@ int Run(const Options& o) {
       UsageError("--anchors: " + std::to_string(o.anchors) + " but the site has " +
                  std::to_string(s.site.anchors.size()) + " anchors");
     }
+  }
+  if (o.print_site) {
+    // The site with our tags listed as --kind, for the server (run-load.sh starts it with this).
+    core::Site site = s.site;
+    const core::TagKind kind = core::TagKindFromName(o.kind.empty() ? "unknown" : o.kind).value();
+    for (int j = 0; j < o.tags; ++j) {
+      core::TagInfo info;
+      info.id = TagId(o, j);
+      info.kind = kind;
+      if (kind == core::TagKind::kReference) info.pos = core::Vec3(0, 0, site.tag_height);
+      site.tags.push_back(std::move(info));
+    }
+    std::fputs(core::SiteToJson(site, 1).c_str(), stdout);
+    std::fputs("\n", stdout);
+    return 0;
   }
   auto control = MakeClient(s, 30);
   // The server must be there and must know our site's anchors.

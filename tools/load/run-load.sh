@@ -2,7 +2,8 @@
 # End-to-end load run: starts rtls-server on a fresh temporary db with tools/load/load-server.json
 # (or $RTLS_LOAD_CONFIG) and config/load-warehouse.json (or $RTLS_LOAD_SITE), runs rtls-load against
 # it with the given arguments, stops the server (SIGTERM: it flushes), and prints rtls-load's table.
-# RTLS_LOAD_SERVER_LOG=FILE keeps a copy of the server's output.
+# RTLS_LOAD_SERVER_LOG=FILE keeps a copy of the server's output. With --kind K the server's site also
+# lists the load's tags as K (e.g. --kind item: goods standing on shelves).
 # Builds nothing.
 #
 #   tools/load/run-load.sh BUILD_DIR [rtls-load options...]
@@ -43,8 +44,18 @@ cleanup() {
 }
 trap cleanup EXIT
 
+# --kind K: the server's site lists the load's tags as K (rtls-load --print-site writes it).
+server_site="$site"
+for arg in "$@"; do
+  if [[ "$arg" == --kind || "$arg" == --kind=* ]]; then
+    "$load_bin" --site "$site" "$@" --print-site >"$tmp/site.json"
+    server_site="$tmp/site.json"
+    break
+  fi
+done
+
 # Port 0: the server takes free ports and prints them; we read them from its log.
-"$server_bin" --site "$site" --db "$tmp/rtls.db" --config "$config" --port 0 --ws-port 0 \
+"$server_bin" --site "$server_site" --db "$tmp/rtls.db" --config "$config" --port 0 --ws-port 0 \
   >"$tmp/server.log" 2>&1 &
 server_pid=$!
 http_port=""

@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <functional>
 #include <unordered_map>
 #include <variant>
@@ -129,32 +127,10 @@ ItemScenarioResult RunItemScenario(const core::Site& site_in, const ItemScenario
 
       const std::optional<core::ItemEstimate> est = engine.Item(r.tag);
       if (!est) {
-        if (std::getenv("RTLS_ITEMS_DEBUG")) {
-          const auto* e = std::get_if<core::RangeEpoch>(&r.m);
-          std::fprintf(stderr, "missing %s t %.2f ranges %zu truth %.2f %.2f %.2f fixes %zu\n", r.tag.c_str(), r.t,
-                       e ? e->ranges.size() : 0, r.true_pos.x(), r.true_pos.y(), r.true_pos.z(), out.fixes.size());
-          if (e) for (const auto& g : e->ranges) {
-            const auto& a = site.anchors[static_cast<size_t>(site.AnchorIndex(g.anchor))];
-            std::fprintf(stderr, "   %s (%.1f %.1f %.1f) d %.3f true %.3f\n", g.anchor.c_str(), a.pos.x(), a.pos.y(), a.pos.z(), g.d, (a.pos - r.true_pos).norm());
-          }
-        }
         ++res.missing_item;
         continue;
       }
       const bool est_moving = est->state == "moving";
-      if (const char* tr_tag = std::getenv("RTLS_ITEMS_TRACE"); tr_tag && r.tag == tr_tag) {
-        std::fprintf(stderr, "%.2f truth %.2f %.2f %.2f%s est %.3f %.3f %.3f s %.3f %s fixes %zu", r.t, r.true_pos.x(),
-                     r.true_pos.y(), r.true_pos.z(), truth_moving ? " MOV" : "", est->pos.x(), est->pos.y(),
-                     est->pos.z(), est->sigma, est->state.c_str(), out.fixes.size());
-        if (const auto* e = std::get_if<core::RangeEpoch>(&r.m)) {
-          for (const auto& g : e->ranges) {
-            const auto& a = site.anchors[static_cast<size_t>(site.AnchorIndex(g.anchor))];
-            const bool nl = std::find(r.nlos_anchors.begin(), r.nlos_anchors.end(), g.anchor) != r.nlos_anchors.end();
-            std::fprintf(stderr, " %s%+.2f%s", g.anchor.c_str(), g.d - (a.pos - r.true_pos).norm(), nl ? "n" : "");
-          }
-        }
-        std::fprintf(stderr, "\n");
-      }
       if (tr.move >= 0) {
         ItemMove& m = res.moves[static_cast<size_t>(tr.move)];
         if (m.flagged < 0.0 && est_moving) m.flagged = r.t;

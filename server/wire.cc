@@ -145,6 +145,12 @@ void WriteItem(JsonWriter& w, const core::ItemEstimate& item) {
   w.Number(item.pos.x()).Number(item.pos.y()).Number(item.pos.z()).EndArray();
   w.Key("sigma").Number(item.sigma).Key("since").Number(item.since);
   w.Key("shelf").StringOrNull(item.shelf).Key("zone").StringOrNull(item.zone);
+  w.Key("state").String(item.state).Key("level");
+  if (item.level) {
+    w.Int(*item.level);
+  } else {
+    w.Null();
+  }
   w.EndObject();
 }
 

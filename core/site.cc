@@ -204,6 +204,16 @@ Status ParseZones(const Json& root, Site* site) {
     const Json* poly = Find(j, "polygon");
     if (poly == nullptr) return Err(path + ".polygon", "missing");
     if (Status s = ReadPoints(*poly, path + ".polygon", &zone.polygon); !s) return s;
+    if (const Json* req = Find(j, "requirement")) {
+      const std::string rpath = path + ".requirement";
+      if (Status s = RequireObject(*req, rpath); !s) return s;
+      const Json* cep95 = Find(*req, "cep95");
+      if (cep95 == nullptr) return Err(rpath + ".cep95", "missing");
+      double v = 0.0;
+      if (Status s = ReadNumber(*cep95, rpath + ".cep95", &v); !s) return s;
+      if (!(v > 0.0)) return Err(rpath + ".cep95", "expected a positive distance in metres");
+      zone.requirement_cep95 = v;
+    }
     site->zones.push_back(std::move(zone));
   }
   return Status::Ok();
@@ -571,6 +581,7 @@ std::string SiteToJson(const Site& site, int indent) {
     o["id"] = z.id;
     o["name"] = z.name;
     o["polygon"] = Points(z.polygon);
+    if (z.requirement_cep95) o["requirement"] = {{"cep95", *z.requirement_cep95}};
     zones.push_back(std::move(o));
   }
   j["zones"] = std::move(zones);

@@ -40,6 +40,9 @@ struct Zone {
   std::string id;
   std::string name;
   std::vector<Vec2> polygon;
+  // What the site requires of the zone (optional `requirement: {"cep95": M}`, m): the map ranks
+  // zones by how far they are from it (docs/api-extensions.md).
+  std::optional<double> requirement_cep95;
 };
 
 enum class TagKind { kAgv, kItem, kPerson, kReference, kUnknown };

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The repository's C++ formatting (.clang-format, Debian's clang-format 14).
+#   bash tools/format.sh          rewrites every tracked .cc/.h in place
+#   bash tools/format.sh --check  changes nothing; lists the files that differ and exits 1 (CI)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+command -v clang-format >/dev/null || { echo "format: clang-format is not installed (apt-get install clang-format)" >&2; exit 2; }
+mapfile -t files < <(git ls-files '*.cc' '*.h')
+if [ "${1:-}" = --check ]; then
+  bad=()
+  for f in "${files[@]}"; do
+    clang-format --dry-run --Werror "$f" >/dev/null 2>&1 || bad+=("$f")
+  done
+  if [ ${#bad[@]} -gt 0 ]; then
+    echo "format: ${#bad[@]} of ${#files[@]} files differ from .clang-format (bash tools/format.sh fixes them):" >&2
+    printf '  %s\n' "${bad[@]}" >&2
+    exit 1
+  fi
+  echo "format: ${#files[@]} files as .clang-format says"
+else
+  clang-format -i "${files[@]}"
+  echo "format: ${#files[@]} files formatted"
+fi

@@ -64,4 +64,13 @@ struct TdoaBlink {
 
 using Measurement = std::variant<RangeEpoch, TwrExchange, TdoaBlink>;
 
+// `anchor_ranges` (v1.1): distances one anchor measured to other anchors, for the anchors'
+// self-survey (core/batch/anchor_survey.h). Not a Measurement: they never reach the Engine and
+// never move an anchor by themselves; the server stores them.
+struct AnchorRangeReport {
+  std::string anchor;  // the anchor that measured
+  double t = 0.0;      // measurement time, s since the UNIX epoch
+  std::vector<Range> ranges;  // Range::anchor is the other anchor; rssi / fp_rssi unused
+};
+
 }  // namespace rtls::core

@@ -6,6 +6,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)
 
 add_library(rtls_db STATIC
+  anchor_range_store.cc
   export.cc
   schema.cc
   sqlite.cc

@@ -58,6 +58,39 @@ class ReportDecoder {
     return Fail("type", "unknown report type \"" + Clip(type) + "\" (ranges, twr or tdoa)");
   }
 
+  // `anchor_ranges` (v1.1): {"type": "anchor_ranges", "anchor", "t", "ranges": [{"anchor", "d"}]}.
+  bool DecodeAnchorRanges(const json& r, core::AnchorRangeReport* out, FieldError* error) {
+    error_ = error;
+    if (!Anchor(r, "anchor", "anchor", &out->anchor)) return false;
+    if (!Time(r, &out->t)) return false;
+    const json* ranges = Entries(r, "ranges");
+    if (ranges == nullptr) return false;
+    out->ranges.reserve(ranges->size());
+    for (std::size_t i = 0; i < ranges->size(); ++i) {
+      const json& e = (*ranges)[i];
+      if (!e.is_object()) return Fail("ranges[" + std::to_string(i) + "]", "expected an object");
+      core::Range range;
+      if (!Anchor(e, "anchor", Item("ranges", i, "anchor"), &range.anchor)) return false;
+      if (range.anchor == out->anchor) {
+        return Fail(Item("ranges", i, "anchor"), "an anchor's range to itself");
+      }
+      for (const core::Range& seen : out->ranges) {
+        if (seen.anchor == range.anchor) {
+          return Fail(Item("ranges", i, "anchor"), "anchor \"" + range.anchor + "\" given twice");
+        }
+      }
+      if (!Number(e, "d", Item("ranges", i, "d"), &range.d)) return false;
+      if (!(range.d > 0.0)) return Fail(Item("ranges", i, "d"), "expected a distance > 0 m");
+      if (range.d > context_.limits.max_distance_m) {
+        return Fail(Item("ranges", i, "d"),
+                    Fmt("expected a distance <= %g m (limits.max_distance_m)",
+                        context_.limits.max_distance_m));
+      }
+      out->ranges.push_back(std::move(range));
+    }
+    return true;
+  }
+
  private:
   bool Fail(std::string path, std::string reason) {
     error_->path = std::move(path);
@@ -687,14 +720,29 @@ std::size_t Depth(std::string_view text, std::size_t limit) {
   return max_depth;
 }
 
+bool IsAnchorRanges(const json& report) {
+  if (!report.is_object()) return false;
+  const auto it = report.find("type");
+  return it != report.end() && it->is_string() && it->get_ref<const std::string&>() == "anchor_ranges";
+}
+
 void DecodeOne(ReportDecoder* decoder, const json& report, std::size_t index, bool keep_raw,
                DecodeResult* out) {
   core::Measurement m;
+  core::AnchorRangeReport anchor_ranges;
   FieldError error;
-  if (decoder->Decode(report, &m, &error)) {
+  if (IsAnchorRanges(report)) {
+    if (decoder->DecodeAnchorRanges(report, &anchor_ranges, &error)) {
+      out->anchor_ranges.push_back(std::move(anchor_ranges));
+      out->anchor_ranges_index.push_back(index);
+      return;
+    }
+  } else if (decoder->Decode(report, &m, &error)) {
     out->measurements.push_back(std::move(m));
     if (keep_raw) out->raw.push_back(report.dump());
-  } else {
+    return;
+  }
+  {
     std::string message = "[" + std::to_string(index) + "]";
     if (!error.path.empty()) message += "." + error.path;
     message += ": " + error.reason;

@@ -53,6 +53,10 @@ struct DecodeResult {
   DecodeError error = DecodeError::kNone;
   std::string message;  // why, when error != kNone
   std::vector<core::Measurement> measurements;  // the accepted reports, in body order
+  // Accepted `anchor_ranges` reports (v1.1), in body order; not in `measurements` (they go to the
+  // anchors' survey store, not the engine). total = measurements + anchor_ranges + rejected.
+  std::vector<core::AnchorRangeReport> anchor_ranges;
+  std::vector<std::size_t> anchor_ranges_index;  // each one's position in the body
   std::vector<std::string> raw;  // each accepted report's JSON text, when DecodeContext::keep_raw
   std::vector<RejectedReport> rejected;
   std::size_t total = 0;  // reports seen (accepted + rejected)

@@ -21,6 +21,7 @@
 #include "db/error.h"
 #include "db/export.h"
 #include "db/track_json.h"
+#include "server/anchor_routes.h"
 #include "server/codec.h"
 #include "server/http_connections.h"
 #include "server/query_params.h"
@@ -165,6 +166,8 @@ struct HttpServer::Impl {
       if (reply.retry_after_s > 0) res.set_header("Retry-After", std::to_string(reply.retry_after_s));
       SendJson(res, reply.status, std::move(reply.body));
     });
+
+    if (ctx.anchors != nullptr) RegisterAnchorRoutes(svr, ctx.anchors);
 
     svr.Get("/api/v1/site", [this](const httplib::Request&, httplib::Response& res) {
       SendJson(res, 200, core::SiteToJson(ctx.pipeline->site()));
@@ -373,7 +376,9 @@ struct HttpServer::Impl {
 
     svr.Get("/metrics", [this](const httplib::Request&, httplib::Response& res) {
       res.status = 200;
-      res.set_content(MetricsText() + ConnectionMetricsText(), "text/plain; version=0.0.4");
+      res.set_content(MetricsText() + ConnectionMetricsText() +
+                          (ctx.anchors != nullptr ? ctx.anchors->MetricsText() : std::string()),
+                      "text/plain; version=0.0.4");
     });
 
     svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,

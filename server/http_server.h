@@ -19,6 +19,8 @@
 
 namespace rtls::server {
 
+class AnchorService;
+
 // What the handlers use; every pointer must outlive the HTTP server. `store`/`writer` may be null
 // (no storage: track and export answer 503).
 struct HttpContext {
@@ -31,6 +33,7 @@ struct HttpContext {
   db::TrackWriter* writer = nullptr;
   std::function<int()> ws_port;  // the WebSocket port, for GET /api/v1/config
   std::string web_root;          // static files at "/"; "" or missing folder: none
+  AnchorService* anchors = nullptr;  // /api/v1/anchors routes and metrics; null: none
 };
 
 class HttpServer {

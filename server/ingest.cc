@@ -36,8 +36,15 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
       metrics_->ingest_bad_body.fetch_add(1, std::memory_order_relaxed);
       return {413, ErrorJson(decoded.message, "too_many_reports"), 0};
   }
-  const std::size_t accepted = decoded.measurements.size();
-  if (accepted > 0) {
+  if (!decoded.anchor_ranges.empty() && !anchor_sink_) {
+    for (std::size_t i = 0; i < decoded.anchor_ranges.size(); ++i) {
+      const std::size_t index = decoded.anchor_ranges_index[i];
+      decoded.rejected.push_back({index, "[" + std::to_string(index) + "]: anchor_ranges: not stored by this server"});
+    }
+    decoded.anchor_ranges.clear();
+  }
+  const std::size_t accepted = decoded.measurements.size() + decoded.anchor_ranges.size();
+  if (!decoded.measurements.empty()) {
     const SubmitResult result =
         pipeline_->Submit(std::move(decoded.measurements), recv, std::move(decoded.raw));
     if (result != SubmitResult::kQueued) {
@@ -64,6 +71,11 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
       json += ",\"retry_after_s\":" + std::to_string(kRetryAfterS) + "}";
       return {503, std::move(json), kRetryAfterS};
     }
+  }
+  // Anchor ranges are stored once the body's measurements are queued (a 503 body is retried whole).
+  if (!decoded.anchor_ranges.empty()) {
+    const core::Status stored = anchor_sink_(decoded.anchor_ranges, recv);
+    if (!stored.ok()) return {503, ErrorJson(stored.message(), "storage"), 1};
   }
   metrics_->reports_received.fetch_add(static_cast<std::int64_t>(decoded.total),
                                        std::memory_order_relaxed);

@@ -8,6 +8,7 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <string_view>
 
@@ -30,6 +31,11 @@ class Ingestor {
       : pipeline_(pipeline), metrics_(metrics), context_(context) {}
 
   IngestReply Handle(std::string_view body, bool ndjson) const;
+  // Where accepted `anchor_ranges` reports go (the anchors' store); without one they are rejected.
+  // Set before the ingest doors open.
+  using AnchorRangeSink =
+      std::function<core::Status(const std::vector<core::AnchorRangeReport>&, double recv)>;
+  void SetAnchorRangeSink(AnchorRangeSink sink) { anchor_sink_ = std::move(sink); }
   const DecodeContext& context() const { return context_; }
   // Bodies answered 503 for `why` (a SubmitResult other than kQueued), for /metrics.
   std::int64_t refused(SubmitResult why) const {
@@ -40,6 +46,7 @@ class Ingestor {
   Pipeline* pipeline_;
   Metrics* metrics_;
   DecodeContext context_;
+  AnchorRangeSink anchor_sink_;
   mutable std::array<std::atomic<std::int64_t>, 5> refused_{};  // by SubmitResult
 };
 

@@ -69,6 +69,7 @@ struct Pipeline::Impl {
   Metrics* const metrics;
   const std::chrono::milliseconds max_queue_age;  // resolved; 0: no limit
   OutputSink sink;
+  MeasurementObserver observer;
 
   // Queue, guarded by `mu`.
   mutable std::mutex mu;
@@ -135,8 +136,10 @@ struct Pipeline::Impl {
       for (const Batch& b : batches) {
         for (std::size_t i = 0; i < b.measurements.size(); ++i) {
           const core::Measurement& m = b.measurements[i];
+          const std::size_t before = out.fixes.size();
           const core::Status status = engine.Push(m, b.recv, &out);
           if (!status.ok()) metrics->engine_refused.fetch_add(1, std::memory_order_relaxed);
+          if (observer) observer(m, out.fixes.data() + before, out.fixes.size() - before, b.recv);
           if (i < b.raw.size() && !b.raw[i].empty()) {
             raw_batch.raw.push_back({b.recv, TagOf(m), TimeOf(m), TypeOf(m), b.raw[i]});
           }
@@ -264,6 +267,9 @@ void Pipeline::Restore(const std::vector<core::Fix>& latest, const std::vector<d
 }
 
 void Pipeline::SetOutputSink(OutputSink sink) { impl_->sink = std::move(sink); }
+void Pipeline::SetMeasurementObserver(MeasurementObserver observer) {
+  impl_->observer = std::move(observer);
+}
 
 void Pipeline::Start() {
   std::lock_guard<std::mutex> lock(impl_->mu);

@@ -73,6 +73,11 @@ class Pipeline {
   void Restore(const std::vector<core::Fix>& latest, const std::vector<db::TagRecord>& tags);
   // Set before Start.
   void SetOutputSink(OutputSink sink);
+  // Called on the worker thread after each Engine::Push with the measurement, the fixes that push
+  // produced and the batch's receive time (the anchors' health). Set before Start; keep it short.
+  using MeasurementObserver =
+      std::function<void(const core::Measurement& m, const core::Fix* fixes, std::size_t n, double recv)>;
+  void SetMeasurementObserver(MeasurementObserver observer);
   void Start();
   // Refuses new batches, processes every queued one, closes open TWR epochs, hands all fixes to
   // the writer (the caller then stops the writer to commit them). Idempotent.

@@ -16,6 +16,7 @@
 #include "db/error.h"
 #include "db/track_store.h"
 #include "db/track_writer.h"
+#include "server/anchor_routes.h"
 #include "server/auth.h"
 #include "server/http_server.h"
 #include "server/ingest.h"
@@ -67,6 +68,7 @@ struct Server::Impl {
   Metrics metrics;
   std::unique_ptr<db::SqliteTrackStore> store;
   std::unique_ptr<db::TrackWriter> writer;
+  std::unique_ptr<AnchorService> anchors;
   std::unique_ptr<Pipeline> pipeline;
   std::unique_ptr<Authorizer> auth;
   std::unique_ptr<Ingestor> ingestor;
@@ -187,6 +189,22 @@ core::Status Server::Start(const ServerOptions& options) {
   decode.twr_formula = s.settings.engine.twr_formula;
   decode.limits = s.settings.limits;
   s.ingestor = std::make_unique<Ingestor>(s.pipeline.get(), &s.metrics, decode);
+  try {
+    s.anchors = std::make_unique<AnchorService>(site, s.settings.anchors, options.db_path);
+  } catch (const db::DbError& e) {
+    s.pipeline.reset();
+    s.writer.reset();
+    s.store.reset();
+    return core::Status::Error("--db " + options.db_path + ": anchor ranges: " + e.what());
+  }
+  AnchorService* anchors = s.anchors.get();
+  s.ingestor->SetAnchorRangeSink([anchors](const std::vector<core::AnchorRangeReport>& r, double recv) {
+    return anchors->AddRanges(r, recv);
+  });
+  s.pipeline->SetMeasurementObserver(
+      [anchors](const core::Measurement& m, const core::Fix* f, std::size_t n, double recv) {
+        anchors->Observe(m, f, n, recv);
+      });
 
   // WebSocket port: the HTTP port + 1 by default (a free one when the HTTP port is free).
   WsServerOptions ws_options;
@@ -209,9 +227,11 @@ core::Status Server::Start(const ServerOptions& options) {
   http.writer = s.writer.get();
   http.ws_port = [ws] { return ws->port(); };
   http.web_root = s.settings.web_root.empty() ? DefaultWebRoot() : s.settings.web_root;
+  http.anchors = anchors;
   s.http = std::make_unique<HttpServer>(http, s.settings.http.bind, options.http_port);
 
   s.pipeline->Start();
+  s.anchors->Start([ws](std::string message) { ws->PublishMessage(std::move(message)); });
   s.running = true;  // from here on Stop() unwinds whatever started
   core::Status status = s.ws->Start();
   if (status.ok()) status = s.http->Start();
@@ -248,12 +268,14 @@ void Server::Stop() {
   // Stop the doors first (no new reports), then drain: engine queue, then the writer's queue.
   if (s.http) s.http->Stop();
   if (s.ws) s.ws->Stop();
+  if (s.anchors) s.anchors->Stop();
   if (s.pipeline) s.pipeline->Stop();
   if (s.writer) s.writer->Stop();
   s.http.reset();
   s.ws.reset();
   s.ingestor.reset();
   s.pipeline.reset();
+  s.anchors.reset();
   s.writer.reset();
   s.store.reset();
 }

@@ -251,6 +251,34 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     m.Integer("seed", 0, std::numeric_limits<std::int64_t>::max(), &s->simulate.seed);
     m.RefuseUnknown();
   }
+  if (const json* an = r.Object("anchors")) {
+    ObjectReader a(*an, "anchors", error);
+    core::AnchorHealthOptions& h = s->anchors.health;
+    a.Number("window_s", 1.0, 86400.0, &h.window_s);
+    a.Number("silent_after_s", 0.1, 86400.0, &h.silent_after_s);
+    a.Number("suspect_rejected_share", 0.01, 1.0, &h.suspect_rejected_share);
+    a.Integer("min_fixes", 1, 1000000, &h.min_fixes);
+    a.Number("bias_threshold_m", 0.001, 100.0, &h.bias_threshold);
+    a.Integer("min_bias_samples", 1, 1000000, &h.min_bias_samples);
+    a.Number("residual_threshold_m", 0.001, 100.0, &h.residual_threshold);
+    a.Integer("min_residuals", 1, 1000000, &h.min_residuals);
+    a.Number("drift_window_s", 1.0, 864000.0, &h.drift_window_s);
+    a.Number("evaluate_interval_s", 0.05, 3600.0, &s->anchors.evaluate_interval_s);
+    a.String("webhook_url", &s->anchors.webhook_url);
+    a.Integer("webhook_timeout_ms", 1, 600000, &s->anchors.webhook_timeout_ms);
+    a.Integer("webhook_retries", 0, 100, &s->anchors.webhook_retries);
+    a.Integer("webhook_queue", 1, 1000000, &s->anchors.webhook_queue);
+    a.Number("survey_range_sigma_m", 0.0001, 10.0, &s->anchors.survey_range_sigma);
+    a.Number("survey_height_prior_sigma_m", 0.0, 100.0, &s->anchors.survey_height_prior_sigma);
+    a.Number("survey_gate_m", 0.0, 1000.0, &s->anchors.survey_gate_m);
+    std::string why;
+    if (error->empty() && !h.Valid(&why)) *error = "settings: anchors." + why;
+    if (error->empty() && !s->anchors.webhook_url.empty() &&
+        s->anchors.webhook_url.rfind("http://", 0) != 0) {
+      *error = "settings: anchors.webhook_url: expected http://host[:port]/path";
+    }
+    a.RefuseUnknown();
+  }
   r.RefuseUnknown();
 }
 

@@ -11,6 +11,7 @@
 #include <string_view>
 #include <vector>
 
+#include "core/anchor_health.h"
 #include "core/engine.h"
 #include "core/types.h"
 #include "server/codec.h"
@@ -54,6 +55,19 @@ struct SimulateSettings {
   std::size_t max_queue_depth = 5000;
 };
 
+// Anchors: health states and their webhook, the self-survey (docs/anchors.md).
+struct AnchorSettings {
+  core::AnchorHealthOptions health;  // silent / suspect thresholds and windows
+  double evaluate_interval_s = 1.0;  // how often health is evaluated (events on /ws/live)
+  std::string webhook_url;           // "" = none; else http://host[:port]/path, POSTed each event
+  int webhook_timeout_ms = 2000;     // per attempt
+  int webhook_retries = 3;           // attempts after the first, 1 s, 2 s, 4 s apart
+  std::size_t webhook_queue = 1000;  // events waiting for the webhook; older ones are dropped
+  double survey_range_sigma = 0.05;  // m, one anchor-to-anchor range's noise
+  double survey_height_prior_sigma = 0.0;  // m; > 0 keeps z near the site's (one mounting height)
+  double survey_gate_m = 1.0;        // samples this far from their pair's median are dropped
+};
+
 struct Settings {
   Tokens tokens;
   int flush_interval_ms = 200;              // db commit interval (CONTRACT.md section 7)
@@ -73,6 +87,7 @@ struct Settings {
   std::vector<std::string> cors_origins;    // empty: no CORS headers; "*" allows any origin
   std::string web_root;                     // "" = the built-in default (see server.h)
   SimulateSettings simulate;
+  AnchorSettings anchors;
 };
 
 // Parses the settings file's text; on error `settings` is unchanged and the message names the key

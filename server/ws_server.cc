@@ -109,6 +109,7 @@ struct LiveBatch {
   std::vector<core::ZoneEvent> events;
   Message all_fixes;                 // the batch for unsubscribed clients; null when no fixes
   std::vector<Message> all_events;   // one message per event
+  std::vector<Message> notices;      // for every client (PublishMessage)
 };
 
 }  // namespace
@@ -185,6 +186,7 @@ struct WsServer::Impl {
   std::mutex pending_mu;
   std::vector<core::Fix> pending_fixes;
   std::vector<core::ZoneEvent> pending_events;
+  std::vector<std::string> pending_notices;
 
   void Register(const std::shared_ptr<Session>& s) {
     std::lock_guard<std::mutex> lock(sessions_mu);
@@ -244,8 +246,10 @@ struct WsServer::Impl {
       std::lock_guard<std::mutex> lock(pending_mu);
       batch->fixes.swap(pending_fixes);
       batch->events.swap(pending_events);
+      for (std::string& n : pending_notices) batch->notices.push_back(std::make_shared<const std::string>(std::move(n)));
+      pending_notices.clear();
     }
-    if (batch->fixes.empty() && batch->events.empty()) return;
+    if (batch->fixes.empty() && batch->events.empty() && batch->notices.empty()) return;
     if (!batch->fixes.empty()) {
       std::vector<const core::Fix*> all;
       all.reserve(batch->fixes.size());
@@ -425,6 +429,7 @@ void Session::DeliverBatch(std::shared_ptr<const LiveBatch> batch) {
     for (std::size_t i = 0; i < batch->events.size(); ++i) {
       if (self->Wants(batch->events[i].tag)) self->Enqueue(batch->all_events[i]);
     }
+    for (const auto& n : batch->notices) self->Enqueue(n);
   });
 }
 
@@ -545,6 +550,11 @@ void WsServer::Publish(const core::EngineOutput& output) {
     pending.erase(pending.begin(), pending.begin() + static_cast<std::ptrdiff_t>(pending.size() - kMaxPendingFixes));
   }
   impl_->pending_events.insert(impl_->pending_events.end(), output.events.begin(), output.events.end());
+}
+
+void WsServer::PublishMessage(std::string message) {
+  std::lock_guard<std::mutex> lock(impl_->pending_mu);
+  if (impl_->pending_notices.size() < kMaxPendingFixes) impl_->pending_notices.push_back(std::move(message));
 }
 
 }  // namespace rtls::server

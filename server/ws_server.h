@@ -45,6 +45,9 @@ class WsServer {
   // Queues the engine's output for the live clients (sent at the next batch tick). Thread safe and
   // cheap: called on the pipeline worker.
   void Publish(const core::EngineOutput& output);
+  // One more message (JSON text) for every /ws/live client with the next batch, whatever it
+  // subscribed to (the anchors' state events).
+  void PublishMessage(std::string message);
 
   // The implementation (ws_server.cc); public only so that its session class can name it.
   struct Impl;

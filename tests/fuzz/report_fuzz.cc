@@ -39,7 +39,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (r.message.empty()) std::abort();
     return 0;
   }
-  if (r.measurements.size() + r.rejected.size() != r.total) std::abort();
+  if (r.measurements.size() + r.anchor_ranges.size() + r.rejected.size() != r.total) std::abort();
+  for (const rtls::core::AnchorRangeReport& a : r.anchor_ranges) {
+    if (a.ranges.empty()) std::abort();
+    for (const rtls::core::Range& x : a.ranges) {
+      if (x.anchor == a.anchor || !(x.d > 0.0)) std::abort();
+    }
+  }
   for (const rtls::server::RejectedReport& rej : r.rejected) {
     if (rej.error.empty() || rej.index >= r.total) std::abort();
   }

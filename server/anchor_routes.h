@@ -1,0 +1,71 @@
+// The anchors' REST side and what feeds it (docs/anchors.md):
+//   GET  /api/v1/anchors         every anchor with its health (CONTRACT.md v1.1 section 3)
+//   POST /api/v1/anchors/survey  (admin) runs the self-survey on the stored anchor-to-anchor ranges
+//                                and answers the proposed positions and the change against the site
+//                                file; nothing moves until an admin applies it.
+// AnchorService owns the anchor-range store (db/anchor_range_store.h), the health monitor
+// (core/anchor_health.h) fed by the pipeline worker, a thread that evaluates health every
+// evaluate_interval_s and publishes state changes ({"type": "anchor", ...}) to /ws/live, and an
+// optional webhook thread (POST with timeout and retries; a full queue drops the oldest event,
+// so nothing here ever waits on the webhook). Thread safe.
+#pragma once
+
+#include <cstddef>
+#include <functional>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/fix.h"
+#include "core/measurement.h"
+#include "core/site.h"
+#include "server/settings.h"
+
+namespace httplib {
+class Server;
+}
+
+namespace rtls::server {
+
+struct AnchorAnswer {
+  int status = 200;
+  std::string body;  // JSON
+};
+
+class AnchorService {
+ public:
+  // `db_path`: the server's SQLite file (the ranges' table sits beside the tracks). Throws
+  // db::DbError when it cannot be opened.
+  AnchorService(core::Site site, AnchorSettings settings, const std::string& db_path);
+  ~AnchorService();  // Stop()
+  AnchorService(const AnchorService&) = delete;
+  AnchorService& operator=(const AnchorService&) = delete;
+
+  // `publish`: hands one /ws/live message (JSON text) on; may be empty. Starts the threads.
+  void Start(std::function<void(std::string)> publish);
+  void Stop();
+
+  // Ingest (connection threads): stores the reports; false with a reason when the store fails.
+  core::Status AddRanges(const std::vector<core::AnchorRangeReport>& reports, double recv);
+  // The pipeline worker, after each Engine::Push: the measurement and the fixes it produced.
+  void Observe(const core::Measurement& m, const core::Fix* fixes, std::size_t n, double recv);
+
+  AnchorAnswer AnchorsJson();
+  // `body`: "" or {"since": t, "origin": id, "axis": id, "plane": id, "delays": bool,
+  // "height_prior_sigma": m}.
+  AnchorAnswer Survey(std::string_view body);
+  std::string MetricsText();  // per-anchor Prometheus metrics
+  // Evaluates health at `now` and publishes the state changes (the evaluation thread's step;
+  // tests call it with their own clock).
+  void EvaluateNow(double now);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Adds the anchors' routes to `svr` (the HTTP server's Routes() calls this once).
+void RegisterAnchorRoutes(httplib::Server& svr, AnchorService* service);
+
+}  // namespace rtls::server

@@ -53,6 +53,9 @@ endif()
 if(TARGET rtls_eval)
   rtls_add_tests(tools rtls_eval)
 endif()
+if(TARGET tools_plan_test)
+  target_link_libraries(tools_plan_test PRIVATE rtls_plan)
+endif()
 if(TARGET rtls-compare)
   add_test(NAME tools_compare_scipy
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/compare_test.sh $<TARGET_FILE:rtls-compare>

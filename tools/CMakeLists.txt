@@ -27,3 +27,9 @@ if(TARGET rtls_sim)
   target_link_libraries(rtls-sim-accuracy PRIVATE rtls_core rtls_sim rtls_warnings)
   target_compile_definitions(rtls-sim-accuracy PRIVATE RTLS_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
 endif()
+
+# rtls-plan: the anchor planner (tools/plan/): candidate mounts, greedy Cramer-Rao placement.
+add_library(rtls_plan STATIC plan/planner.cc)
+target_link_libraries(rtls_plan PUBLIC rtls_core PRIVATE rtls_warnings)
+add_executable(rtls-plan plan/main.cc)
+target_link_libraries(rtls-plan PRIVATE rtls_plan rtls_warnings)

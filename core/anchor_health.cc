@@ -65,6 +65,9 @@ bool AnchorHealthOptions::Valid(std::string* why) const {
 AnchorHealth::AnchorHealth(const Site& site, AnchorHealthOptions options)
     : site_(site), options_(options), anchors_(site.anchors.size()) {
   for (std::size_t j = 0; j < site.anchors.size(); ++j) index_[site.anchors[j].id] = static_cast<int>(j);
+  for (const TagInfo& t : site.tags) {
+    if (t.kind == TagKind::kReference && t.pos) references_[t.id] = *t.pos;
+  }
 }
 
 AnchorHealth::Bucket& AnchorHealth::At(std::deque<Bucket>* buckets, double width, double now) {
@@ -120,14 +123,14 @@ void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n
   };
   if (const auto* e = std::get_if<RangeEpoch>(&m)) {
     const Fix* fix = FixOf(e->tag, fixes, n_fixes);
-    const TagInfo* info = site_.FindTag(e->tag);
-    const bool reference = info != nullptr && info->kind == TagKind::kReference && info->pos;
+    const auto ref = references_.find(e->tag);  // a map: Site::FindTag is a linear search
+    const bool reference = ref != references_.end();
     for (const Range& r : e->ranges) {
       const int j = index_of(r.anchor);
       if (j < 0) continue;
       Heard(j, now);
       const Anchor& a = site_.anchors[static_cast<std::size_t>(j)];
-      if (reference) ReferenceBias(j, r.d - a.bias - (*info->pos - a.pos).norm(), now);
+      if (reference) ReferenceBias(j, r.d - a.bias - (ref->second - a.pos).norm(), now);
       if (fix == nullptr) continue;
       const bool rejected = Contains(fix->rejected, r.anchor);
       const double residual = r.d - a.bias - (fix->pos - a.pos).norm();

@@ -102,7 +102,8 @@ class AnchorHealth {
   Site site_;
   AnchorHealthOptions options_;
   std::vector<PerAnchor> anchors_;
-  std::unordered_map<std::string, int> index_;
+  std::unordered_map<std::string, int> index_;       // anchor id -> index
+  std::unordered_map<std::string, Vec3> references_;  // reference tag id -> surveyed position
   double start_ = -1.0;  // the first `now` seen: silent counts from here for anchors never heard
 };
 

@@ -8,6 +8,7 @@ pkg_check_modules(LZ4 REQUIRED IMPORTED_TARGET liblz4)
 pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 add_library(rtls_db STATIC
+  anchor_range_store.cc
   export.cc
   open_track_store.cc
   pg.cc

@@ -2,6 +2,7 @@
 #include <chrono>
 #include <string>
 
+#include "server/anchor_routes.h"
 #include "server/routes.h"
 #include "server/wire.h"
 
@@ -169,6 +170,7 @@ void RegisterHealthRoutes(const RouteContext& rc) {
     res.status = 200;
     std::string text = MetricsText(*ctx);
     if (connections != nullptr) text += ConnectionMetricsText(*connections);
+    if (ctx->anchors != nullptr) text += ctx->anchors->MetricsText();
     res.set_content(std::move(text), "text/plain; version=0.0.4");
   });
 }

@@ -13,6 +13,7 @@
 
 #include "db/error.h"
 #include "server/accuracy_routes.h"
+#include "server/anchor_routes.h"
 #include "server/http_connections.h"
 #include "server/routes.h"
 #include "server/wire.h"
@@ -151,6 +152,7 @@ struct HttpServer::Impl {
     RegisterConfigRoutes(rc);
     RegisterHealthRoutes(rc);
     RegisterAccuracyRoutes(svr, ctx);
+    if (ctx.anchors != nullptr) RegisterAnchorRoutes(svr, ctx.anchors);
     RegisterStaticRoutes(rc);
 
     svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,

@@ -11,7 +11,11 @@ find_package(Boost REQUIRED)
 
 file(GLOB RTLS_SERVER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(REMOVE_ITEM RTLS_SERVER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
-add_library(rtls_server_lib STATIC ${RTLS_SERVER_SOURCES})
+# docs/api/openapi.json built in (GET /api/v1/openapi.json); cmake re-runs when it changes.
+file(READ ${CMAKE_SOURCE_DIR}/docs/api/openapi.json RTLS_OPENAPI_JSON)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/docs/api/openapi.json)
+configure_file(openapi_doc.cc.in ${CMAKE_CURRENT_BINARY_DIR}/openapi_doc.cc @ONLY)
+add_library(rtls_server_lib STATIC ${RTLS_SERVER_SOURCES} ${CMAKE_CURRENT_BINARY_DIR}/openapi_doc.cc)
 target_include_directories(rtls_server_lib PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rtls_server_lib
   PUBLIC rtls_core rtls_db rtls_sim Threads::Threads

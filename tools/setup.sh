@@ -8,6 +8,7 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config ccache git
   libeigen3-dev libceres-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   libsqlite3-dev sqlite3 liblz4-dev libcpp-httplib-dev libboost-dev libboost-system-dev
+  python3 python3-jsonschema
 )
 # clang and its sanitizer/libFuzzer runtimes for tools/fuzz.sh: RTLS_WITH_CLANG=1 (CI sets it).
 if [ "${RTLS_WITH_CLANG:-0}" = 1 ]; then PACKAGES+=(clang-14 libclang-rt-14-dev); fi

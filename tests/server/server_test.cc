@@ -41,11 +41,11 @@ void ExpectErrorJson(const httplib::Result& r, int status, const std::string& me
   }
 }
 
-httplib::Result Post(httplib::Client& client, const json& body) {
+httplib::Result Post(rtls::server::testing::ApiClient& client, const json& body) {
   return client.Post("/api/v1/reports", body.dump(), "application/json");
 }
 
-json Track(httplib::Client& client, const std::string& tag, const std::string& query = "") {
+json Track(rtls::server::testing::ApiClient& client, const std::string& tag, const std::string& query = "") {
   return Parse(client.Get(("/api/v1/tags/" + tag + "/track" + query).c_str()));
 }
 

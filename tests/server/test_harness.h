@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <boost/asio/connect.hpp>
@@ -25,6 +26,7 @@
 #include <cstdlib>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <thread>
@@ -132,6 +134,104 @@ class TempDir {
   std::string path_;
 };
 
+// Every answer the tests receive, checked against the OpenAPI documents (docs/api/openapi.json for
+// /api/v1 and the rest, docs/api/omlox-hub-2.0.0.json for /v2) by tests/server/openapi_check.py
+// when the TestServer that served them goes away. One log per test program.
+class AnswerLog {
+ public:
+  static AnswerLog& Get() {
+    static AnswerLog log;
+    return log;
+  }
+  void Answer(const std::string& method, const std::string& path, const httplib::Result& r) {
+    if (!r) return;
+    Add({{"method", method}, {"path", path}, {"status", r->status},
+         {"content_type", r->get_header_value("Content-Type")}, {"body", r->body}});
+  }
+  // A WebSocket message, checked against components.schemas[schema] of the document at `prefix`.
+  void Message(const std::string& schema, const std::string& prefix, const std::string& body) {
+    Add({{"schema", schema}, {"spec_prefix", prefix}, {"body", body}});
+  }
+  // Checks and forgets what was recorded; a failure names the answer and the schema's complaint.
+  void Check() {
+    std::vector<std::string> lines;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      lines.swap(lines_);
+    }
+    if (lines.empty()) return;
+    char tmpl[] = "/tmp/rtls_answers_XXXXXX";
+    const int fd = mkstemp(tmpl);
+    ASSERT_GE(fd, 0);
+    FILE* f = fdopen(fd, "w");
+    for (const std::string& line : lines) std::fprintf(f, "%s\n", line.c_str());
+    std::fclose(f);
+    const std::string src = RTLS_SOURCE_DIR;
+    const std::string out = std::string(tmpl) + ".out";
+    const std::string command = "python3 '" + src + "/tests/server/openapi_check.py' --spec '" + src +
+                                "/docs/api/openapi.json' --spec '" + src +
+                                "/docs/api/omlox-hub-2.0.0.json=/v2' '" + tmpl + "' > '" + out +
+                                "' 2>&1";
+    const int rc = std::system(command.c_str());
+    const int code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+    std::string text;
+    if (FILE* o = std::fopen(out.c_str(), "r")) {
+      char buf[4096];
+      std::size_t n = 0;
+      while ((n = std::fread(buf, 1, sizeof buf, o)) > 0) text.append(buf, n);
+      std::fclose(o);
+    }
+    std::remove(tmpl);
+    std::remove(out.c_str());
+    if (code == 77 || code == 127) {
+      std::fprintf(stderr, "note: answers not checked against the OpenAPI documents: %s\n",
+                   code == 77 ? "python3-jsonschema missing" : "python3 missing");
+      return;
+    }
+    EXPECT_EQ(code, 0) << lines.size() << " answers checked against docs/api:\n" << text;
+  }
+
+ private:
+  void Add(const nlohmann::json& j) {
+    std::lock_guard<std::mutex> lock(mu_);
+    lines_.push_back(j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+  }
+  std::mutex mu_;
+  std::vector<std::string> lines_;
+};
+
+// An httplib::Client whose answers go to the AnswerLog (the ones of the calls below).
+class ApiClient : public httplib::Client {
+ public:
+  using httplib::Client::Client;
+  template <typename... A>
+  httplib::Result Get(const std::string& path, A&&... a) {
+    return Log("GET", path, httplib::Client::Get(path, std::forward<A>(a)...));
+  }
+  template <typename... A>
+  httplib::Result Head(const std::string& path, A&&... a) {
+    return Log("HEAD", path, httplib::Client::Head(path, std::forward<A>(a)...));
+  }
+  template <typename... A>
+  httplib::Result Post(const std::string& path, A&&... a) {
+    return Log("POST", path, httplib::Client::Post(path, std::forward<A>(a)...));
+  }
+  template <typename... A>
+  httplib::Result Put(const std::string& path, A&&... a) {
+    return Log("PUT", path, httplib::Client::Put(path, std::forward<A>(a)...));
+  }
+  template <typename... A>
+  httplib::Result Delete(const std::string& path, A&&... a) {
+    return Log("DELETE", path, httplib::Client::Delete(path, std::forward<A>(a)...));
+  }
+
+ private:
+  static httplib::Result Log(const char* method, const std::string& path, httplib::Result r) {
+    AnswerLog::Get().Answer(method, path, r);
+    return r;
+  }
+};
+
 // A real server on free ports with a db in its own temp folder.
 class TestServer {
  public:
@@ -161,8 +261,13 @@ class TestServer {
   const std::string& db_path() const { return db_path_; }
   const std::string& dir() const { return dir_.path(); }
 
-  std::unique_ptr<httplib::Client> Client(const std::string& token = "") const {
-    auto client = std::make_unique<httplib::Client>("127.0.0.1", http_port());
+  ~TestServer() {
+    server_.reset();
+    AnswerLog::Get().Check();
+  }
+
+  std::unique_ptr<ApiClient> Client(const std::string& token = "") const {
+    auto client = std::make_unique<ApiClient>("127.0.0.1", http_port());
     client->set_connection_timeout(5, 0);
     client->set_read_timeout(10, 0);
     if (!token.empty()) client->set_bearer_token_auth(token.c_str());
@@ -228,6 +333,14 @@ class WsClient {
                         });
     Run();
     if (status != nullptr) *status = ec ? static_cast<int>(response.result_int()) : 0;
+    // Messages of the feeds with a documented shape go to the AnswerLog.
+    if (target.rfind("/ws/live", 0) == 0) {
+      schema_ = "LiveMessage";
+      prefix_.clear();
+    } else if (target.rfind("/v2/ws/socket", 0) == 0) {
+      schema_ = "WebsocketMessage";
+      prefix_ = "/v2";
+    }
     return done && !ec;
   }
 
@@ -245,6 +358,7 @@ class WsClient {
     if (!done || ec) return std::nullopt;
     std::string text = beast::buffers_to_string(buffer_.data());
     buffer_.consume(buffer_.size());
+    if (!schema_.empty()) AnswerLog::Get().Message(schema_, prefix_, text);
     return text;
   }
 
@@ -288,6 +402,8 @@ class WsClient {
   boost::asio::io_context ioc_;
   boost::beast::websocket::stream<boost::beast::tcp_stream> ws_{ioc_};
   boost::beast::flat_buffer buffer_;
+  std::string schema_;  // components.schemas name the messages are checked against; "": none
+  std::string prefix_;
 };
 
 }  // namespace rtls::server::testing

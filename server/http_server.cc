@@ -13,11 +13,23 @@
 
 #include "db/error.h"
 #include "server/http_connections.h"
+#include "server/omlox_wire.h"
 #include "server/routes.h"
 #include "server/wire.h"
 
 namespace rtls::server {
 namespace {
+
+// The omlox hub API answers its errors in its own Error shape.
+bool IsOmloxPath(const std::string& path) { return path.rfind("/v2/", 0) == 0 || path == "/v2"; }
+
+std::string AuthErrorMessage(AuthResult auth) {
+  switch (auth) {
+    case AuthResult::kMissing: return "Authorization: a Bearer token is required";
+    case AuthResult::kInvalid: return "Authorization: the token is not valid";
+    default: return "Authorization: the token does not grant this access";
+  }
+}
 
 const char* StatusCode(int status) {
   switch (status) {
@@ -61,6 +73,16 @@ struct HttpServer::Impl {
   static std::optional<Access> AccessFor(const httplib::Request& req) {
     if (req.method == "OPTIONS") return std::nullopt;
     if (req.path == "/api/v1/reports") return Access::kIngest;
+    if (req.path.rfind("/v2/", 0) == 0) {
+      // omlox: providers pushing locations need the ingest token, reads the read token, the rest
+      // (creating, changing, deleting) the admin token.
+      if (req.method == "PUT" && req.path.size() > 9 &&
+          (req.path.compare(req.path.size() - 9, 9, "/location") == 0 ||
+           req.path == "/v2/providers/locations")) {
+        return Access::kIngest;
+      }
+      return req.method == "GET" || req.method == "HEAD" ? Access::kRead : Access::kAdmin;
+    }
     if (req.path.rfind("/api/", 0) == 0 || req.path == "/metrics") {
       return req.method == "GET" || req.method == "HEAD" ? Access::kRead : Access::kAdmin;
     }
@@ -96,7 +118,11 @@ struct HttpServer::Impl {
       if (auth == AuthResult::kOk) return httplib::Server::HandlerResponse::Unhandled;
       ctx.metrics->auth_failures.fetch_add(1, std::memory_order_relaxed);
       if (AuthStatus(auth) == 401) res.set_header("WWW-Authenticate", "Bearer");
-      SendJson(res, AuthStatus(auth), AuthErrorJson(auth));
+      if (IsOmloxPath(req.path)) {
+        SendJson(res, AuthStatus(auth), omlox::ErrorJson({AuthStatus(auth), AuthErrorMessage(auth)}));
+      } else {
+        SendJson(res, AuthStatus(auth), AuthErrorJson(auth));
+      }
       return httplib::Server::HandlerResponse::Handled;
     });
 
@@ -121,6 +147,8 @@ struct HttpServer::Impl {
     RegisterExportRoutes(rc);
     RegisterConfigRoutes(rc);
     RegisterHealthRoutes(rc);
+    RegisterApiDocRoutes(rc);
+    RegisterOmloxRoutes(rc);
     RegisterStaticRoutes(rc);
 
     svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,
@@ -135,7 +163,11 @@ struct HttpServer::Impl {
       } else {
         message = "request: failed with HTTP status " + std::to_string(res.status);
       }
-      res.set_content(ErrorJson(message, StatusCode(res.status)), "application/json");
+      if (IsOmloxPath(req.path)) {
+        res.set_content(omlox::ErrorJson({res.status, message}), "application/json");
+      } else {
+        res.set_content(ErrorJson(message, StatusCode(res.status)), "application/json");
+      }
       return httplib::Server::HandlerResponse::Handled;
     }));
 
@@ -157,7 +189,11 @@ struct HttpServer::Impl {
       std::fprintf(stderr, "rtls-server: %s %s failed: %s\n", req.method.c_str(), req.path.c_str(),
                    what.c_str());
       res.status = status;
-      res.set_content(ErrorJson(req.path + ": " + what, code), "application/json");
+      if (IsOmloxPath(req.path)) {
+        res.set_content(omlox::ErrorJson({status, req.path + ": " + what}), "application/json");
+      } else {
+        res.set_content(ErrorJson(req.path + ": " + what, code), "application/json");
+      }
     });
   }
 };

@@ -19,6 +19,10 @@
 
 namespace rtls::server {
 
+namespace omlox {
+class Hub;
+}
+
 // What the handlers use; every pointer must outlive the HTTP server. `store`/`writer` may be null
 // (no storage: track and export answer 503).
 struct HttpContext {
@@ -29,6 +33,7 @@ struct HttpContext {
   Metrics* metrics = nullptr;
   db::TrackStore* store = nullptr;
   db::TrackWriter* writer = nullptr;
+  omlox::Hub* omlox = nullptr;  // the omlox hub API under /v2; null: not served
   std::function<int()> ws_port;  // the WebSocket port, for GET /api/v1/config
   std::string web_root;          // static files at "/"; "" or missing folder: none
 };

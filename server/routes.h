@@ -50,6 +50,8 @@ void RegisterZoneRoutes(const RouteContext& rc);    // GET /api/v1/zones
 void RegisterExportRoutes(const RouteContext& rc);  // GET /api/v1/export
 void RegisterConfigRoutes(const RouteContext& rc);  // GET /api/v1/config
 void RegisterHealthRoutes(const RouteContext& rc);  // /healthz, /metrics
+void RegisterApiDocRoutes(const RouteContext& rc);  // GET /api/v1/openapi.json
+void RegisterOmloxRoutes(const RouteContext& rc);   // the omlox hub API under /v2 (omlox_routes.cc)
 // The web page's files at "/" (web_root) and the MIME types they need.
 void RegisterStaticRoutes(const RouteContext& rc);
 

@@ -19,6 +19,7 @@
 #include "server/auth.h"
 #include "server/http_server.h"
 #include "server/ingest.h"
+#include "server/omlox_hub.h"
 #include "server/pipeline.h"
 #include "server/ws_server.h"
 #include "sim/simulator.h"
@@ -71,6 +72,7 @@ struct Server::Impl {
   std::unique_ptr<Authorizer> auth;
   std::unique_ptr<Ingestor> ingestor;
   std::unique_ptr<WsServer> ws;
+  std::unique_ptr<omlox::Hub> omlox;
   std::unique_ptr<HttpServer> http;
 
   std::thread sim_thread;
@@ -178,6 +180,16 @@ core::Status Server::Start(const ServerOptions& options) {
     s.store.reset();
     return core::Status::Error("--db " + options.db_path + ": " + e.what());
   }
+  // The omlox hub API (/v2): what its clients create is kept beside the track store.
+  s.omlox = std::make_unique<omlox::Hub>(s.pipeline->site(), s.pipeline.get(),
+                                         options.db_path.empty() ? "" : options.db_path + ".omlox.json");
+  if (core::Status loaded = s.omlox->Load(); !loaded.ok()) {
+    s.omlox.reset();
+    s.pipeline.reset();
+    s.writer.reset();
+    s.store.reset();
+    return loaded;
+  }
 
   s.auth = std::make_unique<Authorizer>(s.settings.tokens);
   DecodeContext decode;
@@ -207,6 +219,7 @@ core::Status Server::Start(const ServerOptions& options) {
   http.metrics = &s.metrics;
   http.store = s.store.get();
   http.writer = s.writer.get();
+  http.omlox = s.omlox.get();
   http.ws_port = [ws] { return ws->port(); };
   http.web_root = s.settings.web_root.empty() ? DefaultWebRoot() : s.settings.web_root;
   s.http = std::make_unique<HttpServer>(http, s.settings.http.bind, options.http_port);

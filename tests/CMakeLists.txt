@@ -59,6 +59,13 @@ if(TARGET rtls-compare)
                    ${CMAKE_SOURCE_DIR})
   set_tests_properties(tools_compare_scipy PROPERTIES SKIP_RETURN_CODE 77 LABELS tools TIMEOUT 300)
 endif()
+if(TARGET rtls-server)
+  # Every curl example of README.md (its ```sh blocks) against the demo server.
+  add_test(NAME server_readme_examples
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/server/readme_examples_test.sh
+                   $<TARGET_FILE:rtls-server> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(server_readme_examples PROPERTIES SKIP_RETURN_CODE 77 LABELS server TIMEOUT 120)
+endif()
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/web/CMakeLists.txt)
   add_subdirectory(web)
 endif()

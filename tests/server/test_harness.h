@@ -208,6 +208,14 @@ class ApiClient : public httplib::Client {
   httplib::Result Get(const std::string& path, A&&... a) {
     return Log("GET", path, httplib::Client::Get(path, std::forward<A>(a)...));
   }
+  // Braced header lists ({{"Origin", "..."}}) cannot go through the templates.
+  httplib::Result Get(const std::string& path, const httplib::Headers& headers) {
+    return Log("GET", path, httplib::Client::Get(path, headers));
+  }
+  httplib::Result Post(const std::string& path, const httplib::Headers& headers,
+                       const std::string& body, const std::string& content_type) {
+    return Log("POST", path, httplib::Client::Post(path, headers, body, content_type));
+  }
   template <typename... A>
   httplib::Result Head(const std::string& path, A&&... a) {
     return Log("HEAD", path, httplib::Client::Head(path, std::forward<A>(a)...));

@@ -8,15 +8,13 @@
 #include <random>
 #include <string_view>
 
+#include "core/random.h"
+
 namespace rtls::sim {
 
-// SplitMix64's finaliser: decorrelates seeds that differ in a few bits.
-inline std::uint64_t MixSeed(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
+// SplitMix64's finaliser (core/random.h: the project's one generator): decorrelates seeds that
+// differ in a few bits.
+using core::MixSeed;
 
 // FNV-1a of a tag's id, so that a tag's streams depend on its id, not on its place in a list.
 inline std::uint64_t HashId(std::string_view id) {

@@ -37,6 +37,9 @@ struct SolverOptions {
   double loss_scale = 1.5;          // in units of the observation's sigma
   OutlierRejection rejection = OutlierRejection::kNone;
   double outlier_sigma = 3.0;       // an observation is an outlier beyond this many sigmas
+  // Chance that an outlier-free epoch fails the consistency test (core/robust_estimator.h): the
+  // chi-square quantile and the per-observation Bonferroni gate are set from it.
+  double false_alarm = 0.01;
   int max_rejected = -1;            // at most this many rejected; -1: keep at least unknowns + 2
   double coverage_margin = 0.0;     // m beyond the anchors' hull before kOutsideCoverage; 0: off
   std::uint64_t seed = 1;           // RANSAC's random stream (deterministic for a given input)

@@ -4,6 +4,8 @@
 // kMaxAnchorsPerEpoch observations, fixed-size Eigen matrices.
 #include "core/tdoa_solver.h"
 
+#include "core/robust_estimator.h"
+
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
@@ -21,30 +23,9 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kMinRcond = 1e-12;
 // m^2: a position variance beyond (1 km)^2 means the geometry does not determine the fix.
 constexpr double kMaxVariance = 1e6;
-// Subset fits kAuto enumerates before it hands over to RANSAC; kEnumerate's own hard cap.
-constexpr long kAutoEnumerateBudget = 256;
-constexpr long kEnumerateBudget = 4096;
-constexpr int kRansacMaxIterations = 200;
-constexpr int kRansacMinIterations = 32;
-
-int Bits(Mask m) {
-  int c = 0;
-  for (; m != 0; m &= m - 1) ++c;
-  return c;
-}
-Mask AllMask(int n) { return n >= 32 ? ~Mask{0} : ((Mask{1} << n) - 1); }
-bool Has(Mask m, int i) { return ((m >> i) & 1u) != 0; }
-
-// C(n, k) saturated at a large value (only compared with the budgets).
-long Choose(int n, int k) {
-  if (k < 0 || k > n) return 0;
-  long c = 1;
-  for (int i = 1; i <= k; ++i) {
-    c = c * (n - k + i) / i;
-    if (c > (1L << 40)) return 1L << 40;
-  }
-  return c;
-}
+using robust::AllMask;
+using robust::Bits;
+using robust::Has;
 
 // Robust cost of a normalised squared residual u2 = (r / sigma)^2 (equal to u2 near 0) and its IRLS
 // weight d cost / d u2.
@@ -209,6 +190,7 @@ struct ArrivalModel {
   static constexpr int kParams = D + 1;
   static constexpr int kMinObs = D + 1;
   static constexpr bool kDelayOnly = true;  // NLOS can only make an arrival late
+  static constexpr bool kCorrelated = false;  // one arrival, one noise: diagonal weights
   using Params = Eigen::Matrix<double, kParams, 1>;
 
   const ArrivalObservation* obs = nullptr;
@@ -218,6 +200,16 @@ struct ArrivalModel {
 
   int size() const { return n; }
   double sigma(int i) const { return obs[i].sigma; }
+  // Sum of the used observations' squared normalised residuals at x.
+  double Chi2(Mask used, const Params& x) const {
+    double c = 0.0;
+    for (int i = 0; i < n; ++i) {
+      if (!Has(used, i)) continue;
+      const double u = Residual(i, x, nullptr) / sigma(i);
+      c += u * u;
+    }
+    return c;
+  }
   Vec3 Position(const Params& x) const {
     if constexpr (D == 2) {
       return Vec3(x(0), x(1), height);
@@ -281,14 +273,142 @@ struct PairModel {
   static constexpr int kParams = D;
   static constexpr int kMinObs = D;
   static constexpr bool kDelayOnly = false;  // NLOS on a raises dd, on b lowers it
+  static constexpr bool kCorrelated = true;
   using Params = Eigen::Matrix<double, kParams, 1>;
+  using MatN = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMax, kMax>;
+  using VecN = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMax, 1>;
+  using MatJ = Eigen::Matrix<double, Eigen::Dynamic, D, 0, kMax, D>;
 
   const PairObservation* obs = nullptr;
   int n = 0;
   double height = 0.0;
+  bool correlated = false;  // some pairs share an anchor: cov is not diagonal
+  MatN cov;                 // n x n covariance of the pairs (see SetCovariance)
 
   int size() const { return n; }
   double sigma(int i) const { return obs[i].sigma; }
+
+  // The pairs' covariance from the anchors they name: dd_k = R_b - R_a + n_b - n_a, so with D the
+  // pair-anchor incidence matrix (+1 at b, -1 at a) and V the anchors' variances, C = D V D^T (a
+  // common reference with equal sigmas: sigma^2 (I + 1 1^T)). Only the pairs' sigmas are given:
+  // each anchor gets the mean of s_k^2 / 2 over its pairs, and C is rescaled so that its diagonal
+  // is exactly s_k^2. Anchors are matched by exact position. A cycle of pairs makes C singular:
+  // 1e-4 of each variance is added to the diagonal.
+  void SetCovariance() {
+    Vec3 node[2 * kMax];
+    int na[kMax];
+    int nb[kMax];
+    double sum[2 * kMax] = {};
+    int count[2 * kMax] = {};
+    int nodes = 0;
+    const auto node_of = [&](const Vec3& a) {
+      for (int j = 0; j < nodes; ++j) {
+        if (node[j] == a) return j;
+      }
+      node[nodes] = a;
+      return nodes++;
+    };
+    for (int k = 0; k < n; ++k) {
+      na[k] = node_of(obs[k].a);
+      nb[k] = node_of(obs[k].b);
+      const double half = 0.5 * obs[k].sigma * obs[k].sigma;
+      sum[na[k]] += half;
+      sum[nb[k]] += half;
+      ++count[na[k]];
+      ++count[nb[k]];
+    }
+    cov.setZero(n, n);
+    correlated = false;
+    for (int k = 0; k < n; ++k) {
+      for (int l = 0; l < n; ++l) {
+        double c = 0.0;
+        const auto var = [&](int j) { return sum[j] / count[j]; };
+        if (na[k] == na[l]) c += var(na[k]);
+        if (nb[k] == nb[l]) c += var(nb[k]);
+        if (na[k] == nb[l]) c -= var(na[k]);
+        if (nb[k] == na[l]) c -= var(nb[k]);
+        cov(k, l) = c;
+        if (k != l && c != 0.0) correlated = true;
+      }
+    }
+    VecN scale(n);
+    for (int k = 0; k < n; ++k) scale(k) = obs[k].sigma / std::sqrt(cov(k, k));
+    for (int k = 0; k < n; ++k) {
+      for (int l = 0; l < n; ++l) cov(k, l) *= scale(k) * scale(l);
+      cov(k, k) *= 1.0 + 1e-4;
+    }
+  }
+
+  // The used pairs' covariance, factored (false when it is not positive definite).
+  bool Factor(Mask used, int* idx, int* m, Eigen::LLT<MatN>* llt) const {
+    int k = 0;
+    for (int i = 0; i < n; ++i) {
+      if (Has(used, i)) idx[k++] = i;
+    }
+    MatN c(k, k);
+    for (int a = 0; a < k; ++a) {
+      for (int b = 0; b < k; ++b) c(a, b) = cov(idx[a], idx[b]);
+    }
+    llt->compute(c);
+    *m = k;
+    return llt->info() == Eigen::Success;
+  }
+
+  // Whitened residuals of the used pairs: L^-1 r with C_used = L L^T; `jw` (optional) L^-1 J.
+  bool Whiten(Mask used, const Params& x, VecN* rw, MatJ* jw) const {
+    int idx[kMax];
+    int m = 0;
+    Eigen::LLT<MatN> llt;
+    if (!Factor(used, idx, &m, &llt)) return false;
+    VecN r(m);
+    MatJ j(m, D);
+    Params ji;
+    for (int a = 0; a < m; ++a) {
+      r(a) = Residual(idx[a], x, &ji);
+      j.row(a) = ji.transpose();
+    }
+    *rw = llt.matrixL().solve(r);
+    if (jw != nullptr) *jw = llt.matrixL().solve(j);
+    return true;
+  }
+
+  // r^T C^-1 r over the used pairs (the independent sum where no pair shares an anchor).
+  double Chi2(Mask used, const Params& x) const {
+    if (correlated) {
+      VecN rw;
+      if (!Whiten(used, x, &rw, nullptr)) return kInf;
+      return rw.squaredNorm();
+    }
+    double c = 0.0;
+    for (int i = 0; i < n; ++i) {
+      if (!Has(used, i)) continue;
+      const double u = Residual(i, x, nullptr) / sigma(i);
+      c += u * u;
+    }
+    return c;
+  }
+
+  // Robust cost and normal equations on the whitened residuals (the loss acts per whitened
+  // component, the usual approximation for correlated observations).
+  double Normal(Mask used, const Params& x, const SolverOptions& o,
+                Eigen::Matrix<double, D, D>* h, Params* g) const {
+    h->setZero();
+    g->setZero();
+    VecN rw;
+    MatJ jw;
+    if (!Whiten(used, x, &rw, &jw)) return kInf;
+    double cost = 0.0;
+    for (int a = 0; a < rw.size(); ++a) {
+      double c = 0.0;
+      double w = 0.0;
+      Loss(o, rw(a) * rw(a), &c, &w);
+      cost += c;
+      const Params j = jw.row(a).transpose();
+      h->noalias() += w * j * j.transpose();
+      *g += (w * rw(a)) * j;
+    }
+    return cost;
+  }
   Vec3 Position(const Params& x) const {
     if constexpr (D == 2) {
       return Vec3(x(0), x(1), height);
@@ -389,6 +509,8 @@ struct FitResult {
   typename M::Params x = M::Params::Zero();
   Eigen::Matrix<double, M::kParams, M::kParams> info =
       Eigen::Matrix<double, M::kParams, M::kParams>::Zero();  // J^T W J at x
+  Eigen::Matrix<double, M::kParams, M::kParams> cov =
+      Eigen::Matrix<double, M::kParams, M::kParams>::Zero();  // info^-1 (set by the robust model)
   double cost = kInf;
   int iterations = 0;
   bool converged = false;
@@ -398,6 +520,9 @@ struct FitResult {
 template <class M>
 double Evaluate(const M& m, Mask used, const typename M::Params& x, const SolverOptions& o,
                 Eigen::Matrix<double, M::kParams, M::kParams>* h, typename M::Params* g) {
+  if constexpr (M::kCorrelated) {
+    if (m.correlated) return m.Normal(used, x, o, h, g);
+  }
   h->setZero();
   g->setZero();
   double cost = 0.0;
@@ -479,117 +604,53 @@ bool FitSubset(const M& m, Mask used, const SolverOptions& o, const Vec3* initia
   if (!out->x.allFinite() || !std::isfinite(out->cost)) return false;
   // A subset whose geometry leaves the fix undetermined is no candidate.
   const Eigen::LDLT<Eigen::Matrix<double, M::kParams, M::kParams>> ldlt(out->info);
-  return ldlt.info() == Eigen::Success && ldlt.rcond() > kMinRcond;
-}
-
-// Every used observation's standardised residual r_i / (sigma_i sqrt(1 - h_ii)) within `thr`, h_ii
-// the fit's leverage of it (a fit pulls towards each observation, shrinking its own residual by
-// 1 - h_ii, so the raw residual would hide a bias of a few sigmas); for arrivals, no dropped one
-// earlier than -thr sigmas. `chi2` gets the sum of the used ones' squared normalised residuals.
-template <class M>
-bool Consistent(const M& m, Mask used, const FitResult<M>& f, double thr, double* chi2) {
-  const Eigen::LDLT<Eigen::Matrix<double, M::kParams, M::kParams>> ldlt(f.info);
-  double sum = 0.0;
-  bool ok = true;
-  typename M::Params j;
-  for (int i = 0; i < m.size(); ++i) {
-    const double s = m.sigma(i);
-    const double u = m.Residual(i, f.x, &j) / s;
-    if (Has(used, i)) {
-      sum += u * u;
-      const double h = j.dot(ldlt.solve(j)) / (s * s);
-      const double shrink = std::sqrt(std::max(1.0 - h, 1e-2));
-      if (std::abs(u) > thr * shrink) ok = false;
-    } else if (M::kDelayOnly && u < -thr) {
-      ok = false;
-    }
-  }
-  *chi2 = sum;
-  return ok;
-}
-
-// SplitMix64: a small, seeded, allocation-free random stream for RANSAC.
-struct Rng {
-  std::uint64_t state;
-  std::uint64_t Next() {
-    std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
-  int Below(int n) { return static_cast<int>(Next() % static_cast<std::uint64_t>(n)); }
-};
-
-// RANSAC over samples of kMinObs + 1 observations (one redundant, so a sample can be checked), the
-// consensus refitted until it settles. Returns false without a consensus of at least `min_keep`.
-template <class M>
-bool Ransac(const M& m, int min_keep, const SolverOptions& o, Mask* out_used, FitResult<M>* out) {
-  const int n = m.size();
-  const int s = M::kMinObs + 1;
-  if (n <= s) return false;
-  Rng rng{o.seed ^ (0xD1B54A32D192ED03ull * static_cast<std::uint64_t>(n))};
-  int idx[kMax];
-  Mask best_mask = 0;
-  int best_count = 0;
-  double best_chi2 = kInf;
-  int iterations = kRansacMaxIterations;
-  for (int it = 0; it < iterations; ++it) {
-    for (int i = 0; i < n; ++i) idx[i] = i;
-    Mask sample = 0;
-    for (int k = 0; k < s; ++k) {  // partial Fisher-Yates
-      const int j = k + rng.Below(n - k);
-      std::swap(idx[k], idx[j]);
-      sample |= Mask{1} << idx[k];
-    }
-    FitResult<M> f;
-    if (!FitSubset(m, sample, o, nullptr, &f)) continue;
-    Mask inliers = 0;
-    double chi2 = 0.0;
-    bool early = false;
-    for (int i = 0; i < n; ++i) {
-      const double u = m.Residual(i, f.x, nullptr) / m.sigma(i);
-      if (std::abs(u) <= o.outlier_sigma) {
-        inliers |= Mask{1} << i;
-        chi2 += u * u;
-      } else if (M::kDelayOnly && u < -o.outlier_sigma) {
-        early = true;  // an arrival before the hypothesis allows: the sample holds a delayed one
-      }
-    }
-    if (early || (inliers & sample) != sample) continue;
-    const int count = Bits(inliers);
-    if (count > best_count || (count == best_count && chi2 < best_chi2)) {
-      best_count = count;
-      best_chi2 = chi2;
-      best_mask = inliers;
-      // Enough samples for a 99 % chance of one all-inlier draw (without replacement) at the
-      // current inlier count.
-      const double p_good =
-          static_cast<double>(Choose(count, s)) / static_cast<double>(Choose(n, s));
-      if (p_good >= 1.0 - 1e-12) {
-        iterations = std::min(iterations, std::max(kRansacMinIterations, it + 1));
-      } else if (p_good > 0.0) {
-        const double need = std::min(std::log(0.01) / std::log(1.0 - p_good),
-                                     static_cast<double>(kRansacMaxIterations));
-        iterations = std::max(kRansacMinIterations, static_cast<int>(std::ceil(need)));
-      }
-    }
-  }
-  if (best_count < min_keep) return false;
-  FitResult<M> f;
-  for (int rep = 0; rep < 3; ++rep) {
-    if (!FitSubset(m, best_mask, o, nullptr, &f)) return false;
-    Mask inliers = 0;
-    for (int i = 0; i < n; ++i) {
-      const double u = m.Residual(i, f.x, nullptr) / m.sigma(i);
-      if (std::abs(u) <= o.outlier_sigma) inliers |= Mask{1} << i;
-    }
-    if (inliers == best_mask || Bits(inliers) < min_keep) break;
-    best_mask = inliers;
-  }
-  *out_used = best_mask;
-  *out = f;
+  if (ldlt.info() != Eigen::Success || ldlt.rcond() <= kMinRcond) return false;
+  out->cov = ldlt.solve(Eigen::Matrix<double, M::kParams, M::kParams>::Identity());
   return true;
 }
+
+// A TDOA model as the robust estimator sees it (core/robust_estimator.h).
+template <class M>
+struct RobustModel {
+  using Fit = FitResult<M>;
+  static constexpr int kUnknowns = M::kParams;
+  static constexpr int kSample = M::kMinObs + 1;  // one redundant, so a sample can be checked
+  static constexpr bool kDelayOnly = M::kDelayOnly;
+  static constexpr double kSampleSlack = 1.0;  // samples are refined: the true gate
+
+  const M* m = nullptr;
+  const SolverOptions* search = nullptr;  // coarse options for the search's fits
+  const Vec3* initial = nullptr;
+
+  int size() const { return m->size(); }
+  bool Start(Mask used, Fit* f) const {
+    if (initial != nullptr) {
+      f->x = m->FromPosition(*initial, used);
+      return true;
+    }
+    return m->Start(used, &f->x);
+  }
+  bool Refine(Mask used, bool /*search*/, Fit* f) const {
+    *f = core::Refine(*m, used, f->x, *search);
+    if (!f->x.allFinite() || !std::isfinite(f->cost)) return false;
+    const Eigen::LDLT<Eigen::Matrix<double, M::kParams, M::kParams>> ldlt(f->info);
+    if (ldlt.info() != Eigen::Success || ldlt.rcond() <= kMinRcond) return false;
+    f->cov = ldlt.solve(Eigen::Matrix<double, M::kParams, M::kParams>::Identity());
+    return true;
+  }
+  bool Hypothesis(Mask sample, Fit* f) const {
+    return m->Start(sample, &f->x) && Refine(sample, true, f);
+  }
+  bool Spans(Mask used) const { return Bits(used) >= M::kMinObs; }
+  double Normalised(int i, const Fit& f) const { return m->Residual(i, f.x, nullptr) / m->sigma(i); }
+  double Chi2(Mask used, const Fit& f) const { return m->Chi2(used, f.x); }
+  double Leverage(int i, Mask /*used*/, const Fit& f) const {
+    typename M::Params j;
+    m->Residual(i, f.x, &j);
+    const double s = m->sigma(i);
+    return j.dot(f.cov * j) / (s * s);
+  }
+};
 
 // The Solution of a fit on `used`: covariance, residual RMS, coverage and degeneracy checks.
 template <class M>
@@ -651,7 +712,7 @@ Solution Failed(SolveStatus status) {
   return s;
 }
 
-// The generic solve with outlier rejection (see tdoa_solver.h for the consistency rule).
+// The generic solve with outlier rejection (core/robust_estimator.h decides what to keep).
 template <class M>
 Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
   const int n = m.size();
@@ -660,95 +721,32 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
   FitResult<M> full;
   const bool full_ok = FitSubset(m, all, o, initial, &full);
   const int min_keep = M::kMinObs + 1;
-  int k_max = n - min_keep;
-  if (o.max_rejected >= 0) k_max = std::min(k_max, o.max_rejected);
-  double chi2 = 0.0;
-  if (o.rejection == OutlierRejection::kNone || k_max <= 0 ||
-      (full_ok && Consistent(m, all, full, o.outlier_sigma, &chi2))) {
-    return full_ok ? Finish(m, all, full, o) : Failed(SolveStatus::kDegenerateGeometry);
-  }
-
   // The search fits stop early (a millimetre decides no consistency test); the chosen one is then
   // polished with the caller's options.
   SolverOptions search = o;
   search.max_iterations = std::min(o.max_iterations, 6);
   search.step_tolerance = std::max(o.step_tolerance, 1e-4);
-  const auto finish = [&](Mask used, const FitResult<M>& f) {
-    FitResult<M> g = Refine(m, used, f.x, o);
-    g.iterations += f.iterations;
-    return Finish(m, used, g, o);
-  };
-  bool use_ransac = o.rejection == OutlierRejection::kRansac;
-  const long budget =
-      o.rejection == OutlierRejection::kEnumerate ? kEnumerateBudget : kAutoEnumerateBudget;
-  // Fallback when nothing is consistent: the lowest-chi2 fit of the deepest level tried.
-  Mask fallback_used = all;
-  FitResult<M> fallback = full;
-  bool have_fallback = full_ok;
-  if (!use_ransac) {
-    long fits = 1;
-    for (int k = 1; k <= k_max; ++k) {
-      if (fits + Choose(n, k) > budget) {
-        use_ransac = o.rejection == OutlierRejection::kAuto;
-        break;
-      }
-      fits += Choose(n, k);
-      int drop[kMax];
-      for (int j = 0; j < k; ++j) drop[j] = j;
-      Mask best_used = 0;
-      FitResult<M> best;
-      double best_chi2 = kInf;
-      Mask level_used = 0;
-      FitResult<M> level_best;
-      double level_chi2 = kInf;
-      for (;;) {
-        Mask used = all;
-        for (int j = 0; j < k; ++j) used &= ~(Mask{1} << drop[j]);
-        FitResult<M> f;
-        if (FitSubset(m, used, search, initial, &f)) {
-          double c2 = 0.0;
-          const bool ok = Consistent(m, used, f, o.outlier_sigma, &c2);
-          if (ok && c2 < best_chi2) {
-            best_chi2 = c2;
-            best = f;
-            best_used = used;
-          }
-          if (c2 < level_chi2) {
-            level_chi2 = c2;
-            level_best = f;
-            level_used = used;
-          }
-        }
-        // Next combination of k indices out of n, in lexicographic order.
-        int j = k - 1;
-        while (j >= 0 && drop[j] == n - k + j) --j;
-        if (j < 0) break;
-        ++drop[j];
-        for (int t = j + 1; t < k; ++t) drop[t] = drop[t - 1] + 1;
-      }
-      if (best_used != 0) return finish(best_used, best);
-      if (level_used != 0) {
-        fallback = level_best;
-        fallback_used = level_used;
-        have_fallback = true;
-      }
-    }
+  RobustModel<M> rm;
+  rm.m = &m;
+  rm.search = &search;
+  rm.initial = initial;
+  if (o.rejection == OutlierRejection::kNone || robust::MaxDrop(n, min_keep, o) <= 0 ||
+      (full_ok && robust::Consistent(rm, all, full, o))) {
+    return full_ok ? Finish(m, all, full, o) : Failed(SolveStatus::kDegenerateGeometry);
   }
-  if (use_ransac) {
-    Mask used = 0;
-    FitResult<M> f;
-    const int keep = std::max(min_keep, n - std::max(k_max, 0));
-    if (Ransac(m, keep, search, &used, &f)) {
-      double c2 = 0.0;
-      if (Consistent(m, used, f, o.outlier_sigma, &c2) || !have_fallback) {
-        return finish(used, f);
-      }
-      fallback = f;
-      fallback_used = used;
-    }
+  const robust::Choice<RobustModel<M>> c = robust::Search(rm, o, min_keep);
+  Mask used = all;
+  FitResult<M> f = full;
+  // Evidence: the subset must beat the all-observation fit by more than a gate^2 per drop.
+  if (c.found && (!full_ok || robust::Score(rm, c.used, c.fit, o) < robust::Score(rm, all, full, o))) {
+    used = c.used;
+    f = c.fit;
+  } else if (!full_ok) {
+    return Failed(SolveStatus::kDegenerateGeometry);
   }
-  if (!have_fallback) return Failed(SolveStatus::kDegenerateGeometry);
-  return finish(fallback_used, fallback);
+  FitResult<M> g = Refine(m, used, f.x, o);
+  g.iterations += f.iterations;
+  return Finish(m, used, g, o);
 }
 
 bool ValidVec(const Vec3& v) { return v.allFinite(); }
@@ -793,6 +791,7 @@ Solution SolvePairs(const PairObservation* obs, int n, double height, const Solv
   m.obs = obs;
   m.n = n;
   m.height = height;
+  m.SetCovariance();
   return Solve(m, options, initial);
 }
 

@@ -1,5 +1,5 @@
 // TDOA positioning of one blink.
-//   pairs:     dd_k = |p - b_k| - |p - a_k| + n_k,            n_k ~ N(0, sigma_k^2), independent
+//   pairs:     dd_k = |p - b_k| - |p - a_k| + n_k,            n_k ~ N(0, C), C from the anchors named
 //   arrivals:  c * toa_i = |p - a_i| + c * t0 + n_i,          n_i ~ N(0, sigma_i^2), independent
 // Differences of arrivals to a reference anchor r, dd_i = |p - a_i| - |p - a_r|, have the correlated
 // covariance diag(s_i^2) + s_r^2 1 1^T (sigma^2 (I + 1 1^T) for equal sigmas). Rather than whitening
@@ -20,16 +20,19 @@
 //
 // Minimum observations: arrivals 3 (2D) / 4 (3D); pairs 2 (2D) / 3 (3D). Fewer: kTooFewAnchors.
 // Collinear (2D) / coplanar (3D) anchors without an `initial`: kDegenerateGeometry. Never NaN.
-// Outlier rejection (SolverOptions.rejection) works on observations: arrivals (so an NLOS reference is
-// dropped like any other and the reference re-chosen) or pairs. A subset is consistent when every used
-// observation's standardised residual r_i / (sigma_i sqrt(1 - h_ii)) (h_ii its leverage) is within
-// outlier_sigma and, for arrivals, no dropped arrival is early by more than outlier_sigma sigmas
-// (NLOS only delays). kEnumerate drops 1, 2, ... observations and keeps the consistent subset of
-// the fewest drops with the least chi^2 (at most 4096 subset fits); kRansac samples minimum + 1
-// observations (seeded by SolverOptions.seed and n); kAuto enumerates while that takes <= 256 fits,
-// then RANSAC. With no consistent subset the least-chi^2 fit of the deepest level is returned (its
-// residual_rms shows it). max_rejected = -1 keeps at least one observation beyond the minimum
-// (arrivals: 4 in 2D, 5 in 3D; pairs: 3 in 2D, 4 in 3D).
+// Pairs that share an anchor share its noise: C = D V D^T with D the pair-anchor incidence matrix
+// (+1 at b, -1 at a) and V the anchors' variances (each the mean s_k^2 / 2 of its pairs; C is then
+// scaled so that its diagonal is exactly s_k^2). A common reference gives sigma^2 (I + 1 1^T), a
+// chain a tridiagonal C; pairs sharing no anchor stay independent. The pairs are whitened with it
+// (Cholesky of the used pairs' block), which makes pairs to a common reference the arrivals'
+// estimator. Anchors are matched by exact position.
+// Outlier rejection (SolverOptions.rejection): core/robust_estimator.h, shared with the TOA solver
+// (evidence first; one consistency rule; enumeration of subsets with screened starts, or seeded
+// RANSAC; kAuto enumerates while that takes <= 256 subsets). It works on observations: arrivals (so
+// an NLOS reference is dropped like any other and the reference re-chosen; arrivals are delay-only)
+// or pairs. RANSAC samples minimum + 1 observations (seeded by SolverOptions.seed and n), each
+// refined. At least one observation beyond the minimum is kept (arrivals: 4 in 2D, 5 in 3D; pairs:
+// 3 in 2D, 4 in 3D).
 #pragma once
 
 #include "core/solution.h"
@@ -64,7 +67,7 @@ Solution SolveTdoaArrivals2D(const ArrivalObservation* obs, int n, double height
                              const SolverOptions& options, const Vec3* initial = nullptr);
 Solution SolveTdoaArrivals3D(const ArrivalObservation* obs, int n, const SolverOptions& options,
                              const Vec3* initial = nullptr);
-// Independent pairs. Bits of Solution::rejected index `obs`. The linear start chains the pairs into
+// Pairs (correlated where they share anchors, see above). Bits of Solution::rejected index `obs`. The linear start chains the pairs into
 // pseudo-arrivals over the anchors they connect (anchors are matched by exact position).
 Solution SolveTdoaPairs2D(const PairObservation* obs, int n, double height,
                           const SolverOptions& options, const Vec3* initial = nullptr);

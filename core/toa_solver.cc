@@ -1,5 +1,7 @@
 #include "core/toa_solver.h"
 
+#include "core/robust_estimator.h"
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -36,15 +38,7 @@ struct Problem {
   double height = 0.0;  // 2D only, shifted
 };
 
-// Chi-square 99 % quantile by Wilson-Hilferty (within 1 % for dof >= 1).
-double ChiSquare99(int dof) {
-  if (dof <= 0) return 0.0;
-  const double v = dof;
-  const double t = 1.0 - 2.0 / (9.0 * v) + 2.3263478740 * std::sqrt(2.0 / (9.0 * v));
-  return v * t * t * t;
-}
-
-int PopCount(std::uint32_t m) { return __builtin_popcount(m); }
+int PopCount(std::uint32_t m) { return robust::Bits(m); }
 
 template <int D>
 bool Prepare(const RangeObservation* obs, int n, double height, Problem<D>* pr, SolveStatus* why) {
@@ -65,7 +59,7 @@ bool Prepare(const RangeObservation* obs, int n, double height, Problem<D>* pr, 
     }
     const Vec3 a = o.anchor - pr->shift;
     pr->a[i] = a.template head<D>();
-    const double s = o.nlos_hint ? o.sigma * kNlosHintSigmaFactor : o.sigma;
+    const double s = EffectiveSigma(o);
     pr->sigma[i] = s;
     pr->w[i] = 1.0 / (s * s);
     pr->d[i] = o.range;
@@ -204,7 +198,7 @@ bool LinearStartFrom(const LinearTerms<D>& lt, int n, std::uint32_t mask, VecD<D
 }
 
 template <int D>
-struct Fit {
+struct GnFit {
   VecD<D> p = VecD<D>::Zero();
   MatD<D> h = MatD<D>::Zero();  // J^T W J at p (undamped)
   double cost = kInf;           // sum of w r^2 (with the extra weights)
@@ -258,7 +252,7 @@ double CostAt(const Problem<D>& pr, std::uint32_t mask, const VecD<D>& p) {
 // Gauss-Newton from p0; LM damping after a step that raised the cost. False on a numerical failure.
 template <int D>
 bool GaussNewton(const Problem<D>& pr, std::uint32_t mask, const double* extra, const VecD<D>& p0,
-                 const SolverOptions& opt, Fit<D>* fit) {
+                 const SolverOptions& opt, GnFit<D>* fit) {
   double buf[kMax];
   VecD<D> p = p0;
   MatD<D> h;
@@ -336,232 +330,65 @@ Vec3 ToSite(const Problem<D>& pr, const VecD<D>& p) {
   return out;
 }
 
-// The fit passes the outlier test: cost within the chi-square 99 % quantile and no kept residual
-// beyond outlier_sigma; dropped ones not grossly short (NLOS only lengthens ranges).
+// The TOA model of the robust estimator (core/robust_estimator.h). Its masks name the used
+// observations; the solver's own masks (Accumulate, GaussNewton, GeometryOk) name the dropped ones.
 template <int D>
-bool Consistent(const Problem<D>& pr, std::uint32_t mask, const Fit<D>& fit,
-                const SolverOptions& opt) {
-  const int used = pr.n - PopCount(mask);
-  if (fit.cost > ChiSquare99(used - D)) return false;
-  for (int i = 0; i < pr.n; ++i) {
-    const double z = fit.res[i] / pr.sigma[i];
-    if (mask >> i & 1u) {
-      if (z < -opt.outlier_sigma) return false;
-    } else if (std::abs(z) > opt.outlier_sigma) {
-      return false;
-    }
-  }
-  return true;
-}
+struct ToaModel {
+  using Fit = GnFit<D>;
+  static constexpr int kUnknowns = D;
+  static constexpr int kSample = D + 1;     // a minimal linear start
+  static constexpr bool kDelayOnly = true;  // NLOS only lengthens a range
+  static constexpr double kSampleSlack = 2.0;  // a minimal start is noisy: a loose consensus gate
 
-// Linear start on the unmasked observations (or p0 when given) then Gauss-Newton.
-template <int D>
-bool FitSubset(const Problem<D>& pr, std::uint32_t mask, const VecD<D>* p0,
-               const SolverOptions& opt, Fit<D>* fit) {
-  VecD<D> start;
-  if (p0) {
-    start = *p0;
-  } else if (!LinearStart<D>(pr, mask, &start)) {
-    return false;
-  }
-  return GaussNewton<D>(pr, mask, nullptr, start, opt, fit);
-}
+  const Problem<D>* pr = nullptr;
+  const LinearTerms<D>* lt = nullptr;
+  const SolverOptions* opt = nullptr;
+  std::uint32_t all = 0;
 
-std::uint64_t SplitMix(std::uint64_t* state) {
-  std::uint64_t z = (*state += 0x9E3779B97F4A7C15ull);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
-
-// Largest number of observations the robust path may drop.
-int MaxDrop(int n, int dims, const SolverOptions& opt) {
-  int k = opt.max_rejected < 0 ? n - (dims + 2) : std::min(opt.max_rejected, n - (dims + 1));
-  return std::max(0, k);
-}
-
-template <int D>
-double PerDof(const Fit<D>& fit, int used) {
-  return fit.cost / std::max(1, used - D);
-}
-
-// A subset's linear start is worth refining only when it nearly passes already: the start of a
-// subset free of outliers lies within noise of its least-squares point, so its cost is within a few
-// chi-square units of the minimum and its residuals within a few sigmas, while a subset that keeps
-// an NLOS range of several sigmas starts far outside. Generous on purpose: a subset let through is
-// still refined and tested in full, only one screened out is never looked at again.
-template <int D>
-bool WorthRefining(const Problem<D>& pr, std::uint32_t mask, const VecD<D>& p,
-                   const SolverOptions& opt, double* cost_out) {
-  const int used = pr.n - PopCount(mask);
-  const double cost_limit = 4.0 * ChiSquare99(used - D) + 16.0;
-  const double z_limit = 2.0 * opt.outlier_sigma + 2.0;
-  double cost = 0.0;
-  bool ok = true;
-  for (int i = 0; i < pr.n; ++i) {
-    const double r = pr.d[i] - std::sqrt((p - pr.a[i]).squaredNorm() + pr.dz2[i]);
-    const double z = r / pr.sigma[i];
-    if (mask >> i & 1u) {
-      if (z < -z_limit) ok = false;  // a dropped range far too short: NLOS only lengthens
-      continue;
-    }
-    if (std::abs(z) > z_limit) ok = false;
-    cost += z * z;
-  }
-  *cost_out = cost;
-  return ok && cost <= cost_limit;
-}
-
-// Drops 1..k observations; the first count with a consistent subset wins (least cost). Each
-// subset's linear start comes from the precomputed sums and is screened (WorthRefining) before
-// Gauss-Newton; subsets whose anchors do not span the unknowns are skipped; when no subset is
-// consistent, the one whose start had the least cost per degree of freedom is refined for the
-// fallback.
-template <int D>
-bool Enumerate(const Problem<D>& pr, const SolverOptions& opt, Fit<D>* best, std::uint32_t* mask,
-               double* best_per_dof) {
-  const int n = pr.n;
-  const int kmax = MaxDrop(n, D, opt);
-  LinearTerms<D> lt;
-  PrepareLinear<D>(pr, &lt);
-  Fit<D> fit;
-  double fallback_per_dof = kInf;
-  std::uint32_t fallback = 0;
-  VecD<D> fallback_start = VecD<D>::Zero();
-  for (int k = 1; k <= kmax; ++k) {
-    bool found = false;
-    double found_cost = kInf;
-    const int used = n - k;
-    // Gosper's hack: every n-bit mask with k bits set.
-    std::uint32_t m = (1u << k) - 1u;
-    const std::uint64_t limit = 1ull << n;
-    while (m < limit) {
-      VecD<D> start;
-      double start_cost = kInf;
-      if (LinearStartFrom<D>(lt, n, m, &start)) {
-        // A subset whose anchors are collinear (2D) / coplanar (3D) fits the tag and its mirror
-        // image alike: never a candidate (RANSAC skips such samples too).
-        const bool worth = WorthRefining<D>(pr, m, start, opt, &start_cost);
-        if (worth && GeometryOk<D>(pr, m, nullptr, nullptr) &&
-            GaussNewton<D>(pr, m, nullptr, start, opt, &fit) && Consistent<D>(pr, m, fit, opt)) {
-          if (fit.cost < found_cost) {
-            found = true;
-            found_cost = fit.cost;
-            *best = fit;
-            *mask = m;
-          }
-        } else if (!found && start_cost / std::max(1, used - D) < fallback_per_dof &&
-                   GeometryOk<D>(pr, m, nullptr, nullptr)) {
-          fallback_per_dof = start_cost / std::max(1, used - D);
-          fallback = m;
-          fallback_start = start;
-        }
-      }
-      const std::uint32_t c = m & (~m + 1u);
-      const std::uint32_t r = m + c;
-      if (r == 0u) break;
-      m = (((r ^ m) >> 2) / c) | r;
-    }
-    if (found) return true;
-  }
-  if (fallback != 0 && GaussNewton<D>(pr, fallback, nullptr, fallback_start, opt, &fit)) {
-    const int used = n - PopCount(fallback);
-    if (PerDof<D>(fit, used) < *best_per_dof) {
-      *best_per_dof = PerDof<D>(fit, used);
-      *best = fit;
-      *mask = fallback;
-    }
-  }
-  return false;
-}
-
-// Seeded minimal subsets, MSAC score, refit on the consensus until it settles.
-template <int D>
-bool Ransac(const Problem<D>& pr, const SolverOptions& opt, Fit<D>* best, std::uint32_t* mask,
-            double* best_per_dof) {
-  const int n = pr.n;
-  const int m = D + 1;
-  const int kmax = MaxDrop(n, D, opt);
-  const std::uint32_t all = n == 32 ? 0xFFFFFFFFu : ((1u << n) - 1u);
-  std::uint64_t state = opt.seed;
-  const double t2 = opt.outlier_sigma * opt.outlier_sigma;
-  double best_score = kInf;
-  std::uint32_t best_inliers = 0;
-  int iterations = 64;
-  for (int it = 0; it < iterations; ++it) {
-    std::uint32_t pick = 0;
-    while (PopCount(pick) < m) pick |= 1u << (SplitMix(&state) % static_cast<std::uint64_t>(n));
-    const std::uint32_t sub_mask = all & ~pick;
-    if (!GeometryOk<D>(pr, sub_mask, nullptr, nullptr)) continue;
+  int size() const { return pr->n; }
+  bool Start(std::uint32_t used, Fit* f) const {
     VecD<D> p;
-    if (!LinearStart<D>(pr, sub_mask, &p)) continue;
-    double score = 0.0;
-    std::uint32_t inliers = 0;
-    int count = 0;
-    for (int i = 0; i < n; ++i) {
-      const double r = pr.d[i] - std::sqrt((p - pr.a[i]).squaredNorm() + pr.dz2[i]);
-      const double z2 = r * r * pr.w[i];
-      // The minimal fit is noisy: a loose (2x) gate for the consensus, the true one at the refit.
-      if (z2 < 4.0 * t2) {
-        inliers |= 1u << i;
-        ++count;
-        score += z2;
-      } else {
-        score += 4.0 * t2;
-      }
+    if (!LinearStartFrom<D>(*lt, pr->n, all & ~used, &p)) return false;
+    f->p = p;
+    f->cost = 0.0;
+    for (int i = 0; i < pr->n; ++i) {
+      f->res[i] = pr->d[i] - std::sqrt((p - pr->a[i]).squaredNorm() + pr->dz2[i]);
+      if (used >> i & 1u) f->cost += pr->w[i] * f->res[i] * f->res[i];
     }
-    if (score < best_score && count >= n - kmax) {
-      best_score = score;
-      best_inliers = inliers;
-      // Adaptive count for 99 % confidence of one clean sample.
-      const double eps = static_cast<double>(count) / n;
-      const double pclean = std::pow(eps, m);
-      if (pclean > 0.999999) {
-        iterations = it + 1;
-      } else if (pclean > 0.0) {
-        const double need = std::log(0.01) / std::log(1.0 - pclean);
-        iterations = std::min(iterations, std::max(it + 1, static_cast<int>(std::ceil(need))));
-      }
-    }
-  }
-  if (best_inliers == 0) return false;
-  std::uint32_t cur = all & ~best_inliers;
-  Fit<D> fit;
-  for (int round = 0; round < 4; ++round) {
-    if (!FitSubset<D>(pr, cur, nullptr, opt, &fit)) return false;
-    std::uint32_t next = 0;
-    for (int i = 0; i < n; ++i) {
-      const double z = fit.res[i] / pr.sigma[i];
-      if (std::abs(z) > opt.outlier_sigma) next |= 1u << i;
-    }
-    if (PopCount(next) > kmax || next == cur) break;
-    cur = next;
-  }
-  const int used = n - PopCount(cur);
-  if (Consistent<D>(pr, cur, fit, opt) || PerDof<D>(fit, used) < *best_per_dof) {
-    *best = fit;
-    *mask = cur;
-    *best_per_dof = PerDof<D>(fit, used);
     return true;
   }
-  return false;
-}
+  bool Hypothesis(std::uint32_t sample, Fit* f) const { return Start(sample, f); }
+  bool Refine(std::uint32_t used, bool /*search*/, Fit* f) const {
+    const VecD<D> p0 = f->p;
+    return GaussNewton<D>(*pr, all & ~used, nullptr, p0, *opt, f);
+  }
+  bool Spans(std::uint32_t used) const { return GeometryOk<D>(*pr, all & ~used, nullptr, nullptr); }
+  double Normalised(int i, const Fit& f) const { return f.res[i] / pr->sigma[i]; }
+  double Chi2(std::uint32_t used, const Fit& f) const {
+    double c = 0.0;
+    for (int i = 0; i < pr->n; ++i) {
+      if (used >> i & 1u) c += pr->w[i] * f.res[i] * f.res[i];
+    }
+    return c;
+  }
+  double Leverage(int i, std::uint32_t /*used*/, const Fit& f) const {
+    const VecD<D> diff = f.p - pr->a[i];
+    const double dist = std::sqrt(diff.squaredNorm() + pr->dz2[i]);
+    if (!(dist > 1e-9)) return 0.0;
+    const VecD<D> j = diff / dist;
+    const double det = f.h.determinant();
+    if (!(std::abs(det) > 1e-300)) return 0.0;
+    return pr->w[i] * j.dot(f.h.inverse() * j);
+  }
+};
 
 // Huber / Cauchy by iteratively reweighted refits of the kept observations.
 template <int D>
-void Irls(const Problem<D>& pr, std::uint32_t mask, const SolverOptions& opt, Fit<D>* fit) {
+void Irls(const Problem<D>& pr, std::uint32_t mask, const SolverOptions& opt, GnFit<D>* fit) {
   double extra[kMax];
-  const double k = opt.loss_scale > 0.0 ? opt.loss_scale : 1.5;
   for (int round = 0; round < 5; ++round) {
-    for (int i = 0; i < pr.n; ++i) {
-      const double u = std::abs(fit->res[i]) / pr.sigma[i];
-      if (opt.loss == RobustLoss::kHuber) {
-        extra[i] = u <= k ? 1.0 : k / u;
-      } else {
-        extra[i] = 1.0 / (1.0 + (u / k) * (u / k));
-      }
-    }
-    Fit<D> next;
+    for (int i = 0; i < pr.n; ++i) extra[i] = robust::LossWeight(opt, fit->res[i] / pr.sigma[i]);
+    GnFit<D> next;
     if (!GaussNewton<D>(pr, mask, extra, fit->p, opt, &next)) return;
     const double moved = (next.p - fit->p).norm();
     *fit = next;
@@ -624,7 +451,7 @@ Solution Solve(const RangeObservation* obs, int n, double height, const SolverOp
     return sol;
   }
 
-  Fit<D> best;
+  GnFit<D> best;
   VecD<D> start;
   if (initial) {
     start = (*initial - pr.shift).template head<D>();
@@ -641,7 +468,7 @@ Solution Solve(const RangeObservation* obs, int n, double height, const SolverOp
     const VecD<D> mirror = best.p - 2.0 * (best.p - centroid).dot(normal) * normal;
     const double floor_cost = std::max(best.cost, static_cast<double>(n - D));
     if ((mirror - best.p).norm() > 1e-3 && CostAt<D>(pr, none, mirror) < 10.0 * floor_cost) {
-      Fit<D> other;
+      GnFit<D> other;
       if (GaussNewton<D>(pr, none, nullptr, mirror, opt, &other) && other.converged &&
           (other.p - best.p).norm() > 1e-3) {
         const bool tie = std::abs(other.cost - best.cost) < kMirrorTie;
@@ -651,19 +478,25 @@ Solution Solve(const RangeObservation* obs, int n, double height, const SolverOp
   }
 
   std::uint32_t mask = 0;
-  if (opt.rejection != OutlierRejection::kNone && !Consistent<D>(pr, none, best, opt)) {
-    double best_per_dof = PerDof<D>(best, n);
-    Fit<D> robust = best;
-    std::uint32_t robust_mask = 0;
-    bool enumerate = opt.rejection == OutlierRejection::kEnumerate ||
-                     (opt.rejection == OutlierRejection::kAuto && n <= 8);
-    if (enumerate) {
-      Enumerate<D>(pr, opt, &robust, &robust_mask, &best_per_dof);
-    } else {
-      Ransac<D>(pr, opt, &robust, &robust_mask, &best_per_dof);
+  if (opt.rejection != OutlierRejection::kNone) {
+    LinearTerms<D> lt;
+    PrepareLinear<D>(pr, &lt);
+    ToaModel<D> model;
+    model.pr = &pr;
+    model.lt = &lt;
+    model.opt = &opt;
+    model.all = robust::AllMask(n);
+    if (!robust::Consistent(model, model.all, best, opt)) {
+      // Keep at least dims + 2 (dims + 1 when the caller sets max_rejected).
+      const int min_keep = opt.max_rejected < 0 ? D + 2 : D + 1;
+      const robust::Choice<ToaModel<D>> c = robust::Search(model, opt, min_keep);
+      // Evidence: the subset must beat the all-anchor fit by more than a gate^2 per drop.
+      if (c.found && robust::Score(model, c.used, c.fit, opt) <
+                         robust::Score(model, model.all, best, opt)) {
+        best = c.fit;
+        mask = model.all & ~c.used;
+      }
     }
-    best = robust;
-    mask = robust_mask;
   }
   // The kept anchors must still span the unknowns (a RANSAC consensus or a fallback may not).
   if (mask != 0 && !GeometryOk<D>(pr, mask, nullptr, nullptr)) {
@@ -737,6 +570,16 @@ Solution SolveToaLinear2D(const RangeObservation* obs, int n, double height) {
 
 Solution SolveToaLinear3D(const RangeObservation* obs, int n) {
   return SolveLinear<3>(obs, n, 0.0);
+}
+
+double NlosSigmaFactor(double power_gap_db) {
+  if (!std::isfinite(power_gap_db)) return 1.0;
+  return std::clamp(1.0 + 0.5 * (power_gap_db - 3.0), 1.0, 5.0);
+}
+
+double EffectiveSigma(const RangeObservation& obs) {
+  if (std::isfinite(obs.power_gap_db)) return obs.sigma * NlosSigmaFactor(obs.power_gap_db);
+  return obs.nlos_hint ? obs.sigma * kNlosHintSigmaFactor : obs.sigma;
 }
 
 double ToaResidual(const RangeObservation& obs, const Vec3& p, Vec3* jacobian) {

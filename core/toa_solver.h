@@ -23,36 +23,48 @@
 // solution of lower cost; when the two costs are within 1 (chi-square units, i.e. the data cannot
 // tell them apart) it keeps the lower one: tags sit below anchors.
 //
-// Robust path (SolverOptions::rejection != kNone): a plain fit first; only when it fails the test
-// (cost above the chi-square 99 % quantile of its degrees of freedom, or a residual beyond
-// outlier_sigma sigmas) are subsets searched. NLOS only lengthens a range, so a subset is
-// consistent when its kept residuals lie within outlier_sigma sigmas, its cost passes the
-// chi-square test, and none of the dropped observations is more than outlier_sigma sigmas *shorter*
-// than the fit predicts. kEnumerate drops 1, 2, ... observations and stops at the first count with
-// a consistent subset (the one of least cost). kRansac samples minimal subsets (dims + 1) with a
-// seeded generator, scores them with truncated squared residuals (MSAC) and refits on the
-// consensus. kAuto: enumerate for n <= 8, RANSAC above. When no subset is consistent, the least
-// cost per degree of freedom among those tried is returned (status kOk; residual_rms tells).
-// A subset whose anchors are collinear (2D) / coplanar (3D) is never kept (it fits the tag's mirror
-// image as well as the tag); a result whose kept anchors do not span the unknowns is
-// kDegenerateGeometry. Enumeration computes each subset's linear start from per-observation sums
-// and refines (Gauss-Newton) only the starts that nearly pass the test already.
+// Robust path (SolverOptions::rejection != kNone): core/robust_estimator.h, the estimator the TDOA
+// solvers share (evidence first: the all-anchor fit is kept when it passes the consistency test at
+// SolverOptions::false_alarm; subsets are searched only when it fails). The TOA model: ranges are
+// delay-only (NLOS lengthens them), a subset's cheap start is the linear start from per-observation
+// sums (O(k) per subset), RANSAC samples minimal subsets (dims + 1) with a 2x consensus gate; at
+// least dims + 2 ranges are kept (dims + 1 when max_rejected is set). A subset whose anchors are
+// collinear (2D) / coplanar (3D) is never kept (it fits the tag's mirror image as well as the
+// tag); a result whose kept anchors do not span the unknowns is kDegenerateGeometry.
 // RobustLoss Huber/Cauchy: iteratively reweighted refits (IRLS) of the kept observations.
 #pragma once
+
+#include <limits>
 
 #include "core/solution.h"
 
 namespace rtls::core {
 
-// A range with the receiver's NLOS hint counts with this many times its sigma.
+// A range with the receiver's binary NLOS hint (and no power gap) counts with this many times its
+// sigma.
 inline constexpr double kNlosHintSigmaFactor = 3.0;
+
+// Graded down-weighting by the DW1000's power gap g = rssi - fp_rssi (dB): a range counts with
+//   sigma * clamp(1 + (g - 3) / 2, 1, 5),
+// i.e. unchanged up to 3 dB, 2x at 5 dB, 3x at 7 dB, 5x from 11 dB. Fitted to the labelled DW1000
+// links of kolakowski-nlos-twr (docs/robust.md): the RMS range error beyond the LOS bias grows
+// from 1.2-1.5 LOS sigmas at 2-3 dB to 2.3 at 4, 2.9 at 5, 3.3-5 at 6-10 and 5-8 at 12-14 dB; the
+// graded factor halves the calibration error of the binary 3x-above-6-dB hint (Gaussian NLL 0.06
+// against 0.60 nats per range; tests/core/toa_nlos_hint_test.cc).
+double NlosSigmaFactor(double power_gap_db);
 
 struct RangeObservation {
   Vec3 anchor = Vec3::Zero();
   double range = 0.0;      // m, already corrected for the anchor's bias
   double sigma = 0.05;     // m
-  bool nlos_hint = false;  // the receiver's own NLOS hint (rssi - fp_rssi); inflates sigma
+  bool nlos_hint = false;  // the receiver's own NLOS hint; inflates sigma (kNlosHintSigmaFactor)
+  // rssi - fp_rssi in dB where the receiver reports both (NaN: unknown); when finite it grades the
+  // sigma (NlosSigmaFactor) and nlos_hint is not used.
+  double power_gap_db = std::numeric_limits<double>::quiet_NaN();
 };
+
+// The sigma a solver uses for `obs`: sigma times the power gap's factor, or the hint's.
+double EffectiveSigma(const RangeObservation& obs);
 
 // Solves x, y with z fixed at `height`. `initial` (optional) skips the linear start.
 // Bits of Solution::rejected index `obs`; n <= kMaxAnchorsPerEpoch.

@@ -23,10 +23,6 @@ bool ValidObservations(const RangeObservation* obs, int n) {
   return true;
 }
 
-double EffectiveSigma(const RangeObservation& o) {
-  return o.nlos_hint ? o.sigma * kNlosHintSigmaFactor : o.sigma;
-}
-
 // Solves the (dims x dims) weighted normal equations of the differenced circle equations.
 // Rows: -2 (a_i - a_m)^T p = rho_i^2 - rho_m^2 - (|a_i|^2 - |a_m|^2), m the weighted mean.
 template <int kDims>

@@ -84,15 +84,44 @@ struct McResult {
   double bounds_h_rmse = 0.0;  // the same from core/bounds.h
   double max_bound_mismatch = 0.0;  // max relative difference of this test's CRB and bounds.h's
   int failed = 0;
+  int rejected = 0;  // fixes with at least one observation rejected
   std::vector<double> horizontal_errors;
 };
 
-McResult RunLos(bool three_d, int fixes) {
-  std::mt19937_64 rng(three_d ? 2027 : 2026);
+// How a blink reaches the solver: as arrivals, or as pairs (a common reference, anchor 0, or a
+// chain 0-1, 1-2, ...) with the pair sigma sqrt(2) sigma of two arrivals.
+enum class Form { kArrivals, kStarPairs, kChainPairs };
+
+std::vector<PairObservation> Pairs(const std::vector<ArrivalObservation>& arr, Form form) {
+  std::vector<PairObservation> pairs;
+  for (std::size_t i = 1; i < arr.size(); ++i) {
+    const ArrivalObservation& a = form == Form::kStarPairs ? arr[0] : arr[i - 1];
+    const ArrivalObservation& b = arr[i];
+    pairs.push_back({a.anchor, b.anchor, kSpeedOfLight * (b.toa - a.toa), std::sqrt(2.0) * kSigma});
+  }
+  return pairs;
+}
+
+Solution SolveBlink(const std::vector<ArrivalObservation>& obs, Form form, bool three_d,
+                    double height, const SolverOptions& o) {
+  const int n = static_cast<int>(obs.size());
+  if (form == Form::kArrivals) {
+    return three_d ? SolveTdoaArrivals3D(obs.data(), n, o)
+                   : SolveTdoaArrivals2D(obs.data(), n, height, o);
+  }
+  const std::vector<PairObservation> pairs = Pairs(obs, form);
+  return three_d ? SolveTdoaPairs3D(pairs.data(), n - 1, o)
+                 : SolveTdoaPairs2D(pairs.data(), n - 1, height, o);
+}
+
+McResult RunLos(bool three_d, int fixes, OutlierRejection rejection = OutlierRejection::kNone,
+                Form form = Form::kArrivals, std::uint64_t seed = 0) {
+  std::mt19937_64 rng(seed != 0 ? seed : three_d ? 2027 : 2026);
   const std::vector<Vec3> anchors = Anchors8();
   const std::vector<Vec3> points = TruthPoints();
   SolverOptions o;
   o.max_iterations = 20;
+  o.rejection = rejection;
   McResult r;
   double sum_sq = 0.0;
   double sum_trace = 0.0;
@@ -112,12 +141,12 @@ McResult RunLos(bool three_d, int fixes) {
     r.max_bound_mismatch =
         std::max(r.max_bound_mismatch, std::abs(trace_h - crb.trace()) / crb.trace());
     const auto obs = Blink(anchors, truth, rng, 0.0);
-    const Solution s = three_d ? SolveTdoaArrivals3D(obs.data(), 8, o)
-                               : SolveTdoaArrivals2D(obs.data(), 8, truth.z(), o);
+    const Solution s = SolveBlink(obs, form, three_d, truth.z(), o);
     if (!s.ok()) {
       ++r.failed;
       continue;
     }
+    r.rejected += s.rejected != 0 ? 1 : 0;
     const Vec3 e = s.pos - truth;
     sum_sq += e.head(dims).squaredNorm();
     r.horizontal_errors.push_back(e.head<2>().norm());
@@ -155,9 +184,57 @@ TEST(TdoaMonteCarlo, LosRmseIn3DIsWithinTenPercentOfTheCramerRaoBound) {
   EXPECT_LT(r.max_bound_mismatch, 1e-9);
 }
 
+TEST(TdoaMonteCarlo, LosWithRejectionOnStaysWithinTwoPercentOfTheBound) {
+  // Evidence first: the all-arrival fit is kept unless its chi^2 or a standardised residual fails
+  // at the 1 % false-alarm rate, so rejection costs (almost) nothing in line of sight. 20000 fixes
+  // estimate the RMSE ratio to ~0.5 %; the same blinks solved with rejection off are the reference.
+  for (const bool three_d : {false, true}) {
+    const McResult on = RunLos(three_d, 20000, OutlierRejection::kAuto, Form::kArrivals, 31);
+    const McResult off = RunLos(three_d, 20000, OutlierRejection::kNone, Form::kArrivals, 31);
+    std::printf("%s LOS arrivals, rejection auto: RMSE %.4f m, CRB %.4f m, ratio %.4f (off %.4f), "
+                "fixes with a rejection %d of 20000\n",
+                three_d ? "3D" : "2D", on.rmse, on.crb_rmse, on.rmse / on.crb_rmse,
+                off.rmse / off.crb_rmse, on.rejected);
+    // Seen: 2D 1.0111 (off 1.0002), 82 fixes with a rejection; 3D 1.0116 (off 0.9981), 79. Before
+    // the shared estimator: 2D 1.0313 with 390, 3D 1.0490 with 356.
+    EXPECT_EQ(on.failed, 0);
+    EXPECT_LE(on.rmse / on.crb_rmse, 1.02);
+    EXPECT_LE(on.rmse / off.rmse, 1.02);
+    EXPECT_LE(on.rejected, 20000 / 100);
+  }
+}
+
+TEST(TdoaMonteCarlo, PairsSharingAnchorsAreWhitenedAndReachTheBound) {
+  // The same blinks as pairs to a common reference (covariance sigma^2 (I + 1 1^T) with sigma the
+  // arrival's) and as a chain (tridiagonal, -sigma^2 off the diagonal): whitened with the
+  // covariance built from the anchors they name, both are the arrivals' estimator and reach the
+  // arrivals' bound. Weighted as independent they reached 1.097x (star) before.
+  for (const Form form : {Form::kStarPairs, Form::kChainPairs}) {
+    for (const OutlierRejection rej : {OutlierRejection::kNone, OutlierRejection::kAuto}) {
+      const McResult r = RunLos(false, 20000, rej, form, 32);
+      std::printf("2D LOS %s pairs, rejection %s: RMSE %.4f m, CRB %.4f m, ratio %.4f, "
+                  "fixes with a rejection %d\n",
+                  form == Form::kStarPairs ? "star" : "chain",
+                  rej == OutlierRejection::kNone ? "none" : "auto", r.rmse, r.crb_rmse,
+                  r.rmse / r.crb_rmse, r.rejected);
+      EXPECT_EQ(r.failed, 0);
+      // Seen: star none 0.9990, auto 1.0047; chain none 0.9990, auto 1.0276 (a rejected chain pair
+      // costs more than a rejected star pair). Before (independent weights): star 1.2263 / 1.2483,
+      // chain 1.4414 / 1.5495.
+      const bool chain_auto = form == Form::kChainPairs && rej == OutlierRejection::kAuto;
+      EXPECT_LE(r.rmse / r.crb_rmse, chain_auto ? 1.035 : 1.02);
+    }
+  }
+  const McResult three = RunLos(true, 5000, OutlierRejection::kAuto, Form::kStarPairs, 33);
+  std::printf("3D LOS star pairs, rejection auto: ratio %.4f\n", three.rmse / three.crb_rmse);
+  // Seen 1.0071 (1.1436 before).
+  EXPECT_LE(three.rmse / three.crb_rmse, 1.04);  // 5000 fixes: ~1 % Monte Carlo error
+}
+
 struct NlosResult {
   ErrorStats stats;
   double los_crb = 0.0;  // m, the all-LOS bound over the same points
+  double oracle_rmse = 0.0;  // m, the LOS arrivals alone solved without rejection (ok ones)
   int fixes = 0;
   int failed = 0;
   int nlos_arrivals = 0;
@@ -181,6 +258,8 @@ NlosResult RunNlos(int n_anchors, double share, OutlierRejection rejection, int 
   r.fixes = fixes;
   std::vector<double> errors;
   double sum_trace = 0.0;
+  double oracle_sq = 0.0;
+  int oracle_n = 0;
   for (int f = 0; f < fixes; ++f) {
     const Vec3& truth = points[static_cast<std::size_t>(f) % points.size()];
     sum_trace += CrbDifferenced(anchors, truth, 2).trace();
@@ -202,7 +281,20 @@ NlosResult RunNlos(int n_anchors, double share, OutlierRejection rejection, int 
       if (dropped) (nlos[static_cast<std::size_t>(i)] ? r.nlos_rejected : r.los_rejected) += 1;
     }
     errors.push_back((s.pos - truth).head<2>().norm());
+    // The oracle: the LOS arrivals alone, without rejection (the floor for any rejection rule).
+    std::vector<ArrivalObservation> los;
+    for (int i = 0; i < n_anchors; ++i) {
+      if (!nlos[static_cast<std::size_t>(i)]) los.push_back(obs[static_cast<std::size_t>(i)]);
+    }
+    SolverOptions plain = o;
+    plain.rejection = OutlierRejection::kNone;
+    const Solution so = SolveTdoaArrivals2D(los.data(), static_cast<int>(los.size()), truth.z(), plain);
+    if (so.ok()) {
+      oracle_sq += (so.pos - truth).head<2>().squaredNorm();
+      ++oracle_n;
+    }
   }
+  r.oracle_rmse = std::sqrt(oracle_sq / std::max(oracle_n, 1));
   r.stats = ComputeErrorStats(errors, {0.15, 0.5});
   r.los_crb = std::sqrt(sum_trace / fixes);
   return r;
@@ -235,14 +327,18 @@ TEST(TdoaMonteCarlo, QuarterNlosWithEightAnchorsStaysNearTheLosBound) {
   EXPECT_LE(r.stats.cep50, 1.25 * r.los_crb);
 }
 
-TEST(TdoaMonteCarlo, TwoNlosArrivalsOfEightKeepTheRmseWithinTwiceTheLosBound) {
+TEST(TdoaMonteCarlo, TwoNlosArrivalsOfEightKeepTheRmseWithinOnePointSixTimesTheLosBound) {
   // Exactly a quarter of the arrivals NLOS (two of eight, bias 0.3-2 m): both are always removable
   // with three anchors to spare, so every fix should be near the six-anchor accuracy.
   const NlosResult r = RunNlos(8, 0.0, OutlierRejection::kAuto, 2000, 14, 2);
   Print("8 anchors, 2 NLOS, kAuto", r);
+  std::printf("  RMSE / LOS bound %.3f; the LOS arrivals alone (oracle) %.4f m, ratio %.3f\n",
+              r.stats.rmse / r.los_crb, r.oracle_rmse, r.oracle_rmse / r.los_crb);
   EXPECT_EQ(r.failed, 0);
-  // Seen (seed 14): RMSE 0.065 m against the 8-anchor LOS bound 0.042 m, all 2000 within 0.5 m.
-  EXPECT_LE(r.stats.rmse, 1.75 * r.los_crb);
+  // Seen (seed 14): RMSE 0.0659 m, 1.558x the 8-anchor LOS bound 0.0423 m (1.527x before the
+  // shared estimator), all 2000 within 0.5 m; the LOS arrivals alone reach 1.383x. The issue's
+  // 1.5x is NOT met yet (docs/robust.md); this asserts today's figure with a little margin.
+  EXPECT_LE(r.stats.rmse, 1.6 * r.los_crb);
   EXPECT_GE(r.stats.within[1].second, 0.998);  // seen: 1998 of 2000
 }
 

@@ -97,6 +97,24 @@ TEST(ToaMonteCarlo, LosRmseIsWithinFivePercentOfTheBoundIn3D) {
   EXPECT_NEAR(o.rmse / o.bound, 1.0, 0.05);
 }
 
+TEST(ToaMonteCarlo, RejectionOnCostsNothingInLineOfSight) {
+  // Evidence first (core/robust_estimator.h): in LOS only the ~1 % of epochs whose all-anchor fit
+  // fails the test at the 1 % false-alarm rate are searched, so the same epochs solved with
+  // rejection on and off have the same RMSE to within a percent.
+  SolverOptions robust;
+  robust.rejection = OutlierRejection::kAuto;
+  for (const bool three_d : {false, true}) {
+    const Outcome on = Simulate(three_d, 0.0, robust, 20261218);
+    const Outcome off = Simulate(three_d, 0.0, SolverOptions{}, 20261218);
+    std::printf("%s LOS rejection auto: RMSE %.4f m, CRB %.4f m, ratio %.4f (off %.4f)\n",
+                three_d ? "3D" : "2D", on.rmse, on.bound, on.rmse / on.bound, off.rmse / off.bound);
+    EXPECT_EQ(on.failed, 0);
+    // Seen: 2D 1.0084 (off 1.0008; 1.0082 before the shared estimator), 3D 0.9966 (off 0.9921).
+    EXPECT_LE(on.rmse / off.rmse, 1.01);
+    EXPECT_LE(on.rmse / on.bound, 1.03);  // 4000 fixes: ~1.1 % Monte Carlo error
+  }
+}
+
 TEST(ToaMonteCarlo, RobustPathKeepsNlosFixesNearTheLosBound) {
   // 25 % of links NLOS (+0.3..2 m): 2 of the 8 links of every fix, so that 6 LOS anchors stay in
   // view. The bound is the LOS one of all 8 anchors.

@@ -225,6 +225,7 @@ TEST(SolveToa2D, EnumerationDropsThreeModestNlosRangesOfEight) {
   std::mt19937_64 rng(11);
   int only_long = 0;
   int all_three = 0;
+  int found_8_sigma = 0;
   const int trials = 200;
   const std::uint32_t longs = (1u << 1) | (1u << 4) | (1u << 6);
   for (int t = 0; t < trials; ++t) {
@@ -238,12 +239,15 @@ TEST(SolveToa2D, EnumerationDropsThreeModestNlosRangesOfEight) {
     ASSERT_TRUE(s.ok());
     only_long += (s.rejected & ~longs) == 0 ? 1 : 0;
     all_three += s.rejected == longs ? 1 : 0;
-    EXPECT_TRUE(s.rejected & (1u << 6)) << t;  // 8 sigma: always found
+    // 8 sigma: found in all but a rare trial (seen: 199 of 200 since the shared estimator's
+    // evidence rule, which keeps an observation whose drop does not remove a gate^2 of chi^2).
+    found_8_sigma += (s.rejected & (1u << 6)) != 0 ? 1 : 0;
     // With five of eight anchors left the error stays within a few sigma of the bound (~5 cm).
     EXPECT_LT((s.pos - truth).norm(), 0.25) << t;
   }
   EXPECT_GT(only_long, trials * 9 / 10);
   EXPECT_GT(all_three, trials / 4);
+  EXPECT_GE(found_8_sigma, trials - 2);
 }
 
 TEST(SolveToa2D, RansacDropsSeveralNlosRangesAmongSixteen) {

@@ -239,6 +239,7 @@ struct Engine::Impl {
       o.range = r.d - site.anchors[static_cast<size_t>(a)].bias;
       o.sigma = sigma;
       o.nlos_hint = r.rssi && r.fp_rssi && (*r.rssi - *r.fp_rssi) > kNlosHintDb;
+      if (r.rssi && r.fp_rssi) o.power_gap_db = *r.rssi - *r.fp_rssi;  // graded weight (toa_solver.h)
       range_obs.push_back(o);
       obs_anchor.push_back(a);
     }

@@ -155,8 +155,13 @@ bool Enumerate(const M& m, const SolverOptions& o, int k_max, long budget, Choic
   long total = 0;
   bool complete = true;
   const Mask all = AllMask(n);
+  // Two fallbacks: the refined fit of least Score whose drops are outliers of it, and the
+  // screened-out start of least Score (refined and checked the same way at the end).
   double fallback_score = kInf;
   Mask fallback = 0;
+  typename M::Fit fallback_fit;
+  double start_score = kInf;
+  Mask start_fallback = 0;
   typename M::Fit fallback_start;
   for (int k = 1; k <= k_max; ++k) {
     total += Choose(n, k);
@@ -185,14 +190,14 @@ bool Enumerate(const M& m, const SolverOptions& o, int k_max, long budget, Choic
               out->fit = f;
               out->consistent = out->found = true;
             }
-          } else if (c2 + penalty < fallback_score) {
+          } else if (c2 + penalty < fallback_score && DropsAreOutliers(m, used, f, o)) {
             fallback_score = c2 + penalty;
             fallback = used;
-            fallback_start = f;
+            fallback_fit = f;
           }
-        } else if (start_cost + penalty < fallback_score) {
-          fallback_score = start_cost + penalty;
-          fallback = used;
+        } else if (start_cost + penalty < start_score) {
+          start_score = start_cost + penalty;
+          start_fallback = used;
           fallback_start = f;
         }
       }
@@ -202,10 +207,17 @@ bool Enumerate(const M& m, const SolverOptions& o, int k_max, long budget, Choic
     }
     if (out->consistent) return true;
   }
-  if (fallback != 0 && m.Refine(fallback, true, &fallback_start)) {
+  if (start_fallback != 0 && start_score < fallback_score &&
+      m.Refine(start_fallback, true, &fallback_start) &&
+      DropsAreOutliers(m, start_fallback, fallback_start, o) &&
+      Score(m, start_fallback, fallback_start, o) < fallback_score) {
+    fallback = start_fallback;
+    fallback_fit = fallback_start;
+  }
+  if (fallback != 0) {
     out->used = fallback;
-    out->fit = fallback_start;
-    out->consistent = Consistent(m, fallback, fallback_start, o);
+    out->fit = fallback_fit;
+    out->consistent = Consistent(m, fallback, fallback_fit, o);
     out->found = true;
   }
   return complete;

@@ -46,9 +46,59 @@ double ChiSquareQuantile(int dof, double p) {
   return v * t * t * t;
 }
 
-double ResidualGate(const SolverOptions& o, int used) {
+namespace {
+
+// The quantiles the consistency test needs, by observation count (see the header).
+struct GateTable {
+  double false_alarm = -1.0;
+  double outlier_sigma = -1.0;
+  double gate[kMaxAnchorsPerEpoch + 1] = {};
+  double consistency[kMaxAnchorsPerEpoch + 1] = {};
+};
+
+double GateOf(const SolverOptions& o, int used) {
   const double bonferroni = NormalQuantile(1.0 - o.false_alarm / (2.0 * std::max(used, 1)));
   return std::max(o.outlier_sigma, bonferroni);
+}
+
+const GateTable& Table(const SolverOptions& o) {
+  thread_local GateTable t;
+  if (t.false_alarm != o.false_alarm || t.outlier_sigma != o.outlier_sigma) {
+    for (int k = 0; k <= kMaxAnchorsPerEpoch; ++k) {
+      t.gate[k] = GateOf(o, k);
+      t.consistency[k] = ChiSquareQuantile(k, 1.0 - o.false_alarm);
+    }
+    t.false_alarm = o.false_alarm;
+    t.outlier_sigma = o.outlier_sigma;
+  }
+  return t;
+}
+
+}  // namespace
+
+double ResidualGate(const SolverOptions& o, int used) {
+  if (used < 0 || used > kMaxAnchorsPerEpoch) return GateOf(o, used);
+  return Table(o).gate[used];
+}
+
+double ConsistencyQuantile(const SolverOptions& o, int dof) {
+  if (dof <= 0) return 0.0;
+  if (dof > kMaxAnchorsPerEpoch) return ChiSquareQuantile(dof, 1.0 - o.false_alarm);
+  return Table(o).consistency[dof];
+}
+
+double ChiSquare99(int dof) {
+  if (dof <= 0) return 0.0;
+  if (dof > kMaxAnchorsPerEpoch) return ChiSquareQuantile(dof, 0.99);
+  struct Chi99 {
+    double q[kMaxAnchorsPerEpoch + 1];
+  };
+  static const Chi99 t = [] {
+    Chi99 c{};
+    for (int k = 0; k <= kMaxAnchorsPerEpoch; ++k) c.q[k] = ChiSquareQuantile(k, 0.99);
+    return c;
+  }();
+  return t.q[dof];
 }
 
 double LossWeight(const SolverOptions& o, double u) {

@@ -30,6 +30,8 @@
 //   static constexpr int kUnknowns, kSample;      // parameters; RANSAC's sample size
 //   static constexpr bool kDelayOnly;             // NLOS can only make an observation late
 //   static constexpr double kSampleSlack;         // RANSAC's consensus gate factor (noisy samples)
+//   static constexpr bool kLeverageGate;          // kept residuals gated as r_i / (sigma_i sqrt(1 - h_ii))
+//                                                 // (true) or as raw r_i / sigma_i (false)
 //   int size();
 //   bool Start(Mask used, Fit*);                  // cheap start on `used` (false: cannot)
 //   bool Hypothesis(Mask sample, Fit*);           // RANSAC's fit of a sample
@@ -70,6 +72,13 @@ double NormalQuantile(double p);
 double ChiSquareQuantile(int dof, double p);
 // The per-observation gate of a fit with `used` observations (see the header).
 double ResidualGate(const SolverOptions& o, int used);
+// The chi^2 1 - false_alarm quantile with `dof` degrees of freedom (the consistency test).
+double ConsistencyQuantile(const SolverOptions& o, int dof);
+// The chi^2 99 % quantile (the start screen).
+double ChiSquare99(int dof);
+// ResidualGate, ConsistencyQuantile and ChiSquare99 are looked up in a per-thread table for
+// 0..kMaxAnchorsPerEpoch observations, rebuilt only when false_alarm or outlier_sigma change, so
+// the consistency test costs no quantile evaluation per call.
 // IRLS weight of a normalised residual u = r / sigma under the options' loss (1 for kNone).
 double LossWeight(const SolverOptions& o, double u);
 // Most observations the search may drop: max_rejected, and at least min_keep kept.
@@ -100,12 +109,13 @@ bool Consistent(const M& m, Mask used, const typename M::Fit& f, const SolverOpt
   const int k = Bits(used);
   const double c2 = m.Chi2(used, f);
   if (chi2 != nullptr) *chi2 = c2;
-  if (!(c2 <= ChiSquareQuantile(k - M::kUnknowns, 1.0 - o.false_alarm))) return false;
+  if (!(c2 <= ConsistencyQuantile(o, k - M::kUnknowns))) return false;
   const double gate = ResidualGate(o, k);
   for (int i = 0; i < n; ++i) {
     const double u = m.Normalised(i, f);
     if (Has(used, i)) {
-      const double shrink = std::sqrt(std::max(1.0 - m.Leverage(i, used, f), 1e-2));
+      const double shrink =
+          M::kLeverageGate ? std::sqrt(std::max(1.0 - m.Leverage(i, used, f), 1e-2)) : 1.0;
       if (!(std::abs(u) <= gate * shrink)) return false;
     } else if (M::kDelayOnly ? !(u > gate) : !(std::abs(u) > gate)) {
       return false;  // reject only on evidence: a dropped observation is an outlier of this fit
@@ -144,7 +154,7 @@ bool WorthRefining(const M& m, Mask used, const typename M::Fit& start, const So
     }
   }
   *cost = m.Chi2(used, start);
-  return ok && *cost <= 4.0 * ChiSquareQuantile(k - M::kUnknowns, 0.99) + 16.0;
+  return ok && *cost <= 4.0 * ChiSquare99(k - M::kUnknowns) + 16.0;
 }
 
 // Enumeration of subsets (see the header), level by level while the subsets tried stay within

@@ -617,6 +617,7 @@ struct RobustModel {
   static constexpr int kSample = M::kMinObs + 1;  // one redundant, so a sample can be checked
   static constexpr bool kDelayOnly = M::kDelayOnly;
   static constexpr double kSampleSlack = 1.0;  // samples are refined: the true gate
+  static constexpr bool kLeverageGate = true;  // arrivals: 2 of 8 NLOS 1.558 vs 1.566 raw
 
   const M* m = nullptr;
   const SolverOptions* search = nullptr;  // coarse options for the search's fits

@@ -339,6 +339,11 @@ struct ToaModel {
   static constexpr int kSample = D + 1;     // a minimal linear start
   static constexpr bool kDelayOnly = true;  // NLOS only lengthens a range
   static constexpr double kSampleSlack = 2.0;  // a minimal start is noisy: a loose consensus gate
+  // Kept ranges are gated raw (|r| / sigma), not leverage-standardised: measured on
+  // tests/core/toa_monte_carlo_test.cc, the standardised gate (tighter by sqrt(1 - h) ~ 0.87)
+  // fails the true subset more often when 2 of 8 links are NLOS and the search then drops a LOS
+  // range too (RMSE / CRB 1.254 vs 1.213 in 2D), and costs in LOS (1.0084 vs 1.0044).
+  static constexpr bool kLeverageGate = false;
 
   const Problem<D>* pr = nullptr;
   const LinearTerms<D>* lt = nullptr;
@@ -480,13 +485,13 @@ Solution Solve(const RangeObservation* obs, int n, double height, const SolverOp
   std::uint32_t mask = 0;
   if (opt.rejection != OutlierRejection::kNone) {
     LinearTerms<D> lt;
-    PrepareLinear<D>(pr, &lt);
     ToaModel<D> model;
     model.pr = &pr;
     model.lt = &lt;
     model.opt = &opt;
     model.all = robust::AllMask(n);
     if (!robust::Consistent(model, model.all, best, opt)) {
+      PrepareLinear<D>(pr, &lt);  // only the search's starts need it
       // Keep at least dims + 2 (dims + 1 when the caller sets max_rejected).
       const int min_keep = opt.max_rejected < 0 ? D + 2 : D + 1;
       const robust::Choice<ToaModel<D>> c = robust::Search(model, opt, min_keep);

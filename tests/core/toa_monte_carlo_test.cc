@@ -128,8 +128,9 @@ TEST(ToaMonteCarlo, RobustPathKeepsNlosFixesNearTheLosBound) {
               plain.within_05);
   EXPECT_EQ(o.failed, 0);
   // Dropping the 2 NLOS links leaves 6 of 8 anchors: the bound grows by ~sqrt(8/6) = 1.15.
-  EXPECT_LT(o.rmse, 1.5 * o.bound);
-  EXPECT_GE(o.within_05, 0.99);
+  // Reached 1.213 and 100 % with this seed (1.5 / 0.99 before the fallback fix).
+  EXPECT_LT(o.rmse, 1.25 * o.bound);
+  EXPECT_GE(o.within_05, 0.999);
 }
 
 TEST(ToaMonteCarlo, IndependentNlosLinksAreReported) {
@@ -140,7 +141,7 @@ TEST(ToaMonteCarlo, IndependentNlosLinksAreReported) {
   const Outcome o = Simulate(false, 0.25, robust, 20261216);
   std::printf("2D Bernoulli 25%% NLOS robust: RMSE %.4f m, ratio %.3f, within 0.5 m %.4f\n", o.rmse,
               o.rmse / o.bound, o.within_05);
-  EXPECT_GE(o.within_05, 0.95);
+  EXPECT_GE(o.within_05, 0.975);  // 0.984 with this seed
 }
 
 TEST(ToaMonteCarlo, RobustPathIn3DLosesMoreToNlos) {
@@ -151,8 +152,8 @@ TEST(ToaMonteCarlo, RobustPathIn3DLosesMoreToNlos) {
               o.rmse, o.bound, o.rmse / o.bound, o.within_05);
   // Height is the weak direction here (CRB ~0.12 m of 3D error): a bias on a low anchor moves z
   // while the residuals stay consistent, so 3D keeps a looser check than 2D.
-  EXPECT_GE(o.within_05, 0.95);
-  EXPECT_LT(o.rmse, 2.5 * o.bound);
+  EXPECT_GE(o.within_05, 0.965);   // 0.974 with this seed
+  EXPECT_LT(o.rmse, 1.8 * o.bound);  // 1.727 with this seed (2.5 before the fallback fix)
 }
 
 }  // namespace

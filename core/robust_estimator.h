@@ -306,12 +306,19 @@ bool Ransac(const M& m, const SolverOptions& o, int min_keep, Choice<M>* out) {
 }
 
 // The search, for a full fit that failed Consistent: returns the chosen subset (found = false when
-// nothing could be fitted). min_keep: fewest observations a kept subset may have.
+// nothing could be fitted). min_keep: fewest observations a kept subset may have. score_limit: the
+// Score a subset must beat to be kept (the all-observation fit's): as a subset dropping k costs at
+// least gate^2 k, only k < score_limit / gate^2 are searched (in line of sight, where the full fit
+// fails by chance with chi^2 near its quantile, that is one drop, not every subset up to MaxDrop).
 template <class M>
-Choice<M> Search(const M& m, const SolverOptions& o, int min_keep) {
+Choice<M> Search(const M& m, const SolverOptions& o, int min_keep, double score_limit = kInf) {
   Choice<M> c;
   const int n = m.size();
-  const int k_max = MaxDrop(n, min_keep, o);
+  int k_max = MaxDrop(n, min_keep, o);
+  if (score_limit < kInf) {
+    const double g2 = ResidualGate(o, n) * ResidualGate(o, n);
+    while (k_max > 0 && !(g2 * k_max < score_limit)) --k_max;
+  }
   if (k_max <= 0 || o.rejection == OutlierRejection::kNone) return c;
   bool complete = false;
   if (o.rejection != OutlierRejection::kRansac) {

@@ -735,11 +735,12 @@ Solution Solve(const M& m, const SolverOptions& o, const Vec3* initial) {
       (full_ok && robust::Consistent(rm, all, full, o))) {
     return full_ok ? Finish(m, all, full, o) : Failed(SolveStatus::kDegenerateGeometry);
   }
-  const robust::Choice<RobustModel<M>> c = robust::Search(rm, o, min_keep);
+  // Evidence: the subset must beat the all-observation fit by more than a gate^2 per drop.
+  const double all_score = full_ok ? robust::Score(rm, all, full, o) : robust::kInf;
+  const robust::Choice<RobustModel<M>> c = robust::Search(rm, o, min_keep, all_score);
   Mask used = all;
   FitResult<M> f = full;
-  // Evidence: the subset must beat the all-observation fit by more than a gate^2 per drop.
-  if (c.found && (!full_ok || robust::Score(rm, c.used, c.fit, o) < robust::Score(rm, all, full, o))) {
+  if (c.found && (!full_ok || robust::Score(rm, c.used, c.fit, o) < all_score)) {
     used = c.used;
     f = c.fit;
   } else if (!full_ok) {

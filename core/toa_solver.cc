@@ -494,10 +494,10 @@ Solution Solve(const RangeObservation* obs, int n, double height, const SolverOp
       PrepareLinear<D>(pr, &lt);  // only the search's starts need it
       // Keep at least dims + 2 (dims + 1 when the caller sets max_rejected).
       const int min_keep = opt.max_rejected < 0 ? D + 2 : D + 1;
-      const robust::Choice<ToaModel<D>> c = robust::Search(model, opt, min_keep);
       // Evidence: the subset must beat the all-anchor fit by more than a gate^2 per drop.
-      if (c.found && robust::Score(model, c.used, c.fit, opt) <
-                         robust::Score(model, model.all, best, opt)) {
+      const double all_score = robust::Score(model, model.all, best, opt);
+      const robust::Choice<ToaModel<D>> c = robust::Search(model, opt, min_keep, all_score);
+      if (c.found && robust::Score(model, c.used, c.fit, opt) < all_score) {
         best = c.fit;
         mask = model.all & ~c.used;
       }

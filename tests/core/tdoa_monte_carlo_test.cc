@@ -195,12 +195,12 @@ TEST(TdoaMonteCarlo, LosWithRejectionOnStaysWithinTwoPercentOfTheBound) {
                 "fixes with a rejection %d of 20000\n",
                 three_d ? "3D" : "2D", on.rmse, on.crb_rmse, on.rmse / on.crb_rmse,
                 off.rmse / off.crb_rmse, on.rejected);
-    // Seen: 2D 1.0111 (off 1.0002), 82 fixes with a rejection; 3D 1.0116 (off 0.9981), 79. Before
+    // Seen: 2D 1.0110 (off 1.0002), 83 fixes with a rejection; 3D 1.0116 (off 0.9981), 79. Before
     // the shared estimator: 2D 1.0313 with 390, 3D 1.0490 with 356.
     EXPECT_EQ(on.failed, 0);
     EXPECT_LE(on.rmse / on.crb_rmse, 1.02);
     EXPECT_LE(on.rmse / off.rmse, 1.02);
-    EXPECT_LE(on.rejected, 20000 / 100);
+    EXPECT_LE(on.rejected, 120);
   }
 }
 
@@ -339,7 +339,7 @@ TEST(TdoaMonteCarlo, TwoNlosArrivalsOfEightKeepTheRmseWithinOnePointSixTimesTheL
   // shared estimator), all 2000 within 0.5 m; the LOS arrivals alone reach 1.383x. The issue's
   // 1.5x is NOT met yet (docs/robust.md); this asserts today's figure with a little margin.
   EXPECT_LE(r.stats.rmse, 1.6 * r.los_crb);
-  EXPECT_GE(r.stats.within[1].second, 0.998);  // seen: 1998 of 2000
+  EXPECT_GE(r.stats.within[1].second, 0.998);  // seen: 2000 of 2000
 }
 
 TEST(TdoaMonteCarlo, QuarterNlosWithSixAnchorsIsReported) {

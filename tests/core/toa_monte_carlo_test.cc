@@ -97,6 +97,24 @@ TEST(ToaMonteCarlo, LosRmseIsWithinFivePercentOfTheBoundIn3D) {
   EXPECT_NEAR(o.rmse / o.bound, 1.0, 0.05);
 }
 
+TEST(ToaMonteCarlo, RejectionOnCostsNothingInLineOfSight) {
+  // Evidence first (core/robust_estimator.h): in LOS only the ~1 % of epochs whose all-anchor fit
+  // fails the test at the 1 % false-alarm rate are searched, so the same epochs solved with
+  // rejection on and off have the same RMSE to within a percent.
+  SolverOptions robust;
+  robust.rejection = OutlierRejection::kAuto;
+  for (const bool three_d : {false, true}) {
+    const Outcome on = Simulate(three_d, 0.0, robust, 20261218);
+    const Outcome off = Simulate(three_d, 0.0, SolverOptions{}, 20261218);
+    std::printf("%s LOS rejection auto: RMSE %.4f m, CRB %.4f m, ratio %.4f (off %.4f)\n",
+                three_d ? "3D" : "2D", on.rmse, on.bound, on.rmse / on.bound, off.rmse / off.bound);
+    EXPECT_EQ(on.failed, 0);
+    // Seen: 2D 1.0084 (off 1.0008; 1.0082 before the shared estimator), 3D 0.9966 (off 0.9921).
+    EXPECT_LE(on.rmse / off.rmse, 1.01);
+    EXPECT_LE(on.rmse / on.bound, 1.03);  // 4000 fixes: ~1.1 % Monte Carlo error
+  }
+}
+
 TEST(ToaMonteCarlo, RobustPathKeepsNlosFixesNearTheLosBound) {
   // 25 % of links NLOS (+0.3..2 m): 2 of the 8 links of every fix, so that 6 LOS anchors stay in
   // view. The bound is the LOS one of all 8 anchors.
@@ -110,8 +128,9 @@ TEST(ToaMonteCarlo, RobustPathKeepsNlosFixesNearTheLosBound) {
               plain.within_05);
   EXPECT_EQ(o.failed, 0);
   // Dropping the 2 NLOS links leaves 6 of 8 anchors: the bound grows by ~sqrt(8/6) = 1.15.
-  EXPECT_LT(o.rmse, 1.5 * o.bound);
-  EXPECT_GE(o.within_05, 0.99);
+  // Reached 1.213 and 100 % with this seed (1.5 / 0.99 before the fallback fix).
+  EXPECT_LT(o.rmse, 1.25 * o.bound);
+  EXPECT_GE(o.within_05, 0.999);
 }
 
 TEST(ToaMonteCarlo, IndependentNlosLinksAreReported) {
@@ -122,7 +141,7 @@ TEST(ToaMonteCarlo, IndependentNlosLinksAreReported) {
   const Outcome o = Simulate(false, 0.25, robust, 20261216);
   std::printf("2D Bernoulli 25%% NLOS robust: RMSE %.4f m, ratio %.3f, within 0.5 m %.4f\n", o.rmse,
               o.rmse / o.bound, o.within_05);
-  EXPECT_GE(o.within_05, 0.95);
+  EXPECT_GE(o.within_05, 0.975);  // 0.984 with this seed
 }
 
 TEST(ToaMonteCarlo, RobustPathIn3DLosesMoreToNlos) {
@@ -133,8 +152,8 @@ TEST(ToaMonteCarlo, RobustPathIn3DLosesMoreToNlos) {
               o.rmse, o.bound, o.rmse / o.bound, o.within_05);
   // Height is the weak direction here (CRB ~0.12 m of 3D error): a bias on a low anchor moves z
   // while the residuals stay consistent, so 3D keeps a looser check than 2D.
-  EXPECT_GE(o.within_05, 0.95);
-  EXPECT_LT(o.rmse, 2.5 * o.bound);
+  EXPECT_GE(o.within_05, 0.965);   // 0.974 with this seed
+  EXPECT_LT(o.rmse, 1.8 * o.bound);  // 1.727 with this seed (2.5 before the fallback fix)
 }
 
 }  // namespace

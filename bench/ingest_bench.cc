@@ -103,8 +103,8 @@ core::Site MakeSite(const Args& a) {
     aisle.width = 3.0;
     s.aisles.push_back(aisle);
   }
-  s.zones.push_back({"Z1", "West", {core::Vec2(0, 0), core::Vec2(40, 0), core::Vec2(40, 50), core::Vec2(0, 50)}});
-  s.zones.push_back({"Z2", "East", {core::Vec2(40, 0), core::Vec2(80, 0), core::Vec2(80, 50), core::Vec2(40, 50)}});
+  s.zones.push_back({"Z1", "West", {core::Vec2(0, 0), core::Vec2(40, 0), core::Vec2(40, 50), core::Vec2(0, 50)}, {}});
+  s.zones.push_back({"Z2", "East", {core::Vec2(40, 0), core::Vec2(80, 0), core::Vec2(80, 50), core::Vec2(40, 50)}, {}});
   if (a.agv) {
     for (int i = 0; i < a.tags; ++i) {
       core::TagInfo t;

@@ -21,8 +21,8 @@ Site Hall() {
   for (int i = 0; i < 6; ++i) {
     s.anchors.push_back({"A" + std::to_string(i), Vec3(xy[i][0], xy[i][1], 4.0), 0.0});
   }
-  s.zones.push_back({"W", "West", {Vec2(0, 0), Vec2(10, 0), Vec2(10, 10), Vec2(0, 10)}});
-  s.zones.push_back({"E", "East", {Vec2(10, 0), Vec2(20, 0), Vec2(20, 10), Vec2(10, 10)}});
+  s.zones.push_back({"W", "West", {Vec2(0, 0), Vec2(10, 0), Vec2(10, 10), Vec2(0, 10)}, {}});
+  s.zones.push_back({"E", "East", {Vec2(10, 0), Vec2(20, 0), Vec2(20, 10), Vec2(10, 10)}, {}});
   s.aisles.push_back({"L1", {Vec2(1, 5), Vec2(19, 5)}, 2.0});
   s.tags.push_back({"agv", TagKind::kAgv, 1.0, std::nullopt});
   s.tags.push_back({"box", TagKind::kItem, 1.0, std::nullopt});

@@ -89,8 +89,8 @@ TEST(SegmentsIntersect, DetectsCrossingTouchingAndDisjointSegments) {
 Site TwoZoneSite() {
   Site site;
   site.bounds_max = Vec2(20, 10);
-  site.zones.push_back({"Z1", "west", Square(0, 0, 10, 10)});
-  site.zones.push_back({"Z2", "east", Square(10, 0, 20, 10, true)});
+  site.zones.push_back({"Z1", "west", Square(0, 0, 10, 10), {}});
+  site.zones.push_back({"Z2", "east", Square(10, 0, 20, 10, true), {}});
   return site;
 }
 

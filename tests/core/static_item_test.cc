@@ -241,7 +241,7 @@ TEST(StaticItem, ItemIsAssignedToTheNearestShelfAndItsZone) {
   Site site;
   site.shelves.push_back(Shelf{"R01", {{2, 4}, {18, 4}, {18, 5.2}, {2, 5.2}}, 4.5});
   site.shelves.push_back(Shelf{"R02", {{2, 8}, {18, 8}, {18, 9.2}, {2, 9.2}}, 4.5});
-  site.zones.push_back(Zone{"Z1", "west", {{0, 0}, {10, 0}, {10, 14}, {0, 14}}});
+  site.zones.push_back(Zone{"Z1", "west", {{0, 0}, {10, 0}, {10, 14}, {0, 14}}, {}});
   // (6, 5.6) is 0.4 m north of R01's north face and 2.4 m south of R02.
   EXPECT_EQ(ShelfOf(site, Vec2(6, 5.6), 2.0), "R01");
   EXPECT_EQ(ShelfOf(site, Vec2(6, 7.7), 2.0), "R02");

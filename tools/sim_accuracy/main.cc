@@ -128,6 +128,7 @@ int main(int argc, char** argv) {
   double excess_sum[3] = {0, 0, 0}, excess_big[3] = {0, 0, 0}, excess_n[3] = {0, 0, 0};
   double fixes = 0, rejecting = 0, unmatched = 0;
   double engine_seconds = 0.0;
+  double refused = 0.0;  // reports the engine refused (unknown anchor, bad epoch): printed below
   rtls::core::BoundOptions bound;
   bound.sigma = site.radio.range_sigma;
 
@@ -175,7 +176,7 @@ int main(int argc, char** argv) {
       out.fixes.clear();
       out.events.clear();
       const auto t0 = std::chrono::steady_clock::now();
-      engine.Push(r.m, r.t, &out);
+      if (!engine.Push(r.m, r.t, &out).ok()) refused += 1.0;
       engine_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       for (const rtls::core::Fix& f : out.fixes) {
         auto& q = pending[f.tag];
@@ -231,6 +232,7 @@ int main(int argc, char** argv) {
                   100.0 * excess_big[c] / excess_n[c]);
     }
   }
+  std::printf("reports refused by the engine: %.0f\n", refused);
   std::printf("fixes: %.0f (unmatched %.0f), rejecting anchors %.1f %%; engine %.1f us per report, %.1f ms "
               "per simulated s (wall clock)\n", fixes,
               unmatched, fixes > 0 ? 100.0 * rejecting / fixes : 0.0,

@@ -9,6 +9,7 @@
 #include <condition_variable>
 #include <cstdio>
 #include <deque>
+#include <memory>
 #include <mutex>
 #include <thread>
 #include <unordered_map>
@@ -73,11 +74,12 @@ bool SplitUrl(const std::string& url, std::string* host, int* port, std::string*
 
 struct AnchorService::Impl {
   Impl(core::Site s, AnchorSettings a, const std::string& db_path)
-      : site(std::move(s)), settings(std::move(a)), store(db_path), health(site, settings.health) {}
+      : site(std::move(s)), settings(std::move(a)), store(db_path.empty() ? nullptr : std::make_unique<db::AnchorRangeStore>(db_path)),
+        health(site, settings.health) {}
 
   const core::Site site;
   const AnchorSettings settings;
-  db::AnchorRangeStore store;
+  std::unique_ptr<db::AnchorRangeStore> store;  // null: the track store keeps none (PostgreSQL)
 
   std::mutex mu;  // health and last
   core::AnchorHealth health;
@@ -181,7 +183,11 @@ void AnchorService::Stop() {
 
 core::Status AnchorService::AddRanges(const std::vector<core::AnchorRangeReport>& reports, double recv) {
   try {
-    impl_->store.Append(reports, recv);
+    if (impl_->store == nullptr) {
+      return core::Status::Error(
+          "anchor_ranges: not stored: this server's store (PostgreSQL) keeps no anchor ranges yet");
+    }
+    impl_->store->Append(reports, recv);
   } catch (const db::DbError& e) {
     return core::Status::Error(std::string("anchor_ranges: not stored: ") + e.what());
   }
@@ -275,7 +281,7 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
   }
   std::vector<db::StoredAnchorRange> stored;
   try {
-    stored = s.store.Load(since);
+    if (s.store != nullptr) stored = s.store->Load(since);
   } catch (const db::DbError& e) {
     return {503, ErrorJson(std::string("anchor_ranges: cannot read: ") + e.what(), "storage")};
   }

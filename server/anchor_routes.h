@@ -35,7 +35,8 @@ struct AnchorAnswer {
 
 class AnchorService {
  public:
-  // `db_path`: the server's SQLite file (the ranges' table sits beside the tracks). Throws
+  // `db_path`: the server's SQLite file (the ranges' table sits beside the tracks); "": none kept
+  // (a PostgreSQL track store), anchor_ranges reports are then rejected naming why. Throws
   // db::DbError when it cannot be opened.
   AnchorService(core::Site site, AnchorSettings settings, const std::string& db_path);
   ~AnchorService();  // Stop()

@@ -191,7 +191,7 @@ core::Status Server::Start(const ServerOptions& options) {
   }
   // The omlox hub API (/v2): what its clients create is kept beside the track store.
   s.omlox = std::make_unique<omlox::Hub>(s.pipeline->site(), s.pipeline.get(),
-                                         options.db_path.empty() ? "" : options.db_path + ".omlox.json");
+                                         is_file ? store_uri.substr(7) + ".omlox.json" : "");
   if (core::Status loaded = s.omlox->Load(); !loaded.ok()) {
     s.omlox.reset();
     s.pipeline.reset();
@@ -209,12 +209,14 @@ core::Status Server::Start(const ServerOptions& options) {
   decode.limits = s.settings.limits;
   s.ingestor = std::make_unique<Ingestor>(s.pipeline.get(), &s.metrics, decode);
   try {
-    s.anchors = std::make_unique<AnchorService>(site, s.settings.anchors, options.db_path);
+    // Anchor ranges go beside an SQLite track file; a PostgreSQL store keeps none yet.
+    s.anchors = std::make_unique<AnchorService>(site, s.settings.anchors,
+                                                is_file ? store_uri.substr(7) : std::string());
   } catch (const db::DbError& e) {
     s.pipeline.reset();
     s.writer.reset();
     s.store.reset();
-    return core::Status::Error("--db " + options.db_path + ": anchor ranges: " + e.what());
+    return core::Status::Error(store_name + ": anchor ranges: " + e.what());
   }
   AnchorService* anchors = s.anchors.get();
   s.ingestor->SetAnchorRangeSink([anchors](const std::vector<core::AnchorRangeReport>& r, double recv) {

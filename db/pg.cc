@@ -87,6 +87,10 @@ void Connection::Connect() {
   conn_ = PQconnectdb(conninfo_.c_str());
   if (conn_ == nullptr || PQstatus(conn_) != CONNECTION_OK) {
     std::string message = conn_ != nullptr ? Trim(PQerrorMessage(conn_)) : "out of memory";
+    // A failed connection is still an allocated PGconn: freed here, since a constructor that
+    // throws runs no destructor (LeakSanitizer found it); EnsureOpen tries again.
+    if (conn_ != nullptr) PQfinish(conn_);
+    conn_ = nullptr;
     throw DbError(0, "postgresql: cannot connect (" + message + ")", true);
   }
 }

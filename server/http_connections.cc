@@ -648,6 +648,10 @@ class Parker {
 // ---------------------------------------------------------------------------------------------
 // ConnectionServer
 
+void ConnectionServer::ApplyListenBacklog() {
+  if (svr_sock_ != INVALID_SOCKET) (void)::listen(svr_sock_, options_.listen_backlog);
+}
+
 ConnectionServer::ConnectionServer(ConnectionOptions options) : options_(options) {
   new_task_queue = [this]() -> httplib::TaskQueue* {
     // Listening starts: read httplib's settings and start the parker.
@@ -655,8 +659,6 @@ ConnectionServer::ConnectionServer(ConnectionOptions options) : options_(options
     write_timeout_ = std::chrono::milliseconds(write_timeout_sec_ * 1000 + write_timeout_usec_ / 1000);
     keep_alive_timeout_ = std::chrono::milliseconds(keep_alive_timeout_sec_ * 1000);
     keep_alive_max_ = std::max<std::size_t>(1, keep_alive_max_count_);
-    // The socket listens already, with httplib's compiled-in backlog of 5: listen() again sets ours.
-    if (svr_sock_ != INVALID_SOCKET) (void)::listen(svr_sock_, options_.listen_backlog);
     parker_ = std::make_unique<Parker>(this);
     auto* pool = new ElasticPool(options_.threads, options_.max_threads, kThreadIdleRetire,
                                  [this] {

@@ -126,6 +126,10 @@ class Parker;
 class ConnectionServer final : public httplib::Server {
  public:
   explicit ConnectionServer(ConnectionOptions options);
+  // After bind_to_port, before listen_after_bind, on the same thread: the socket listens with
+  // httplib's compiled-in backlog of 5; listen() again sets ours. (On the listening thread it
+  // raced with stop()'s close of the socket, TSan.)
+  void ApplyListenBacklog();
   ~ConnectionServer() override;
 
   ConnectionStats stats() const;

@@ -258,6 +258,7 @@ core::Status HttpServer::Start() {
     return core::Status::Error("http: cannot listen on " + s.bind + ":" +
                                std::to_string(s.requested_port) + " (in use or not permitted)");
   }
+  s.svr.ApplyListenBacklog();
   s.started = true;
   s.listen_returned = false;
   s.thread = std::thread([&s] {

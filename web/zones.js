@@ -4,6 +4,8 @@
 //
 // The requirement is a CEP95 in metres: the zone's own `requirement.cep95` where the site states one
 // (docs/api-extensions.md), else the page's default (DEFAULT_REQUIREMENT, or ?requirement=M on the URL).
+import { cm, pct } from './format.js';
+
 export const DEFAULT_REQUIREMENT = 0.30;  // m CEP95: a common warehouse figure (pallet to slot)
 
 export function pointInPolygon(poly, x, y) {
@@ -46,9 +48,9 @@ export function rankZones(zones, { siteZones = [], refs = [], live = new Map(), 
         if (links < 4.5) reasons.push({ code: 'links', text: `few links: ${links.toFixed(1)} anchors a fix` });
         let worst = null;
         for (const [a, n] of seen.rejected) if (!worst || n > worst[1]) worst = [a, n];
-        if (worst && worst[1] / seen.fixes >= 0.1) reasons.push({ code: 'rejected', text: `anchor ${worst[0]} rejected in ${pctOf(worst[1] / seen.fixes)} of fixes` });
+        if (worst && worst[1] / seen.fixes >= 0.1) reasons.push({ code: 'rejected', text: `anchor ${worst[0]} rejected in ${pct(worst[1] / seen.fixes)} of fixes` });
       }
-      if (Number.isFinite(lv.outlier_share) && lv.outlier_share >= 0.05) reasons.push({ code: 'nlos', text: `NLOS / outliers: ${pctOf(lv.outlier_share)} of ranges` });
+      if (Number.isFinite(lv.outlier_share) && lv.outlier_share >= 0.05) reasons.push({ code: 'nlos', text: `NLOS / outliers: ${pct(lv.outlier_share)} of ranges` });
       if (basis === 'measured' && Number.isFinite(p.cep95) && m.cep95 > 1.5 * p.cep95) reasons.push({ code: 'worse', text: `measured ${(m.cep95 / p.cep95).toFixed(1)}× the prediction` });
       if (!reasons.length) reasons.push({ code: 'unknown', text: 'no cause seen by this page (no rejections, enough links)' });
     }
@@ -60,8 +62,6 @@ export function rankZones(zones, { siteZones = [], refs = [], live = new Map(), 
   out.sort((a, b) => b.ratio - a.ratio || (a.id < b.id ? -1 : 1));
   return out;
 }
-const cm = (m) => (m * 100).toFixed(1);
-const pctOf = (f) => `${Math.round(f * 100)} %`;
 
 // One x-scale for every zone's chart: the next round figure above the largest value drawn.
 export function sharedScale(values) {

@@ -7,8 +7,11 @@ export class ApiError extends Error {
   constructor(message, status) { super(message); this.status = status; }
 }
 
+// The read token as request headers, for the few reads that are not JSON (exports) and go past api().
+export const authHeaders = () => (token ? { Authorization: `Bearer ${token}` } : {});
+
 export async function api(path, { timeoutMs = 0 } = {}) {
-  const headers = token ? { Authorization: `Bearer ${token}` } : {};
+  const headers = authHeaders();
   const ctl = timeoutMs ? new AbortController() : null;
   const timer = ctl ? setTimeout(() => ctl.abort(), timeoutMs) : null;
   let r;

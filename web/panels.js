@@ -1,7 +1,7 @@
 // The side panel: zones ranked against their requirement with the reasons of each bad one, zone
 // events, search (tags, items, shelves, zones, anchors), the selected tag's or anchor's details, a tag's
 // history with playback, and the export links.
-import { api, params, token } from './api.js';
+import { api, authHeaders, params, token } from './api.js';
 import { age, clock, cm, esc, fmt, pct } from './format.js';
 import { K95, covAxes, measuredCdf, rayleighCdf } from './geometry.js';
 import { fitBounds, ll, layers, liveRenderer, map } from './floorplan.js';
@@ -428,7 +428,7 @@ for (const format of ['csv', 'geojson', 'ndjson']) {
     if (!token || a.dataset.blob) return;
     ev.preventDefault();
     try {
-      const r = await fetch(a.href, { headers: { Authorization: `Bearer ${token}` } });
+      const r = await fetch(a.href, { headers: authHeaders() });
       if (!r.ok) throw new Error(`${r.status}`);
       const url = URL.createObjectURL(await r.blob());
       const tmp = document.createElement('a');
@@ -456,8 +456,7 @@ async function fetchTrack(id, from, to) {
 // fix noise is not summed as metres; tags at rest (items, reference tags) get none.
 async function smoothedDistance(id, from, to) {
   const q = new URLSearchParams({ tags: id, from: String(from), to: String(to), format: 'ndjson', smoothed: '1' });
-  const headers = token ? { Authorization: `Bearer ${token}` } : {};
-  const r = await fetch(`api/v1/export?${q}`, { headers, cache: 'no-store' });
+  const r = await fetch(`api/v1/export?${q}`, { headers: authHeaders(), cache: 'no-store' });
   if (!r.ok) return null;
   const pts = (await r.text()).split('\n').filter((l) => l.trim()).map((l) => JSON.parse(l));
   return pathLength(splitAtGaps(pts).flat(), 0.02);

@@ -139,7 +139,7 @@ map.on('mousemove', (ev) => {
   map.getContainer().title = e ? `${e.id} (${e.kind})` : '';
 });
 
-export function kindShown(kind) { return !state.hiddenKinds.has(kind === 'unknown' ? 'unknown' : kind); }
+export function kindShown(kind) { return !state.hiddenKinds.has(kind); }
 
 export function tagEntry(id) {
   let e = state.tags.get(id);
@@ -147,7 +147,6 @@ export function tagEntry(id) {
   const kind = state.kinds.get(id) || 'unknown';
   e = { id, kind, fix: null, trail: [], heading: null, marker: null, vehicle: false, stale: false, shown: kindShown(kind), rx: null };
   e.vehicle = MOVING.has(kind);  // a trail, a heading and a label
-  e.canvasMarker = true;
   // Drawn by the marker canvas; `marker._map` is set while the tag is on the map (the tests read it).
   e.marker = { _map: null, getElement: () => null, remove() { this._map = null; } };
   if (kind === 'unknown') refreshKindsSoon();
@@ -167,7 +166,7 @@ function refreshKindsSoon() {
         state.kinds.set(t.id, t.kind);
         const e = state.tags.get(t.id);
         if (e && e.kind !== t.kind) {
-          removeEntry(e);
+          e.marker._map = null;
           state.tags.delete(t.id);
           if (e.fix) ingest([e.fix], e.rx);
         }
@@ -177,7 +176,6 @@ function refreshKindsSoon() {
     kindsTimer = null;
   }, 2000);
 }
-function removeEntry(e) { e.marker._map = null; }
 
 // `now`: performance.now() at receipt. A snapshot's fixes carry their own ages: `refT` is the newest t in
 // it, and a fix that much older counts as received that much earlier. Ages on the page are measured in
@@ -302,8 +300,7 @@ function updateCounters() {
     rx.push(e.rx);
     const age = (now - e.rx) / 1000;
     const silent = now - e.rx > TAG_LIVE_MS;
-    if (e.canvasMarker && silent !== !!e.silent) { e.silent = silent; canvasChanged = true; }
-    else e.silent = silent;
+    if (silent !== !!e.silent) { e.silent = silent; canvasChanged = true; }
     const stale = e.vehicle && age > STALE_SECONDS;
     if (stale !== !!e.stale) { e.stale = stale; canvasChanged = true; }
   }

@@ -110,7 +110,7 @@ function updateLiveness() {
     if (state.feed !== 'quiet') setFeed('quiet', 'Live · quiet');
     banner.hidden = true;
   } else {
-    setFeed('stale', 'Stale');
+    if (state.feed !== 'stale') setFeed('stale', 'Stale');
     banner.hidden = false;
     banner.textContent = `No data from the server for ${age(silentFor)} and no answer to its health check — it may be paused or ` +
       `overloaded. Positions on the map are ${fixAge == null ? 'old' : `${age(fixAge)}`} old.`;

@@ -25,7 +25,8 @@ export function rankZones(zones, { siteZones = [], refs = [], live = new Map(), 
   const out = [];
   for (const z of zones) {
     const sz = siteZones.find((s) => s.id === z.id) || {};
-    const requirement = Number(sz.requirement?.cep95 ?? z.requirement?.cep95) > 0 ? Number(sz.requirement?.cep95 ?? z.requirement?.cep95) : defaultRequirement;
+    const stated = Number(sz.requirement?.cep95 ?? z.requirement?.cep95);
+    const requirement = stated > 0 ? stated : defaultRequirement;
     const st = z.stats || {}, p = st.predicted || {}, lv = st.live || {};
     const m = st.measured && st.measured.n > 0 ? st.measured : null;
     const zrefs = refs.filter((r) => r.pos && pointInPolygon(z.polygon || sz.polygon || [], r.pos[0], r.pos[1])).map((r) => r.id);

@@ -29,6 +29,16 @@ test('every bad zone has a reason: geometry and NLOS for Z2, the measured gap an
   assert.equal(r.find((z) => z.id === 'Z1').reasons.length, 0);
 });
 
+test('few links is a reason once the page saw five fixes of the zone, not before', () => {
+  // Z2: 40 anchors over 10 fixes = 4.0 a fix, under the 4.5 the reason needs; 4 fixes are too few to judge.
+  let r = rankZones(zones, { refs, live: new Map([['Z2', { fixes: 10, anchorsSum: 40, rejected: new Map() }]]), defaultRequirement: 0.10 });
+  const z2 = r.find((z) => z.id === 'Z2');
+  assert.deepEqual(z2.reasons.map((x) => x.code), ['geometry', 'links', 'nlos']);
+  assert.equal(z2.reasons[1].text, 'few links: 4.0 anchors a fix');
+  r = rankZones(zones, { refs, live: new Map([['Z2', { fixes: 4, anchorsSum: 16, rejected: new Map() }]]), defaultRequirement: 0.10 });
+  assert.deepEqual(r.find((z) => z.id === 'Z2').reasons.map((x) => x.code), ['geometry', 'nlos']);
+});
+
 test('a requirement the site states for a zone replaces the default', () => {
   // Z2: 0.18 / 0.20 = 0.9 (marginal); 0.18 / 0.30 = 0.6 (ok, and ranked below Z3's 1.4).
   let r = rankZones(zones, { siteZones: [{ id: 'Z2', requirement: { cep95: 0.20 } }], refs, defaultRequirement: 0.10 });

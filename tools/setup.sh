@@ -12,6 +12,7 @@ PACKAGES=(
   libpq-dev postgresql-15
   python3-prometheus-client  # tests/server/metrics_prometheus_test.py parses /metrics with it
   python3 python3-jsonschema
+  curl  # tests/server/readme_examples_test.sh runs the README's curl examples (it skips without)
 )
 # clang and its sanitizer/libFuzzer runtimes for tools/fuzz.sh: RTLS_WITH_CLANG=1 (CI sets it).
 if [ "${RTLS_WITH_CLANG:-0}" = 1 ]; then PACKAGES+=(clang-14 libclang-rt-14-dev); fi

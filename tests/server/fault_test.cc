@@ -14,6 +14,7 @@
 //     a start on a file or in a folder the server cannot write is refused, naming the file.
 //     Permissions do not bind root: as root the child runs as nobody.
 // No test asserts a time: waits are bounded polls of the server's own answers.
+#include "server_process.h"
 #include "test_harness.h"
 
 #include <grp.h>
@@ -42,18 +43,15 @@ namespace rtls::server {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using testing::ChildOptions;
 using testing::Eventually;
+using testing::kServerBinary;
 using testing::RangesReport;
+using testing::ServerProcess;
 using testing::TempDir;
 
 constexpr double kT0 = 1765600000.0;
 constexpr int kFlushMs = 200;  // the default flush_interval the child runs with
-
-#ifdef RTLS_SERVER_BINARY
-constexpr const char* kServerBinary = RTLS_SERVER_BINARY;
-#else
-constexpr const char* kServerBinary = nullptr;
-#endif
 
 void WriteText(const std::string& path, const std::string& text) {
   FILE* f = std::fopen(path.c_str(), "w");
@@ -67,101 +65,6 @@ constexpr const char* kFaultPreload = RTLS_FAULT_PRELOAD;
 #else
 constexpr const char* kFaultPreload = nullptr;
 #endif
-
-struct ChildOptions {
-  // > 0: the child's soft RLIMIT_FSIZE (hard stays unlimited, so it can be lifted).
-  rlim_t fsize_limit = 0;
-  // >= 0: the child runs as that user (and group), for file permissions a root parent ignores.
-  int uid = -1;
-  // Set in the child's environment.
-  std::vector<std::pair<std::string, std::string>> env;
-};
-
-// The built rtls-server as a child process, on `db`, with free ports.
-class ServerProcess {
- public:
-  ServerProcess(const std::string& site, const std::string& db, const ChildOptions& options = {}) {
-    const rlim_t fsize_limit = options.fsize_limit;
-    const int uid = options.uid;
-    int out[2];
-    if (pipe(out) != 0) return;
-    pid_ = fork();
-    if (pid_ == 0) {
-      dup2(out[1], 1);
-      dup2(out[1], 2);
-      close(out[0]);
-      close(out[1]);
-      if (uid >= 0 && (setgroups(0, nullptr) != 0 || setgid(static_cast<gid_t>(uid)) != 0 ||
-                       setuid(static_cast<uid_t>(uid)) != 0)) {
-        _exit(126);
-      }
-      for (const auto& [name, value] : options.env) setenv(name.c_str(), value.c_str(), 1);
-      if (fsize_limit > 0) {
-        // A write past the limit then fails with EFBIG (as a full disk fails with ENOSPC) instead
-        // of killing the process with SIGXFSZ; an ignored signal stays ignored across exec.
-        signal(SIGXFSZ, SIG_IGN);
-        rlimit lim{fsize_limit, RLIM_INFINITY};
-        setrlimit(RLIMIT_FSIZE, &lim);
-      }
-      execl(kServerBinary, kServerBinary, "--site", site.c_str(), "--db", db.c_str(), "--port", "0",
-            "--ws-port", "0", static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    close(out[1]);
-    out_ = fdopen(out[0], "r");
-    char line[512];
-    while (out_ != nullptr && std::fgets(line, sizeof line, out_) != nullptr) {
-      startup_output_ += line;
-      const char* http = std::strstr(line, "HTTP on port ");
-      if (http != nullptr) port_ = std::atoi(http + std::strlen("HTTP on port "));
-      if (port_ > 0) break;
-    }
-    drain_ = std::thread([f = out_] {
-      char buf[512];
-      while (std::fgets(buf, sizeof buf, f) != nullptr) {
-      }
-    });
-  }
-  ~ServerProcess() {
-    Kill(SIGKILL);
-    if (drain_.joinable()) drain_.join();
-    if (out_ != nullptr) std::fclose(out_);
-  }
-  // Sends `sig` and reaps the child; returns its wait status.
-  int Kill(int sig) {
-    if (pid_ <= 0) return status_;
-    kill(pid_, sig);
-    waitpid(pid_, &status_, 0);
-    pid_ = -1;
-    return status_;
-  }
-  // Reaps a child that ended by itself (a refused start); returns its wait status.
-  int Wait() {
-    if (pid_ <= 0) return status_;
-    waitpid(pid_, &status_, 0);
-    pid_ = -1;
-    return status_;
-  }
-  pid_t pid() const { return pid_; }
-  int port() const { return port_; }  // 0: it did not start (see startup_output)
-  // What the child printed (stdout and stderr) until it listened or ended.
-  const std::string& startup_output() const { return startup_output_; }
-  std::unique_ptr<httplib::Client> Client() const {
-    auto c = std::make_unique<httplib::Client>("127.0.0.1", port_);
-    c->set_connection_timeout(5, 0);
-    c->set_read_timeout(10, 0);
-    c->set_write_timeout(10, 0);
-    return c;
-  }
-
- private:
-  pid_t pid_ = -1;
-  int port_ = 0;
-  int status_ = 0;
-  FILE* out_ = nullptr;
-  std::thread drain_;
-  std::string startup_output_;
-};
 
 // Reports of `tags` tags moving slowly inside the test site, one per tag per step: each report is
 // its own epoch and gives one fix at its own t.

@@ -29,19 +29,17 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "raw_client.h"
+#include "server_process.h"
 #include "test_harness.h"
 
 namespace rtls::server {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using testing::kServerBinary;
+using testing::RawClient;
 using testing::TempDir;
-
-#ifdef RTLS_SERVER_BINARY
-constexpr const char* kServerBinary = RTLS_SERVER_BINARY;
-#else
-constexpr const char* kServerBinary = nullptr;
-#endif
 
 constexpr long kRssBoundKb = 100 * 1024;                        // peak RSS above start
 constexpr std::chrono::milliseconds kHealthBound{1000};         // /healthz answered within
@@ -75,88 +73,6 @@ long CpuTicks(pid_t pid) {
   return utime + stime;
 }
 
-// A loopback TCP client with timeouts on every call.
-class Raw {
- public:
-  explicit Raw(int port, int timeout_s = 10) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    timeval tv{timeout_s, 0};
-    ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-    ::setsockopt(fd_, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof(tv));
-    sockaddr_in addr{};
-    addr.sin_family = AF_INET;
-    addr.sin_port = htons(static_cast<std::uint16_t>(port));
-    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0;
-  }
-  ~Raw() {
-    if (fd_ >= 0) ::close(fd_);
-  }
-  Raw(const Raw&) = delete;
-  Raw& operator=(const Raw&) = delete;
-
-  bool connected() const { return connected_; }
-  int fd() const { return fd_; }
-  bool Send(const std::string& bytes) {
-    std::size_t off = 0;
-    while (off < bytes.size()) {
-      const ssize_t n = ::send(fd_, bytes.data() + off, bytes.size() - off, MSG_NOSIGNAL);
-      if (n <= 0) return false;
-      off += static_cast<std::size_t>(n);
-    }
-    return true;
-  }
-  void ShutWrite() { ::shutdown(fd_, SHUT_WR); }
-
-  // One response head and its Content-Length body; "" when the connection closed or timed out.
-  std::string Response() {
-    for (;;) {
-      const std::size_t end = buf_.find("\r\n\r\n");
-      if (end != std::string::npos) {
-        std::string head = buf_.substr(0, end);
-        for (char& c : head) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-        std::size_t length = 0;
-        const std::size_t cl = head.find("content-length:");
-        if (cl != std::string::npos) length = std::stoul(head.substr(cl + 15));
-        if (buf_.size() >= end + 4 + length) {
-          std::string r = buf_.substr(0, end + 4 + length);
-          buf_.erase(0, end + 4 + length);
-          if (r.rfind("HTTP/1.1 100 ", 0) == 0) continue;
-          return r;
-        }
-      }
-      char chunk[65536];
-      const ssize_t n = ::recv(fd_, chunk, sizeof(chunk), 0);
-      if (n <= 0) return "";
-      buf_.append(chunk, static_cast<std::size_t>(n));
-    }
-  }
-  // What is left after Response (a WebSocket frame after a 101, say) plus what arrives by then.
-  std::string& buffer() { return buf_; }
-  bool Read() {
-    char chunk[65536];
-    const ssize_t n = ::recv(fd_, chunk, sizeof(chunk), 0);
-    if (n <= 0) return false;
-    buf_.append(chunk, static_cast<std::size_t>(n));
-    return true;
-  }
-  // True when the server closed the connection within the read timeout.
-  bool Closed() {
-    char c[4096];
-    for (;;) {
-      const ssize_t n = ::recv(fd_, c, sizeof(c), 0);
-      if (n > 0) continue;
-      if (n == 0) return true;
-      return errno != EAGAIN && errno != EWOULDBLOCK;
-    }
-  }
-
- private:
-  int fd_ = -1;
-  bool connected_ = false;
-  std::string buf_;
-};
-
 int Status(const std::string& response) {
   if (response.rfind("HTTP/1.", 0) != 0 || response.size() < 12) return 0;
   return std::atoi(response.c_str() + 9);
@@ -172,7 +88,7 @@ std::string Code(const std::string& response) {
   return j.is_object() ? j.value("code", "") : "";
 }
 
-// The built rtls-server with a settings file, on free ports.
+// The built rtls-server with a settings file, on free ports, in its own folder.
 class Child {
  public:
   explicit Child(const nlohmann::json& config, rlim_t nofile = 0) {
@@ -180,72 +96,34 @@ class Child {
     const std::string conf = dir_.path() + "/server.json";
     std::ofstream(site) << testing::kSiteJson;
     std::ofstream(conf) << config.dump();
-    const std::string db = dir_.path() + "/rtls.db";
-    int out[2];
-    if (pipe(out) != 0) return;
-    pid_ = fork();
-    if (pid_ == 0) {
-      dup2(out[1], 1);
-      dup2(out[1], 2);
-      close(out[0]);
-      close(out[1]);
-      if (nofile > 0) {
-        rlimit lim{nofile, nofile};
-        setrlimit(RLIMIT_NOFILE, &lim);
-      }
-      execl(kServerBinary, kServerBinary, "--site", site.c_str(), "--db", db.c_str(), "--config",
-            conf.c_str(), "--port", "0", "--ws-port", "0", static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    close(out[1]);
-    out_ = fdopen(out[0], "r");
-    char line[512];
-    while (out_ != nullptr && std::fgets(line, sizeof line, out_) != nullptr) {
-      output_ += line;
-      if (std::sscanf(line, "rtls-server: HTTP on port %d, WebSocket on port %d", &http_, &ws_) == 2) break;
-    }
-    drain_ = std::thread([f = out_] {
-      char buf[512];
-      while (std::fgets(buf, sizeof buf, f) != nullptr) {
-      }
-    });
-    start_rss_kb_ = ProcKb(pid_, "VmRSS:");
-  }
-  ~Child() {
-    if (pid_ > 0) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-    if (drain_.joinable()) drain_.join();
-    if (out_ != nullptr) std::fclose(out_);
+    testing::ChildOptions options;
+    options.nofile = nofile;
+    options.args = {"--config", conf};
+    process_ = std::make_unique<testing::ServerProcess>(site, dir_.path() + "/rtls.db", options);
+    start_rss_kb_ = ProcKb(pid(), "VmRSS:");
   }
 
-  int http() const { return http_; }
-  int ws() const { return ws_; }
-  pid_t pid() const { return pid_; }
-  const std::string& output() const { return output_; }
+  int http() const { return process_->port(); }
+  int ws() const { return process_->ws_port(); }
+  pid_t pid() const { return process_->pid(); }
+  const std::string& output() const { return process_->startup_output(); }
   // Peak RSS above the RSS at start, kB.
-  long PeakAboveStartKb() const { return ProcKb(pid_, "VmHWM:") - start_rss_kb_; }
-  bool Alive() const { return pid_ > 0 && ::kill(pid_, 0) == 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+  long PeakAboveStartKb() const { return ProcKb(pid(), "VmHWM:") - start_rss_kb_; }
+  bool Alive() const { return process_->Alive(); }
 
  private:
   TempDir dir_;
-  pid_t pid_ = -1;
-  int http_ = 0;
-  int ws_ = 0;
+  std::unique_ptr<testing::ServerProcess> process_;  // after dir_: killed before the folder goes
   long start_rss_kb_ = 0;
-  FILE* out_ = nullptr;
-  std::thread drain_;
-  std::string output_;
 };
 
 // One GET /healthz on a fresh connection; true when answered 200 within kHealthBound.
 bool HealthyNow(int port) {
-  Raw c(port, 1 + static_cast<int>(kHealthBound.count() / 1000));
+  RawClient c(port, 1 + static_cast<int>(kHealthBound.count() / 1000));
   if (!c.connected()) return false;
   const auto start = Clock::now();
   if (!c.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")) return false;
-  const std::string r = c.Response();
+  const std::string r = c.ReadResponse();
   return Status(r) == 200 && Clock::now() - start <= kHealthBound;
 }
 
@@ -344,10 +222,10 @@ TEST(FrontDoor, CompressedBodyBombsAreRefused415BeforeAnyDecompression) {
                                    {"/api/v1/reports", "br", std::string(4096, 'x')},
                                    {"/api/v1/reports", "GZIP, identity", bomb}};
   for (const Case& c : cases) {
-    Raw client(child.http());
+    RawClient client(child.http());
     ASSERT_TRUE(client.connected());
     client.Send(Post(c.path, "Content-Type: application/json\r\nContent-Encoding: " + c.encoding + "\r\n", c.body));
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), 415) << c.path << " " << c.encoding << ": " << r;
     EXPECT_EQ(Code(r), "unsupported_media_type") << r;
     EXPECT_TRUE(client.Closed()) << "a refused request closes its connection";
@@ -360,7 +238,7 @@ TEST(FrontDoor, BodiesWithoutALengthAreRefused411AndNeverBuffered) {
   REQUIRE_CHILD(child);
   HealthWatch watch(child.http());
   for (const std::string path : {"/x", "/api/v1/reports"}) {
-    Raw client(child.http());
+    RawClient client(child.http());
     ASSERT_TRUE(client.connected());
     ASSERT_TRUE(client.Send("POST " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                             "Transfer-Encoding: chunked\r\n\r\n"));
@@ -372,7 +250,7 @@ TEST(FrontDoor, BodiesWithoutALengthAreRefused411AndNeverBuffered) {
         if (!client.Send(chunk)) break;
       }
     });
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     done = true;
     client.ShutWrite();
     flood.join();
@@ -381,18 +259,18 @@ TEST(FrontDoor, BodiesWithoutALengthAreRefused411AndNeverBuffered) {
   }
   {
     // A POST without Content-Length, its body until the client closes.
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n\r\n" +
                 std::string(1 << 20, ' '));
     client.ShutWrite();
-    EXPECT_EQ(Status(client.Response()), 411);
+    EXPECT_EQ(Status(client.ReadResponse()), 411);
   }
   {
     // A length beyond limits.max_body_bytes is 413 at once: none of the 300 MB is awaited.
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                 "Content-Length: 300000000\r\n\r\n[");
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), 413) << r;
     EXPECT_TRUE(client.Closed());
   }
@@ -405,7 +283,7 @@ TEST(FrontDoor, HeaderFloodsAreRefused431AfterTheHeadLimit) {
   HealthWatch watch(child.http());
   {
     // 2 million "a:b" lines, 10 MB: the review's flood.
-    Raw client(child.http());
+    RawClient client(child.http());
     ASSERT_TRUE(client.connected());
     ASSERT_TRUE(client.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n"));
     std::atomic<bool> done{false};
@@ -416,7 +294,7 @@ TEST(FrontDoor, HeaderFloodsAreRefused431AfterTheHeadLimit) {
         if (!client.Send(lines)) break;
       }
     });
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     done = true;
     flood.join();
     // The answer, unless the reset of the flooding connection overtook it.
@@ -428,17 +306,17 @@ TEST(FrontDoor, HeaderFloodsAreRefused431AfterTheHeadLimit) {
     // Fewer bytes than the head limit, more lines than http.max_header_lines.
     std::string head = "GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n";
     for (int i = 0; i < 150; ++i) head += "x-h" + std::to_string(i) + ": v\r\n";
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send(head + "\r\n");
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), 431) << r;
     EXPECT_EQ(Code(r), "headers_too_large");
   }
   {
     // One header past 64 KiB.
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Big: " + std::string(70000, 'a') + "\r\n\r\n");
-    EXPECT_EQ(Status(client.Response()), 431);
+    EXPECT_EQ(Status(client.ReadResponse()), 431);
   }
   EXPECT_SERVER_HELD(child, watch);
 }
@@ -449,9 +327,9 @@ TEST(FrontDoor, SlowBodiesHoldNoWorkerAndAreCut408) {
   HealthWatch watch(child.http());
   // 80 connections (ten times the workers) with a whole head and Content-Length 100000, then one
   // byte every 500 ms: 2 B/s against http.min_body_rate_bytes_s 16384.
-  std::vector<std::unique_ptr<Raw>> slow;
+  std::vector<std::unique_ptr<RawClient>> slow;
   for (int i = 0; i < 80; ++i) {
-    slow.push_back(std::make_unique<Raw>(child.http(), 15));
+    slow.push_back(std::make_unique<RawClient>(child.http(), 15));
     ASSERT_TRUE(slow.back()->connected());
     ASSERT_TRUE(slow.back()->Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                                   "Content-Type: application/json\r\nContent-Length: 100000\r\n\r\n["));
@@ -462,15 +340,15 @@ TEST(FrontDoor, SlowBodiesHoldNoWorkerAndAreCut408) {
   }
   // Meanwhile a normal body is served (no worker is held by the slow ones).
   {
-    Raw client(child.http());
+    RawClient client(child.http());
     const std::string report =
         testing::RangesReport("agv-1", static_cast<double>(std::time(nullptr)), 5, 5).dump();
     client.Send(Post("/api/v1/reports", "Content-Type: application/json\r\n", report));
-    EXPECT_EQ(Status(client.Response()), 202);
+    EXPECT_EQ(Status(client.ReadResponse()), 202);
   }
   int cut = 0;
   for (auto& c : slow) {
-    const std::string r = c->Response();
+    const std::string r = c->ReadResponse();
     if (Status(r) == 408 && Code(r) == "request_timeout") ++cut;
   }
   EXPECT_EQ(cut, 80);
@@ -499,9 +377,9 @@ TEST(FrontDoor, FramingIsStrictAndAnAmbiguousRequestIsRefusedAndClosed) {
       {"GET /healthz HTTP/1.1\r\nHost: a\r\nContent-Length: 39\r\n\r\nGET /api/v1/config HTTP/1.1\r\nHost: a\r\n\r\n", 413},
   };
   for (const auto& [request, status] : cases) {
-    Raw client(child.http());
+    RawClient client(child.http());
     ASSERT_TRUE(client.Send(request));
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), status) << request << "\n-> " << r;
     EXPECT_NE(r.find("Connection: close"), std::string::npos) << r;
     EXPECT_TRUE(client.Closed()) << request;  // nothing after it is read as a request
@@ -518,24 +396,24 @@ TEST(FrontDoor, OpenModeRefusesWhatAForeignWebPageCouldSend) {
       testing::RangesReport("agv-1", static_cast<double>(std::time(nullptr)), 5, 5).dump();
   {
     // A form or fetch with text/plain needs no preflight: its JSON is not parsed.
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send(Post("/api/v1/reports", "Content-Type: text/plain\r\n", report));
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), 415) << r;
   }
   {
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send(Post("/api/v1/reports", "Content-Type: application/json; charset=utf-8\r\n", report));
-    EXPECT_EQ(Status(client.Response()), 202);
+    EXPECT_EQ(Status(client.ReadResponse()), 202);
   }
   const auto handshake = [&](const std::string& path, const std::string& origin) {
-    Raw client(child.ws());
+    RawClient client(child.ws());
     std::string request = "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1:" + std::to_string(child.ws()) +
                           "\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
                           "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n";
     if (!origin.empty()) request += "Origin: " + origin + "\r\n";
     client.Send(request + "\r\n");
-    return client.Response();
+    return client.ReadResponse();
   };
   for (const std::string path : {"/ws/live", "/ws/ingest", "/v2/ws/socket"}) {
     const std::string foreign = handshake(path, "http://evil.example");
@@ -555,27 +433,27 @@ TEST(FrontDoor, AllowedHostsRefusesARebindingHostOnBothPorts) {
   config["http"]["allowed_hosts"] = {"127.0.0.1", "rtls.local"};
   Child child(config);
   REQUIRE_CHILD(child);
-  Raw bad(child.http());
+  RawClient bad(child.http());
   bad.Send("GET /api/v1/positions HTTP/1.1\r\nHost: evil.example:8080\r\n\r\n");
-  EXPECT_EQ(Status(bad.Response()), 421);
-  Raw good(child.http());
+  EXPECT_EQ(Status(bad.ReadResponse()), 421);
+  RawClient good(child.http());
   good.Send("GET /api/v1/positions HTTP/1.1\r\nHost: RTLS.local:8080\r\n\r\n");
-  EXPECT_EQ(Status(good.Response()), 200);
-  Raw ws(child.ws());
+  EXPECT_EQ(Status(good.ReadResponse()), 200);
+  RawClient ws(child.ws());
   ws.Send("GET /ws/live HTTP/1.1\r\nHost: evil.example\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
           "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
           "Origin: http://evil.example\r\n\r\n");
-  EXPECT_EQ(Status(ws.Response()), 403);
+  EXPECT_EQ(Status(ws.ReadResponse()), 403);
 }
 
 TEST(FrontDoor, AReportFarInTheFutureIsRejectedByDefault) {
   Child child(BaseConfig());
   REQUIRE_CHILD(child);
   for (const double t : {1e308, 4102444800.0 /* 2100-01-01 */}) {
-    Raw client(child.http());
+    RawClient client(child.http());
     client.Send(Post("/api/v1/reports", "Content-Type: application/json\r\n",
                      testing::RangesReport("agv-1", t, 5, 5).dump()));
-    const std::string r = client.Response();
+    const std::string r = client.ReadResponse();
     const nlohmann::json j = nlohmann::json::parse(Body(r), nullptr, false);
     ASSERT_TRUE(j.is_object()) << r;
     EXPECT_EQ(j.value("accepted", -1), 0) << r;
@@ -591,8 +469,8 @@ TEST(FrontDoor, WebSocketConnectionsAreCappedAndSilentHandshakesCut) {
   HealthWatch watch(child.http());
   // 300 connections that never handshake: beyond the per-address cap they are closed at once;
   // the others after the handshake timeout.
-  std::vector<std::unique_ptr<Raw>> silent;
-  for (int i = 0; i < 300; ++i) silent.push_back(std::make_unique<Raw>(child.ws(), 10));
+  std::vector<std::unique_ptr<RawClient>> silent;
+  for (int i = 0; i < 300; ++i) silent.push_back(std::make_unique<RawClient>(child.ws(), 10));
   int closed = 0;
   for (auto& c : silent) closed += c->Closed() ? 1 : 0;
   EXPECT_EQ(closed, 300);
@@ -608,8 +486,8 @@ TEST(FrontDoor, AtTheDescriptorLimitTheWebSocketAcceptLoopDoesNotSpin) {
   config["ws"] = {{"max_handshakes_per_address", 1000}, {"handshake_timeout_s", 10}};
   Child child(config, 96);  // hard limit too: the server cannot raise it
   REQUIRE_CHILD(child);
-  std::vector<std::unique_ptr<Raw>> hold;
-  for (int i = 0; i < 150; ++i) hold.push_back(std::make_unique<Raw>(child.ws(), 2));
+  std::vector<std::unique_ptr<RawClient>> hold;
+  for (int i = 0; i < 150; ++i) hold.push_back(std::make_unique<RawClient>(child.ws(), 2));
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
   const long before = CpuTicks(child.pid());
   std::this_thread::sleep_for(std::chrono::seconds(2));
@@ -641,13 +519,13 @@ TEST(FrontDoor, LiveSubscribeIsCappedInIdsAndMessageSize) {
   Child child(BaseConfig());
   REQUIRE_CHILD(child);
   HealthWatch watch(child.http());
-  const auto open_live = [&](Raw& c) {
+  const auto open_live = [&](RawClient& c) {
     c.Send("GET /ws/live HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
            "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n");
-    return Status(c.Response()) == 101;
+    return Status(c.ReadResponse()) == 101;
   };
   {
-    Raw c(child.ws());
+    RawClient c(child.ws());
     ASSERT_TRUE(open_live(c));
     nlohmann::json tags = nlohmann::json::array();
     for (int i = 0; i < 2000; ++i) tags.push_back("t" + std::to_string(i));
@@ -661,7 +539,7 @@ TEST(FrontDoor, LiveSubscribeIsCappedInIdsAndMessageSize) {
   }
   {
     // 230 000 ids (the review's 21 MB a client): beyond max_live_message_bytes, the connection closes.
-    Raw c(child.ws());
+    RawClient c(child.ws());
     ASSERT_TRUE(open_live(c));
     std::string big = "{\"type\":\"subscribe\",\"tags\":[";
     for (int i = 0; i < 230000; ++i) big += (i ? ",\"t" : "\"t") + std::to_string(i) + "\"";
@@ -679,9 +557,9 @@ TEST(FrontDoor, StaticPathsServeNoNulSuffixNoDotFilesAndOnlyThePagesPackages) {
       {"/README.md%00.html", 400}, {"/.git/config", 404}, {"/node_modules/leaflet/package.json", 404},
       {"/node_modules/.bin/x", 404}};
   for (const auto& [path, status] : cases) {
-    Raw c(child.http());
+    RawClient c(child.http());
     c.Send("GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n");
-    EXPECT_EQ(Status(c.Response()), status) << path;
+    EXPECT_EQ(Status(c.ReadResponse()), status) << path;
   }
 }
 
@@ -691,10 +569,10 @@ TEST(FrontDoor, WithReadAndIngestTokensButNoAdminTokenChangesNeedATokenNobodyHas
   Child child(config);
   REQUIRE_CHILD(child);
   for (const std::string token : {"", "rd", "in"}) {
-    Raw c(child.http());
+    RawClient c(child.http());
     const std::string auth = token.empty() ? "" : "Authorization: Bearer " + token + "\r\n";
     c.Send(Post("/api/v1/site", auth + "Content-Type: application/json\r\n", "{}"));
-    const int status = Status(c.Response());
+    const int status = Status(c.ReadResponse());
     EXPECT_TRUE(status == 401 || status == 403) << token << ": " << status;
   }
 }

@@ -1,16 +1,11 @@
 // The REST side under hostile or careless clients (issue #7): idle keep-alive connections beyond
 // the worker count, slowloris clients, the connection cap, CORS, query validation and static
 // files. Real server in-process, raw loopback sockets where httplib's client would be too polite.
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <poll.h>
-#include <sys/socket.h>
-
 #include <atomic>
-#include <cerrno>
 #include <fstream>
 #include <sys/stat.h>
 
+#include "raw_client.h"
 #include "test_harness.h"
 
 namespace rtls::server {
@@ -18,88 +13,8 @@ namespace {
 
 using nlohmann::json;
 using testing::Eventually;
+using testing::RawClient;
 using testing::TestServer;
-
-// A blocking loopback socket whose reads time out (so that a broken server fails, not hangs).
-class RawClient {
- public:
-  explicit RawClient(int port) {
-    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    timeval tv{10, 0};
-    ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-    ::setsockopt(fd_, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof(tv));
-    sockaddr_in addr{};
-    addr.sin_family = AF_INET;
-    addr.sin_port = htons(static_cast<std::uint16_t>(port));
-    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    connected_ = ::connect(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0;
-  }
-  ~RawClient() { ::close(fd_); }
-  RawClient(const RawClient&) = delete;
-  RawClient& operator=(const RawClient&) = delete;
-
-  bool connected() const { return connected_; }
-
-  bool Send(const std::string& bytes) {
-    return ::send(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(bytes.size());
-  }
-
-  // One whole response with a Content-Length body (what the server's JSON answers have); "" when
-  // the connection closed or timed out first.
-  std::string ReadResponse() {
-    for (;;) {
-      const std::size_t head_end = buf_.find("\r\n\r\n");
-      if (head_end != std::string::npos) {
-        std::size_t length = 0;
-        const std::size_t cl = Lower(buf_.substr(0, head_end)).find("content-length:");
-        if (cl != std::string::npos) length = std::stoul(buf_.substr(cl + 15));
-        if (buf_.size() >= head_end + 4 + length) {
-          std::string response = buf_.substr(0, head_end + 4 + length);
-          buf_.erase(0, head_end + 4 + length);
-          return response;
-        }
-      }
-      char chunk[4096];
-      const ssize_t n = ::recv(fd_, chunk, sizeof(chunk), 0);
-      if (n <= 0) return "";
-      buf_.append(chunk, static_cast<std::size_t>(n));
-    }
-  }
-
-  // True when the server has closed the connection (end of stream or reset) within the socket's
-  // read timeout; false when it is still open then.
-  bool ClosedByServer() {
-    char c;
-    const ssize_t n = ::recv(fd_, &c, 1, 0);
-    if (n == 0) return true;
-    return n < 0 && errno != EAGAIN && errno != EWOULDBLOCK;
-  }
-
-  // Something to read (an answer or the end of the stream), without waiting.
-  bool ReadableNow() {
-    pollfd p{fd_, POLLIN, 0};
-    return ::poll(&p, 1, 0) > 0;
-  }
-
-  // Closed already, without waiting.
-  bool ClosedNow() {
-    pollfd p{fd_, POLLIN, 0};
-    if (::poll(&p, 1, 0) <= 0) return false;
-    char c;
-    const ssize_t n = ::recv(fd_, &c, 1, MSG_DONTWAIT | MSG_PEEK);
-    return n == 0 || (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK);
-  }
-
- private:
-  static std::string Lower(std::string s) {
-    for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    return s;
-  }
-
-  int fd_ = -1;
-  bool connected_ = false;
-  std::string buf_;
-};
 
 int StatusOf(const std::string& response) {
   if (response.rfind("HTTP/1.1 ", 0) != 0) return 0;

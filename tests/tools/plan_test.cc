@@ -93,11 +93,19 @@ TEST(Planner, StopsAtTheTargetWithFewerAnchors) {
   options.target_cep95 = worst + 0.05;
   PlanResult result;
   ASSERT_TRUE(PlanAnchors(damaged, options, &result).ok());
+  bool met = true;
   for (const auto& z : result.after) {
     if (z.cep95 <= options.target_cep95) continue;
+    met = false;
     // The target may not be reachable with `add` anchors; then all of them were used.
     EXPECT_EQ(static_cast<int>(result.added.size()), options.add) << z.id;
   }
+  std::printf("target %.3f m: %s with %zu of %d anchors\n", options.target_cep95,
+              met ? "met" : "not met", result.added.size(), options.add);
+  // Here it is met (with 3 of the 12 when this was written) and the planner stops there: one that
+  // ignored the target would add all 12 and still pass the loop above.
+  EXPECT_TRUE(met);
+  EXPECT_LT(static_cast<int>(result.added.size()), options.add);
 }
 
 TEST(Planner, CandidatesLieOnTheWallsAndBesideTheRacksAtTheMountHeight) {

@@ -2,6 +2,7 @@
 // the batch smoother. Inputs are precomputed (seeded) so that only the update is timed.
 #include <benchmark/benchmark.h>
 
+#include <cstdint>
 #include <random>
 #include <string>
 #include <vector>
@@ -57,45 +58,39 @@ void BM_Tracker3DFixUpdate(benchmark::State& state) {
 }
 BENCHMARK(BM_Tracker3DFixUpdate);
 
-void BM_TrackerRangeUpdate(benchmark::State& state) {
-  const Vec3 anchors[4] = {Vec3(0, 0, 3), Vec3(20, 0, 3), Vec3(20, 12, 3), Vec3(0, 12, 3)};
-  const Vec3 tag(10.0, 5.0, 1.0);
-  std::mt19937_64 rng(2);
-  std::normal_distribution<double> gauss(0.0, 0.05);
+// One range at a time (round-robin TWR) over `anchors`, every `dt` s, into a track started at the
+// tag; the ranges (seeded noise of `sigma`) are precomputed so that only UpdateRange is timed.
+template <typename TrackerT>
+void RangeUpdates(benchmark::State& state, const std::vector<Vec3>& anchors, const Vec3& tag,
+                  std::uint64_t seed, double sigma, double dt) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> gauss(0.0, sigma);
   std::vector<double> ranges(kInputs);
-  for (int k = 0; k < kInputs; ++k) ranges[k] = (tag - anchors[k % 4]).norm() + gauss(rng);
-  Tracker tracker;
+  for (int k = 0; k < kInputs; ++k) ranges[k] = (tag - anchors[k % anchors.size()]).norm() + gauss(rng);
+  TrackerT tracker;
   tracker.UpdateFix(0.0, tag, Mat3::Identity() * 0.01);
   double t = 0.0;
   size_t i = 0;
   for (auto _ : state) {
-    t += 0.0025;
-    benchmark::DoNotOptimize(tracker.UpdateRange(t, anchors[i % 4], ranges[i], 0.05));
+    t += dt;
+    benchmark::DoNotOptimize(tracker.UpdateRange(t, anchors[i % anchors.size()], ranges[i], sigma));
     i = (i + 1) % ranges.size();
   }
   state.SetItemsProcessed(state.iterations());
 }
+
+void BM_TrackerRangeUpdate(benchmark::State& state) {
+  RangeUpdates<Tracker>(state, {Vec3(0, 0, 3), Vec3(20, 0, 3), Vec3(20, 12, 3), Vec3(0, 12, 3)},
+                        Vec3(10.0, 5.0, 1.0), 2, 0.05, 0.0025);
+}
 BENCHMARK(BM_TrackerRangeUpdate);
 
-// One range at a time into a 3D track (round-robin TWR), anchors on two levels.
+// The 3D track, anchors on two levels.
 void BM_Tracker3DRangeUpdate(benchmark::State& state) {
-  const Vec3 anchors[8] = {Vec3(0, 0, 0.3),  Vec3(8, 0, 0.3),  Vec3(8, 6, 0.3),  Vec3(0, 6, 0.3),
-                           Vec3(0, 0, 2.4),  Vec3(8, 0, 2.4),  Vec3(8, 6, 2.4),  Vec3(0, 6, 2.4)};
-  const Vec3 tag(4.0, 3.0, 1.4);
-  std::mt19937_64 rng(4);
-  std::normal_distribution<double> gauss(0.0, 0.08);
-  std::vector<double> ranges(kInputs);
-  for (int k = 0; k < kInputs; ++k) ranges[k] = (tag - anchors[k % 8]).norm() + gauss(rng);
-  Tracker3D tracker;
-  tracker.UpdateFix(0.0, tag, Mat3::Identity() * 0.01);
-  double t = 0.0;
-  size_t i = 0;
-  for (auto _ : state) {
-    t += 1.0 / 170.0;
-    benchmark::DoNotOptimize(tracker.UpdateRange(t, anchors[i % 8], ranges[i], 0.08));
-    i = (i + 1) % ranges.size();
-  }
-  state.SetItemsProcessed(state.iterations());
+  RangeUpdates<Tracker3D>(state,
+                          {Vec3(0, 0, 0.3), Vec3(8, 0, 0.3), Vec3(8, 6, 0.3), Vec3(0, 6, 0.3),
+                           Vec3(0, 0, 2.4), Vec3(8, 0, 2.4), Vec3(8, 6, 2.4), Vec3(0, 6, 2.4)},
+                          Vec3(4.0, 3.0, 1.4), 4, 0.08, 1.0 / 170.0);
 }
 BENCHMARK(BM_Tracker3DRangeUpdate);
 

@@ -80,26 +80,32 @@ TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnLias) {
 }
 
 TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnInrol) {
+  int checked = 0;  // each recording present is checked, whichever of them is absent
   for (const char* name : {"inrol-3d-twr/model_test", "inrol-3d-twr/filtering_state_estimation1"}) {
     const RealRow* naive = Result(nullptr)->Find(name, "naive");
-    if (naive == nullptr) GTEST_SKIP() << name << " not found under " << rtls::testing::DataDir();
+    if (naive == nullptr) continue;
+    ++checked;
     ExpectTrackerBeatsNaive(name, 1.0);
     const RealRow* at = Result(nullptr)->Find(name, "ours-tracker@epochs");
     // 3D: measured 0.171 -> 0.146 m (model_test), 0.186 -> 0.157 m: 15 % below the naive solve,
     // not the 40 % the issue asks (the anchors' biases, -0.07 to +0.16 m, are not calibrated).
     EXPECT_LT(at->rmse_3d, 0.9 * naive->rmse_3d) << name;
   }
+  if (checked == 0) GTEST_SKIP() << "inrol-3d-twr not found under " << rtls::testing::DataDir();
 }
 
 TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnHanyang) {
+  int checked = 0;
   for (const char* name : {"hanyang-outdoor-twr/LOS", "hanyang-outdoor-twr/NLOS"}) {
     const RealRow* naive = Result(nullptr)->Find(name, "naive");
-    if (naive == nullptr) GTEST_SKIP() << name << " not found under " << rtls::testing::DataDir();
+    if (naive == nullptr) continue;
+    ++checked;
     const RealRow* at = Result(nullptr)->Find(name, "ours-tracker@epochs");
     ASSERT_NE(at, nullptr);
     // Measured: LOS 1.31 -> 0.73 m, NLOS 2.49 -> 0.70 m (the anchors' cluster, the tag 50 m out).
     EXPECT_LT(at->rmse_2d, 0.8 * naive->rmse_2d) << name;
   }
+  if (checked == 0) GTEST_SKIP() << "hanyang-outdoor-twr not found under " << rtls::testing::DataDir();
 }
 
 TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnLabyrinth) {

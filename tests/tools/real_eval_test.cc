@@ -87,6 +87,7 @@ TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnInrol) {
     ++checked;
     ExpectTrackerBeatsNaive(name, 1.0);
     const RealRow* at = Result(nullptr)->Find(name, "ours-tracker@epochs");
+    ASSERT_NE(at, nullptr) << name << ": no ours-tracker@epochs row";
     // 3D: measured 0.171 -> 0.146 m (model_test), 0.186 -> 0.157 m: 15 % below the naive solve,
     // not the 40 % the issue asks (the anchors' biases, -0.07 to +0.16 m, are not calibrated).
     EXPECT_LT(at->rmse_3d, 0.9 * naive->rmse_3d) << name;

@@ -72,14 +72,8 @@ AnchorCalibration CalibrateAnchorBiases(const std::vector<CalibrationEpoch>& epo
       problem.SetParameterBlockConstant(&pos[3 * j]);
     }
   }
-  ceres::Solver::Options solver_options;
-  solver_options.linear_solver_type = ceres::DENSE_QR;
-  solver_options.max_num_iterations = options.max_iterations;
-  solver_options.function_tolerance = 1e-12;
-  solver_options.gradient_tolerance = 1e-12;
-  solver_options.parameter_tolerance = 1e-10;
-  solver_options.logging_type = ceres::SILENT;
-  solver_options.num_threads = 1;
+  const ceres::Solver::Options solver_options =
+      batch::BatchSolverOptions(ceres::DENSE_QR, options.max_iterations);
   ceres::Solver::Summary summary;
   ceres::Solve(solver_options, &problem, &summary);
 
@@ -108,10 +102,8 @@ AnchorCalibration CalibrateAnchorBiases(const std::vector<CalibrationEpoch>& epo
 
   // Every residual is whitened by its own sigma, so the covariance is the a-priori one in metres;
   // scaled by the residuals' chi^2 per dof when they scatter more than range_sigma says.
-  ceres::Covariance::Options cov_options;
-  cov_options.algorithm_type = ceres::DENSE_SVD;
-  cov_options.null_space_rank = -1;  // pseudo-inverse where a scale and a bias are inseparable
-  ceres::Covariance covariance(cov_options);
+  // A pseudo-inverse where a scale and a bias are inseparable
+  ceres::Covariance covariance(batch::PseudoInverseCovarianceOptions());
   std::vector<std::pair<const double*, const double*>> blocks;
   for (const double* b : estimated) blocks.emplace_back(b, b);
   if (!covariance.Compute(blocks, &problem)) {
@@ -119,8 +111,7 @@ AnchorCalibration CalibrateAnchorBiases(const std::vector<CalibrationEpoch>& epo
     return cal;
   }
   const int dof = cal.ranges_used - static_cast<int>(estimated.size());
-  const double chi2_scale =
-      dof > 0 ? std::max(1.0, sq_after / (options.range_sigma * options.range_sigma) / dof) : 1.0;
+  const double chi2_scale = batch::Chi2Scale(sq_after, options.range_sigma, dof);
   for (std::size_t j = 0; j < m; ++j) {
     if (cal.ranges_per_anchor[j] == 0) continue;
     double var = 0.0;

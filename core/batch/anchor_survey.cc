@@ -222,14 +222,8 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
                              nullptr, &pos[3 * p]);
   }
 
-  ceres::Solver::Options solver_options;
-  solver_options.linear_solver_type = ceres::DENSE_QR;
-  solver_options.max_num_iterations = options.max_iterations;
-  solver_options.function_tolerance = 1e-12;
-  solver_options.gradient_tolerance = 1e-12;
-  solver_options.parameter_tolerance = 1e-10;
-  solver_options.logging_type = ceres::SILENT;
-  solver_options.num_threads = 1;
+  const ceres::Solver::Options solver_options =
+      batch::BatchSolverOptions(ceres::DENSE_QR, options.max_iterations);
   ceres::Solver::Summary summary;
   ceres::Solve(solver_options, &problem, &summary);
 
@@ -262,10 +256,8 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
     return Fail(out, SolveStatus::kNotConverged, "solver: " + summary.message);
   }
 
-  ceres::Covariance::Options cov_options;
-  cov_options.algorithm_type = ceres::DENSE_SVD;
-  cov_options.null_space_rank = -1;  // pseudo-inverse where the ranges leave a direction open
-  ceres::Covariance covariance(cov_options);
+  // A pseudo-inverse where the ranges leave a direction open
+  ceres::Covariance covariance(batch::PseudoInverseCovarianceOptions());
   std::vector<std::pair<const double*, const double*>> blocks;
   int n_params = 0;
   for (std::size_t j = 0; j < m; ++j) {
@@ -285,8 +277,7 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
   // Whitened residuals: the covariance is a-priori in metres; scaled up by chi^2 per dof when the
   // residuals scatter more than range_sigma says.
   const int dof = out.ranges_used - n_params;
-  const double chi2_scale =
-      dof > 0 ? std::max(1.0, sq_after / (options.range_sigma * options.range_sigma) / dof) : 1.0;
+  const double chi2_scale = batch::Chi2Scale(sq_after, options.range_sigma, dof);
   for (std::size_t j = 0; j < m; ++j) {
     if (solved[j]) {
       Eigen::Matrix<double, 3, 3, Eigen::RowMajor> c;

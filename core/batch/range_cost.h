@@ -10,6 +10,7 @@
 
 #include <ceres/ceres.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/solution.h"
@@ -134,5 +135,35 @@ inline double LossWeight(RobustLoss loss, double scale, double r) {
       break;
   }
   return 1.0;
+}
+
+// The settings every batch problem here solves with (a few to a few hundred unknowns: dense, one
+// thread, silent, tight tolerances); only the linear solver and the iteration cap differ.
+inline ceres::Solver::Options BatchSolverOptions(ceres::LinearSolverType linear_solver,
+                                                 int max_iterations) {
+  ceres::Solver::Options o;
+  o.linear_solver_type = linear_solver;
+  o.max_num_iterations = max_iterations;
+  o.function_tolerance = 1e-12;
+  o.gradient_tolerance = 1e-12;
+  o.parameter_tolerance = 1e-10;
+  o.logging_type = ceres::SILENT;
+  o.num_threads = 1;
+  return o;
+}
+
+// Covariance by dense SVD with a pseudo-inverse where the problem leaves a direction open.
+inline ceres::Covariance::Options PseudoInverseCovarianceOptions() {
+  ceres::Covariance::Options o;
+  o.algorithm_type = ceres::DENSE_SVD;
+  o.null_space_rank = -1;
+  return o;
+}
+
+// The factor an a-priori covariance (residuals whitened by `sigma`) is scaled by when the residuals
+// scatter more than sigma says: chi^2 per degree of freedom of `sq` (sum of squared residuals, m^2),
+// never below 1; 1 without a degree of freedom.
+inline double Chi2Scale(double sq, double sigma, int dof) {
+  return dof > 0 ? std::max(1.0, sq / (sigma * sigma) / dof) : 1.0;
 }
 }  // namespace rtls::core::batch

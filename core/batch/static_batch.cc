@@ -100,15 +100,9 @@ StaticEstimate EstimateStaticPosition(const std::vector<std::vector<RangeObserva
     }
     if (any) ++est.epochs;
   }
-  ceres::Solver::Options solver_options;
   // Two or three unknowns and thousands of residuals: the normal equations are tiny and well scaled.
-  solver_options.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
-  solver_options.max_num_iterations = options.max_iterations;
-  solver_options.function_tolerance = 1e-12;
-  solver_options.gradient_tolerance = 1e-12;
-  solver_options.parameter_tolerance = 1e-10;
-  solver_options.logging_type = ceres::SILENT;
-  solver_options.num_threads = 1;
+  const ceres::Solver::Options solver_options =
+      batch::BatchSolverOptions(ceres::DENSE_NORMAL_CHOLESKY, options.max_iterations);
   ceres::Solver::Summary summary;
   ceres::Solve(solver_options, &problem, &summary);
 

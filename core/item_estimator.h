@@ -36,10 +36,10 @@
 #include <string>
 #include <vector>
 
+#include "core/item_estimate.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
 #include "core/solution.h"
-#include "core/static_item.h"
 #include "core/toa_solver.h"
 
 namespace rtls::core {

@@ -4,7 +4,7 @@
 
 #include <string>
 
-#include "core/static_item.h"
+#include "core/item_estimate.h"
 #include "db/track_store.h"
 
 namespace rtls::server {

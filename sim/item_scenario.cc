@@ -6,9 +6,9 @@
 #include <unordered_map>
 #include <variant>
 
+#include "core/item_estimate.h"
 #include "core/item_estimator.h"
 #include "core/site_geometry.h"
-#include "core/static_item.h"
 #include "sim/simulator.h"
 
 namespace rtls::sim {

@@ -1,6 +1,6 @@
-// Static items: the batch over a dwell against its Cramer-Rao bound, dwell / move detection, and the
-// shelf an item stands at. Ranges are simulated here with fixed seeds.
-#include "core/static_item.h"
+// The static batch over a dwell (core/batch/static_batch.h) against its Cramer-Rao bound, with NLOS
+// ranges, in 3D and with a bias sigma. Ranges are simulated here with fixed seeds.
+#include "core/batch/static_batch.h"
 
 #include <gtest/gtest.h>
 
@@ -8,9 +8,6 @@
 #include <cstdio>
 #include <random>
 #include <vector>
-
-#include "core/batch/static_batch.h"
-#include "core/batch/toa_ceres.h"
 
 namespace rtls::core {
 namespace {
@@ -27,10 +24,6 @@ std::vector<RangeObservation> Epoch(const Vec3& p, std::mt19937_64* rng) {
   std::vector<RangeObservation> obs;
   for (const Vec3& a : HallAnchors()) obs.push_back({a, (p - a).norm() + noise(*rng), kSigma, false});
   return obs;
-}
-
-Solution Fix(const std::vector<RangeObservation>& obs) {
-  return SolveToaCeres2D(obs.data(), static_cast<int>(obs.size()), kHeight, SolverOptions{});
 }
 
 TEST(StaticBatch, DwellEstimateReachesItsBatchCramerRaoBound) {
@@ -141,123 +134,6 @@ TEST(StaticBatch, EmptyOrTooFewAnchorsIsReported) {
   e.resize(2);
   EXPECT_EQ(EstimateStaticPosition({e, e}, kHeight, StaticOptions{}).status,
             SolveStatus::kTooFewAnchors);
-}
-
-StaticItemOptions ItemOptions(std::uint64_t seed) {
-  StaticItemOptions o;
-  o.height = kHeight;
-  o.seed = seed;
-  return o;
-}
-
-TEST(StaticItem, LongDwellEstimateIsWithinOnePointTwoTimesTheBoundOfItsKeptEpochs) {
-  // 30 seeds x 600 epochs at 10 Hz; the estimator keeps a 300-epoch reservoir. RMSE over the seeds
-  // against sqrt(trace CRB) of the 300 kept epochs: within 1.2x.
-  const Vec3 truth(15.5, 3.2, kHeight);
-  double sq = 0.0, crb_trace = 0.0;
-  const int seeds = 30;
-  for (int s = 0; s < seeds; ++s) {
-    std::mt19937_64 rng(77 + static_cast<std::uint64_t>(s));
-    StaticItemEstimator item(ItemOptions(static_cast<std::uint64_t>(s) + 1));
-    for (int k = 0; k < 600; ++k) {
-      const auto obs = Epoch(truth, &rng);
-      item.Push(0.1 * k, Fix(obs), obs);
-    }
-    item.Flush();
-    ASSERT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
-    EXPECT_EQ(item.moves(), 0);
-    EXPECT_EQ(item.kept_epochs().size(), 300u);
-    const auto est = item.Estimate();
-    ASSERT_TRUE(est.has_value());
-    EXPECT_DOUBLE_EQ(est->since, 0.0);
-    sq += (est->pos - truth).head<2>().squaredNorm();
-    crb_trace = StaticCrb(item.kept_epochs(), truth, true)->trace();
-    // sigma is the mean-eigenvalue 1-sigma of the batch covariance: sqrt(trace / 2).
-    EXPECT_NEAR(est->sigma, std::sqrt(item.batch().cov.trace() / 2.0), 1e-12);
-  }
-  const double rmse = std::sqrt(sq / seeds);
-  const double bound = std::sqrt(crb_trace);
-  std::printf("static item, 600 epochs (300 kept): RMSE %.2f mm, CRB %.2f mm, ratio %.3f\n",
-              rmse * 1e3, bound * 1e3, rmse / bound);
-  EXPECT_LT(rmse, 1.2 * bound);
-}
-
-TEST(StaticItem, MovedItemIsDetectedAndReEstimatedAtItsNewPlace) {
-  // 30 s at A, carried at 1 m/s to B (5 m, 5 s), 30 s at B; fixes at 10 Hz.
-  const Vec3 a(4.0, 4.0, kHeight), b(9.0, 4.0, kHeight);
-  std::mt19937_64 rng(3);
-  StaticItemEstimator item(ItemOptions(1));
-  double t = 0.0;
-  auto push = [&](const Vec3& p) {
-    const auto obs = Epoch(p, &rng);
-    item.Push(t, Fix(obs), obs);
-    t += 0.1;
-  };
-  for (int k = 0; k < 300; ++k) push(a);
-  ASSERT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
-  EXPECT_LT((item.Estimate()->pos - a).norm(), 0.01);
-  const double left_at = t;
-  for (int k = 1; k <= 50; ++k) push(a + (b - a) * (k / 50.0));
-  const double arrived_at = t;
-  for (int k = 0; k < 300; ++k) push(b);
-  item.Flush();
-  EXPECT_EQ(item.moves(), 1);
-  ASSERT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
-  const auto est = item.Estimate();
-  ASSERT_TRUE(est.has_value());
-  // Within 5 batch sigmas of B (a 300-epoch reservoir: sigma ~2 mm), the dwell began after A was
-  // left and no later than the settling time (10 fixes = 1 s) after arrival.
-  EXPECT_LT((est->pos - b).norm(), std::max(5.0 * est->sigma, 0.01));
-  EXPECT_GT(est->since, left_at);
-  EXPECT_LT(est->since, arrived_at + 1.5);
-}
-
-TEST(StaticItem, SingleWildFixesDoNotEndTheDwell) {
-  // Every 20th fix 1.5 m off (a bad epoch): at most 1 vote in any 8-fix window, never 5.
-  const Vec3 p(10.0, 7.0, kHeight);
-  std::mt19937_64 rng(8);
-  StaticItemEstimator item(ItemOptions(1));
-  for (int k = 0; k < 400; ++k) {
-    const auto obs = Epoch(p, &rng);
-    Solution fix = Fix(obs);
-    if (k > 50 && k % 20 == 0) fix.pos.x() += 1.5;
-    item.Push(0.1 * k, fix, obs);
-  }
-  EXPECT_EQ(item.moves(), 0);
-  EXPECT_EQ(item.state(), StaticItemEstimator::State::kDwelling);
-  EXPECT_LT((item.Estimate()->pos - p).norm(), 0.01);
-}
-
-TEST(StaticItem, NoEstimateBeforeTheFirstDwellAndFailedFixesAreIgnored) {
-  StaticItemEstimator item(ItemOptions(1));
-  EXPECT_FALSE(item.Estimate().has_value());
-  Solution bad;
-  bad.status = SolveStatus::kDegenerateGeometry;
-  EXPECT_EQ(item.Push(0.0, bad, {}), StaticItemEstimator::State::kSettling);
-  EXPECT_FALSE(item.Estimate().has_value());
-}
-
-TEST(StaticItem, ItemIsAssignedToTheNearestShelfAndItsZone) {
-  Site site;
-  site.shelves.push_back(Shelf{"R01", {{2, 4}, {18, 4}, {18, 5.2}, {2, 5.2}}, 4.5});
-  site.shelves.push_back(Shelf{"R02", {{2, 8}, {18, 8}, {18, 9.2}, {2, 9.2}}, 4.5});
-  site.zones.push_back(Zone{"Z1", "west", {{0, 0}, {10, 0}, {10, 14}, {0, 14}}, {}});
-  // (6, 5.6) is 0.4 m north of R01's north face and 2.4 m south of R02.
-  EXPECT_EQ(ShelfOf(site, Vec2(6, 5.6), 2.0), "R01");
-  EXPECT_EQ(ShelfOf(site, Vec2(6, 7.7), 2.0), "R02");
-  EXPECT_EQ(ShelfOf(site, Vec2(6, 12.0), 2.0), "");  // 2.8 m from R02: none within 2 m
-
-  const Vec3 p(6.0, 5.6, kHeight);
-  std::mt19937_64 rng(4);
-  StaticItemEstimator item(ItemOptions(1));
-  for (int k = 0; k < 50; ++k) {
-    const auto obs = Epoch(p, &rng);
-    item.Push(0.1 * k, Fix(obs), obs);
-  }
-  const auto est = item.Estimate(&site);
-  ASSERT_TRUE(est.has_value());
-  EXPECT_EQ(est->shelf, "R01");
-  EXPECT_EQ(est->zone, "Z1");
 }
 
 }  // namespace

@@ -321,9 +321,10 @@ struct PgTrackStore::Impl {
     return *writer;
   }
 
+  // On W(): the list is read again after a failed write, whose cause may be a lost connection.
   void LoadPartitions() {
     partitions.clear();
-    pg::Result r = writer->Exec(
+    pg::Result r = W().Exec(
         "SELECT c.relname FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid "
         "WHERE i.inhparent = 'fixes'::regclass",
         "list partitions");
@@ -413,8 +414,7 @@ PgTrackStore::PgTrackStore(const std::string& conninfo, PgOptions options)
                          ", newer than this build's " + std::to_string(kSchemaVersion));
   }
   std::lock_guard<std::mutex> lock(im.write_mu);
-  im.LoadPartitions();
-  im.W();
+  im.LoadPartitions();  // on W(), which also makes the staging table
 }
 
 PgTrackStore::~PgTrackStore() = default;

@@ -13,6 +13,7 @@
 #include "core/fix_json.h"
 #include "db/export.h"
 #include "db/open_track_store.h"
+#include "db/pg.h"
 #include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 #include "pg_test_util.h"
@@ -225,6 +226,27 @@ TEST(PgTrackStore, AWriterRecoversWhenAnotherNodesRetentionDroppedItsPartition) 
   EXPECT_THROW(a.Write(again), DbError);
   a.Write(again);  // ... and the retry reads the partitions again and makes it
   EXPECT_EQ(b.CountFixes(), 1);
+}
+
+TEST(PgTrackStore, AWriterReconnectsAfterItsConnectionWasLost) {
+  RTLS_PG_URI(uri);
+  PgTrackStore pg(uri);
+  WriteBatch first;
+  first.fixes.push_back(SampleFix("a", kT0, 0));
+  pg.Write(first);
+  {
+    // The server ends every other session of the database (as a restart would).
+    pg::Connection admin(uri);
+    admin.Exec("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = "
+               "current_database() AND pid <> pg_backend_pid()",
+               "terminate the store's sessions");
+  }
+  WriteBatch again;
+  again.fixes.push_back(SampleFix("a", kT0 + 1, 1));
+  // The first try finds the connection gone (the writer retries) ...
+  EXPECT_THROW(pg.Write(again), DbError);
+  pg.Write(again);  // ... and the retry opens it again
+  EXPECT_EQ(pg.CountFixes(), 2);
 }
 
 TEST(PgTrackStore, RetentionWithinOneDayHonoursTheRowBudget) {

@@ -169,45 +169,6 @@ std::optional<std::int64_t> DayOfName(std::string_view s) {
 
 std::int64_t DayOf(double t) { return static_cast<std::int64_t>(std::floor(t / kDay)); }
 
-// A text[] value as PostgreSQL prints it: {a,"b c","d\"e"} -> elements.
-std::vector<std::string> ParseTextArray(std::string_view s) {
-  std::vector<std::string> out;
-  if (s.size() < 2 || s.front() != '{' || s.back() != '}') return out;
-  s = s.substr(1, s.size() - 2);
-  std::size_t i = 0;
-  while (i < s.size()) {
-    std::string e;
-    if (s[i] == '"') {
-      ++i;
-      while (i < s.size() && s[i] != '"') {
-        if (s[i] == '\\' && i + 1 < s.size()) ++i;
-        e.push_back(s[i++]);
-      }
-      ++i;  // closing quote
-    } else {
-      while (i < s.size() && s[i] != ',') e.push_back(s[i++]);
-    }
-    out.push_back(std::move(e));
-    if (i < s.size() && s[i] == ',') ++i;
-  }
-  return out;
-}
-
-// The array literal of `v` with every element quoted (then COPY-escaped by the caller).
-void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out) {
-  out->push_back('{');
-  for (std::size_t i = 0; i < v.size(); ++i) {
-    if (i > 0) out->push_back(',');
-    out->push_back('"');
-    for (const char c : v[i]) {
-      if (c == '"' || c == '\\') out->push_back('\\');
-      out->push_back(c);
-    }
-    out->push_back('"');
-  }
-  out->push_back('}');
-}
-
 void AppendCopyNumberOrNull(double v, std::string* out) {
   if (std::isfinite(v)) {
     pg::AppendCopyDouble(v, out);
@@ -222,18 +183,18 @@ core::FixSource SourceOf(std::string_view s) {
   return core::FixSource::kRanges;
 }
 
-// Row `r` of a kFixColumns result (columns from `c`) into *fix (tag set by the caller).
-void ReadFix(const pg::Result& res, int r, core::Fix* fix) {
-  fix->t = res.Double(r, 0);
-  fix->pos = core::Vec3(res.Double(r, 1), res.Double(r, 2), res.Double(r, 3));
-  const double xx = res.Double(r, 4), xy = res.Double(r, 5), yy = res.Double(r, 6);
+// Row `r` of a kFixColumns result whose columns start at `c` into *fix (tag set by the caller).
+void ReadFix(const pg::Result& res, int r, int c, core::Fix* fix) {
+  fix->t = res.Double(r, c);
+  fix->pos = core::Vec3(res.Double(r, c + 1), res.Double(r, c + 2), res.Double(r, c + 3));
+  const double xx = res.Double(r, c + 4), xy = res.Double(r, c + 5), yy = res.Double(r, c + 6);
   fix->cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
-  fix->zone = std::string(res.Text(r, 7));
-  fix->anchors = static_cast<int>(res.Int(r, 8));
-  fix->rejected = ParseTextArray(res.Text(r, 9));
-  fix->residual = res.Double(r, 10);
-  fix->source = SourceOf(res.Text(r, 11));
-  fix->filtered = res.Bool(r, 12);
+  fix->zone = std::string(res.Text(r, c + 7));
+  fix->anchors = static_cast<int>(res.Int(r, c + 8));
+  fix->rejected = pg::ParseTextArray(res.Text(r, c + 9));
+  fix->residual = res.Double(r, c + 10);
+  fix->source = SourceOf(res.Text(r, c + 11));
+  fix->filtered = res.Bool(r, c + 12);
 }
 
 TagRecord ReadTag(const pg::Result& res, int r) {
@@ -457,7 +418,7 @@ void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
       buf.append(std::to_string(f.anchors));
       buf.push_back('\t');
       im.json_buf.clear();
-      AppendArrayLiteral(f.rejected, &im.json_buf);
+      pg::AppendArrayLiteral(f.rejected, &im.json_buf);
       pg::AppendCopyText(im.json_buf, &buf);
       buf.push_back('\t');
       AppendCopyNumberOrNull(f.residual, &buf);
@@ -520,12 +481,7 @@ void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
         firsts.push_back(',');
         lasts.push_back(',');
       }
-      ids.push_back('"');
-      for (const char c : tag) {
-        if (c == '"' || c == '\\') ids.push_back('\\');
-        ids.push_back(c);
-      }
-      ids.push_back('"');
+      pg::AppendArrayElement(tag, &ids);
       pg::AppendCopyDouble(span.first, &firsts);
       pg::AppendCopyDouble(span.second, &lasts);
     }
@@ -613,7 +569,7 @@ TrackPage PgTrackStore::Track(const std::string& tag, double from, double to, in
   for (int i = 0; i < n; ++i) {
     core::Fix& f = page.points[static_cast<std::size_t>(i)];
     f.tag = tag;
-    ReadFix(r, i, &f);
+    ReadFix(r, i, 0, &f);
   }
   if (r.rows() > limit) page.next = r.Double(limit, 0);
   return page;
@@ -686,17 +642,7 @@ std::vector<core::Fix> PgTrackStore::LatestFixes() {
   for (int i = 0; i < r.rows(); ++i) {
     core::Fix& f = out[static_cast<std::size_t>(i)];
     f.tag = std::string(r.Text(i, 0));
-    // ReadFix reads columns 0..12; here they start at 1.
-    f.t = r.Double(i, 1);
-    f.pos = core::Vec3(r.Double(i, 2), r.Double(i, 3), r.Double(i, 4));
-    const double xx = r.Double(i, 5), xy = r.Double(i, 6), yy = r.Double(i, 7);
-    f.cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
-    f.zone = std::string(r.Text(i, 8));
-    f.anchors = static_cast<int>(r.Int(i, 9));
-    f.rejected = ParseTextArray(r.Text(i, 10));
-    f.residual = r.Double(i, 11);
-    f.source = SourceOf(r.Text(i, 12));
-    f.filtered = r.Bool(i, 13);
+    ReadFix(r, i, 1, &f);
   }
   return out;
 }

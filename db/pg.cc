@@ -198,27 +198,4 @@ void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out) {
   out->push_back('}');
 }
 
-std::vector<std::string> ParseTextArray(std::string_view s) {
-  std::vector<std::string> out;
-  if (s.size() < 2 || s.front() != '{' || s.back() != '}') return out;
-  s = s.substr(1, s.size() - 2);
-  std::size_t i = 0;
-  while (i < s.size()) {
-    std::string e;
-    if (s[i] == '"') {
-      ++i;
-      while (i < s.size() && s[i] != '"') {
-        if (s[i] == '\\' && i + 1 < s.size()) ++i;
-        e.push_back(s[i++]);
-      }
-      ++i;  // closing quote
-    } else {
-      while (i < s.size() && s[i] != ',') e.push_back(s[i++]);
-    }
-    out.push_back(std::move(e));
-    if (i < s.size() && s[i] == ',') ++i;
-  }
-  return out;
-}
-
 }  // namespace rtls::db::pg

@@ -86,13 +86,9 @@ void AppendCopyText(std::string_view v, std::string* out);
 // Appends a double in the shortest text that reads back as the same double ("NaN", "Infinity").
 void AppendCopyDouble(double v, std::string* out);
 
-// PostgreSQL's text form of a text[] (what a text[] column reads as, and an array literal):
-// `v` double-quoted with '"' and '\\' escaped, one element of a literal "{...}".
+// One element of a text[] literal "{...}": `v` double-quoted with '"' and '\\' escaped.
 void AppendArrayElement(std::string_view v, std::string* out);
 // {"a","b c"}: every element quoted (COPY-escape it afterwards where it goes into COPY).
 void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out);
-// A text[] value as PostgreSQL prints it, {a,"b c","d\"e"} -> elements; {} or anything that is
-// not enclosed in braces -> none. Never reads out of `s`.
-std::vector<std::string> ParseTextArray(std::string_view s);
 
 }  // namespace rtls::db::pg

@@ -22,6 +22,7 @@
 
 #include "core/fix_json.h"
 #include "db/pg.h"
+#include "db/track_chunk.h"
 
 namespace rtls::db {
 namespace {
@@ -121,9 +122,6 @@ constexpr const char* kUpsertItem =
     "excluded.z, sigma = excluded.sigma, since = excluded.since, shelf = excluded.shelf, zone = "
     "excluded.zone, updated = excluded.updated";
 constexpr const char* kCopyRaw = "COPY raw_reports (recv_t, tag, t, type, body) FROM STDIN";
-constexpr const char* kFixColumns =
-    "t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, residual, source, filtered";
-
 double WallClockNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
@@ -177,24 +175,14 @@ void AppendCopyNumberOrNull(double v, std::string* out) {
   }
 }
 
-core::FixSource SourceOf(std::string_view s) {
-  if (s == "twr") return core::FixSource::kTwr;
-  if (s == "tdoa") return core::FixSource::kTdoa;
-  return core::FixSource::kRanges;
-}
-
-// Row `r` of a kFixColumns result whose columns start at `c` into *fix (tag set by the caller).
+// Column `c` of row `r`, a fix's stored JSON text, into *fix: as SqliteTrackStore reads its
+// texts (db/track_chunk.h), so both give the same Fix (sigma_z included, which the typed columns,
+// kept for SQL users, do not hold). Throws DbError when the text does not parse.
 void ReadFix(const pg::Result& res, int r, int c, core::Fix* fix) {
-  fix->t = res.Double(r, c);
-  fix->pos = core::Vec3(res.Double(r, c + 1), res.Double(r, c + 2), res.Double(r, c + 3));
-  const double xx = res.Double(r, c + 4), xy = res.Double(r, c + 5), yy = res.Double(r, c + 6);
-  fix->cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
-  fix->zone = std::string(res.Text(r, c + 7));
-  fix->anchors = static_cast<int>(res.Int(r, c + 8));
-  fix->rejected = pg::ParseTextArray(res.Text(r, c + 9));
-  fix->residual = res.Double(r, c + 10);
-  fix->source = SourceOf(res.Text(r, c + 11));
-  fix->filtered = res.Bool(r, c + 12);
+  if (!chunk::ParseFixJson(res.Text(r, c), fix)) {
+    throw DbError(0, "postgresql store: the stored fix text at row " + std::to_string(r) +
+                         " does not parse");
+  }
 }
 
 TagRecord ReadTag(const pg::Result& res, int r) {
@@ -316,12 +304,11 @@ struct PgTrackStore::Impl {
   }
 
   // One page of `tag`'s fixes in [from, to] (at most `limit` + 1 rows: the extra row's t is the
-  // next page's start). `columns`: kFixColumns or "t, json".
-  pg::Result Page(const char* columns, const std::string& tag, double from, double to,
-                  int limit) {
-    const std::string sql = std::string("SELECT ") + columns +
-                            " FROM fixes WHERE tag = $1 AND t >= $2::float8 AND t <= $3::float8 "
-                            "ORDER BY t LIMIT $4";
+  // next page's start). Columns: t, json.
+  pg::Result Page(const std::string& tag, double from, double to, int limit) {
+    const std::string sql =
+        "SELECT t, json FROM fixes WHERE tag = $1 AND t >= $2::float8 AND t <= $3::float8 "
+        "ORDER BY t LIMIT $4";
     const std::string f = Num(from), t = Num(to), n = std::to_string(limit + 1);
     Lease lease(this);
     return lease->Exec(sql, {tag.c_str(), f.c_str(), t.c_str(), n.c_str()}, "read track");
@@ -563,13 +550,11 @@ std::int64_t PgTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_rows)
 TrackPage PgTrackStore::Track(const std::string& tag, double from, double to, int limit) {
   if (limit < 1) limit = 1;
   TrackPage page;
-  const pg::Result r = impl_->Page(kFixColumns, tag, from, to, limit);
+  const pg::Result r = impl_->Page(tag, from, to, limit);
   const int n = std::min(r.rows(), limit);
   page.points.resize(static_cast<std::size_t>(n));
   for (int i = 0; i < n; ++i) {
-    core::Fix& f = page.points[static_cast<std::size_t>(i)];
-    f.tag = tag;
-    ReadFix(r, i, 0, &f);
+    ReadFix(r, i, 1, &page.points[static_cast<std::size_t>(i)]);
   }
   if (r.rows() > limit) page.next = r.Double(limit, 0);
   return page;
@@ -579,7 +564,7 @@ TrackJsonPage PgTrackStore::AppendTrackPoints(const std::string& tag, double fro
                                               int limit, std::string* out) {
   if (limit < 1) limit = 1;
   TrackJsonPage page;
-  const pg::Result r = impl_->Page("t, json", tag, from, to, limit);
+  const pg::Result r = impl_->Page(tag, from, to, limit);
   const int n = std::min(r.rows(), limit);
   std::size_t bytes = 0;
   for (int i = 0; i < n; ++i) bytes += r.Text(i, 1).size() + 1;
@@ -633,17 +618,12 @@ std::optional<ItemRecord> PgTrackStore::Item(const std::string& tag) {
 std::vector<core::Fix> PgTrackStore::LatestFixes() {
   Impl::Lease lease(impl_.get());
   // Per tag, its last row by the (tag, t) index of each partition.
-  pg::Result r = lease->Exec(std::string("SELECT g.id, f.* FROM tags g CROSS JOIN LATERAL (SELECT ") +
-                                 kFixColumns +
-                                 " FROM fixes WHERE tag = g.id ORDER BY t DESC LIMIT 1) f "
-                                 "ORDER BY g.id",
-                             "read latest fixes");
+  pg::Result r = lease->Exec(
+      "SELECT f.json FROM tags g CROSS JOIN LATERAL (SELECT json FROM fixes WHERE tag = g.id "
+      "ORDER BY t DESC LIMIT 1) f ORDER BY g.id",
+      "read latest fixes");
   std::vector<core::Fix> out(static_cast<std::size_t>(r.rows()));
-  for (int i = 0; i < r.rows(); ++i) {
-    core::Fix& f = out[static_cast<std::size_t>(i)];
-    f.tag = std::string(r.Text(i, 0));
-    ReadFix(r, i, 1, &f);
-  }
+  for (int i = 0; i < r.rows(); ++i) ReadFix(r, i, 0, &out[static_cast<std::size_t>(i)]);
   return out;
 }
 
@@ -673,7 +653,7 @@ std::int64_t PgTrackStore::ScanTrackJson(const std::vector<std::string>& tags, d
     double start = from;
     for (;;) {
       const int limit = std::max(1, impl_->options.scan_page_rows);
-      const pg::Result r = impl_->Page("t, json", tag, start, to, limit);
+      const pg::Result r = impl_->Page(tag, start, to, limit);
       const int rows = std::min(r.rows(), limit);
       for (int i = 0; i < rows; ++i) {
         ++n;

@@ -1,8 +1,9 @@
 // PgTrackStore: the TrackStore over PostgreSQL (15+), the shared store of a multi-node site.
 // Fixes are a plain SQL table users can query (docs/postgresql.md has the schema): one row a fix,
 // a column a contract Fix field plus the fix's JSON text (a track answer or an NDJSON export copies
-// it), primary key (tag, t), partitioned by range of t with one partition a UTC day (created
-// ahead as fixes need them; retention drops whole partitions). A Write COPYs its fixes into a
+// it; a Fix is read back from it, as SqliteTrackStore reads its texts), primary key (tag, t),
+// partitioned by range of t with one partition a UTC day (created ahead as fixes need them;
+// retention drops whole partitions). A Write COPYs its fixes into a
 // staging table and upserts them on (tag, t) in one transaction: a redelivered fix is stored once,
 // a later fix of the same (tag, t) replaces it (as in SqliteTrackStore).
 // libpq stays private to db/: this header only forward-declares.

@@ -249,6 +249,41 @@ TEST(PgTrackStore, AWriterReconnectsAfterItsConnectionWasLost) {
   EXPECT_EQ(pg.CountFixes(), 2);
 }
 
+// v1.1 sigma_z: a fix solved in 3D (cov zz > 0) keeps its z variance through Track, a scan and
+// LatestFixes as in SqliteTrackStore (both read it from the stored text's sigma_z: the same
+// double); one at a known height (zz 0) has none.
+TEST(PgTrackStore, AFixSolvedIn3DKeepsItsZVarianceAsInSqlite) {
+  RTLS_PG_URI(uri);
+  TempDir dir;
+  SqliteTrackStore sqlite(dir.File("s.db"));
+  PgTrackStore pg(uri);
+  WriteBatch b;
+  b.fixes.push_back(SampleFix("a", kT0, 1));  // SampleFix: cov zz 0.004
+  core::Fix flat = SampleFix("a", kT0 + 1, 2);
+  flat.cov(2, 2) = 0.0;
+  b.fixes.push_back(flat);
+  sqlite.Write(b);
+  pg.Write(b);
+  const TrackPage ps = sqlite.Track("a", kT0, kT0 + 1, 10), pp = pg.Track("a", kT0, kT0 + 1, 10);
+  ASSERT_EQ(pp.points.size(), 2u);
+  ASSERT_EQ(ps.points.size(), 2u);
+  EXPECT_NEAR(pp.points[0].cov(2, 2), 0.004, 1e-15);
+  EXPECT_EQ(pp.points[0].cov(2, 2), ps.points[0].cov(2, 2));
+  EXPECT_EQ(pp.points[1].cov(2, 2), 0.0);
+  std::vector<core::Fix> scanned;
+  pg.ScanTracks({"a"}, kT0, kT0, [&](const core::Fix& f) {
+    scanned.push_back(f);
+    return true;
+  });
+  ASSERT_EQ(scanned.size(), 1u);
+  EXPECT_EQ(scanned[0].cov(2, 2), ps.points[0].cov(2, 2));
+  const std::vector<core::Fix> latest = pg.LatestFixes();
+  ASSERT_EQ(latest.size(), 1u);
+  EXPECT_EQ(latest[0].t, kT0 + 1);
+  EXPECT_EQ(latest[0].cov(2, 2), 0.0);
+  ExpectSameFix(latest[0], sqlite.LatestFixes().at(0), /*full_cov=*/true);
+}
+
 TEST(PgTrackStore, RetentionWithinOneDayHonoursTheRowBudget) {
   RTLS_PG_URI(uri);
   PgTrackStore pg(uri);

@@ -21,8 +21,7 @@ endfunction()
 rtls_fuzz_target(site rtls_core ${CMAKE_SOURCE_DIR}/tests/data/sites)
 # The store's chunk, log record and stored fix text formats (db/track_chunk.h).
 rtls_fuzz_target(chunk rtls_db)
-# The store URI check and the PostgreSQL store's reader of text[] output (db/open_track_store.h,
-# db/pg.h).
+# The --store URI check and its redaction (db/open_track_store.h).
 rtls_fuzz_target(store_text rtls_db)
 if(TARGET rtls_server_lib)
   rtls_fuzz_target(report rtls_server_lib)

@@ -10,7 +10,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <map>
@@ -21,6 +20,7 @@
 #include <utility>
 
 #include "core/fix_json.h"
+#include "db/connection_pool.h"
 #include "db/pg.h"
 #include "db/track_chunk.h"
 
@@ -209,56 +209,18 @@ ItemRecord ReadItem(const pg::Result& res, int r) {
 }  // namespace
 
 struct PgTrackStore::Impl {
-  Impl(std::string c, PgOptions o) : conninfo(std::move(c)), options(o) {}
+  Impl(std::string c, PgOptions o)
+      : conninfo(std::move(c)),
+        options(o),
+        reads(o.read_connections, [this] { return std::make_unique<pg::Connection>(conninfo); }) {}
 
   // Borrows a read connection for a scope (reopened first when it went bad).
-  class Lease {
+  class Lease : public ConnectionPool<pg::Connection>::Lease {
    public:
-    explicit Lease(Impl* impl) : impl_(impl), conn_(impl->Acquire()) {}
-    ~Lease() { impl_->Release(conn_); }
-    Lease(const Lease&) = delete;
-    Lease& operator=(const Lease&) = delete;
-    pg::Connection* operator->() const { return conn_; }
-
-   private:
-    Impl* impl_;
-    pg::Connection* conn_;
+    explicit Lease(Impl* impl) : ConnectionPool<pg::Connection>::Lease(&impl->reads) {
+      (*this)->EnsureOpen();  // a throw here still returns the connection (the base's destructor)
+    }
   };
-
-  pg::Connection* Acquire() {
-    pg::Connection* conn = nullptr;
-    {
-      std::unique_lock<std::mutex> lock(pool_mu);
-      for (;;) {
-        if (!free_reads.empty()) {
-          conn = free_reads.back();
-          free_reads.pop_back();
-          break;
-        }
-        if (static_cast<int>(reads.size()) < std::max(1, options.read_connections)) {
-          reads.push_back(std::make_unique<pg::Connection>(conninfo));
-          conn = reads.back().get();
-          break;
-        }
-        pool_cv.wait(lock);
-      }
-    }
-    try {
-      conn->EnsureOpen();
-    } catch (...) {
-      Release(conn);
-      throw;
-    }
-    return conn;
-  }
-
-  void Release(pg::Connection* conn) {
-    {
-      std::lock_guard<std::mutex> lock(pool_mu);
-      free_reads.push_back(conn);
-    }
-    pool_cv.notify_one();
-  }
 
   // The writer's connection, reopened (and its staging table made again) when it went bad.
   pg::Connection& W() {
@@ -339,10 +301,7 @@ struct PgTrackStore::Impl {
   std::string copy_buf;
   std::string json_buf;
 
-  std::mutex pool_mu;
-  std::condition_variable pool_cv;
-  std::vector<std::unique_ptr<pg::Connection>> reads;
-  std::vector<pg::Connection*> free_reads;
+  ConnectionPool<pg::Connection> reads;
 };
 
 PgTrackStore::PgTrackStore(const std::string& conninfo, PgOptions options)

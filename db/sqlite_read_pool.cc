@@ -1,6 +1,5 @@
 #include "db/sqlite_read_pool.h"
 
-#include <algorithm>
 #include <utility>
 
 namespace rtls::db::sqlite_store {
@@ -28,32 +27,11 @@ Statement& ReadConnection::Prepare(const char* sql) {
 }
 
 ReadPool::ReadPool(std::string path, const SqliteOptions& options)
-    : path_(std::move(path)), options_(options) {}
-
-ReadConnection* ReadPool::Acquire() {
-  std::unique_lock<std::mutex> lock(mu_);
-  for (;;) {
-    if (!free_.empty()) {
-      ReadConnection* conn = free_.back();
-      free_.pop_back();
-      return conn;
-    }
-    if (static_cast<int>(all_.size()) < std::max(1, options_.read_connections)) {
-      all_.push_back(std::make_unique<ReadConnection>(path_, options_.busy_timeout_ms));
-      ReadConnection* conn = all_.back().get();
-      ApplyReadPragmas(conn->conn, options_);
-      return conn;
-    }
-    cv_.wait(lock);
-  }
-}
-
-void ReadPool::Release(ReadConnection* conn) {
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    free_.push_back(conn);
-  }
-  cv_.notify_one();
-}
+    : ConnectionPool<ReadConnection>(
+          options.read_connections, [path = std::move(path), options] {
+            auto conn = std::make_unique<ReadConnection>(path, options.busy_timeout_ms);
+            ApplyReadPragmas(conn->conn, options);
+            return conn;
+          }) {}
 
 }  // namespace rtls::db::sqlite_store

@@ -1,15 +1,14 @@
 // The read connections of SqliteTrackStore (internal to db/): a pool of read-only connections,
-// each with its prepared statements, opened on demand up to SqliteOptions::read_connections.
-// A Lease borrows one for a scope; a scope without a free one waits. Thread safe.
+// each with its prepared statements, opened on demand up to SqliteOptions::read_connections
+// (db/connection_pool.h). Thread safe.
 #pragma once
 
-#include <condition_variable>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
+#include "db/connection_pool.h"
 #include "db/sqlite.h"
 #include "db/sqlite_track_store.h"
 
@@ -28,34 +27,11 @@ struct ReadConnection {
   std::unordered_map<const char*, std::unique_ptr<sqlite::Statement>> statements;
 };
 
-class ReadPool {
+// The store's pool: each connection opened read-only with ApplyReadPragmas. ReadPool::Lease
+// borrows one.
+class ReadPool : public ConnectionPool<ReadConnection> {
  public:
   ReadPool(std::string path, const SqliteOptions& options);
-
-  class Lease {
-   public:
-    explicit Lease(ReadPool* pool) : pool_(pool), conn_(pool->Acquire()) {}
-    ~Lease() { pool_->Release(conn_); }
-    Lease(const Lease&) = delete;
-    Lease& operator=(const Lease&) = delete;
-    ReadConnection& operator*() const { return *conn_; }
-    ReadConnection* operator->() const { return conn_; }
-
-   private:
-    ReadPool* pool_;
-    ReadConnection* conn_;
-  };
-
- private:
-  ReadConnection* Acquire();
-  void Release(ReadConnection* conn);
-
-  const std::string path_;
-  const SqliteOptions options_;
-  std::mutex mu_;
-  std::condition_variable cv_;
-  std::vector<std::unique_ptr<ReadConnection>> all_;
-  std::vector<ReadConnection*> free_;
 };
 
 }  // namespace rtls::db::sqlite_store

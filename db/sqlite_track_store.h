@@ -44,7 +44,7 @@ struct SqliteOptions {
 // migrations at open. One write connection (guarded by a mutex) and a pool of read connections.
 // Fixes are stored in chunks of one tag's consecutive fixes as their contract JSON text (a track
 // answer or an NDJSON export copies it); Track() and ScanTracks() parse it back, so a Fix read has
-// the horizontal covariance the contract has (xx, xy, yy) and zeros for the rest. A store opened
+// the covariance the contract has (xx, xy, yy, and zz from v1.1's sigma_z) and zeros for the rest. A store opened
 // read-only sees the fixes of the log as they were at its open.
 class SqliteTrackStore final : public TrackStore {
  public:

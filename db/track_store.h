@@ -1,5 +1,6 @@
 // Storage of fixes, tags and items behind a small interface (STYLE.md: the track-store seam).
-// Implementations: SqliteTrackStore (db/sqlite_track_store.h), the embedded default.
+// Implementations: SqliteTrackStore (db/sqlite_track_store.h), the embedded default, and
+// PgTrackStore (db/pg_track_store.h); db/open_track_store.h opens either from a --store URI.
 // Times are seconds since the UNIX epoch (measurement time `t`, the server's receive time `recv_t`);
 // positions are site-frame metres.
 #pragma once

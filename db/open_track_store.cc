@@ -1,5 +1,7 @@
 #include "db/open_track_store.h"
 
+#include <algorithm>
+
 namespace rtls::db {
 namespace {
 
@@ -30,16 +32,28 @@ std::unique_ptr<TrackStore> OpenTrackStore(const std::string& uri, const StoreOp
 }
 
 std::string RedactStoreUri(const std::string& uri) {
-  if (!IsPostgres(uri)) return uri;
-  // scheme://user:password@host...: the password is between the first ':' after the scheme and
-  // the '@' that ends the user info.
-  const std::size_t start = uri.find("://") + 3;
-  const std::size_t at = uri.find('@', start);
-  const std::size_t slash = uri.find('/', start);
-  if (at == std::string::npos || (slash != std::string::npos && slash < at)) return uri;
-  const std::size_t colon = uri.find(':', start);
-  if (colon == std::string::npos || colon > at) return uri;
-  return uri.substr(0, colon + 1) + "***" + uri.substr(at);
+  if (StartsWith(uri, "sqlite:")) return uri;
+  // Any scheme (a mistyped one is echoed in ValidStoreUri's reason): scheme://user:password@host,
+  // the password between the first ':' of the authority and its '@'; then ?...&password=...
+  // values (libpq reads the password from either place).
+  std::string out = uri;
+  const std::size_t scheme = out.find("://");
+  if (scheme == std::string::npos) return out;
+  const std::size_t start = scheme + 3;
+  const std::size_t end = std::min(out.find_first_of("/?#", start), out.size());
+  const std::size_t at = out.find('@', start);
+  const std::size_t colon = out.find(':', start);
+  if (at < end && colon < at) out = out.substr(0, colon + 1) + "***" + out.substr(at);
+  const std::size_t query = out.find('?', start);
+  if (query == std::string::npos) return out;
+  for (std::size_t p = out.find("password=", query); p != std::string::npos;
+       p = out.find("password=", p + 1)) {
+    if (out[p - 1] != '?' && out[p - 1] != '&') continue;
+    const std::size_t value = p + 9;
+    const std::size_t value_end = std::min(out.find('&', value), out.size());
+    out.replace(value, value_end - value, "***");
+  }
+  return out;
 }
 
 }  // namespace rtls::db

@@ -21,7 +21,8 @@ struct StoreOptions {
 bool ValidStoreUri(const std::string& uri, std::string* why);
 // Throws DbError when the URI is not one of the above or the store cannot be opened.
 std::unique_ptr<TrackStore> OpenTrackStore(const std::string& uri, const StoreOptions& options = {});
-// The URI with any password replaced by "***" (for logs and error messages).
+// The URI with any password (user:PASSWORD@, ?password=) replaced by "***" (for logs and error
+// messages); a sqlite: URI as it is.
 std::string RedactStoreUri(const std::string& uri);
 
 }  // namespace rtls::db

@@ -376,6 +376,23 @@ TEST(OpenTrackStore, OpensSqliteFromItsUriAndRefusesAnUnknownScheme) {
   EXPECT_EQ(RedactStoreUri("postgresql://h/db"), "postgresql://h/db");
 }
 
+// A password in a query parameter, or behind a mistyped scheme (ValidStoreUri's reason echoes the
+// URI), is not printed either.
+TEST(OpenTrackStore, RedactsAPasswordParameterAndOneBehindAnUnknownScheme) {
+  EXPECT_EQ(RedactStoreUri("postgresql://u@h/db?sslmode=require&password=secret"),
+            "postgresql://u@h/db?sslmode=require&password=***");
+  EXPECT_EQ(RedactStoreUri("postgres://h/db?password=s1&password=s2&x=1"),
+            "postgres://h/db?password=***&password=***&x=1");
+  EXPECT_EQ(RedactStoreUri("postgresq://u:secret@h/db"), "postgresq://u:***@h/db");
+  std::string why;
+  EXPECT_FALSE(ValidStoreUri("postgresq://u:secret@h/db", &why));
+  EXPECT_EQ(why.find("secret"), std::string::npos) << why;
+  // The user info ends the authority: an '@' further on is not a password's end.
+  EXPECT_EQ(RedactStoreUri("postgresql://h/db?application_name=a:b@c"),
+            "postgresql://h/db?application_name=a:b@c");
+  EXPECT_EQ(RedactStoreUri("sqlite:/var/a:b@c.db"), "sqlite:/var/a:b@c.db");
+}
+
 TEST(OpenTrackStore, OpensPostgresqlFromItsUriAndAnUnreachableOneIsATransientError) {
   RTLS_PG_URI(uri);
   const std::unique_ptr<TrackStore> store = OpenTrackStore(uri);

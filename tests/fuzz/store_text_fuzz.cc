@@ -1,6 +1,6 @@
 // Fuzz target: the store URI of --store (db::ValidStoreUri and db::RedactStoreUri,
 // db/open_track_store.h). A URI is valid with one of the schemes or refused with a reason;
-// redacting is idempotent and never grows the URI by more than its "***"; nothing reads out of
+// redacting is idempotent and grows the URI by at most a "***" a password; nothing reads out of
 // bounds. (The PostgreSQL store reads a fix back from its JSON text with chunk::ParseFixJson,
 // which the chunk target covers.)
 #include <cstddef>
@@ -23,7 +23,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     std::abort();
   }
   const std::string redacted = rtls::db::RedactStoreUri(text);
-  if (redacted.size() > text.size() + 3) std::abort();
+  std::size_t passwords = 1;  // user:PASSWORD@ and each password= parameter
+  for (std::size_t p = text.find("password="); p != std::string::npos;
+       p = text.find("password=", p + 1)) {
+    ++passwords;
+  }
+  if (redacted.size() > text.size() + 3 * passwords) std::abort();
   if (rtls::db::RedactStoreUri(redacted) != redacted) std::abort();
   return 0;
 }

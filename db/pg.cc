@@ -180,4 +180,22 @@ void AppendCopyDouble(double v, std::string* out) {
   out->append(buf, res.ptr);
 }
 
+void AppendArrayElement(std::string_view v, std::string* out) {
+  out->push_back('"');
+  for (const char c : v) {
+    if (c == '"' || c == '\\') out->push_back('\\');
+    out->push_back(c);
+  }
+  out->push_back('"');
+}
+
+void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out) {
+  out->push_back('{');
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    if (i > 0) out->push_back(',');
+    AppendArrayElement(v[i], out);
+  }
+  out->push_back('}');
+}
+
 }  // namespace rtls::db::pg

@@ -86,4 +86,9 @@ void AppendCopyText(std::string_view v, std::string* out);
 // Appends a double in the shortest text that reads back as the same double ("NaN", "Infinity").
 void AppendCopyDouble(double v, std::string* out);
 
+// One element of a text[] literal "{...}": `v` double-quoted with '"' and '\\' escaped.
+void AppendArrayElement(std::string_view v, std::string* out);
+// {"a","b c"}: every element quoted (COPY-escape it afterwards where it goes into COPY).
+void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out);
+
 }  // namespace rtls::db::pg

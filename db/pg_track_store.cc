@@ -10,7 +10,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <map>
@@ -21,7 +20,9 @@
 #include <utility>
 
 #include "core/fix_json.h"
+#include "db/connection_pool.h"
 #include "db/pg.h"
+#include "db/track_chunk.h"
 
 namespace rtls::db {
 namespace {
@@ -121,9 +122,6 @@ constexpr const char* kUpsertItem =
     "excluded.z, sigma = excluded.sigma, since = excluded.since, shelf = excluded.shelf, zone = "
     "excluded.zone, updated = excluded.updated";
 constexpr const char* kCopyRaw = "COPY raw_reports (recv_t, tag, t, type, body) FROM STDIN";
-constexpr const char* kFixColumns =
-    "t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, residual, source, filtered";
-
 double WallClockNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
@@ -169,45 +167,6 @@ std::optional<std::int64_t> DayOfName(std::string_view s) {
 
 std::int64_t DayOf(double t) { return static_cast<std::int64_t>(std::floor(t / kDay)); }
 
-// A text[] value as PostgreSQL prints it: {a,"b c","d\"e"} -> elements.
-std::vector<std::string> ParseTextArray(std::string_view s) {
-  std::vector<std::string> out;
-  if (s.size() < 2 || s.front() != '{' || s.back() != '}') return out;
-  s = s.substr(1, s.size() - 2);
-  std::size_t i = 0;
-  while (i < s.size()) {
-    std::string e;
-    if (s[i] == '"') {
-      ++i;
-      while (i < s.size() && s[i] != '"') {
-        if (s[i] == '\\' && i + 1 < s.size()) ++i;
-        e.push_back(s[i++]);
-      }
-      ++i;  // closing quote
-    } else {
-      while (i < s.size() && s[i] != ',') e.push_back(s[i++]);
-    }
-    out.push_back(std::move(e));
-    if (i < s.size() && s[i] == ',') ++i;
-  }
-  return out;
-}
-
-// The array literal of `v` with every element quoted (then COPY-escaped by the caller).
-void AppendArrayLiteral(const std::vector<std::string>& v, std::string* out) {
-  out->push_back('{');
-  for (std::size_t i = 0; i < v.size(); ++i) {
-    if (i > 0) out->push_back(',');
-    out->push_back('"');
-    for (const char c : v[i]) {
-      if (c == '"' || c == '\\') out->push_back('\\');
-      out->push_back(c);
-    }
-    out->push_back('"');
-  }
-  out->push_back('}');
-}
-
 void AppendCopyNumberOrNull(double v, std::string* out) {
   if (std::isfinite(v)) {
     pg::AppendCopyDouble(v, out);
@@ -216,24 +175,14 @@ void AppendCopyNumberOrNull(double v, std::string* out) {
   }
 }
 
-core::FixSource SourceOf(std::string_view s) {
-  if (s == "twr") return core::FixSource::kTwr;
-  if (s == "tdoa") return core::FixSource::kTdoa;
-  return core::FixSource::kRanges;
-}
-
-// Row `r` of a kFixColumns result (columns from `c`) into *fix (tag set by the caller).
-void ReadFix(const pg::Result& res, int r, core::Fix* fix) {
-  fix->t = res.Double(r, 0);
-  fix->pos = core::Vec3(res.Double(r, 1), res.Double(r, 2), res.Double(r, 3));
-  const double xx = res.Double(r, 4), xy = res.Double(r, 5), yy = res.Double(r, 6);
-  fix->cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
-  fix->zone = std::string(res.Text(r, 7));
-  fix->anchors = static_cast<int>(res.Int(r, 8));
-  fix->rejected = ParseTextArray(res.Text(r, 9));
-  fix->residual = res.Double(r, 10);
-  fix->source = SourceOf(res.Text(r, 11));
-  fix->filtered = res.Bool(r, 12);
+// Column `c` of row `r`, a fix's stored JSON text, into *fix: as SqliteTrackStore reads its
+// texts (db/track_chunk.h), so both give the same Fix (sigma_z included, which the typed columns,
+// kept for SQL users, do not hold). Throws DbError when the text does not parse.
+void ReadFix(const pg::Result& res, int r, int c, core::Fix* fix) {
+  if (!chunk::ParseFixJson(res.Text(r, c), fix)) {
+    throw DbError(0, "postgresql store: the stored fix text at row " + std::to_string(r) +
+                         " does not parse");
+  }
 }
 
 TagRecord ReadTag(const pg::Result& res, int r) {
@@ -260,56 +209,18 @@ ItemRecord ReadItem(const pg::Result& res, int r) {
 }  // namespace
 
 struct PgTrackStore::Impl {
-  Impl(std::string c, PgOptions o) : conninfo(std::move(c)), options(o) {}
+  Impl(std::string c, PgOptions o)
+      : conninfo(std::move(c)),
+        options(o),
+        reads(o.read_connections, [this] { return std::make_unique<pg::Connection>(conninfo); }) {}
 
   // Borrows a read connection for a scope (reopened first when it went bad).
-  class Lease {
+  class Lease : public ConnectionPool<pg::Connection>::Lease {
    public:
-    explicit Lease(Impl* impl) : impl_(impl), conn_(impl->Acquire()) {}
-    ~Lease() { impl_->Release(conn_); }
-    Lease(const Lease&) = delete;
-    Lease& operator=(const Lease&) = delete;
-    pg::Connection* operator->() const { return conn_; }
-
-   private:
-    Impl* impl_;
-    pg::Connection* conn_;
+    explicit Lease(Impl* impl) : ConnectionPool<pg::Connection>::Lease(&impl->reads) {
+      (*this)->EnsureOpen();  // a throw here still returns the connection (the base's destructor)
+    }
   };
-
-  pg::Connection* Acquire() {
-    pg::Connection* conn = nullptr;
-    {
-      std::unique_lock<std::mutex> lock(pool_mu);
-      for (;;) {
-        if (!free_reads.empty()) {
-          conn = free_reads.back();
-          free_reads.pop_back();
-          break;
-        }
-        if (static_cast<int>(reads.size()) < std::max(1, options.read_connections)) {
-          reads.push_back(std::make_unique<pg::Connection>(conninfo));
-          conn = reads.back().get();
-          break;
-        }
-        pool_cv.wait(lock);
-      }
-    }
-    try {
-      conn->EnsureOpen();
-    } catch (...) {
-      Release(conn);
-      throw;
-    }
-    return conn;
-  }
-
-  void Release(pg::Connection* conn) {
-    {
-      std::lock_guard<std::mutex> lock(pool_mu);
-      free_reads.push_back(conn);
-    }
-    pool_cv.notify_one();
-  }
 
   // The writer's connection, reopened (and its staging table made again) when it went bad.
   pg::Connection& W() {
@@ -321,9 +232,10 @@ struct PgTrackStore::Impl {
     return *writer;
   }
 
+  // On W(): the list is read again after a failed write, whose cause may be a lost connection.
   void LoadPartitions() {
     partitions.clear();
-    pg::Result r = writer->Exec(
+    pg::Result r = W().Exec(
         "SELECT c.relname FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid "
         "WHERE i.inhparent = 'fixes'::regclass",
         "list partitions");
@@ -354,12 +266,11 @@ struct PgTrackStore::Impl {
   }
 
   // One page of `tag`'s fixes in [from, to] (at most `limit` + 1 rows: the extra row's t is the
-  // next page's start). `columns`: kFixColumns or "t, json".
-  pg::Result Page(const char* columns, const std::string& tag, double from, double to,
-                  int limit) {
-    const std::string sql = std::string("SELECT ") + columns +
-                            " FROM fixes WHERE tag = $1 AND t >= $2::float8 AND t <= $3::float8 "
-                            "ORDER BY t LIMIT $4";
+  // next page's start). Columns: t, json.
+  pg::Result Page(const std::string& tag, double from, double to, int limit) {
+    const std::string sql =
+        "SELECT t, json FROM fixes WHERE tag = $1 AND t >= $2::float8 AND t <= $3::float8 "
+        "ORDER BY t LIMIT $4";
     const std::string f = Num(from), t = Num(to), n = std::to_string(limit + 1);
     Lease lease(this);
     return lease->Exec(sql, {tag.c_str(), f.c_str(), t.c_str(), n.c_str()}, "read track");
@@ -390,10 +301,7 @@ struct PgTrackStore::Impl {
   std::string copy_buf;
   std::string json_buf;
 
-  std::mutex pool_mu;
-  std::condition_variable pool_cv;
-  std::vector<std::unique_ptr<pg::Connection>> reads;
-  std::vector<pg::Connection*> free_reads;
+  ConnectionPool<pg::Connection> reads;
 };
 
 PgTrackStore::PgTrackStore(const std::string& conninfo, PgOptions options)
@@ -413,8 +321,7 @@ PgTrackStore::PgTrackStore(const std::string& conninfo, PgOptions options)
                          ", newer than this build's " + std::to_string(kSchemaVersion));
   }
   std::lock_guard<std::mutex> lock(im.write_mu);
-  im.LoadPartitions();
-  im.W();
+  im.LoadPartitions();  // on W(), which also makes the staging table
 }
 
 PgTrackStore::~PgTrackStore() = default;
@@ -457,7 +364,7 @@ void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
       buf.append(std::to_string(f.anchors));
       buf.push_back('\t');
       im.json_buf.clear();
-      AppendArrayLiteral(f.rejected, &im.json_buf);
+      pg::AppendArrayLiteral(f.rejected, &im.json_buf);
       pg::AppendCopyText(im.json_buf, &buf);
       buf.push_back('\t');
       AppendCopyNumberOrNull(f.residual, &buf);
@@ -520,12 +427,7 @@ void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
         firsts.push_back(',');
         lasts.push_back(',');
       }
-      ids.push_back('"');
-      for (const char c : tag) {
-        if (c == '"' || c == '\\') ids.push_back('\\');
-        ids.push_back(c);
-      }
-      ids.push_back('"');
+      pg::AppendArrayElement(tag, &ids);
       pg::AppendCopyDouble(span.first, &firsts);
       pg::AppendCopyDouble(span.second, &lasts);
     }
@@ -607,13 +509,11 @@ std::int64_t PgTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_rows)
 TrackPage PgTrackStore::Track(const std::string& tag, double from, double to, int limit) {
   if (limit < 1) limit = 1;
   TrackPage page;
-  const pg::Result r = impl_->Page(kFixColumns, tag, from, to, limit);
+  const pg::Result r = impl_->Page(tag, from, to, limit);
   const int n = std::min(r.rows(), limit);
   page.points.resize(static_cast<std::size_t>(n));
   for (int i = 0; i < n; ++i) {
-    core::Fix& f = page.points[static_cast<std::size_t>(i)];
-    f.tag = tag;
-    ReadFix(r, i, &f);
+    ReadFix(r, i, 1, &page.points[static_cast<std::size_t>(i)]);
   }
   if (r.rows() > limit) page.next = r.Double(limit, 0);
   return page;
@@ -623,7 +523,7 @@ TrackJsonPage PgTrackStore::AppendTrackPoints(const std::string& tag, double fro
                                               int limit, std::string* out) {
   if (limit < 1) limit = 1;
   TrackJsonPage page;
-  const pg::Result r = impl_->Page("t, json", tag, from, to, limit);
+  const pg::Result r = impl_->Page(tag, from, to, limit);
   const int n = std::min(r.rows(), limit);
   std::size_t bytes = 0;
   for (int i = 0; i < n; ++i) bytes += r.Text(i, 1).size() + 1;
@@ -677,27 +577,12 @@ std::optional<ItemRecord> PgTrackStore::Item(const std::string& tag) {
 std::vector<core::Fix> PgTrackStore::LatestFixes() {
   Impl::Lease lease(impl_.get());
   // Per tag, its last row by the (tag, t) index of each partition.
-  pg::Result r = lease->Exec(std::string("SELECT g.id, f.* FROM tags g CROSS JOIN LATERAL (SELECT ") +
-                                 kFixColumns +
-                                 " FROM fixes WHERE tag = g.id ORDER BY t DESC LIMIT 1) f "
-                                 "ORDER BY g.id",
-                             "read latest fixes");
+  pg::Result r = lease->Exec(
+      "SELECT f.json FROM tags g CROSS JOIN LATERAL (SELECT json FROM fixes WHERE tag = g.id "
+      "ORDER BY t DESC LIMIT 1) f ORDER BY g.id",
+      "read latest fixes");
   std::vector<core::Fix> out(static_cast<std::size_t>(r.rows()));
-  for (int i = 0; i < r.rows(); ++i) {
-    core::Fix& f = out[static_cast<std::size_t>(i)];
-    f.tag = std::string(r.Text(i, 0));
-    // ReadFix reads columns 0..12; here they start at 1.
-    f.t = r.Double(i, 1);
-    f.pos = core::Vec3(r.Double(i, 2), r.Double(i, 3), r.Double(i, 4));
-    const double xx = r.Double(i, 5), xy = r.Double(i, 6), yy = r.Double(i, 7);
-    f.cov << xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, 0.0;
-    f.zone = std::string(r.Text(i, 8));
-    f.anchors = static_cast<int>(r.Int(i, 9));
-    f.rejected = ParseTextArray(r.Text(i, 10));
-    f.residual = r.Double(i, 11);
-    f.source = SourceOf(r.Text(i, 12));
-    f.filtered = r.Bool(i, 13);
-  }
+  for (int i = 0; i < r.rows(); ++i) ReadFix(r, i, 0, &out[static_cast<std::size_t>(i)]);
   return out;
 }
 
@@ -727,7 +612,7 @@ std::int64_t PgTrackStore::ScanTrackJson(const std::vector<std::string>& tags, d
     double start = from;
     for (;;) {
       const int limit = std::max(1, impl_->options.scan_page_rows);
-      const pg::Result r = impl_->Page("t, json", tag, start, to, limit);
+      const pg::Result r = impl_->Page(tag, start, to, limit);
       const int rows = std::min(r.rows(), limit);
       for (int i = 0; i < rows; ++i) {
         ++n;

@@ -13,6 +13,7 @@
 #include "core/fix_json.h"
 #include "db/export.h"
 #include "db/open_track_store.h"
+#include "db/pg.h"
 #include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 #include "pg_test_util.h"
@@ -227,6 +228,62 @@ TEST(PgTrackStore, AWriterRecoversWhenAnotherNodesRetentionDroppedItsPartition) 
   EXPECT_EQ(b.CountFixes(), 1);
 }
 
+TEST(PgTrackStore, AWriterReconnectsAfterItsConnectionWasLost) {
+  RTLS_PG_URI(uri);
+  PgTrackStore pg(uri);
+  WriteBatch first;
+  first.fixes.push_back(SampleFix("a", kT0, 0));
+  pg.Write(first);
+  {
+    // The server ends every other session of the database (as a restart would).
+    pg::Connection admin(uri);
+    admin.Exec("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = "
+               "current_database() AND pid <> pg_backend_pid()",
+               "terminate the store's sessions");
+  }
+  WriteBatch again;
+  again.fixes.push_back(SampleFix("a", kT0 + 1, 1));
+  // The first try finds the connection gone (the writer retries) ...
+  EXPECT_THROW(pg.Write(again), DbError);
+  pg.Write(again);  // ... and the retry opens it again
+  EXPECT_EQ(pg.CountFixes(), 2);
+}
+
+// v1.1 sigma_z: a fix solved in 3D (cov zz > 0) keeps its z variance through Track, a scan and
+// LatestFixes as in SqliteTrackStore (both read it from the stored text's sigma_z: the same
+// double); one at a known height (zz 0) has none.
+TEST(PgTrackStore, AFixSolvedIn3DKeepsItsZVarianceAsInSqlite) {
+  RTLS_PG_URI(uri);
+  TempDir dir;
+  SqliteTrackStore sqlite(dir.File("s.db"));
+  PgTrackStore pg(uri);
+  WriteBatch b;
+  b.fixes.push_back(SampleFix("a", kT0, 1));  // SampleFix: cov zz 0.004
+  core::Fix flat = SampleFix("a", kT0 + 1, 2);
+  flat.cov(2, 2) = 0.0;
+  b.fixes.push_back(flat);
+  sqlite.Write(b);
+  pg.Write(b);
+  const TrackPage ps = sqlite.Track("a", kT0, kT0 + 1, 10), pp = pg.Track("a", kT0, kT0 + 1, 10);
+  ASSERT_EQ(pp.points.size(), 2u);
+  ASSERT_EQ(ps.points.size(), 2u);
+  EXPECT_NEAR(pp.points[0].cov(2, 2), 0.004, 1e-15);
+  EXPECT_EQ(pp.points[0].cov(2, 2), ps.points[0].cov(2, 2));
+  EXPECT_EQ(pp.points[1].cov(2, 2), 0.0);
+  std::vector<core::Fix> scanned;
+  pg.ScanTracks({"a"}, kT0, kT0, [&](const core::Fix& f) {
+    scanned.push_back(f);
+    return true;
+  });
+  ASSERT_EQ(scanned.size(), 1u);
+  EXPECT_EQ(scanned[0].cov(2, 2), ps.points[0].cov(2, 2));
+  const std::vector<core::Fix> latest = pg.LatestFixes();
+  ASSERT_EQ(latest.size(), 1u);
+  EXPECT_EQ(latest[0].t, kT0 + 1);
+  EXPECT_EQ(latest[0].cov(2, 2), 0.0);
+  ExpectSameFix(latest[0], sqlite.LatestFixes().at(0), /*full_cov=*/true);
+}
+
 TEST(PgTrackStore, RetentionWithinOneDayHonoursTheRowBudget) {
   RTLS_PG_URI(uri);
   PgTrackStore pg(uri);
@@ -317,6 +374,23 @@ TEST(OpenTrackStore, OpensSqliteFromItsUriAndRefusesAnUnknownScheme) {
   EXPECT_NE(why.find("sqlite:FILE"), std::string::npos);
   EXPECT_EQ(RedactStoreUri("postgresql://u:secret@h:5432/db"), "postgresql://u:***@h:5432/db");
   EXPECT_EQ(RedactStoreUri("postgresql://h/db"), "postgresql://h/db");
+}
+
+// A password in a query parameter, or behind a mistyped scheme (ValidStoreUri's reason echoes the
+// URI), is not printed either.
+TEST(OpenTrackStore, RedactsAPasswordParameterAndOneBehindAnUnknownScheme) {
+  EXPECT_EQ(RedactStoreUri("postgresql://u@h/db?sslmode=require&password=secret"),
+            "postgresql://u@h/db?sslmode=require&password=***");
+  EXPECT_EQ(RedactStoreUri("postgres://h/db?password=s1&password=s2&x=1"),
+            "postgres://h/db?password=***&password=***&x=1");
+  EXPECT_EQ(RedactStoreUri("postgresq://u:secret@h/db"), "postgresq://u:***@h/db");
+  std::string why;
+  EXPECT_FALSE(ValidStoreUri("postgresq://u:secret@h/db", &why));
+  EXPECT_EQ(why.find("secret"), std::string::npos) << why;
+  // The user info ends the authority: an '@' further on is not a password's end.
+  EXPECT_EQ(RedactStoreUri("postgresql://h/db?application_name=a:b@c"),
+            "postgresql://h/db?application_name=a:b@c");
+  EXPECT_EQ(RedactStoreUri("sqlite:/var/a:b@c.db"), "sqlite:/var/a:b@c.db");
 }
 
 TEST(OpenTrackStore, OpensPostgresqlFromItsUriAndAnUnreachableOneIsATransientError) {

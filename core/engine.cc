@@ -86,6 +86,39 @@ struct ZoneState {
 
 }  // namespace
 
+GridOptions PredictionGridOptions(const Site& site, const PredictionOptions& prediction,
+                                  const std::vector<Vec3>& anchors, const LosIndex& los, double step) {
+  GridOptions grid;
+  grid.step = step;
+  grid.height = site.tag_height;
+  const bool tdoa = site.radio.mode == RadioMode::kTdoa;
+  grid.model = tdoa ? BoundModel::kTdoa : BoundModel::kToa;
+  grid.sigma = tdoa ? site.radio.tdoa_sigma / std::sqrt(2.0) : site.radio.range_sigma;
+  grid.max_range = prediction.max_range;
+  grid.usable_anchors = [&site, &anchors, &los, prediction, tdoa](const Vec2& cell,
+                                                                  std::vector<Vec3>* usable) {
+    for (const Shelf& shelf : site.shelves) {
+      if (shelf.height > 0.0 && PointInPolygon(shelf.polygon, cell)) return false;  // a rack
+    }
+    const Vec3 p(cell.x(), cell.y(), site.tag_height);
+    for (const Vec3& a : anchors) {
+      if ((a - p).norm() > prediction.max_range) continue;
+      if (prediction.line_of_sight && los.Blocked(a, p)) continue;
+      usable->push_back(a);
+    }
+    const size_t keep = static_cast<size_t>(std::max(0, prediction.max_links));
+    if (!tdoa && keep > 0 && usable->size() > keep) {
+      std::partial_sort(usable->begin(), usable->begin() + static_cast<std::ptrdiff_t>(keep),
+                        usable->end(), [&p](const Vec3& a, const Vec3& b) {
+                          return (a - p).squaredNorm() < (b - p).squaredNorm();
+                        });
+      usable->resize(keep);
+    }
+    return true;
+  };
+  return grid;
+}
+
 struct Engine::Impl {
   Site site;
   EngineOptions options;
@@ -135,34 +168,8 @@ struct Engine::Impl {
     anchor_pos.reserve(site.anchors.size());
     for (const Anchor& a : site.anchors) anchor_pos.push_back(a.pos);
     const LosIndex los(site);
+    const GridOptions grid = PredictionGridOptions(site, options.prediction, anchor_pos, los, 1.0);
     for (size_t z = 0; z < site.zones.size(); ++z) {
-      GridOptions grid;
-      grid.step = 1.0;
-      grid.height = site.tag_height;
-      const bool tdoa = site.radio.mode == RadioMode::kTdoa;
-      grid.model = tdoa ? BoundModel::kTdoa : BoundModel::kToa;
-      grid.sigma = tdoa ? site.radio.tdoa_sigma / std::sqrt(2.0) : site.radio.range_sigma;
-      grid.max_range = options.prediction.max_range;
-      grid.usable_anchors = [&](const Vec2& cell, std::vector<Vec3>* usable) {
-        for (const Shelf& shelf : site.shelves) {
-          if (shelf.height > 0.0 && PointInPolygon(shelf.polygon, cell)) return false;  // a rack
-        }
-        const Vec3 p(cell.x(), cell.y(), site.tag_height);
-        for (const Vec3& a : anchor_pos) {
-          if ((a - p).norm() > options.prediction.max_range) continue;
-          if (options.prediction.line_of_sight && los.Blocked(a, p)) continue;
-          usable->push_back(a);
-        }
-        const size_t keep = static_cast<size_t>(std::max(0, options.prediction.max_links));
-        if (!tdoa && keep > 0 && usable->size() > keep) {
-          std::partial_sort(usable->begin(), usable->begin() + static_cast<std::ptrdiff_t>(keep),
-                            usable->end(), [&](const Vec3& a, const Vec3& b) {
-                              return (a - p).squaredNorm() < (b - p).squaredNorm();
-                            });
-          usable->resize(keep);
-        }
-        return true;
-      };
       const AccuracyGrid g = PredictAccuracyGrid(anchor_pos, site.zones[z].polygon, grid);
       zones[z].predicted_rmse = g.mean_rmse;
       zones[z].predicted_cep95 = g.mean_cep95;

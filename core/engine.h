@@ -13,11 +13,13 @@
 #include <string>
 #include <vector>
 
+#include "core/bounds.h"
 #include "core/fix.h"
 #include "core/lane_constraint.h"
 #include "core/measurement.h"
 #include "core/ranging.h"
 #include "core/site.h"
+#include "core/site_geometry.h"
 #include "core/solution.h"
 #include "core/item_estimator.h"
 #include "core/static_item.h"
@@ -52,6 +54,14 @@ struct PredictionOptions {
   int max_links = 6;           // TOA anchors per epoch; 0: all in range
   bool line_of_sight = true;   // only anchors no rack stands in front of
 };
+
+// The grid of the zones' predicted accuracy (ZoneStats::predicted_*): the Cramer-Rao bound at the
+// site's tag height, cells inside a rack left out, only anchors within max_range and in line of
+// sight, at most max_links of them (TOA, the nearest). The engine's zones use step 1 m; GET
+// /api/v1/accuracy/grid draws the same prediction. The options refer to `site`, `anchors` (the
+// site's anchor positions) and `los`, which must outlive them.
+GridOptions PredictionGridOptions(const Site& site, const PredictionOptions& prediction,
+                                  const std::vector<Vec3>& anchors, const LosIndex& los, double step);
 
 struct EngineOptions {
   TwrFormula twr_formula = TwrFormula::kAsymmetric;

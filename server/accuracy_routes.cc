@@ -1,9 +1,7 @@
 // GET /api/v1/accuracy/grid[?step=M][&zone=ID]: the Cramer-Rao bound per cell, computed exactly as the
-// engine predicts its zones' accuracy (core/engine.cc, EngineOptions::prediction): cells inside a rack
-// left out, only anchors within max_range and in line of sight (no rack prism between anchor and tag),
-// at most max_links of them (TOA, the nearest). Without `zone` the grid spans the site's bounds at
-// `step` (default 0.5 m); with it, the zone's polygon at the engine's own 1 m step, so that its
-// mean_rmse is the zone's stats.predicted.rmse. The site is fixed while the server runs: each answer
+// engine predicts its zones' accuracy (core::PredictionGridOptions, EngineOptions::prediction).
+// Without `zone` the grid spans the site's bounds at `step` (default 0.5 m); with it, the zone's
+// polygon at the engine's own 1 m step, so that its mean_rmse is the zone's stats.predicted.rmse. The site is fixed while the server runs: each answer
 // is computed once and kept.
 #include "server/accuracy_routes.h"
 
@@ -17,6 +15,7 @@
 #include <vector>
 
 #include "core/bounds.h"
+#include "core/engine.h"
 #include "core/fix_json.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
@@ -32,41 +31,6 @@ namespace {
 void Send(httplib::Response& res, int status, std::string body) {
   res.status = status;
   res.set_content(std::move(body), "application/json");
-}
-
-// The engine's prediction settings (core/engine.cc builds its zones' grids the same way).
-core::GridOptions PredictionGrid(const core::Site& site, const core::PredictionOptions& prediction,
-                                 const std::vector<core::Vec3>& anchors, const core::LosIndex& los,
-                                 double step) {
-  core::GridOptions grid;
-  grid.step = step;
-  grid.height = site.tag_height;
-  const bool tdoa = site.radio.mode == core::RadioMode::kTdoa;
-  grid.model = tdoa ? core::BoundModel::kTdoa : core::BoundModel::kToa;
-  grid.sigma = tdoa ? site.radio.tdoa_sigma / std::sqrt(2.0) : site.radio.range_sigma;
-  grid.max_range = prediction.max_range;
-  grid.usable_anchors = [&site, &anchors, &los, prediction, tdoa](const core::Vec2& cell,
-                                                                  std::vector<core::Vec3>* usable) {
-    for (const core::Shelf& shelf : site.shelves) {
-      if (shelf.height > 0.0 && core::PointInPolygon(shelf.polygon, cell)) return false;  // a rack
-    }
-    const core::Vec3 p(cell.x(), cell.y(), site.tag_height);
-    for (const core::Vec3& a : anchors) {
-      if ((a - p).norm() > prediction.max_range) continue;
-      if (prediction.line_of_sight && los.Blocked(a, p)) continue;
-      usable->push_back(a);
-    }
-    const auto keep = static_cast<std::size_t>(std::max(0, prediction.max_links));
-    if (!tdoa && keep > 0 && usable->size() > keep) {
-      std::partial_sort(usable->begin(), usable->begin() + static_cast<std::ptrdiff_t>(keep),
-                        usable->end(), [&p](const core::Vec3& a, const core::Vec3& b) {
-                          return (a - p).squaredNorm() < (b - p).squaredNorm();
-                        });
-      usable->resize(keep);
-    }
-    return true;
-  };
-  return grid;
 }
 
 void AppendCells(const std::vector<double>& values, std::string* out) {
@@ -167,7 +131,8 @@ void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
       std::vector<core::Vec3> anchors;
       anchors.reserve(site.anchors.size());
       for (const core::Anchor& a : site.anchors) anchors.push_back(a.pos);
-      const core::GridOptions options = PredictionGrid(site, prediction, anchors, *cache->los, step);
+      const core::GridOptions options =
+          core::PredictionGridOptions(site, prediction, anchors, *cache->los, step);
       const core::AccuracyGrid g = core::PredictAccuracyGrid(anchors, polygon, options);
       found = cache->answers
                   .emplace(key, std::make_shared<const std::string>(GridJson(site, prediction, g, zone)))

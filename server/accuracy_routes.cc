@@ -16,11 +16,10 @@
 
 #include "core/bounds.h"
 #include "core/engine.h"
-#include "core/fix_json.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
-#include "server/codec.h"
 #include "server/http_server.h"
+#include "server/wire.h"
 
 // After Eigen (core/bounds.h): httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen's headers.
 #include <httplib.h>
@@ -31,56 +30,6 @@ namespace {
 void Send(httplib::Response& res, int status, std::string body) {
   res.status = status;
   res.set_content(std::move(body), "application/json");
-}
-
-void AppendCells(const std::vector<double>& values, std::string* out) {
-  out->push_back('[');
-  for (std::size_t i = 0; i < values.size(); ++i) {
-    if (i > 0) out->push_back(',');
-    if (values[i] < 0.0) {
-      *out += "null";
-    } else {
-      // 0.1 mm is far below any bound drawn; it keeps the demo site's 16 000 cells (two arrays) at 206 kB.
-      core::AppendJsonNumber(std::round(values[i] * 1e4) / 1e4, out);
-    }
-  }
-  out->push_back(']');
-}
-
-std::string GridJson(const core::Site& site, const core::PredictionOptions& prediction,
-                     const core::AccuracyGrid& g, const std::string& zone) {
-  std::string out = "{\"zone\":";
-  if (zone.empty()) {
-    out += "null";
-  } else {
-    core::AppendJsonString(zone, &out);
-  }
-  out += ",\"origin\":[";
-  core::AppendJsonNumber(g.origin.x(), &out);
-  out.push_back(',');
-  core::AppendJsonNumber(g.origin.y(), &out);
-  out += "],\"step\":";
-  core::AppendJsonNumber(g.step, &out);
-  out += ",\"nx\":" + std::to_string(g.nx) + ",\"ny\":" + std::to_string(g.ny);
-  out += ",\"height\":";
-  core::AppendJsonNumber(site.tag_height, &out);
-  out += ",\"model\":";
-  out += site.radio.mode == core::RadioMode::kTdoa ? "\"tdoa\"" : "\"toa\"";
-  out += ",\"max_range\":";
-  core::AppendJsonNumber(prediction.max_range, &out);
-  out += ",\"max_links\":" + std::to_string(prediction.max_links);
-  out += std::string(",\"line_of_sight\":") + (prediction.line_of_sight ? "true" : "false");
-  out += ",\"cells\":" + std::to_string(g.cells) + ",\"covered\":" + std::to_string(g.covered);
-  out += ",\"mean_rmse\":";
-  core::AppendJsonNumber(g.mean_rmse, &out);
-  out += ",\"mean_cep95\":";
-  core::AppendJsonNumber(g.mean_cep95, &out);
-  out += ",\"rmse\":";
-  AppendCells(g.rmse, &out);
-  out += ",\"cep95\":";
-  AppendCells(g.cep95, &out);
-  out.push_back('}');
-  return out;
 }
 
 struct Cache {
@@ -135,7 +84,7 @@ void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
           core::PredictionGridOptions(site, prediction, anchors, *cache->los, step);
       const core::AccuracyGrid g = core::PredictAccuracyGrid(anchors, polygon, options);
       found = cache->answers
-                  .emplace(key, std::make_shared<const std::string>(GridJson(site, prediction, g, zone)))
+                  .emplace(key, std::make_shared<const std::string>(AccuracyGridJson(g, zone, site, prediction)))
                   .first;
     }
     const std::shared_ptr<const std::string> body = found->second;

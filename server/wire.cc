@@ -1,5 +1,6 @@
 #include "server/wire.h"
 
+#include <cmath>
 #include <cstdio>
 
 #include "server/codec.h"
@@ -19,6 +20,19 @@ void WriteTagHead(JsonWriter& w, const TagSummary& tag) {
   } else {
     w.Null();
   }
+}
+
+void WriteCells(JsonWriter& w, const std::vector<double>& values) {
+  w.BeginArray();
+  for (double v : values) {
+    if (v < 0.0) {
+      w.Null();
+    } else {
+      // 0.1 mm is far below any bound drawn; it keeps the demo site's 16 000 cells (two arrays) at 206 kB.
+      w.Number(std::round(v * 1e4) / 1e4);
+    }
+  }
+  w.EndArray();
 }
 
 }  // namespace
@@ -187,6 +201,27 @@ std::string TagJson(const TagSummary& tag, const std::optional<core::ItemEstimat
       w.Null();
     }
   }
+  w.EndObject();
+  return out;
+}
+
+std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zone, const core::Site& site,
+                             const core::PredictionOptions& prediction) {
+  std::string out;
+  JsonWriter w(&out);
+  w.BeginObject().Key("zone").StringOrNull(zone);
+  w.Key("origin").BeginArray().Number(grid.origin.x()).Number(grid.origin.y()).EndArray();
+  w.Key("step").Number(grid.step).Key("nx").Int(grid.nx).Key("ny").Int(grid.ny);
+  w.Key("height").Number(site.tag_height);
+  w.Key("model").String(site.radio.mode == core::RadioMode::kTdoa ? "tdoa" : "toa");
+  w.Key("max_range").Number(prediction.max_range).Key("max_links").Int(prediction.max_links);
+  w.Key("line_of_sight").Bool(prediction.line_of_sight);
+  w.Key("cells").Int(grid.cells).Key("covered").Int(grid.covered);
+  w.Key("mean_rmse").Number(grid.mean_rmse).Key("mean_cep95").Number(grid.mean_cep95);
+  w.Key("rmse");
+  WriteCells(w, grid.rmse);
+  w.Key("cep95");
+  WriteCells(w, grid.cep95);
   w.EndObject();
   return out;
 }

@@ -82,6 +82,12 @@ void AppendTrackJson(std::string_view tag, AppendPoints&& points, std::string* o
   w.EndObject();
 }
 
+// GET /api/v1/accuracy/grid: {"zone": id or null, "origin": [x, y], "step", "nx", "ny", "height",
+// "model": "toa"|"tdoa", "max_range", "max_links", "line_of_sight", "cells", "covered", "mean_rmse",
+// "mean_cep95", "rmse": [...], "cep95": [...]}, the cells row-major, null where there is no bound.
+std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zone, const core::Site& site,
+                             const core::PredictionOptions& prediction);
+
 // GET /api/v1/config.
 struct ConfigView {
   int http_port = 0;

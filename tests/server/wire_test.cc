@@ -93,5 +93,28 @@ TEST(Wire, ItemWritesAMissingShelfAndZoneAsNull) {
   EXPECT_EQ(j.at("pos").size(), 3u);
 }
 
+TEST(Wire, AccuracyGridRoundsCellsToATenthOfAMillimetreAndWritesNoBoundAsNull) {
+  core::AccuracyGrid g;
+  g.origin = core::Vec2(0.25, -1.0);
+  g.step = 0.5;
+  g.nx = 3;
+  g.ny = 1;
+  g.rmse = {0.123456, -1.0, 2.0};
+  g.cep95 = {0.3, -1.0, 4.00004};
+  g.cells = 3;
+  g.covered = 2;
+  g.mean_rmse = 1.061728;
+  g.mean_cep95 = 2.15;
+  core::Site site;
+  site.tag_height = 1.2;
+  const core::PredictionOptions prediction;
+  // 0.123456 m to 0.1 mm: 0.1235; 4.00004 -> 4.
+  EXPECT_EQ(AccuracyGridJson(g, "", site, prediction),
+            R"({"zone":null,"origin":[0.25,-1],"step":0.5,"nx":3,"ny":1,"height":1.2,"model":"toa",)"
+            R"("max_range":40,"max_links":6,"line_of_sight":true,"cells":3,"covered":2,)"
+            R"("mean_rmse":1.061728,"mean_cep95":2.15,"rmse":[0.1235,null,2],"cep95":[0.3,null,4]})");
+  EXPECT_EQ(json::parse(AccuracyGridJson(g, "Z1", site, prediction)).at("zone"), "Z1");
+}
+
 }  // namespace
 }  // namespace rtls::server

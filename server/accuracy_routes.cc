@@ -45,21 +45,11 @@ void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
   svr.Get("/api/v1/accuracy/grid", [&ctx, cache](const httplib::Request& req, httplib::Response& res) {
     const core::Site& site = ctx.pipeline->site();
     const core::PredictionOptions& prediction = ctx.settings->engine.prediction;
-    for (const auto& [name, value] : req.params) {
-      if (name != "step" && name != "zone") {
-        return Send(res, 400, ErrorJson("unknown parameter " + name + " (step, zone)", "bad_request"));
-      }
-    }
-    std::string zone = req.has_param("zone") ? req.get_param_value("zone") : "";
-    double step = zone.empty() ? 0.5 : 1.0;
-    if (req.has_param("step")) {
-      const std::string v = req.get_param_value("step");
-      char* end = nullptr;
-      step = std::strtod(v.c_str(), &end);
-      if (v.empty() || end != v.c_str() + v.size() || !std::isfinite(step) || step < 0.25 || step > 10.0) {
-        return Send(res, 400, ErrorJson("step: expected metres between 0.25 and 10", "bad_request"));
-      }
-    }
+    AccuracyGridQuery query;
+    QueryError bad;
+    if (!ParseAccuracyGridQuery(Params(req), &query, &bad)) return SendJson(res, 400, bad.Json());
+    const std::string& zone = query.zone;
+    const double step = query.step;
     std::vector<core::Vec2> polygon;
     if (zone.empty()) {
       const core::Vec2 lo = site.bounds_min, hi = site.bounds_max;

@@ -196,6 +196,24 @@ bool ParseExportQuery(const QueryParams& params, ExportQuery* out, QueryError* e
   return true;
 }
 
+bool ParseAccuracyGridQuery(const QueryParams& params, AccuracyGridQuery* out, QueryError* error) {
+  ParamReader r(params, {"step", "zone"}, error);
+  AccuracyGridQuery q;
+  if (!r.CheckNames()) return false;
+  if (const std::string* v = r.Find("zone")) {
+    if (!core::IsValidId(*v)) return r.Fail("zone", "expected a zone id (1-64 characters from [A-Za-z0-9._:-])");
+    q.zone = *v;
+  }
+  q.step = q.zone.empty() ? 0.5 : 1.0;
+  if (const std::string* v = r.Find("step")) {
+    if (!ParseFiniteNumber(*v, &q.step) || q.step < kMinGridStep || q.step > kMaxGridStep) {
+      return r.Fail("step", "expected metres between 0.25 and 10");
+    }
+  }
+  *out = std::move(q);
+  return true;
+}
+
 QueryParams SplitQueryString(std::string_view query) {
   QueryParams out;
   std::size_t start = 0;

@@ -43,11 +43,20 @@ struct ExportQuery {
   bool smoothed = false;
 };
 
+// GET /api/v1/accuracy/grid?step=M&zone=ID
+inline constexpr double kMinGridStep = 0.25;  // m
+inline constexpr double kMaxGridStep = 10.0;  // m
+struct AccuracyGridQuery {
+  std::string zone;   // a zone id (core::IsValidId); "": the site's bounds
+  double step = 0.5;  // m; absent: 0.5 over the site, the engine's 1 m over a zone
+};
+
 // False with `error` filled at the first violation; on success every field is set (defaults for
 // absent parameters). A parameter given twice, or one the endpoint does not know, is a violation;
 // names starting with "_" are ignored (cache busters).
 bool ParseTrackQuery(const QueryParams& params, TrackQuery* out, QueryError* error);
 bool ParseExportQuery(const QueryParams& params, ExportQuery* out, QueryError* error);
+bool ParseAccuracyGridQuery(const QueryParams& params, AccuracyGridQuery* out, QueryError* error);
 
 // Building blocks. A finite decimal number ("12", "-3.5", "1.7e+9"; no spaces, no "+", no inf/nan).
 bool ParseFiniteNumber(std::string_view text, double* out);

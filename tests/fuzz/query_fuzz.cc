@@ -1,4 +1,4 @@
-// Fuzz target: the query parameters of track and export (server/query_params.h). A raw query
+// Fuzz target: the query parameters of track, export and the accuracy grid (server/query_params.h). A raw query
 // string is split and decoded as httplib does, then parsed: every answer is either a valid query
 // (finite times in order, a limit in range, valid tag ids) or an error naming a parameter, with
 // its JSON well formed; nothing crashes.
@@ -45,6 +45,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     for (const std::string& tag : query.tags) {
       if (!rtls::core::IsValidId(tag)) std::abort();
     }
+  } else {
+    CheckError(error);
+  }
+
+  rtls::server::AccuracyGridQuery grid;
+  if (rtls::server::ParseAccuracyGridQuery(params, &grid, &error)) {
+    if (!(grid.step >= rtls::server::kMinGridStep && grid.step <= rtls::server::kMaxGridStep)) std::abort();
+    if (!grid.zone.empty() && !rtls::core::IsValidId(grid.zone)) std::abort();
   } else {
     CheckError(error);
   }

@@ -106,6 +106,32 @@ TEST(QueryParams, ExportQueryChecksFormatTagsAndSmoothed) {
   }
 }
 
+TEST(QueryParams, AccuracyGridQueryDefaultsItsStepByZoneAndNamesEachViolation) {
+  AccuracyGridQuery q;
+  QueryError e;
+  ASSERT_TRUE(ParseAccuracyGridQuery({}, &q, &e));
+  EXPECT_EQ(q.zone, "");
+  EXPECT_EQ(q.step, 0.5);
+  ASSERT_TRUE(ParseAccuracyGridQuery({{"zone", "Z1"}}, &q, &e));  // the engine's own 1 m step
+  EXPECT_EQ(q.zone, "Z1");
+  EXPECT_EQ(q.step, 1.0);
+  ASSERT_TRUE(ParseAccuracyGridQuery({{"step", "0.25"}, {"_", "1"}}, &q, &e)) << e.message;
+  EXPECT_EQ(q.step, 0.25);
+
+  const std::vector<std::pair<QueryParams, std::string>> bad = {
+      {{{"step", "abc"}}, "step"},
+      {{{"step", "0.01"}}, "step"},
+      {{{"step", "11"}}, "step"},
+      {{{"step", "1"}, {"step", "2"}}, "step"},
+      {{{"zone", "no way"}}, "zone"},
+      {{{"bogus", "1"}}, "bogus"},
+  };
+  for (const auto& [params, param] : bad) {
+    EXPECT_FALSE(ParseAccuracyGridQuery(params, &q, &e)) << param;
+    EXPECT_EQ(e.param, param) << e.message;
+  }
+}
+
 TEST(QueryParams, ErrorJsonEscapesWhatTheClientSent) {
   ExportQuery q;
   QueryError e;

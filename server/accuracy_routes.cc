@@ -1,10 +1,8 @@
 // GET /api/v1/accuracy/grid[?step=M][&zone=ID]: the Cramer-Rao bound per cell, computed exactly as the
 // engine predicts its zones' accuracy (core::PredictionGridOptions, EngineOptions::prediction).
 // Without `zone` the grid spans the site's bounds at `step` (default 0.5 m); with it, the zone's
-// polygon at the engine's own 1 m step, so that its mean_rmse is the zone's stats.predicted.rmse. The site is fixed while the server runs: each answer
-// is computed once and kept.
-#include "server/accuracy_routes.h"
-
+// polygon at the engine's own 1 m step, so that its mean_rmse is the zone's stats.predicted.rmse.
+// The site is fixed while the server runs: each answer is computed once and kept.
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -18,19 +16,10 @@
 #include "core/engine.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
-#include "server/http_server.h"
-#include "server/wire.h"
-
-// After Eigen (core/bounds.h): httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen's headers.
-#include <httplib.h>
+#include "server/routes.h"
 
 namespace rtls::server {
 namespace {
-
-void Send(httplib::Response& res, int status, std::string body) {
-  res.status = status;
-  res.set_content(std::move(body), "application/json");
-}
 
 struct Cache {
   std::mutex mu;
@@ -40,11 +29,12 @@ struct Cache {
 
 }  // namespace
 
-void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
+void RegisterAccuracyRoutes(const RouteContext& rc) {
+  const HttpContext* ctx = rc.ctx;
   auto cache = std::make_shared<Cache>();
-  svr.Get("/api/v1/accuracy/grid", [&ctx, cache](const httplib::Request& req, httplib::Response& res) {
-    const core::Site& site = ctx.pipeline->site();
-    const core::PredictionOptions& prediction = ctx.settings->engine.prediction;
+  rc.svr->Get("/api/v1/accuracy/grid", [ctx, cache](const httplib::Request& req, httplib::Response& res) {
+    const core::Site& site = ctx->pipeline->site();
+    const core::PredictionOptions& prediction = ctx->settings->engine.prediction;
     AccuracyGridQuery query;
     QueryError bad;
     if (!ParseAccuracyGridQuery(Params(req), &query, &bad)) return SendJson(res, 400, bad.Json());
@@ -58,7 +48,7 @@ void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
       const auto it = std::find_if(site.zones.begin(), site.zones.end(),
                                    [&zone](const core::Zone& z) { return z.id == zone; });
       if (it == site.zones.end()) {
-        return Send(res, 404, ErrorJson("zone: no zone " + zone + " in the site", "not_found"));
+        return SendError(res, 404, "zone: no zone " + zone + " in the site", "not_found");
       }
       polygon = it->polygon;
     }
@@ -73,13 +63,10 @@ void RegisterAccuracyRoutes(httplib::Server& svr, const HttpContext& ctx) {
       const core::GridOptions options =
           core::PredictionGridOptions(site, prediction, anchors, *cache->los, step);
       const core::AccuracyGrid g = core::PredictAccuracyGrid(anchors, polygon, options);
-      found = cache->answers
-                  .emplace(key, std::make_shared<const std::string>(AccuracyGridJson(g, zone, site, prediction)))
-                  .first;
+      auto body = std::make_shared<const std::string>(AccuracyGridJson(g, zone, site, prediction));
+      found = cache->answers.emplace(key, std::move(body)).first;
     }
-    const std::shared_ptr<const std::string> body = found->second;
-    res.status = 200;
-    res.set_content(*body, "application/json");
+    SendJson(res, 200, *found->second);
   });
 }
 

@@ -1,6 +1,6 @@
 #include "server/anchor_routes.h"
 
-#include <httplib.h>
+#include "server/routes.h"
 
 #include <algorithm>
 #include <cctype>
@@ -399,16 +399,16 @@ std::string AnchorService::MetricsText() {
   return out;
 }
 
-void RegisterAnchorRoutes(httplib::Server& svr, AnchorService* service) {
-  svr.Get("/api/v1/anchors", [service](const httplib::Request&, httplib::Response& res) {
+void RegisterAnchorRoutes(const RouteContext& rc) {
+  AnchorService* service = rc.ctx->anchors;
+  if (service == nullptr) return;
+  rc.svr->Get("/api/v1/anchors", [service](const httplib::Request&, httplib::Response& res) {
     AnchorAnswer a = service->AnchorsJson();
-    res.status = a.status;
-    res.set_content(std::move(a.body), "application/json");
+    SendJson(res, a.status, std::move(a.body));
   });
-  svr.Post("/api/v1/anchors/survey", [service](const httplib::Request& req, httplib::Response& res) {
+  rc.svr->Post("/api/v1/anchors/survey", [service](const httplib::Request& req, httplib::Response& res) {
     AnchorAnswer a = service->Survey(req.body);
-    res.status = a.status;
-    res.set_content(std::move(a.body), "application/json");
+    SendJson(res, a.status, std::move(a.body));
   });
 }
 

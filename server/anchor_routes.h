@@ -1,4 +1,5 @@
-// The anchors' REST side and what feeds it (docs/anchors.md):
+// The anchors' REST side (registered by RegisterAnchorRoutes, routes.h) and what feeds it
+// (docs/anchors.md):
 //   GET  /api/v1/anchors         every anchor with its health (CONTRACT.md v1.1 section 3)
 //   POST /api/v1/anchors/survey  (admin) runs the self-survey on the stored anchor-to-anchor ranges
 //                                and answers the proposed positions and the change against the site
@@ -21,10 +22,6 @@
 #include "core/measurement.h"
 #include "core/site.h"
 #include "server/settings.h"
-
-namespace httplib {
-class Server;
-}
 
 namespace rtls::server {
 
@@ -65,8 +62,5 @@ class AnchorService {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-// Adds the anchors' routes to `svr` (the HTTP server's Routes() calls this once).
-void RegisterAnchorRoutes(httplib::Server& svr, AnchorService* service);
 
 }  // namespace rtls::server

@@ -12,7 +12,6 @@
 #include <utility>
 
 #include "db/error.h"
-#include "server/accuracy_routes.h"
 #include "server/anchor_routes.h"
 #include "server/http_connections.h"
 #include "server/omlox_wire.h"
@@ -177,8 +176,8 @@ struct HttpServer::Impl {
     RegisterExportRoutes(rc);
     RegisterConfigRoutes(rc);
     RegisterHealthRoutes(rc);
-    RegisterAccuracyRoutes(svr, ctx);
-    if (ctx.anchors != nullptr) RegisterAnchorRoutes(svr, ctx.anchors);
+    RegisterAccuracyRoutes(rc);
+    RegisterAnchorRoutes(rc);
     RegisterApiDocRoutes(rc);
     RegisterOmloxRoutes(rc);
     RegisterStaticRoutes(rc);

@@ -201,7 +201,9 @@ bool ParseAccuracyGridQuery(const QueryParams& params, AccuracyGridQuery* out, Q
   AccuracyGridQuery q;
   if (!r.CheckNames()) return false;
   if (const std::string* v = r.Find("zone")) {
-    if (!core::IsValidId(*v)) return r.Fail("zone", "expected a zone id (1-64 characters from [A-Za-z0-9._:-])");
+    if (!core::IsValidId(*v)) {
+      return r.Fail("zone", "expected a zone id (1-64 characters from [A-Za-z0-9._:-])");
+    }
     q.zone = *v;
   }
   q.step = q.zone.empty() ? 0.5 : 1.0;

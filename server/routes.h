@@ -52,6 +52,11 @@ void RegisterConfigRoutes(const RouteContext& rc);  // GET /api/v1/config
 void RegisterHealthRoutes(const RouteContext& rc);  // /healthz, /metrics
 void RegisterApiDocRoutes(const RouteContext& rc);  // GET /api/v1/openapi.json
 void RegisterOmloxRoutes(const RouteContext& rc);   // the omlox hub API under /v2 (omlox_routes.cc)
+// GET /api/v1/accuracy/grid: the predicted-accuracy grid the zones' `predicted` figures are the
+// mean of (docs/api-extensions.md).
+void RegisterAccuracyRoutes(const RouteContext& rc);
+// GET /api/v1/anchors, POST /api/v1/anchors/survey (anchor_routes.h); none when ctx->anchors is null.
+void RegisterAnchorRoutes(const RouteContext& rc);
 // The web page's files at "/" (web_root) and the MIME types they need.
 void RegisterStaticRoutes(const RouteContext& rc);
 

@@ -1,5 +1,6 @@
-// Ceres problems per second: the single-epoch reference TOA solve (2D, 3D; 4, 8, 16 anchors) and the
-// static batch over a dwell of 100 / 1000 epochs of 8 anchors. Simulated LOS ranges, fixed seed.
+// Ceres problems per second: the single-epoch reference TOA solve (2D, 3D; 4, 8, 16 anchors) and
+// the static batch over a dwell of 100 / 1000 epochs of 8 anchors. Simulated LOS ranges, fixed
+// seed.
 #include <benchmark/benchmark.h>
 
 #include <cmath>

@@ -23,7 +23,8 @@ std::vector<std::vector<RangeObservation>> MakeEpochs(int n_anchors, bool nlos) 
   std::vector<std::vector<RangeObservation>> epochs(kEpochs);
   for (auto& e : epochs) {
     const Vec3 p(ux(rng), uy(rng), uz(rng));
-    for (const Vec3& a : anchors) e.push_back(RangeObservation{a, (p - a).norm() + gauss(rng), 0.05});
+    for (const Vec3& a : anchors)
+      e.push_back(RangeObservation{a, (p - a).norm() + gauss(rng), 0.05});
     if (nlos) e[1].range += 1.5;
   }
   return epochs;

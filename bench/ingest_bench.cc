@@ -8,6 +8,8 @@
 // machine and on what else runs on it.
 //   ingest_bench [--tags N] [--epochs E] [--anchors A] [--kind unknown|agv] [--seed S]
 //                [--stage all|decode|engine|encode|pipeline] [--reps R]
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -20,8 +22,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <unistd.h>
 
 #include "core/engine.h"
 #include "core/fix_json.h"
@@ -90,8 +90,8 @@ core::Site MakeSite(const Args& a) {
   s.bounds_min = core::Vec2(0, 0);
   s.bounds_max = core::Vec2(80, 50);
   s.tag_height = 1.0;
-  const double ring[][2] = {{0, 0}, {40, 0}, {80, 0}, {80, 25}, {80, 50}, {40, 50}, {0, 50},
-                            {0, 25}, {20, 25}, {60, 25}, {20, 0}, {60, 50}};
+  const double ring[][2] = {{0, 0},  {40, 0}, {80, 0},  {80, 25}, {80, 50}, {40, 50},
+                            {0, 50}, {0, 25}, {20, 25}, {60, 25}, {20, 0},  {60, 50}};
   for (int i = 0; i < a.anchors && i < 12; ++i) {
     s.anchors.push_back({"BS" + std::to_string(i + 1),
                          core::Vec3(ring[i][0], ring[i][1], 3.0 + 0.5 * (i % 2)), 0.0});
@@ -103,8 +103,14 @@ core::Site MakeSite(const Args& a) {
     aisle.width = 3.0;
     s.aisles.push_back(aisle);
   }
-  s.zones.push_back({"Z1", "West", {core::Vec2(0, 0), core::Vec2(40, 0), core::Vec2(40, 50), core::Vec2(0, 50)}, {}});
-  s.zones.push_back({"Z2", "East", {core::Vec2(40, 0), core::Vec2(80, 0), core::Vec2(80, 50), core::Vec2(40, 50)}, {}});
+  s.zones.push_back({"Z1",
+                     "West",
+                     {core::Vec2(0, 0), core::Vec2(40, 0), core::Vec2(40, 50), core::Vec2(0, 50)},
+                     {}});
+  s.zones.push_back({"Z2",
+                     "East",
+                     {core::Vec2(40, 0), core::Vec2(80, 0), core::Vec2(80, 50), core::Vec2(40, 50)},
+                     {}});
   if (a.agv) {
     for (int i = 0; i < a.tags; ++i) {
       core::TagInfo t;
@@ -185,20 +191,22 @@ server::DecodeContext Context(const core::Site& site) {
   return c;
 }
 
-void StageDecode(const core::Site& site, const std::vector<std::string>& bodies, std::size_t reports,
-                 int reps) {
+void StageDecode(const core::Site& site, const std::vector<std::string>& bodies,
+                 std::size_t reports, int reps) {
   const server::DecodeContext context = Context(site);
   double best = 1e300;
   std::size_t accepted = 0;
   for (int r = 0; r < reps; ++r) {
     accepted = 0;
     const double start = CpuNow();
-    for (const std::string& b : bodies) accepted += server::DecodeReports(b, true, context).measurements.size();
+    for (const std::string& b : bodies)
+      accepted += server::DecodeReports(b, true, context).measurements.size();
     best = std::min(best, CpuNow() - start);
   }
-  std::printf("decode    %9.0f reports/s  (thread CPU %.2f us/report, %zu of %zu accepted, best of %d)\n",
-              static_cast<double>(reports) / best, 1e6 * best / static_cast<double>(reports), accepted,
-              reports, reps);
+  std::printf(
+      "decode    %9.0f reports/s  (thread CPU %.2f us/report, %zu of %zu accepted, best of %d)\n",
+      static_cast<double>(reports) / best, 1e6 * best / static_cast<double>(reports), accepted,
+      reports, reps);
 }
 
 std::vector<core::Fix> StageEngine(const core::Site& site, const std::vector<std::string>& bodies,
@@ -233,15 +241,17 @@ std::vector<core::Fix> StageEngine(const core::Site& site, const std::vector<std
     best = std::min(best, CpuNow() - start);
     rss_growth = RssKb() - rss0;
   }
-  std::printf("engine    %9.0f fixes/s    (thread CPU %.2f us/fix, %zu fixes of %zu reports, best of %d)\n",
-              static_cast<double>(fixes.size()) / best, 1e6 * best / static_cast<double>(fixes.size()),
-              fixes.size(), all.size(), reps);
+  std::printf(
+      "engine    %9.0f fixes/s    (thread CPU %.2f us/fix, %zu fixes of %zu reports, best of %d)\n",
+      static_cast<double>(fixes.size()) / best, 1e6 * best / static_cast<double>(fixes.size()),
+      fixes.size(), all.size(), reps);
   // The fixes the bench keeps (for the encode stage) are not the engine's: their vector is
   // subtracted (its strings are short enough to live inside it).
   const double kept_kb = static_cast<double>(fixes.capacity() * sizeof(core::Fix)) / 1024.0;
-  std::printf("          engine RSS growth %ld kB, %.0f kB without the bench's fixes: %.0f B a tag\n",
-              rss_growth, static_cast<double>(rss_growth) - kept_kb,
-              1024.0 * (static_cast<double>(rss_growth) - kept_kb) / static_cast<double>(tag_count));
+  std::printf(
+      "          engine RSS growth %ld kB, %.0f kB without the bench's fixes: %.0f B a tag\n",
+      rss_growth, static_cast<double>(rss_growth) - kept_kb,
+      1024.0 * (static_cast<double>(rss_growth) - kept_kb) / static_cast<double>(tag_count));
   return fixes;
 }
 
@@ -265,12 +275,13 @@ void StageEncode(const std::vector<core::Fix>& fixes, int reps) {
     best = std::min(best, CpuNow() - start);
   }
   std::printf("encode    %9.0f fixes/s    (thread CPU %.2f us/fix, %.0f B/fix, best of %d)\n",
-              static_cast<double>(fixes.size()) / best, 1e6 * best / static_cast<double>(fixes.size()),
+              static_cast<double>(fixes.size()) / best,
+              1e6 * best / static_cast<double>(fixes.size()),
               static_cast<double>(bytes) / static_cast<double>(fixes.size()), reps);
 }
 
-void StagePipeline(const core::Site& site, const std::vector<std::string>& bodies, std::size_t reports,
-                   bool with_db) {
+void StagePipeline(const core::Site& site, const std::vector<std::string>& bodies,
+                   std::size_t reports, bool with_db) {
   namespace fs = std::filesystem;
   const fs::path dir = fs::temp_directory_path() / ("ingest_bench_" + std::to_string(::getpid()));
   fs::create_directories(dir);
@@ -281,7 +292,8 @@ void StagePipeline(const core::Site& site, const std::vector<std::string>& bodie
     server::Metrics metrics;
     server::PipelineOptions po;
     po.queue_capacity = 20000;  // engine_queue_capacity's default
-    server::Pipeline pipeline(site, core::EngineOptions{}, po, with_db ? &writer : nullptr, &metrics);
+    server::Pipeline pipeline(site, core::EngineOptions{}, po, with_db ? &writer : nullptr,
+                              &metrics);
     server::Authorizer auth(server::Tokens{});
     server::Ingestor ingestor(&pipeline, &metrics, Context(pipeline.site()));
     server::WsServerOptions wso;
@@ -315,16 +327,19 @@ void StagePipeline(const core::Site& site, const std::vector<std::string>& bodie
     if (!with_db) st.fixes_written = metrics.fixes.load();
     const double total = Seconds(start, stored);
     const double cpu = ProcessCpuNow() - cpu0;
-    std::printf("pipeline  %9.0f fixes/s    end to end, decode + engine + %s hub (%lld fixes "
-                "out of %zu reports in %.2f s; submitted %.2f s, processed %.2f s; %zu 503 retries)\n",
-                static_cast<double>(st.fixes_written) / total, with_db ? "SQLite +" : "(no db)",
-                static_cast<long long>(st.fixes_written),
-                reports, total, Seconds(start, submitted), Seconds(start, processed), retries);
-    std::printf("          process CPU %.2f s: %.2f us of CPU a fix, all threads (%.0f fixes per CPU-s)\n", cpu,
-                1e6 * cpu / static_cast<double>(st.fixes_written), static_cast<double>(st.fixes_written) / cpu);
+    std::printf(
+        "pipeline  %9.0f fixes/s    end to end, decode + engine + %s hub (%lld fixes "
+        "out of %zu reports in %.2f s; submitted %.2f s, processed %.2f s; %zu 503 retries)\n",
+        static_cast<double>(st.fixes_written) / total, with_db ? "SQLite +" : "(no db)",
+        static_cast<long long>(st.fixes_written), reports, total, Seconds(start, submitted),
+        Seconds(start, processed), retries);
+    std::printf(
+        "          process CPU %.2f s: %.2f us of CPU a fix, all threads (%.0f fixes per CPU-s)\n",
+        cpu, 1e6 * cpu / static_cast<double>(st.fixes_written),
+        static_cast<double>(st.fixes_written) / cpu);
     std::printf("          RSS growth %ld kB (%.0f B a tag); db avg write %.1f ms, max %.1f ms\n",
-                RssKb() - rss0, 1024.0 * static_cast<double>(RssKb() - rss0) / 10000.0, st.avg_write_ms,
-                st.max_write_ms);
+                RssKb() - rss0, 1024.0 * static_cast<double>(RssKb() - rss0) / 10000.0,
+                st.avg_write_ms, st.max_write_ms);
     ws.Stop();
     pipeline.Stop();
     writer.Stop();
@@ -339,14 +354,22 @@ int main(int argc, char** argv) {
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     const char* v = argv[i + 1];
-    if (k == "--tags") a.tags = std::atoi(v);
-    else if (k == "--epochs") a.epochs = std::atoi(v);
-    else if (k == "--anchors") a.anchors = std::atoi(v);
-    else if (k == "--kind") a.agv = std::string(v) == "agv";
-    else if (k == "--seed") a.seed = std::strtoull(v, nullptr, 10);
-    else if (k == "--stage") a.stage = v;
-    else if (k == "--reps") a.reps = std::atoi(v);
-    else if (k == "--db") a.db = std::string(v) != "off";
+    if (k == "--tags")
+      a.tags = std::atoi(v);
+    else if (k == "--epochs")
+      a.epochs = std::atoi(v);
+    else if (k == "--anchors")
+      a.anchors = std::atoi(v);
+    else if (k == "--kind")
+      a.agv = std::string(v) == "agv";
+    else if (k == "--seed")
+      a.seed = std::strtoull(v, nullptr, 10);
+    else if (k == "--stage")
+      a.stage = v;
+    else if (k == "--reps")
+      a.reps = std::atoi(v);
+    else if (k == "--db")
+      a.db = std::string(v) != "off";
     else {
       std::fprintf(stderr, "unknown option %s\n", k.c_str());
       return 2;
@@ -357,15 +380,17 @@ int main(int argc, char** argv) {
   const std::vector<std::string> bodies = MakeBodies(site, a, &reports);
   std::size_t bytes = 0;
   for (const auto& b : bodies) bytes += b.size();
-  std::printf("ingest_bench: %d tags (%s) x %d epochs, %zu anchors, %zu bodies of %d reports "
-              "(%.0f B/report), seed %llu\n",
-              a.tags, a.agv ? "agv" : "unknown", a.epochs, site.anchors.size(), bodies.size(),
-              a.body_reports, static_cast<double>(bytes) / static_cast<double>(reports),
-              static_cast<unsigned long long>(a.seed));
+  std::printf(
+      "ingest_bench: %d tags (%s) x %d epochs, %zu anchors, %zu bodies of %d reports "
+      "(%.0f B/report), seed %llu\n",
+      a.tags, a.agv ? "agv" : "unknown", a.epochs, site.anchors.size(), bodies.size(),
+      a.body_reports, static_cast<double>(bytes) / static_cast<double>(reports),
+      static_cast<unsigned long long>(a.seed));
   const bool all = a.stage == "all";
   if (all || a.stage == "decode") StageDecode(site, bodies, reports, a.reps);
   std::vector<core::Fix> fixes;
-  if (all || a.stage == "engine" || a.stage == "encode") fixes = StageEngine(site, bodies, all ? 1 : a.reps, a.tags);
+  if (all || a.stage == "engine" || a.stage == "encode")
+    fixes = StageEngine(site, bodies, all ? 1 : a.reps, a.tags);
   if (all || a.stage == "encode") StageEncode(fixes, a.reps);
   if (all || a.stage == "pipeline") StagePipeline(site, bodies, reports, a.db);
   return 0;

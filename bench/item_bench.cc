@@ -22,7 +22,8 @@ constexpr double kSigma = 0.05;
 constexpr int kInputs = 4096;
 
 std::vector<Vec3> Anchors() {
-  return {{0, 0, 6}, {20, 0, 6}, {20, 14, 6}, {0, 14, 6}, {10, 0, 6}, {10, 14, 6}, {0, 7, 6}, {20, 7, 6}};
+  return {{0, 0, 6},  {20, 0, 6},  {20, 14, 6}, {0, 14, 6},
+          {10, 0, 6}, {10, 14, 6}, {0, 7, 6},   {20, 7, 6}};
 }
 
 struct Input {
@@ -39,7 +40,8 @@ std::vector<Input> MakeInputs(bool moving) {
   std::vector<Input> v(kInputs);
   for (int k = 0; k < kInputs; ++k) {
     const double a = 0.3 * 0.1 * k;
-    const Vec3 p = moving ? Vec3(8 + 1.5 * std::cos(a), 6 + 1.5 * std::sin(a), 1.0) : Vec3(8, 6, 1.0);
+    const Vec3 p =
+        moving ? Vec3(8 + 1.5 * std::cos(a), 6 + 1.5 * std::sin(a), 1.0) : Vec3(8, 6, 1.0);
     for (size_t i = 0; i < anchors.size(); ++i) {
       RangeObservation o;
       o.anchor = anchors[i];
@@ -65,7 +67,8 @@ void RunEstimator(benchmark::State& state, bool moving) {
   for (auto _ : state) {
     t += 0.1;
     const Input& x = in[i];
-    benchmark::DoNotOptimize(item.Push(t, x.fix, x.obs.data(), static_cast<int>(x.obs.size()), x.ids.data()));
+    benchmark::DoNotOptimize(
+        item.Push(t, x.fix, x.obs.data(), static_cast<int>(x.obs.size()), x.ids.data()));
     i = (i + 1) % in.size();
   }
   state.counters["moving"] = item.state() == ItemEstimator::State::kMoving ? 1 : 0;
@@ -133,7 +136,9 @@ void RunEngine(benchmark::State& state, TagKind kind, bool moving) {
 }
 void BM_EngineItemReportAtRest(benchmark::State& state) { RunEngine(state, TagKind::kItem, false); }
 void BM_EngineItemReportMoving(benchmark::State& state) { RunEngine(state, TagKind::kItem, true); }
-void BM_EnginePersonReportMoving(benchmark::State& state) { RunEngine(state, TagKind::kPerson, true); }
+void BM_EnginePersonReportMoving(benchmark::State& state) {
+  RunEngine(state, TagKind::kPerson, true);
+}
 BENCHMARK(BM_EngineItemReportAtRest);
 BENCHMARK(BM_EngineItemReportMoving);
 BENCHMARK(BM_EnginePersonReportMoving);

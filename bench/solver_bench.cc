@@ -89,7 +89,8 @@ void BM_Toa(benchmark::State& state, bool three_d, Mode mode) {
   }
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
   // Horizontal RMSE of the ok fixes (m): a faster robust path must not buy its speed with accuracy.
-  state.counters["rmse_m"] = benchmark::Counter(ok > 0 ? std::sqrt(se / static_cast<double>(ok)) : 0.0);
+  state.counters["rmse_m"] =
+      benchmark::Counter(ok > 0 ? std::sqrt(se / static_cast<double>(ok)) : 0.0);
   state.counters["failed_share"] =
       benchmark::Counter(static_cast<double>(failed) / static_cast<double>(state.iterations()));
 }

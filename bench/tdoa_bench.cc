@@ -1,6 +1,6 @@
 // TDOA fixes per second: the arrivals solver in 2D and 3D with 4, 8 and 16 anchors, on LOS input
-// (plain, and with kAuto rejection, which then only pays for its consistency check) and on input with
-// 25 % NLOS arrivals (bias 0.3-2 m) under kAuto rejection. Inputs are generated once, seeded.
+// (plain, and with kAuto rejection, which then only pays for its consistency check) and on input
+// with 25 % NLOS arrivals (bias 0.3-2 m) under kAuto rejection. Inputs are generated once, seeded.
 #include <benchmark/benchmark.h>
 
 #include <cmath>

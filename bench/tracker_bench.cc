@@ -66,7 +66,8 @@ void RangeUpdates(benchmark::State& state, const std::vector<Vec3>& anchors, con
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> gauss(0.0, sigma);
   std::vector<double> ranges(kInputs);
-  for (int k = 0; k < kInputs; ++k) ranges[k] = (tag - anchors[k % anchors.size()]).norm() + gauss(rng);
+  for (int k = 0; k < kInputs; ++k)
+    ranges[k] = (tag - anchors[k % anchors.size()]).norm() + gauss(rng);
   TrackerT tracker;
   tracker.UpdateFix(0.0, tag, Mat3::Identity() * 0.01);
   double t = 0.0;

@@ -34,9 +34,12 @@ std::string Fmt(const char* format, double a, double b) {
 
 const char* AnchorStateName(AnchorState state) {
   switch (state) {
-    case AnchorState::kOk: return "ok";
-    case AnchorState::kSilent: return "silent";
-    case AnchorState::kSuspect: return "suspect";
+    case AnchorState::kOk:
+      return "ok";
+    case AnchorState::kSilent:
+      return "silent";
+    case AnchorState::kSuspect:
+      return "suspect";
   }
   return "ok";
 }
@@ -64,7 +67,8 @@ bool AnchorHealthOptions::Valid(std::string* why) const {
 
 AnchorHealth::AnchorHealth(const Site& site, AnchorHealthOptions options)
     : site_(site), options_(options), anchors_(site.anchors.size()) {
-  for (std::size_t j = 0; j < site.anchors.size(); ++j) index_[site.anchors[j].id] = static_cast<int>(j);
+  for (std::size_t j = 0; j < site.anchors.size(); ++j)
+    index_[site.anchors[j].id] = static_cast<int>(j);
   for (const TagInfo& t : site.tags) {
     if (t.kind == TagKind::kReference && t.pos) references_[t.id] = *t.pos;
   }
@@ -109,13 +113,15 @@ void AnchorHealth::InFix(int anchor, bool rejected, const double* residual, doub
 }
 
 void AnchorHealth::ReferenceBias(int anchor, double bias, double now) {
-  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size() || !std::isfinite(bias)) return;
+  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size() || !std::isfinite(bias))
+    return;
   Bucket& b = At(&anchors_[static_cast<std::size_t>(anchor)].recent, 1.0, now);
   ++b.biases;
   b.bias_sum += bias;
 }
 
-void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n_fixes, double now) {
+void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n_fixes,
+                           double now) {
   if (start_ < 0.0) start_ = now;
   const auto index_of = [this](const std::string& id) {
     const auto it = index_.find(id);
@@ -152,7 +158,8 @@ void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n
       if (j < 0) continue;
       Heard(j, now);
       if (fix != nullptr) {
-        InFix(j, Contains(fix->rejected, site_.anchors[static_cast<std::size_t>(j)].id), nullptr, now);
+        InFix(j, Contains(fix->rejected, site_.anchors[static_cast<std::size_t>(j)].id), nullptr,
+              now);
       }
     }
   }

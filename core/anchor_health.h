@@ -1,10 +1,11 @@
 // Health of every anchor, from what the engine sees: how often it is heard, how often the fixes'
 // outlier rejection drops it, its range residual against the fixes, and its range bias as seen by
-// reference tags (tags at a surveyed position). States (CONTRACT.md section 3, GET /api/v1/anchors):
+// reference tags (tags at a surveyed position). States (CONTRACT.md section 3, GET
+// /api/v1/anchors):
 //  - silent:  no range from it for silent_after_s;
 //  - suspect: rejected in more than suspect_rejected_share of the fixes it was in (over window_s,
-//             once min_fixes of them), or its mean bias seen by reference tags beyond bias_threshold,
-//             or, without references, its mean residual beyond residual_threshold;
+//             once min_fixes of them), or its mean bias seen by reference tags beyond
+//             bias_threshold, or, without references, its mean residual beyond residual_threshold;
 //  - ok:      otherwise. A suspect anchor turns ok again below 70 % of the threshold (hysteresis).
 // Statistics are kept in 1 s buckets over window_s (and 10 s buckets over drift_window_s for the
 // residual's drift), so memory is bounded per anchor whatever the tag count.
@@ -36,7 +37,7 @@ struct AnchorHealthOptions {
   int min_bias_samples = 10;            // reference ranges in the window before the bias counts
   double residual_threshold = 0.25;     // m: |mean residual| (when no reference tag sees it)
   int min_residuals = 20;
-  double drift_window_s = 600.0;        // residual_drift: last window's mean minus this one's
+  double drift_window_s = 600.0;  // residual_drift: last window's mean minus this one's
   bool Valid(std::string* why) const;
 };
 
@@ -102,7 +103,7 @@ class AnchorHealth {
   Site site_;
   AnchorHealthOptions options_;
   std::vector<PerAnchor> anchors_;
-  std::unordered_map<std::string, int> index_;       // anchor id -> index
+  std::unordered_map<std::string, int> index_;        // anchor id -> index
   std::unordered_map<std::string, Vec3> references_;  // reference tag id -> surveyed position
   double start_ = -1.0;  // the first `now` seen: silent counts from here for anchors never heard
 };

@@ -80,14 +80,15 @@ struct LiveBucket {
 struct ZoneState {
   double predicted_rmse = 0.0;
   double predicted_cep95 = 0.0;
-  std::deque<double> measured;  // horizontal errors of reference fixes, newest last
+  std::deque<double> measured;   // horizontal errors of reference fixes, newest last
   std::vector<LiveBucket> live;  // ring, bucket i at index mod size
 };
 
 }  // namespace
 
 GridOptions PredictionGridOptions(const Site& site, const PredictionOptions& prediction,
-                                  const std::vector<Vec3>& anchors, const LosIndex& los, double step) {
+                                  const std::vector<Vec3>& anchors, const LosIndex& los,
+                                  double step) {
   GridOptions grid;
   grid.step = step;
   grid.height = site.tag_height;
@@ -218,9 +219,7 @@ struct Engine::Impl {
   }
   // A tag with a listed height is solved in 2D at it; others in 3D where the anchors allow: spread
   // in height, or (ranges) all at about one height with the tag on one side of them.
-  bool Solve3D(const TagState& s) const {
-    return anchors_allow_3d && !(s.info && s.info->height);
-  }
+  bool Solve3D(const TagState& s) const { return anchors_allow_3d && !(s.info && s.info->height); }
   // Moving tags only: items and reference tags keep the 2D solve at their height they had (their
   // estimators average fixes in x, y).
   bool SolveHeight(const TagState& s) const {
@@ -294,7 +293,8 @@ struct Engine::Impl {
       o.range = r.d - site.anchors[static_cast<size_t>(a)].bias;
       o.sigma = sigma;
       o.nlos_hint = r.rssi && r.fp_rssi && (*r.rssi - *r.fp_rssi) > kNlosHintDb;
-      if (r.rssi && r.fp_rssi) o.power_gap_db = *r.rssi - *r.fp_rssi;  // graded weight (toa_solver.h)
+      if (r.rssi && r.fp_rssi)
+        o.power_gap_db = *r.rssi - *r.fp_rssi;  // graded weight (toa_solver.h)
       range_obs.push_back(o);
       obs_anchor.push_back(a);
     }
@@ -368,7 +368,8 @@ struct Engine::Impl {
       const TdoaArrival& r = b.arrivals[i];
       const int a = AnchorIndexOf(r.anchor);
       if (a < 0) return UnknownAnchor(r.anchor, Field("arrivals", i, "anchor"));
-      if (!Finite(r.toa)) return Status::Error(Field("arrivals", i, "toa") + ": expected a finite number");
+      if (!Finite(r.toa))
+        return Status::Error(Field("arrivals", i, "toa") + ": expected a finite number");
       if (std::find(obs_anchor.begin(), obs_anchor.end(), a) != obs_anchor.end()) {
         return Status::Error(Field("arrivals", i, "anchor") + ": anchor '" + r.anchor +
                              "' appears twice in one blink");
@@ -393,7 +394,8 @@ struct Engine::Impl {
       const int c = AnchorIndexOf(r.b);
       if (c < 0) return UnknownAnchor(r.b, Field("pairs", i, "b"));
       if (a == c) return Status::Error(Field("pairs", i, "b") + ": the same anchor as a");
-      if (!Finite(r.dd)) return Status::Error(Field("pairs", i, "dd") + ": expected a finite number");
+      if (!Finite(r.dd))
+        return Status::Error(Field("pairs", i, "dd") + ": expected a finite number");
       if (pair_obs.size() >= static_cast<size_t>(kMaxAnchorsPerEpoch)) {
         return Status::Error("pairs: more than " + std::to_string(kMaxAnchorsPerEpoch) +
                              " pairs in one blink");
@@ -501,7 +503,8 @@ struct Engine::Impl {
     if (tag.item) {
       // Items: the estimator first, so that the fix (live feed, store, zone events) carries the
       // dwell's estimate at once while the item stands, and the single-epoch fix while it moves.
-      const ItemEstimator::State st = tag.item->Push(t, sol, range_obs.data(), n, obs_anchor.data());
+      const ItemEstimator::State st =
+          tag.item->Push(t, sol, range_obs.data(), n, obs_anchor.data());
       if (st != ItemEstimator::State::kMoving && tag.item->has_estimate()) {
         // The dwell's estimate stands even when this epoch's own solve failed.
         Solution dwell = sol;

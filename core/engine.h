@@ -15,14 +15,14 @@
 
 #include "core/bounds.h"
 #include "core/fix.h"
+#include "core/item_estimate.h"
+#include "core/item_estimator.h"
 #include "core/lane_constraint.h"
 #include "core/measurement.h"
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
 #include "core/solution.h"
-#include "core/item_estimate.h"
-#include "core/item_estimator.h"
 #include "core/stats.h"
 #include "core/tracker.h"
 #include "core/types.h"
@@ -50,9 +50,9 @@ inline TrackerOptions DefaultEngineTrackerOptions() {
 // max_range, at most max_links of them (TOA; the nearest), as a TWR tag ranges with a few anchors
 // an epoch. Points where fewer anchors than a fix needs are usable count as not covered.
 struct PredictionOptions {
-  double max_range = 40.0;     // m
-  int max_links = 6;           // TOA anchors per epoch; 0: all in range
-  bool line_of_sight = true;   // only anchors no rack stands in front of
+  double max_range = 40.0;    // m
+  int max_links = 6;          // TOA anchors per epoch; 0: all in range
+  bool line_of_sight = true;  // only anchors no rack stands in front of
 };
 
 // The grid of the zones' predicted accuracy (ZoneStats::predicted_*): the Cramer-Rao bound at the
@@ -61,13 +61,14 @@ struct PredictionOptions {
 // /api/v1/accuracy/grid draws the same prediction. The options refer to `site`, `anchors` (the
 // site's anchor positions) and `los`, which must outlive them.
 GridOptions PredictionGridOptions(const Site& site, const PredictionOptions& prediction,
-                                  const std::vector<Vec3>& anchors, const LosIndex& los, double step);
+                                  const std::vector<Vec3>& anchors, const LosIndex& los,
+                                  double step);
 
 struct EngineOptions {
   TwrFormula twr_formula = TwrFormula::kAsymmetric;
-  double twr_window = 0.05;      // s of receive time before a TWR epoch closes by itself
+  double twr_window = 0.05;  // s of receive time before a TWR epoch closes by itself
   SolverOptions solver = DefaultEngineSolverOptions();
-  bool tracking = true;          // run a tracker for agv / person / unknown tags
+  bool tracking = true;  // run a tracker for agv / person / unknown tags
   TrackerOptions tracker = DefaultEngineTrackerOptions();  // its height is set per tag
   // m: sigma of the prior on a tag's height (the site's tag_height) when the anchors all hang at
   // about one height and the height is solved from the ranges; 0: no prior.
@@ -75,12 +76,12 @@ struct EngineOptions {
   // s: a track of a tag that ranges one anchor at a time starts from the newest range to each
   // anchor within this window (no epoch of such a tag has enough ranges for a fix).
   double range_init_window = 0.3;
-  bool lane_constraint = true;   // AGVs: soft constraint to the aisle they drive along
+  bool lane_constraint = true;  // AGVs: soft constraint to the aisle they drive along
   LaneOptions lane;
-  ItemEstimatorOptions item;     // items' dwell, NLOS and move test; height and sigma set per tag
-  double zone_margin = 0.3;      // m: enter a zone when inside by this much, exit when outside by it
-  double live_window = 60.0;     // s of measurement time for the zones' live statistics
-  bool strict_tags = false;      // reject reports of tags the site does not list
+  ItemEstimatorOptions item;  // items' dwell, NLOS and move test; height and sigma set per tag
+  double zone_margin = 0.3;   // m: enter a zone when inside by this much, exit when outside by it
+  double live_window = 60.0;  // s of measurement time for the zones' live statistics
+  bool strict_tags = false;   // reject reports of tags the site does not list
   PredictionOptions prediction;  // the zones' predicted accuracy
 };
 
@@ -94,8 +95,8 @@ struct ZoneEvent {
 struct ZoneStats {
   double predicted_rmse = 0.0;  // Cramer-Rao bound over the zone, m
   double predicted_cep95 = 0.0;
-  ErrorStats measured;          // reference tags (and other fixes with known truth) in the zone
-  double fixes_per_s = 0.0;     // live: last live_window
+  ErrorStats measured;       // reference tags (and other fixes with known truth) in the zone
+  double fixes_per_s = 0.0;  // live: last live_window
   double residual_rms = 0.0;
   double outlier_share = 0.0;
 };

@@ -4,9 +4,12 @@ namespace rtls::core {
 
 const char* FixSourceName(FixSource source) {
   switch (source) {
-    case FixSource::kRanges: return "ranges";
-    case FixSource::kTwr: return "twr";
-    case FixSource::kTdoa: return "tdoa";
+    case FixSource::kRanges:
+      return "ranges";
+    case FixSource::kTwr:
+      return "twr";
+    case FixSource::kTdoa:
+      return "tdoa";
   }
   return "ranges";
 }

@@ -16,17 +16,17 @@ const char* FixSourceName(FixSource source);
 
 struct Fix {
   std::string tag;
-  double t = 0.0;                // measurement time, s since the UNIX epoch
-  Vec3 pos = Vec3::Zero();       // site frame, metres
+  double t = 0.0;           // measurement time, s since the UNIX epoch
+  Vec3 pos = Vec3::Zero();  // site frame, metres
   // Position covariance, m^2: the contract exposes xx, xy, yy, and sqrt(zz) as "sigma_z" for a fix
   // solved in 3D; zz is 0 for a fix at a known height.
   Mat3 cov = Mat3::Zero();
-  std::string zone;              // id of the zone the fix is in, "" when none
-  int anchors = 0;               // anchors used in the solution
+  std::string zone;                   // id of the zone the fix is in, "" when none
+  int anchors = 0;                    // anchors used in the solution
   std::vector<std::string> rejected;  // anchors dropped as outliers
-  double residual = 0.0;         // RMS of the used measurements' residuals, metres
+  double residual = 0.0;              // RMS of the used measurements' residuals, metres
   FixSource source = FixSource::kRanges;
-  bool filtered = false;         // true when the tracker (not the single-epoch solver) produced it
+  bool filtered = false;  // true when the tracker (not the single-epoch solver) produced it
 };
 
 }  // namespace rtls::core

@@ -139,7 +139,8 @@ bool LinearStart(const Problem& pr, std::uint32_t keep, Vec3* p) {
     const double d = std::max(o.range, 1.0);
     const double w = 1.0 / (s * s * d * d);
     const Vec3 row(-2.0 * o.anchor.x(), -2.0 * o.anchor.y(), 1.0);
-    const double rhs = o.range * o.range - o.anchor.x() * o.anchor.x() - o.anchor.y() * o.anchor.y();
+    const double rhs =
+        o.range * o.range - o.anchor.x() * o.anchor.x() - o.anchor.y() * o.anchor.y();
     a += w * row * row.transpose();
     b += w * rhs * row;
     ++used;
@@ -187,8 +188,7 @@ bool Consistent(const Problem& pr, std::uint32_t keep, const Fit& fit, const Sol
 }
 
 // A dropped range more than outlier_sigma sigmas *shorter* than the fit predicts is no NLOS.
-bool DroppedAreLong(const Problem& pr, std::uint32_t keep, const Fit& fit,
-                    const SolverOptions& o) {
+bool DroppedAreLong(const Problem& pr, std::uint32_t keep, const Fit& fit, const SolverOptions& o) {
   for (int i = 0; i < pr.n; ++i) {
     if (keep & (1u << i)) continue;
     const double r = pr.obs[i].range - (fit.p - pr.obs[i].anchor).norm();

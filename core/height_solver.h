@@ -24,9 +24,9 @@
 namespace rtls::core {
 
 struct HeightSolverOptions {
-  bool tags_above = false;    // tags above the anchors' plane (anchors on the floor)
-  double prior_z = 1.0;       // m: the prior's height (the site's tag_height)
-  double prior_sigma = 0.0;   // m: the prior's sigma; 0: no prior
+  bool tags_above = false;        // tags above the anchors' plane (anchors on the floor)
+  double prior_z = 1.0;           // m: the prior's height (the site's tag_height)
+  double prior_sigma = 0.0;       // m: the prior's sigma; 0: no prior
   double max_plane_spread = 0.5;  // m: anchors spread more than this in z are not "one height"
 };
 

@@ -1,5 +1,6 @@
-// A static item's latest estimate (CONTRACT.md `item`): what core::ItemEstimator (core/item_estimator.h)
-// gives, the engine serves, and server/item_records.h copies to and from the store.
+// A static item's latest estimate (CONTRACT.md `item`): what core::ItemEstimator
+// (core/item_estimator.h) gives, the engine serves, and server/item_records.h copies to and from
+// the store.
 #pragma once
 
 #include <optional>

@@ -29,7 +29,8 @@
 // solves z too, bounded below the anchors, when >= 4 clean links are kept. item.level comes from
 // that z (or the declared height) and the nearest shelf's `levels`.
 //
-// Pure: time comes in with each call; not thread safe (one estimator per tag, on the engine's worker).
+// Pure: time comes in with each call; not thread safe (one estimator per tag, on the engine's
+// worker).
 #pragma once
 
 #include <optional>
@@ -45,32 +46,32 @@
 namespace rtls::core {
 
 struct ItemEstimatorOptions {
-  std::optional<double> height;   // declared height: x, y are solved at it
-  double start_height = 1.0;      // m, z to start from without a declared height
-  bool solve_height = true;       // without a declared height, the dwell solves z as well
-  double range_sigma = 0.05;      // m, one range's sigma (the site's radio)
+  std::optional<double> height;  // declared height: x, y are solved at it
+  double start_height = 1.0;     // m, z to start from without a declared height
+  bool solve_height = true;      // without a declared height, the dwell solves z as well
+  double range_sigma = 0.05;     // m, one range's sigma (the site's radio)
   // Move test.
   double cusum_drift = 1.0;
   double cusum_threshold = 12.0;
   double z_clip = 6.0;
-  int test_min_n = 3;             // a link's ranges before it testifies
+  int test_min_n = 3;  // a link's ranges before it testifies
   // Settling after a move.
-  double settle_time = 1.0;       // s of consistent fixes that start a dwell
+  double settle_time = 1.0;  // s of consistent fixes that start a dwell
   int settle_min_fixes = 3;
-  double settle_k = 3.0;          // Mahalanobis distance of a fix from the window's mean
-  double sigma_floor = 0.05;      // m added to a fix's covariance in that test
-  double rest_time = 2.0;         // s of dwell before the item is at_rest
+  double settle_k = 3.0;      // Mahalanobis distance of a fix from the window's mean
+  double sigma_floor = 0.05;  // m added to a fix's covariance in that test
+  double rest_time = 2.0;     // s of dwell before the item is at_rest
   // The dwell's solve.
-  int young_epochs = 20;          // solve every epoch for the dwell's first epochs
-  int solve_every = 10;           // then every this many epochs
-  int max_links = 24;             // links remembered per dwell (the least recently heard goes)
-  double nlos_sigma = 0.3;        // m, sigma of a suspect link kept for want of clean ones
-  double hint_share = 0.5;        // share of hinted ranges that makes a link suspect
-  double bias_z = 5.0;            // standard errors of a link's mean residual that make it biased
-  double bias_min = 0.03;         // m, and at least this much
-  double bias_floor = 0.01;       // m added to a mean's standard error in the bias test
-  double los_recheck = 0.25;      // m the estimate moves before line of sight is rechecked
-  double z_prior_sigma = 2.0;     // m, the weak prior on z around start_height
+  int young_epochs = 20;       // solve every epoch for the dwell's first epochs
+  int solve_every = 10;        // then every this many epochs
+  int max_links = 24;          // links remembered per dwell (the least recently heard goes)
+  double nlos_sigma = 0.3;     // m, sigma of a suspect link kept for want of clean ones
+  double hint_share = 0.5;     // share of hinted ranges that makes a link suspect
+  double bias_z = 5.0;         // standard errors of a link's mean residual that make it biased
+  double bias_min = 0.03;      // m, and at least this much
+  double bias_floor = 0.01;    // m added to a mean's standard error in the bias test
+  double los_recheck = 0.25;   // m the estimate moves before line of sight is rechecked
+  double z_prior_sigma = 2.0;  // m, the weak prior on z around start_height
   // m: a dwell fit on clean links only whose horizontal sigma is above this (a degenerate
   // geometry) takes the suspect links in as well, at nlos_sigma.
   double degenerate_sigma = 0.05;
@@ -105,7 +106,7 @@ class ItemEstimator {
   }
   const Mat3& covariance() const { return cov_; }  // of pos, m^2 (the dwell's: the kept links' CRB)
   int moves() const { return moves_; }
-  int kept_links() const { return kept_; }          // links the last dwell solve used (clean ones)
+  int kept_links() const { return kept_; }  // links the last dwell solve used (clean ones)
   int links() const { return static_cast<int>(links_.size()); }  // links the dwell remembers
   int dwell_epochs() const { return dwell_epochs_; }
   double cusum() const { return cusum_; }
@@ -116,7 +117,7 @@ class ItemEstimator {
     Vec3 anchor = Vec3::Zero();
     int n = 0;
     double mean = 0.0;
-    double m2 = 0.0;     // Welford's sum of squared deviations (of the clipped ranges)
+    double m2 = 0.0;  // Welford's sum of squared deviations (of the clipped ranges)
     int hints = 0;
     double last_t = 0.0;
     bool blocked = false;  // the straight path crosses a rack (at the estimate)

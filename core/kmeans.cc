@@ -62,7 +62,8 @@ KMeansResult KMeans(const std::vector<Vec2>& points, int k, const KMeansOptions&
   res.assignment.assign(n, 0);
   const std::size_t kk = static_cast<std::size_t>(k);
   for (res.iterations = 1; res.iterations <= options.max_iterations; ++res.iterations) {
-    for (std::size_t i = 0; i < n; ++i) res.assignment[i] = Nearest(res.centres, points[i], nullptr);
+    for (std::size_t i = 0; i < n; ++i)
+      res.assignment[i] = Nearest(res.centres, points[i], nullptr);
     std::vector<Vec2> sum(kk, Vec2::Zero());
     std::vector<int> count(kk, 0);
     for (std::size_t i = 0; i < n; ++i) {
@@ -77,7 +78,8 @@ KMeansResult KMeans(const std::vector<Vec2>& points, int k, const KMeansOptions&
         std::size_t far = 0;
         double far_d = -1.0;
         for (std::size_t i = 0; i < n; ++i) {
-          const double d = (points[i] - res.centres[static_cast<std::size_t>(res.assignment[i])]).squaredNorm();
+          const double d =
+              (points[i] - res.centres[static_cast<std::size_t>(res.assignment[i])]).squaredNorm();
           if (d > far_d) {
             far_d = d;
             far = i;

@@ -18,11 +18,11 @@ struct KMeansOptions {
 };
 
 struct KMeansResult {
-  bool ok = false;               // false for k < 1, k > points, or a non-finite point
-  std::vector<Vec2> centres;     // k centres
-  std::vector<int> assignment;   // per point, index into centres
-  std::vector<int> sizes;        // points per centre
-  double inertia = 0.0;          // sum of squared distances to the assigned centre, m^2
+  bool ok = false;              // false for k < 1, k > points, or a non-finite point
+  std::vector<Vec2> centres;    // k centres
+  std::vector<int> assignment;  // per point, index into centres
+  std::vector<int> sizes;       // points per centre
+  double inertia = 0.0;         // sum of squared distances to the assigned centre, m^2
   int iterations = 0;
   bool converged = false;
 };

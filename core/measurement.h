@@ -1,5 +1,6 @@
-// What the anchors report, in core types: one struct per contract report type (CONTRACT.md section 2).
-// The server's codec validates the wire JSON and produces these; the simulator produces them too.
+// What the anchors report, in core types: one struct per contract report type (CONTRACT.md section
+// 2). The server's codec validates the wire JSON and produces these; the simulator produces them
+// too.
 #pragma once
 
 #include <cstdint>
@@ -68,8 +69,8 @@ using Measurement = std::variant<RangeEpoch, TwrExchange, TdoaBlink>;
 // self-survey (core/batch/anchor_survey.h). Not a Measurement: they never reach the Engine and
 // never move an anchor by themselves; the server stores them.
 struct AnchorRangeReport {
-  std::string anchor;  // the anchor that measured
-  double t = 0.0;      // measurement time, s since the UNIX epoch
+  std::string anchor;         // the anchor that measured
+  double t = 0.0;             // measurement time, s since the UNIX epoch
   std::vector<Range> ranges;  // Range::anchor is the other anchor; rssi / fp_rssi unused
 };
 

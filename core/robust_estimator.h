@@ -1,24 +1,27 @@
 // One robust estimator for the TOA and TDOA solvers: which observations of an epoch to keep.
 //
 // The solvers supply a model (below); this file owns the rule that decides, and the search:
-// - Evidence first: the all-observation fit is kept when it is consistent; subsets are searched only
-//   when it is not, so in line of sight the robust path costs one test and rejects (almost) nothing.
+// - Evidence first: the all-observation fit is kept when it is consistent; subsets are searched
+// only
+//   when it is not, so in line of sight the robust path costs one test and rejects (almost)
+//   nothing.
 // - Consistent (one rule for every fit): chi^2 of the used observations (whitened, at the a-priori
 //   sigmas) within its 1 - false_alarm quantile, every used observation's standardised residual
 //   |r_i| / (sigma_i sqrt(1 - h_ii)) (h_ii its leverage) within the gate, and every dropped one an
 //   outlier of the fit: beyond the gate, and for delay-only models (TOA ranges, TDOA arrivals: NLOS
 //   only lengthens a path) late by more than it (the NLOS sign test). So a subset is only chosen
 //   on evidence: a chance failure of the all-observation test in line of sight, where no single
-//   observation stands out, keeps all of them. The gate is max(outlier_sigma, the two-sided Bonferroni quantile z(1 - false_alarm /
-//   (2 used))), so the per-observation test does not raise the false-alarm rate as epochs grow.
+//   observation stands out, keeps all of them. The gate is max(outlier_sigma, the two-sided
+//   Bonferroni quantile z(1 - false_alarm / (2 used))), so the per-observation test does not raise
+//   the false-alarm rate as epochs grow.
 // - kEnumerate drops 1, 2, ... observations and stops at the first count with a consistent subset
 //   (least chi^2 of that count). Each subset's cheap start is screened first (its standardised cost
-//   within 4 q + 16 and residuals within 2 gate + 2: an outlier-free subset starts within noise of its
-//   optimum) and only the starts that pass are refined. kRansac draws model.kSample observations
-//   (SplitMix64 seeded by SolverOptions.seed and n), keeps the largest consensus (ties: least chi^2),
-//   stops once a clean draw is 99 % likely (at least kRansacMinIterations, at most
-//   kRansacMaxIterations), then refits on the consensus until it settles. kAuto enumerates while the
-//   subsets to try number at most kAutoEnumerateBudget, else RANSAC.
+//   within 4 q + 16 and residuals within 2 gate + 2: an outlier-free subset starts within noise of
+//   its optimum) and only the starts that pass are refined. kRansac draws model.kSample
+//   observations (SplitMix64 seeded by SolverOptions.seed and n), keeps the largest consensus
+//   (ties: least chi^2), stops once a clean draw is 99 % likely (at least kRansacMinIterations, at
+//   most kRansacMaxIterations), then refits on the consensus until it settles. kAuto enumerates
+//   while the subsets to try number at most kAutoEnumerateBudget, else RANSAC.
 // - With no consistent subset, the subset of least Score (chi^2 + gate^2 per dropped observation)
 //   seen (the best start among the screened-out ones, refined) is returned, flagged `consistent =
 //   false`, when what it drops is outlying (DropsAreOutliers).
@@ -30,7 +33,8 @@
 //   static constexpr int kUnknowns, kSample;      // parameters; RANSAC's sample size
 //   static constexpr bool kDelayOnly;             // NLOS can only make an observation late
 //   static constexpr double kSampleSlack;         // RANSAC's consensus gate factor (noisy samples)
-//   static constexpr bool kLeverageGate;          // kept residuals gated as r_i / (sigma_i sqrt(1 - h_ii))
+//   static constexpr bool kLeverageGate;          // kept residuals gated as r_i / (sigma_i sqrt(1
+//   - h_ii))
 //                                                 // (true) or as raw r_i / sigma_i (false)
 //   int size();
 //   bool Start(Mask used, Fit*);                  // cheap start on `used` (false: cannot)

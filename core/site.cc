@@ -2,11 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <string>
 #include <utility>
-
-#include <nlohmann/json.hpp>
 
 namespace rtls::core {
 namespace {
@@ -14,8 +13,8 @@ namespace {
 using Json = nlohmann::json;
 using OrderedJson = nlohmann::ordered_json;
 
-// Polygons up to this many vertices are checked for crossing edges (O(n^2)); bigger ones are rare in
-// a site file and only checked for their size.
+// Polygons up to this many vertices are checked for crossing edges (O(n^2)); bigger ones are rare
+// in a site file and only checked for their size.
 constexpr size_t kMaxCheckedPolygon = 256;
 
 std::string Quote(std::string_view s) {
@@ -355,11 +354,16 @@ Status CheckId(const std::string& id, const std::string& path, std::set<std::str
 
 const char* TagKindName(TagKind kind) {
   switch (kind) {
-    case TagKind::kAgv: return "agv";
-    case TagKind::kItem: return "item";
-    case TagKind::kPerson: return "person";
-    case TagKind::kReference: return "reference";
-    case TagKind::kUnknown: return "unknown";
+    case TagKind::kAgv:
+      return "agv";
+    case TagKind::kItem:
+      return "item";
+    case TagKind::kPerson:
+      return "person";
+    case TagKind::kReference:
+      return "reference";
+    case TagKind::kUnknown:
+      return "unknown";
   }
   return "unknown";
 }
@@ -373,9 +377,7 @@ std::optional<TagKind> TagKindFromName(std::string_view name) {
   return std::nullopt;
 }
 
-const char* RadioModeName(RadioMode mode) {
-  return mode == RadioMode::kTdoa ? "tdoa" : "twr";
-}
+const char* RadioModeName(RadioMode mode) { return mode == RadioMode::kTdoa ? "tdoa" : "twr"; }
 
 bool IsValidId(std::string_view id) {
   if (id.empty() || id.size() > 64) return false;
@@ -409,8 +411,8 @@ Status ValidateSite(const Site& site) {
   }
   if (!std::isfinite(site.tag_height)) return Err("tag_height", "expected a finite number");
   if (site.anchors.size() < 3) {
-    return Err("anchors", "at least 3 anchors are needed, got " +
-                              std::to_string(site.anchors.size()));
+    return Err("anchors",
+               "at least 3 anchors are needed, got " + std::to_string(site.anchors.size()));
   }
   std::set<std::string> seen;
   for (size_t i = 0; i < site.anchors.size(); ++i) {
@@ -432,7 +434,8 @@ Status ValidateSite(const Site& site) {
     for (size_t k = 0; k < sh.levels.size(); ++k) {
       const double h = sh.levels[k];
       if (!(std::isfinite(h) && h >= 0.0 && h < sh.height)) {
-        return Err(Index(path + ".levels", k), "expected a height >= 0 and below the shelf's height");
+        return Err(Index(path + ".levels", k),
+                   "expected a height >= 0 and below the shelf's height");
       }
       if (k > 0 && !(h > sh.levels[k - 1])) {
         return Err(Index(path + ".levels", k), "expected heights in ascending order");

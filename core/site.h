@@ -1,5 +1,6 @@
 // The site model (CONTRACT.md section 1): anchors, shelves, aisles, zones, tags, radio settings.
-// Parsed from the site file's text by ParseSite (site.cc); geometry queries live in site_geometry.h.
+// Parsed from the site file's text by ParseSite (site.cc); geometry queries live in
+// site_geometry.h.
 #pragma once
 
 #include <optional>

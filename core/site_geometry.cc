@@ -431,8 +431,8 @@ void LosIndex::ForCandidates(const Vec3& a, const Vec3& b, Visit visit) const {
     const int j0 = CellIndex(ylo, origin_.y(), cell_, ny_);
     const int j1 = CellIndex(yhi, origin_.y(), cell_, ny_);
     for (int j = j0; j <= j1; ++j) {
-      for (int k : cells_[static_cast<size_t>(j) * static_cast<size_t>(nx_) +
-                          static_cast<size_t>(i)]) {
+      for (int k :
+           cells_[static_cast<size_t>(j) * static_cast<size_t>(nx_) + static_cast<size_t>(i)]) {
         if (visit(k)) return;
       }
     }

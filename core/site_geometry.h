@@ -1,5 +1,5 @@
-// Geometry queries on a Site: point in polygon, zones, nearest shelf, nearest aisle lane, and line of
-// sight through the shelves. Site frame, metres. Pure functions of their arguments; the pointers
+// Geometry queries on a Site: point in polygon, zones, nearest shelf, nearest aisle lane, and line
+// of sight through the shelves. Site frame, metres. Pure functions of their arguments; the pointers
 // returned point into the Site passed in and live as long as it does.
 #pragma once
 
@@ -34,17 +34,17 @@ bool SegmentsIntersect(const Vec2& a, const Vec2& b, const Vec2& c, const Vec2& 
 
 // The first zone (in file order) whose polygon contains p, or nullptr.
 const Zone* ZoneAt(const Site& site, const Vec2& p);
-// Signed distance of p to the zone's boundary, positive inside: a tracker enters a zone when this is
-// above +margin and leaves it when below -margin (hysteresis).
+// Signed distance of p to the zone's boundary, positive inside: a tracker enters a zone when this
+// is above +margin and leaves it when below -margin (hysteresis).
 double ZoneSignedDistance(const Zone& zone, const Vec2& p);
 
 // --- Shelves ---
 
 struct ShelfProximity {
-  const Shelf* shelf = nullptr;    // nullptr when the site has no shelves
-  int index = -1;                  // into site.shelves
+  const Shelf* shelf = nullptr;         // nullptr when the site has no shelves
+  int index = -1;                       // into site.shelves
   double distance = kInfiniteDistance;  // m from p to the footprint (0 inside it)
-  Vec2 closest = Vec2::Zero();     // closest point of the footprint's boundary (p itself inside)
+  Vec2 closest = Vec2::Zero();  // closest point of the footprint's boundary (p itself inside)
   // The aisle nearest the shelf's closest point and which side of that aisle's direction the shelf
   // lies on: +1 left (counter-clockwise of the segment direction), -1 right, 0 no aisle.
   const Aisle* aisle = nullptr;
@@ -93,19 +93,19 @@ LaneMatch NearestLane(const Site& site, const Vec2& p, const LaneQuery& query = 
 
 // --- Line of sight ---
 
-// True when the 3D segment a-b passes through the shelf's prism (footprint x [0, height]). A segment
-// that only touches the boundary may go either way.
+// True when the 3D segment a-b passes through the shelf's prism (footprint x [0, height]). A
+// segment that only touches the boundary may go either way.
 bool SegmentHitsShelf(const Shelf& shelf, const Vec3& a, const Vec3& b);
 
 // One shelf prism a segment passes through (LosIndex::Crossings).
 struct ShelfCrossing {
-  int shelf = -1;        // into site.shelves
-  double length = 0.0;   // m of the segment inside the prism
+  int shelf = -1;       // into site.shelves
+  double length = 0.0;  // m of the segment inside the prism
   // m of the segment inside the prism and more than `top_layer` below its top: the part through the
   // goods rather than through the light top (beams, the air over the top pallets). 0 when the
   // segment only clips the top layer.
   double deep_length = 0.0;
-  double depth = 0.0;    // m below the prism's top of the segment's lowest point inside it
+  double depth = 0.0;  // m below the prism's top of the segment's lowest point inside it
 };
 
 // Precomputed line-of-sight index over a site's shelves: bounding boxes and a uniform grid, so that
@@ -116,7 +116,8 @@ class LosIndex {
   LosIndex() = default;
   explicit LosIndex(const Site& site, double cell_size = 4.0);
 
-  // True when a-b passes through any shelf prism; *shelf (optional) gets the first one found's index.
+  // True when a-b passes through any shelf prism; *shelf (optional) gets the first one found's
+  // index.
   bool Blocked(const Vec3& a, const Vec3& b, int* shelf = nullptr) const;
   // How many shelf prisms a-b passes through (each counted once).
   int CountBlocking(const Vec3& a, const Vec3& b) const;

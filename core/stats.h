@@ -5,7 +5,8 @@
 // with the n errors sorted as x_0 <= ... <= x_{n-1}, the p-quantile is x_j + f (x_{j+1} - x_j) with
 // h = (n - 1) p, j = floor(h), f = h - j. So CEP50 of {1, 2, 3, 4} is 2.5, its CEP95 is 3.85.
 // Non-finite inputs are skipped (not counted in n); a negative error counts by its magnitude.
-// Empty input: n = 0 and every figure 0 (never NaN); `within` still lists each threshold with share 0.
+// Empty input: n = 0 and every figure 0 (never NaN); `within` still lists each threshold with share
+// 0.
 #pragma once
 
 #include <utility>

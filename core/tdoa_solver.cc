@@ -4,13 +4,13 @@
 // kMaxAnchorsPerEpoch observations, fixed-size Eigen matrices.
 #include "core/tdoa_solver.h"
 
-#include "core/robust_estimator.h"
-
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+
+#include "core/robust_estimator.h"
 
 namespace rtls::core {
 namespace {
@@ -62,9 +62,9 @@ Vec3 UnitFrom(const Vec3& a, const Vec3& p, double* dist) {
 }
 
 // Linear start from (pseudo-)arrivals rho_i = |p - a_i| + b of `m` anchors: eq. 5 centred on the
-// earliest one, r. With a'_i = a_i - a_r, d_i = rho_i - rho_r:  2 a'_i . p' + 2 d_i R_r = |a'_i|^2 - d_i^2,
-// p' = p - a_r; in 2D the known z part 2 a'_iz (h - z_r) moves to the right. Returns false when the
-// anchors cannot determine p (collinear in 2D, coplanar in 3D, too few).
+// earliest one, r. With a'_i = a_i - a_r, d_i = rho_i - rho_r:  2 a'_i . p' + 2 d_i R_r = |a'_i|^2
+// - d_i^2, p' = p - a_r; in 2D the known z part 2 a'_iz (h - z_r) moves to the right. Returns false
+// when the anchors cannot determine p (collinear in 2D, coplanar in 3D, too few).
 template <int D>
 bool LinearStart(const Vec3* anc, const double* rho, const double* sig, int m, double height,
                  Vec3* out) {
@@ -90,7 +90,8 @@ bool LinearStart(const Vec3* anc, const double* rho, const double* sig, int m, d
     const double d = rho[i] - rho[r];
     double rhs = ai.squaredNorm() - d * d;
     if constexpr (D == 2) rhs -= 2.0 * ai.z() * hz;
-    // The equation's noise is about 2 R_i (n_i - n_r); R_i is unknown here, so only the sigmas weigh.
+    // The equation's noise is about 2 R_i (n_i - n_r); R_i is unknown here, so only the sigmas
+    // weigh.
     const double w = 1.0 / (sig[i] * sig[i] + sig[r] * sig[r]);
     VecA row;
     row.template head<D>() = 2.0 * ai.template head<D>();
@@ -189,7 +190,7 @@ struct ArrivalModel {
   static constexpr int kDim = D;
   static constexpr int kParams = D + 1;
   static constexpr int kMinObs = D + 1;
-  static constexpr bool kDelayOnly = true;  // NLOS can only make an arrival late
+  static constexpr bool kDelayOnly = true;    // NLOS can only make an arrival late
   static constexpr bool kCorrelated = false;  // one arrival, one noise: diagonal weights
   using Params = Eigen::Matrix<double, kParams, 1>;
 
@@ -218,7 +219,8 @@ struct ArrivalModel {
     }
   }
   double Residual(int i, const Params& x, Params* jac) const {
-    if (jac == nullptr) return TdoaArrivalResidual(obs[i].anchor, rho[i], Position(x), x(D), nullptr);
+    if (jac == nullptr)
+      return TdoaArrivalResidual(obs[i].anchor, rho[i], Position(x), x(D), nullptr);
     Eigen::Vector4d j4;
     const double r = TdoaArrivalResidual(obs[i].anchor, rho[i], Position(x), x(D), &j4);
     jac->template head<D>() = j4.template head<D>();
@@ -390,8 +392,8 @@ struct PairModel {
 
   // Robust cost and normal equations on the whitened residuals (the loss acts per whitened
   // component, the usual approximation for correlated observations).
-  double Normal(Mask used, const Params& x, const SolverOptions& o,
-                Eigen::Matrix<double, D, D>* h, Params* g) const {
+  double Normal(Mask used, const Params& x, const SolverOptions& o, Eigen::Matrix<double, D, D>* h,
+                Params* g) const {
     h->setZero();
     g->setZero();
     VecN rw;
@@ -643,7 +645,9 @@ struct RobustModel {
     return m->Start(sample, &f->x) && Refine(sample, true, f);
   }
   bool Spans(Mask used) const { return Bits(used) >= M::kMinObs; }
-  double Normalised(int i, const Fit& f) const { return m->Residual(i, f.x, nullptr) / m->sigma(i); }
+  double Normalised(int i, const Fit& f) const {
+    return m->Residual(i, f.x, nullptr) / m->sigma(i);
+  }
   double Chi2(Mask used, const Fit& f) const { return m->Chi2(used, f.x); }
   double Leverage(int i, Mask /*used*/, const Fit& f) const {
     typename M::Params j;

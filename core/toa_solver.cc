@@ -1,12 +1,12 @@
 #include "core/toa_solver.h"
 
-#include "core/robust_estimator.h"
-
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+
+#include "core/robust_estimator.h"
 
 namespace rtls::core {
 namespace {
@@ -336,8 +336,8 @@ template <int D>
 struct ToaModel {
   using Fit = GnFit<D>;
   static constexpr int kUnknowns = D;
-  static constexpr int kSample = D + 1;     // a minimal linear start
-  static constexpr bool kDelayOnly = true;  // NLOS only lengthens a range
+  static constexpr int kSample = D + 1;        // a minimal linear start
+  static constexpr bool kDelayOnly = true;     // NLOS only lengthens a range
   static constexpr double kSampleSlack = 2.0;  // a minimal start is noisy: a loose consensus gate
   // Kept ranges are gated raw (|r| / sigma), not leverage-standardised: measured on
   // tests/core/toa_monte_carlo_test.cc, the standardised gate (tighter by sqrt(1 - h) ~ 0.87)

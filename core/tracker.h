@@ -38,7 +38,7 @@ struct TrackerOptions {
   // Huber threshold k (in sigmas of the innovation) for range updates: a range beyond it counts
   // with weight k / e; 0: plain Kalman update (inside the gate).
   double range_huber = 0.0;
-  double max_gap = 2.0;          // s without an accepted update after which the track is lost
+  double max_gap = 2.0;  // s without an accepted update after which the track is lost
   // Refused fixes in a row after which the track restarts at the latest one.
   int max_consecutive_rejected = 5;
   double max_speed = 3.0;  // m/s: a fix needing more than this (beyond 3 sigma) is refused

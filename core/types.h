@@ -12,7 +12,8 @@ using Vec3 = Eigen::Vector3d;
 using Mat2 = Eigen::Matrix2d;
 using Mat3 = Eigen::Matrix3d;
 
-// Speed of light in air is within 0.03 % of vacuum; UWB ranging uses the vacuum value, as the DW1000 does.
+// Speed of light in air is within 0.03 % of vacuum; UWB ranging uses the vacuum value, as the
+// DW1000 does.
 inline constexpr double kSpeedOfLight = 299792458.0;
 
 // The result of an operation on data that may be bad: ok, or a message naming what is wrong.

@@ -18,8 +18,8 @@ namespace rtls::db {
 struct StoredAnchorRange {
   std::string from;  // the anchor that measured
   std::string to;
-  double t = 0.0;     // measurement time, s
-  double d = 0.0;     // m
+  double t = 0.0;  // measurement time, s
+  double d = 0.0;  // m
 };
 
 class AnchorRangeStore {

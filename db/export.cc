@@ -72,8 +72,12 @@ class Formatter {
   bool Row(const core::Fix& fix) {
     std::string* buf = out_->buf();
     switch (format_) {
-      case ExportFormat::kCsv: AppendCsvRow(fix, buf); break;
-      case ExportFormat::kGeoJson: AppendGeoJsonFeature(fix, first_, buf); break;
+      case ExportFormat::kCsv:
+        AppendCsvRow(fix, buf);
+        break;
+      case ExportFormat::kGeoJson:
+        AppendGeoJsonFeature(fix, first_, buf);
+        break;
       case ExportFormat::kNdjson:
         core::AppendFixJson(fix, buf);
         buf->push_back('\n');
@@ -103,18 +107,24 @@ std::optional<ExportFormat> ParseExportFormat(std::string_view name) {
 
 const char* ExportFormatName(ExportFormat format) {
   switch (format) {
-    case ExportFormat::kCsv: return "csv";
-    case ExportFormat::kGeoJson: return "geojson";
-    case ExportFormat::kNdjson: return "ndjson";
+    case ExportFormat::kCsv:
+      return "csv";
+    case ExportFormat::kGeoJson:
+      return "geojson";
+    case ExportFormat::kNdjson:
+      return "ndjson";
   }
   return "ndjson";
 }
 
 const char* ExportContentType(ExportFormat format) {
   switch (format) {
-    case ExportFormat::kCsv: return "text/csv";
-    case ExportFormat::kGeoJson: return "application/geo+json";
-    case ExportFormat::kNdjson: return "application/x-ndjson";
+    case ExportFormat::kCsv:
+      return "text/csv";
+    case ExportFormat::kGeoJson:
+      return "application/geo+json";
+    case ExportFormat::kNdjson:
+      return "application/x-ndjson";
   }
   return "application/x-ndjson";
 }

@@ -36,19 +36,20 @@ struct ExportRequest {
   double to = 1e300;              // s, inclusive
   ExportFormat format = ExportFormat::kNdjson;
   std::size_t chunk_bytes = 64 * 1024;
-  TrackTransform transform;       // empty: the stored fixes as they are
+  TrackTransform transform;  // empty: the stored fixes as they are
 };
 
 struct ExportResult {
-  std::int64_t rows = 0;    // fixes written
+  std::int64_t rows = 0;  // fixes written
   std::int64_t bytes = 0;
-  bool aborted = false;     // the writer returned false
+  bool aborted = false;  // the writer returned false
 };
 
 // Streams the request's fixes, ordered by tag then t. Throws DbError when the store fails
 // (already written chunks stay written; the caller ends the response). Thread safe as the
 // store's reads are.
-ExportResult ExportTracks(TrackStore& store, const ExportRequest& request, const ChunkWriter& write);
+ExportResult ExportTracks(TrackStore& store, const ExportRequest& request,
+                          const ChunkWriter& write);
 
 // The formatters, for callers that produce fixes from elsewhere. Each appends to `out`.
 // CSV header: "tag,t,x,y,z,cov_xx,cov_xy,cov_yy,zone,anchors,residual,source,filtered\n".

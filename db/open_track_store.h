@@ -20,7 +20,8 @@ struct StoreOptions {
 // True when `uri` has one of the schemes above (and, for sqlite:, a file).
 bool ValidStoreUri(const std::string& uri, std::string* why);
 // Throws DbError when the URI is not one of the above or the store cannot be opened.
-std::unique_ptr<TrackStore> OpenTrackStore(const std::string& uri, const StoreOptions& options = {});
+std::unique_ptr<TrackStore> OpenTrackStore(const std::string& uri,
+                                           const StoreOptions& options = {});
 // The URI with any password (user:PASSWORD@, ?password=) replaced by "***" (for logs and error
 // messages); a sqlite: URI as it is.
 std::string RedactStoreUri(const std::string& uri);

@@ -70,7 +70,9 @@ std::int64_t Result::Int(int row, int col) const {
   if (IsNull(row, col)) return 0;
   return std::strtoll(PQgetvalue(r_, row, col), nullptr, 10);
 }
-bool Result::Bool(int row, int col) const { return !IsNull(row, col) && PQgetvalue(r_, row, col)[0] == 't'; }
+bool Result::Bool(int row, int col) const {
+  return !IsNull(row, col) && PQgetvalue(r_, row, col)[0] == 't';
+}
 std::int64_t Result::Affected() const {
   const char* n = PQcmdTuples(r_);
   return n != nullptr && *n != '\0' ? std::strtoll(n, nullptr, 10) : 0;
@@ -110,8 +112,8 @@ Result Connection::Exec(const std::string& sql, std::string_view context) {
 
 Result Connection::Exec(const std::string& sql, const std::vector<const char*>& params,
                         std::string_view context) {
-  Result r(PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr,
-                        params.data(), nullptr, nullptr, 0));
+  Result r(PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr, params.data(),
+                        nullptr, nullptr, 0));
   const ExecStatusType st = PQresultStatus(r.get());
   if (st != PGRES_COMMAND_OK && st != PGRES_TUPLES_OK) throw PgError(conn_, r.get(), context);
   return r;
@@ -157,11 +159,20 @@ void Transaction::Commit() {
 void AppendCopyText(std::string_view v, std::string* out) {
   for (const char c : v) {
     switch (c) {
-      case '\\': out->append("\\\\"); break;
-      case '\t': out->append("\\t"); break;
-      case '\n': out->append("\\n"); break;
-      case '\r': out->append("\\r"); break;
-      default: out->push_back(c);
+      case '\\':
+        out->append("\\\\");
+        break;
+      case '\t':
+        out->append("\\t");
+        break;
+      case '\n':
+        out->append("\\n");
+        break;
+      case '\r':
+        out->append("\\r");
+        break;
+      default:
+        out->push_back(c);
     }
   }
 }

@@ -151,7 +151,8 @@ std::string DayName(std::int64_t z) {
 
 // "YYYYMMDD" -> days since 1970-01-01 (days_from_civil); nullopt when it is not one.
 std::optional<std::int64_t> DayOfName(std::string_view s) {
-  if (s.size() != 8 || !std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+  if (s.size() != 8 ||
+      !std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; })) {
     return std::nullopt;
   }
   std::int64_t y = std::stoll(std::string(s.substr(0, 4)));
@@ -180,8 +181,8 @@ void AppendCopyNumberOrNull(double v, std::string* out) {
 // kept for SQL users, do not hold). Throws DbError when the text does not parse.
 void ReadFix(const pg::Result& res, int r, int c, core::Fix* fix) {
   if (!chunk::ParseFixJson(res.Text(r, c), fix)) {
-    throw DbError(0, "postgresql store: the stored fix text at row " + std::to_string(r) +
-                         " does not parse");
+    throw DbError(
+        0, "postgresql store: the stored fix text at row " + std::to_string(r) + " does not parse");
   }
 }
 
@@ -295,8 +296,8 @@ struct PgTrackStore::Impl {
   std::mutex write_mu;  // Write / DeleteOlderThan: one at a time even if misused
   std::unique_ptr<pg::Connection> writer;
   bool stage_ready = false;
-  std::set<std::int64_t> partitions;  // days with a partition (under write_mu)
-  bool partitions_stale = false;      // a write failed: read the list again
+  std::set<std::int64_t> partitions;                       // days with a partition (under write_mu)
+  bool partitions_stale = false;                           // a write failed: read the list again
   std::map<std::string, std::pair<double, double>> spans;  // a Write's tags: first and last t
   std::string copy_buf;
   std::string json_buf;
@@ -350,7 +351,8 @@ void PgTrackStore::Write(const WriteBatch* batches, std::size_t count) {
       pg::AppendCopyText(f.tag, &buf);
       buf.push_back('\t');
       pg::AppendCopyDouble(f.t, &buf);
-      for (const double v : {f.pos.x(), f.pos.y(), f.pos.z(), f.cov(0, 0), f.cov(0, 1), f.cov(1, 1)}) {
+      for (const double v :
+           {f.pos.x(), f.pos.y(), f.pos.z(), f.cov(0, 0), f.cov(0, 1), f.cov(1, 1)}) {
         buf.push_back('\t');
         AppendCopyNumberOrNull(v, &buf);
       }
@@ -557,9 +559,9 @@ std::optional<TagRecord> PgTrackStore::Tag(const std::string& id) {
 
 std::vector<ItemRecord> PgTrackStore::Items() {
   Impl::Lease lease(impl_.get());
-  pg::Result r = lease->Exec(
-      "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items ORDER BY tag",
-      "list items");
+  pg::Result r =
+      lease->Exec("SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items ORDER BY tag",
+                  "list items");
   std::vector<ItemRecord> out;
   for (int i = 0; i < r.rows(); ++i) out.push_back(ReadItem(r, i));
   return out;
@@ -586,8 +588,8 @@ std::vector<core::Fix> PgTrackStore::LatestFixes() {
   return out;
 }
 
-std::int64_t PgTrackStore::ScanTracks(const std::vector<std::string>& tags, double from,
-                                      double to, const FixVisitor& visit) {
+std::int64_t PgTrackStore::ScanTracks(const std::vector<std::string>& tags, double from, double to,
+                                      const FixVisitor& visit) {
   std::int64_t n = 0;
   for (const std::string& tag : impl_->ScanIds(tags)) {
     double start = from;

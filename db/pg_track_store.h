@@ -20,8 +20,8 @@
 namespace rtls::db {
 
 struct PgOptions {
-  int read_connections = 4;  // pool size; more concurrent readers wait for a free one
-  int partitions_ahead = 1;  // days after the newest fix's day created in advance
+  int read_connections = 4;   // pool size; more concurrent readers wait for a free one
+  int partitions_ahead = 1;   // days after the newest fix's day created in advance
   int scan_page_rows = 4096;  // rows a scan reads at a time (no connection held while visiting)
   // A Write COPYs straight into the table and takes the staging upsert only when a row is stored
   // already; false: always the staging upsert (for comparison).

@@ -38,9 +38,15 @@ void Check(sqlite3* db, int code, std::string_view context) {
 Connection::Connection(const std::string& path, Mode mode, int busy_timeout_ms) {
   int flags = SQLITE_OPEN_NOMUTEX;  // one thread per connection (see the header)
   switch (mode) {
-    case Mode::kReadWriteCreate: flags |= SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE; break;
-    case Mode::kReadWrite: flags |= SQLITE_OPEN_READWRITE; break;
-    case Mode::kReadOnly: flags |= SQLITE_OPEN_READONLY; break;
+    case Mode::kReadWriteCreate:
+      flags |= SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE;
+      break;
+    case Mode::kReadWrite:
+      flags |= SQLITE_OPEN_READWRITE;
+      break;
+    case Mode::kReadOnly:
+      flags |= SQLITE_OPEN_READONLY;
+      break;
   }
   const int rc = sqlite3_open_v2(path.c_str(), &db_, flags, nullptr);
   if (rc != SQLITE_OK) {
@@ -100,13 +106,10 @@ Statement::~Statement() { sqlite3_finalize(stmt_); }
 
 void Statement::Bind(int i, double v) { Check(db_, sqlite3_bind_double(stmt_, i, v), "bind"); }
 
-void Statement::Bind(int i, std::int64_t v) {
-  Check(db_, sqlite3_bind_int64(stmt_, i, v), "bind");
-}
+void Statement::Bind(int i, std::int64_t v) { Check(db_, sqlite3_bind_int64(stmt_, i, v), "bind"); }
 
 void Statement::Bind(int i, std::string_view v) {
-  Check(db_, sqlite3_bind_text64(stmt_, i, v.data(), v.size(), SQLITE_STATIC, SQLITE_UTF8),
-        "bind");
+  Check(db_, sqlite3_bind_text64(stmt_, i, v.data(), v.size(), SQLITE_STATIC, SQLITE_UTF8), "bind");
 }
 
 void Statement::BindBlob(int i, std::string_view v) {

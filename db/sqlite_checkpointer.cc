@@ -34,8 +34,8 @@ int Checkpointer::OnWalCommit(void* arg, sqlite3* /*db*/, const char* /*schema*/
 }
 
 void Checkpointer::Start() {
-  conn_ = std::make_unique<Connection>(path_, Connection::Mode::kReadWrite,
-                                       options_.busy_timeout_ms);
+  conn_ =
+      std::make_unique<Connection>(path_, Connection::Mode::kReadWrite, options_.busy_timeout_ms);
   // A connection opens the file (and learns it is in WAL mode) on its first read; until then a
   // checkpoint on it does nothing.
   conn_->QueryInt("PRAGMA schema_version", "open the checkpoint connection");

@@ -67,8 +67,8 @@ void Chunks::Build(const std::vector<TimedText>& fixes, std::size_t begin, std::
   for (std::size_t i = begin; i < end; ++i) builder_.Add(fixes[i].t, fixes[i].json);
 }
 
-void Chunks::Insert(const std::string& tag, const std::vector<TimedText>& fixes,
-                    std::size_t begin, std::size_t end) {
+void Chunks::Insert(const std::string& tag, const std::vector<TimedText>& fixes, std::size_t begin,
+                    std::size_t end) {
   Build(fixes, begin, end);
   InsertBuilt(tag);
 }
@@ -84,8 +84,7 @@ void Chunks::Update(std::int64_t id, const std::vector<TimedText>& fixes, std::s
 
 // Rewrites chunk `id` as `fixes` (sorted, unique), split into pieces of chunk_fixes when it grew
 // past four of them (a long replay of late data into one gap).
-void Chunks::Rewrite(const std::string& tag, std::int64_t id,
-                     const std::vector<TimedText>& fixes) {
+void Chunks::Rewrite(const std::string& tag, std::int64_t id, const std::vector<TimedText>& fixes) {
   const std::size_t piece = static_cast<std::size_t>(std::max(1, chunk_fixes_));
   if (fixes.size() <= 4 * piece) {
     Update(id, fixes, 0, fixes.size());

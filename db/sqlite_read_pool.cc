@@ -27,11 +27,10 @@ Statement& ReadConnection::Prepare(const char* sql) {
 }
 
 ReadPool::ReadPool(std::string path, const SqliteOptions& options)
-    : ConnectionPool<ReadConnection>(
-          options.read_connections, [path = std::move(path), options] {
-            auto conn = std::make_unique<ReadConnection>(path, options.busy_timeout_ms);
-            ApplyReadPragmas(conn->conn, options);
-            return conn;
-          }) {}
+    : ConnectionPool<ReadConnection>(options.read_connections, [path = std::move(path), options] {
+        auto conn = std::make_unique<ReadConnection>(path, options.busy_timeout_ms);
+        ApplyReadPragmas(conn->conn, options);
+        return conn;
+      }) {}
 
 }  // namespace rtls::db::sqlite_store

@@ -226,8 +226,8 @@ SqliteTrackStore::SqliteTrackStore(const std::string& path, SqliteOptions option
   sqlite_store::ApplyReadPragmas(w, options);
   schema::MigrateTo(w, schema::kCurrentVersion);
   im.write = std::make_unique<sqlite_store::WritePath>(path, options, &w, &im.tails);
-  im.checkpointer = std::make_unique<sqlite_store::Checkpointer>(path, options, &w,
-                                                                  &im.write->mutex());
+  im.checkpointer =
+      std::make_unique<sqlite_store::Checkpointer>(path, options, &w, &im.write->mutex());
   im.write->SetCheckpointer(im.checkpointer.get());
   im.write->ReplayLog();
   if (!options.read_only && options.checkpoint_pages > 0) im.checkpointer->Start();

@@ -14,10 +14,10 @@
 namespace rtls::db {
 
 struct SqliteOptions {
-  bool read_only = false;        // open for queries only; writes then fail with SQLITE_READONLY
-  int busy_timeout_ms = 5000;    // how long a statement waits on a lock before SQLITE_BUSY
-  bool quick_check = true;       // PRAGMA quick_check when opening an existing file
-  int read_connections = 4;      // pool size; more concurrent readers wait for a free one
+  bool read_only = false;      // open for queries only; writes then fail with SQLITE_READONLY
+  int busy_timeout_ms = 5000;  // how long a statement waits on a lock before SQLITE_BUSY
+  bool quick_check = true;     // PRAGMA quick_check when opening an existing file
+  int read_connections = 4;    // pool size; more concurrent readers wait for a free one
   // Page cache per connection. The writer's working set is small (appends to the log and chunk
   // tables, the (tag, t0) index: ~30 bytes a tag), and reads go through the memory map, so 4 MiB
   // holds it; a larger cache only fills with pages written once (16 MiB took minutes to fill and
@@ -44,8 +44,8 @@ struct SqliteOptions {
 // migrations at open. One write connection (guarded by a mutex) and a pool of read connections.
 // Fixes are stored in chunks of one tag's consecutive fixes as their contract JSON text (a track
 // answer or an NDJSON export copies it); Track() and ScanTracks() parse it back, so a Fix read has
-// the covariance the contract has (xx, xy, yy, and zz from v1.1's sigma_z) and zeros for the rest. A store opened
-// read-only sees the fixes of the log as they were at its open.
+// the covariance the contract has (xx, xy, yy, and zz from v1.1's sigma_z) and zeros for the rest.
+// A store opened read-only sees the fixes of the log as they were at its open.
 class SqliteTrackStore final : public TrackStore {
  public:
   // Opens or creates `path` (":memory:" is refused: readers need a shared file). Throws DbError,

@@ -285,8 +285,7 @@ void WritePath::Write(const WriteBatch* batches, std::size_t count, bool seal_al
 
 // Adds a fix's record (held in log row `log_id`) to its tag's tail, opening one. Under tails mu.
 void WritePath::AppendToTail(const std::string& tag, double t, WriterTag* w,
-                             std::string_view record, std::int64_t log_id,
-                             Clock::time_point now) {
+                             std::string_view record, std::int64_t log_id, Clock::time_point now) {
   if (w->tail == nullptr) w->tail = &tails_->map.try_emplace(tag).first->second;
   Tail& tail = *w->tail;
   if (tail.empty()) {
@@ -315,8 +314,8 @@ void WritePath::ReplayLog() {
     while (!in.empty()) {
       const std::string_view before = in;
       if (!chunk::ReadRecord(&in, &fix)) {
-        throw DbError(
-            11, "database " + path_ + " holds a corrupt track_log row " + std::to_string(id));
+        throw DbError(11,
+                      "database " + path_ + " holds a corrupt track_log row " + std::to_string(id));
       }
       WriterTag& w = wtags_[fix.tag];
       if (fix.t <= LastT1(w, fix.tag)) {

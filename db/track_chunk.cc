@@ -1,12 +1,12 @@
 #include "db/track_chunk.h"
 
+#include <lz4.h>
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstring>
 #include <limits>
-
-#include <lz4.h>
 
 #include "core/fix_json.h"
 #include "db/error.h"
@@ -322,8 +322,8 @@ bool ParseFixJson(std::string_view json, core::Fix* f) {
     zz = sz * sz;
     if (!std::isfinite(zz) || !(zz >= std::numeric_limits<double>::min())) return false;
   }
-  if (!r.Lit(",\"cov\":[") || !r.Number(&xx) || !r.Lit(",") ||
-      !r.Number(&xy) || !r.Lit(",") || !r.Number(&yy) || !r.Lit("],\"zone\":")) {
+  if (!r.Lit(",\"cov\":[") || !r.Number(&xx) || !r.Lit(",") || !r.Number(&xy) || !r.Lit(",") ||
+      !r.Number(&yy) || !r.Lit("],\"zone\":")) {
     return false;
   }
   f->pos = core::Vec3(x, y, z);

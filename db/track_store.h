@@ -1,8 +1,8 @@
 // Storage of fixes, tags and items behind a small interface (STYLE.md: the track-store seam).
 // Implementations: SqliteTrackStore (db/sqlite_track_store.h), the embedded default, and
 // PgTrackStore (db/pg_track_store.h); db/open_track_store.h opens either from a --store URI.
-// Times are seconds since the UNIX epoch (measurement time `t`, the server's receive time `recv_t`);
-// positions are site-frame metres.
+// Times are seconds since the UNIX epoch (measurement time `t`, the server's receive time
+// `recv_t`); positions are site-frame metres.
 #pragma once
 
 #include <cstdint>
@@ -104,8 +104,8 @@ class TrackStore {
   // The same rows as Track(), appended to `out` as the contract's Fix JSON objects (core's
   // AppendFixJson, byte for byte) separated by commas, without brackets. The default encodes
   // Track()'s Fix values; SqliteTrackStore copies the text it stored with each row.
-  virtual TrackJsonPage AppendTrackPoints(const std::string& tag, double from, double to,
-                                          int limit, std::string* out);
+  virtual TrackJsonPage AppendTrackPoints(const std::string& tag, double from, double to, int limit,
+                                          std::string* out);
   // Every known tag, ordered by id.
   virtual std::vector<TagRecord> Tags() = 0;
   virtual std::optional<TagRecord> Tag(const std::string& id) = 0;
@@ -121,7 +121,8 @@ class TrackStore {
   virtual std::int64_t ScanTracks(const std::vector<std::string>& tags, double from, double to,
                                   const FixVisitor& visit) = 0;
   // The same rows as ScanTracks, as the contract's Fix JSON text (core's AppendFixJson). The
-  // default encodes ScanTracks' Fix values; SqliteTrackStore hands on the text stored with each row.
+  // default encodes ScanTracks' Fix values; SqliteTrackStore hands on the text stored with each
+  // row.
   virtual std::int64_t ScanTrackJson(const std::vector<std::string>& tags, double from, double to,
                                      const FixJsonVisitor& visit);
   // Number of stored fixes (a count(*): for tests and metrics, not for a hot path).

@@ -51,10 +51,10 @@ struct TrackWriter::Impl {
   // time, which need not grow along the queue, so the front is not always the oldest.
   Clock::time_point oldest_waiting = Clock::time_point::max();
   Clock::time_point oldest_inflight = Clock::time_point::max();
-  std::size_t queued_rows = 0;       // rows in `queue` and `inflight`: what capacity limits
-  std::size_t waiting_rows = 0;      // rows in `queue` only
-  std::uint64_t accepted_seq = 0;    // seq of the last accepted batch
-  std::uint64_t committed_seq = 0;   // every batch up to this one is committed (or dropped)
+  std::size_t queued_rows = 0;      // rows in `queue` and `inflight`: what capacity limits
+  std::size_t waiting_rows = 0;     // rows in `queue` only
+  std::uint64_t accepted_seq = 0;   // seq of the last accepted batch
+  std::uint64_t committed_seq = 0;  // every batch up to this one is committed (or dropped)
   bool flush_requested = false;
   bool stopping = false;
   bool stopped = false;
@@ -121,7 +121,7 @@ void TrackWriter::Impl::RecordError(const DbError& e) {
 void TrackWriter::Impl::Run() {
   const auto retention_on = options.retention_days > 0.0;
   Clock::time_point next_retention = Clock::now();  // a first pass right after start
-  bool retention_active = false;                     // a pass is under way, chunk by chunk
+  bool retention_active = false;                    // a pass is under way, chunk by chunk
   std::chrono::milliseconds backoff{0};
   Clock::time_point retry_at{};
   Clock::time_point stop_deadline = Clock::time_point::max();
@@ -142,9 +142,8 @@ void TrackWriter::Impl::Run() {
     // or at once when retrying (the failed rows' deadline has passed already).
     const bool retrying = !inflight.empty();
     const bool due =
-        !queue.empty() &&
-        (stopping || flush_requested || waiting_rows >= options.batch_rows ||
-         now - oldest_waiting >= due_age || retrying);
+        !queue.empty() && (stopping || flush_requested || waiting_rows >= options.batch_rows ||
+                           now - oldest_waiting >= due_age || retrying);
     if (retrying && now < retry_at && !(stopping && now >= stop_deadline)) {
       // Back off: wait for the retry time (new rows join the retry then).
       wake.wait_until(lock, std::min(retry_at, stop_deadline));
@@ -188,8 +187,8 @@ void TrackWriter::Impl::Run() {
         progress.notify_all();
         break;
       }
-      backoff = backoff.count() == 0 ? options.retry_initial
-                                     : std::min(backoff * 2, options.retry_max);
+      backoff =
+          backoff.count() == 0 ? options.retry_initial : std::min(backoff * 2, options.retry_max);
       retry_at = Clock::now() + backoff;
       continue;
     }
@@ -282,9 +281,9 @@ bool TrackWriter::Flush(std::chrono::milliseconds timeout) {
   if (im.committed_seq >= target) return true;
   im.flush_requested = true;
   im.wake.notify_one();
-  return im.progress.wait_for(lock, timeout,
-                              [&] { return im.committed_seq >= target || im.stopped; }) &&
-         im.committed_seq >= target;
+  return im.progress.wait_for(lock, timeout, [&] {
+    return im.committed_seq >= target || im.stopped;
+  }) && im.committed_seq >= target;
 }
 
 void TrackWriter::Stop() {

@@ -1,5 +1,5 @@
-// GET /api/v1/accuracy/grid[?step=M][&zone=ID]: the Cramer-Rao bound per cell, computed exactly as the
-// engine predicts its zones' accuracy (core::PredictionGridOptions, EngineOptions::prediction).
+// GET /api/v1/accuracy/grid[?step=M][&zone=ID]: the Cramer-Rao bound per cell, computed exactly as
+// the engine predicts its zones' accuracy (core::PredictionGridOptions, EngineOptions::prediction).
 // Without `zone` the grid spans the site's bounds at `step` (default 0.5 m); with it, the zone's
 // polygon at the engine's own 1 m step, so that its mean_rmse is the zone's stats.predicted.rmse.
 // The site is fixed while the server runs: each answer is computed once and kept.
@@ -32,7 +32,8 @@ struct Cache {
 void RegisterAccuracyRoutes(const RouteContext& rc) {
   const HttpContext* ctx = rc.ctx;
   auto cache = std::make_shared<Cache>();
-  rc.svr->Get("/api/v1/accuracy/grid", [ctx, cache](const httplib::Request& req, httplib::Response& res) {
+  rc.svr->Get("/api/v1/accuracy/grid", [ctx, cache](const httplib::Request& req,
+                                                    httplib::Response& res) {
     const core::Site& site = ctx->pipeline->site();
     const core::PredictionOptions& prediction = ctx->settings->engine.prediction;
     AccuracyGridQuery query;
@@ -53,7 +54,8 @@ void RegisterAccuracyRoutes(const RouteContext& rc) {
       polygon = it->polygon;
     }
     const std::pair<std::string, long> key(zone, std::lround(step * 1000.0));
-    std::lock_guard<std::mutex> lock(cache->mu);  // one computation at a time; later ones are cached
+    std::lock_guard<std::mutex> lock(
+        cache->mu);  // one computation at a time; later ones are cached
     auto found = cache->answers.find(key);
     if (found == cache->answers.end()) {
       if (!cache->los) cache->los = std::make_unique<core::LosIndex>(site);

@@ -1,7 +1,5 @@
 #include "server/anchor_routes.h"
 
-#include "server/routes.h"
-
 #include <algorithm>
 #include <cctype>
 #include <chrono>
@@ -11,11 +9,10 @@
 #include <deque>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <thread>
 #include <unordered_map>
 #include <utility>
-
-#include <nlohmann/json.hpp>
 
 #include "core/anchor_health.h"
 #include "core/batch/anchor_survey.h"
@@ -23,6 +20,7 @@
 #include "db/anchor_range_store.h"
 #include "db/error.h"
 #include "server/codec.h"
+#include "server/routes.h"
 
 namespace rtls::server {
 namespace {
@@ -37,7 +35,9 @@ OrderedJson Point(const core::Vec3& p) { return OrderedJson::array({p.x(), p.y()
 
 // Rounded to 0.1 mm (positions) so that answers read cleanly; NaN never reaches here.
 double Mm(double v) { return std::round(v * 1e4) / 1e4; }
-OrderedJson PointMm(const core::Vec3& p) { return OrderedJson::array({Mm(p.x()), Mm(p.y()), Mm(p.z())}); }
+OrderedJson PointMm(const core::Vec3& p) {
+  return OrderedJson::array({Mm(p.x()), Mm(p.y()), Mm(p.z())});
+}
 
 std::string EventJson(const core::AnchorHealthEvent& e) {
   OrderedJson j;
@@ -74,7 +74,9 @@ bool SplitUrl(const std::string& url, std::string* host, int* port, std::string*
 
 struct AnchorService::Impl {
   Impl(core::Site s, AnchorSettings a, const std::string& db_path)
-      : site(std::move(s)), settings(std::move(a)), store(db_path.empty() ? nullptr : std::make_unique<db::AnchorRangeStore>(db_path)),
+      : site(std::move(s)),
+        settings(std::move(a)),
+        store(db_path.empty() ? nullptr : std::make_unique<db::AnchorRangeStore>(db_path)),
         health(site, settings.health) {}
 
   const core::Site site;
@@ -181,7 +183,8 @@ void AnchorService::Stop() {
   if (s.webhook.joinable()) s.webhook.join();
 }
 
-core::Status AnchorService::AddRanges(const std::vector<core::AnchorRangeReport>& reports, double recv) {
+core::Status AnchorService::AddRanges(const std::vector<core::AnchorRangeReport>& reports,
+                                      double recv) {
   try {
     if (impl_->store == nullptr) {
       return core::Status::Error(
@@ -266,16 +269,21 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
         }
         (key == "since" ? since : options.height_prior_sigma) = it->get<double>();
       } else if (key == "delays") {
-        if (!it->is_boolean()) return {400, ErrorJson("delays: expected true or false", "invalid_body")};
+        if (!it->is_boolean())
+          return {400, ErrorJson("delays: expected true or false", "invalid_body")};
         options.estimate_delays = it->get<bool>();
       } else if (key == "origin" || key == "axis" || key == "plane") {
         const int index = it->is_string() ? s.site.AnchorIndex(it->get<std::string>()) : -1;
-        if (index < 0) return {400, ErrorJson(key + ": expected an anchor id of the site", "invalid_body")};
-        (key == "origin" ? options.gauge.origin : key == "axis" ? options.gauge.axis : options.gauge.plane) =
-            index;
+        if (index < 0)
+          return {400, ErrorJson(key + ": expected an anchor id of the site", "invalid_body")};
+        (key == "origin" ? options.gauge.origin
+         : key == "axis" ? options.gauge.axis
+                         : options.gauge.plane) = index;
       } else {
-        return {400, ErrorJson(key + ": unknown key (since, origin, axis, plane, delays, height_prior_sigma)",
-                               "invalid_body")};
+        return {400,
+                ErrorJson(
+                    key + ": unknown key (since, origin, axis, plane, delays, height_prior_sigma)",
+                    "invalid_body")};
       }
     }
   }
@@ -292,9 +300,11 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
     if (from >= 0 && to >= 0) samples.push_back({from, to, r.d});
   }
   if (samples.empty()) {
-    return {409, ErrorJson("anchor_ranges: none stored for the site's anchors (send anchor_ranges reports "
-                           "to POST /api/v1/reports first)",
-                           "no_ranges")};
+    return {
+        409,
+        ErrorJson("anchor_ranges: none stored for the site's anchors (send anchor_ranges reports "
+                  "to POST /api/v1/reports first)",
+                  "no_ranges")};
   }
   std::vector<core::Vec3> initial;
   std::vector<bool> fixed;
@@ -333,7 +343,8 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
     o["surveyed"] = static_cast<bool>(fixed[j]);
     anchors.push_back(std::move(o));
     max_change = std::max(max_change, change.norm());
-    proposed.anchors[j].pos = core::Vec3(Mm(out.pos[j].x()), Mm(out.pos[j].y()), Mm(out.pos[j].z()));
+    proposed.anchors[j].pos =
+        core::Vec3(Mm(out.pos[j].x()), Mm(out.pos[j].y()), Mm(out.pos[j].z()));
   }
   answer["max_change"] = Mm(max_change);
   answer["anchors"] = std::move(anchors);
@@ -391,8 +402,9 @@ std::string AnchorService::MetricsText() {
          [](const R& r) { return r.last_heard; });
   family("rtls_anchor_state", "0 ok, 1 silent, 2 suspect.",
          [](const R& r) { return static_cast<double>(static_cast<int>(r.state)); });
-  out += "# HELP rtls_anchor_webhook_total Anchor events POSTed to the webhook, by result.\n"
-         "# TYPE rtls_anchor_webhook_total counter\n";
+  out +=
+      "# HELP rtls_anchor_webhook_total Anchor events POSTed to the webhook, by result.\n"
+      "# TYPE rtls_anchor_webhook_total counter\n";
   out += "rtls_anchor_webhook_total{result=\"sent\"} " + std::to_string(sent) + "\n";
   out += "rtls_anchor_webhook_total{result=\"failed\"} " + std::to_string(failed) + "\n";
   out += "rtls_anchor_webhook_total{result=\"dropped\"} " + std::to_string(dropped) + "\n";
@@ -406,10 +418,11 @@ void RegisterAnchorRoutes(const RouteContext& rc) {
     AnchorAnswer a = service->AnchorsJson();
     SendJson(res, a.status, std::move(a.body));
   });
-  rc.svr->Post("/api/v1/anchors/survey", [service](const httplib::Request& req, httplib::Response& res) {
-    AnchorAnswer a = service->Survey(req.body);
-    SendJson(res, a.status, std::move(a.body));
-  });
+  rc.svr->Post("/api/v1/anchors/survey",
+               [service](const httplib::Request& req, httplib::Response& res) {
+                 AnchorAnswer a = service->Survey(req.body);
+                 SendJson(res, a.status, std::move(a.body));
+               });
 }
 
 }  // namespace rtls::server

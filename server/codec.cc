@@ -3,10 +3,9 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <utility>
-
-#include <nlohmann/json.hpp>
 
 #include "core/ranging.h"
 
@@ -128,14 +127,16 @@ class ReportDecoder {
     if (it == obj.end()) return Fail(path, "missing");
     if (!it->is_string()) return Fail(path, "expected an id string");
     const std::string& s = it->get_ref<const std::string&>();
-    if (!core::IsValidId(s)) return Fail(path, "expected an id of 1-64 characters from [A-Za-z0-9._:-]");
+    if (!core::IsValidId(s))
+      return Fail(path, "expected an id of 1-64 characters from [A-Za-z0-9._:-]");
     *out = s;
     return true;
   }
 
   bool Tag(const json& obj, std::string* out) {
     if (!Id(obj, "tag", "tag", out)) return false;
-    if (context_.strict_tags && context_.site != nullptr && context_.site->FindTag(*out) == nullptr) {
+    if (context_.strict_tags && context_.site != nullptr &&
+        context_.site->FindTag(*out) == nullptr) {
       return Fail("tag", "unknown tag \"" + *out + "\" (the server runs with strict_tags)");
     }
     return true;
@@ -158,7 +159,8 @@ class ReportDecoder {
                            l.max_future_s));
     }
     if (recv_time_ > 0.0 && l.max_past_s > 0.0 && *out < recv_time_ - l.max_past_s) {
-      return Fail("t", Fmt("more than %g s behind the server clock (limits.max_past_s)", l.max_past_s));
+      return Fail("t",
+                  Fmt("more than %g s behind the server clock (limits.max_past_s)", l.max_past_s));
     }
     return true;
   }
@@ -170,7 +172,8 @@ class ReportDecoder {
   }
 
   // rssi / fp_rssi: optional, and a plausible power where given.
-  bool Power(const json& obj, const char* key, const std::string& path, std::optional<double>* out) {
+  bool Power(const json& obj, const char* key, const std::string& path,
+             std::optional<double>* out) {
     if (!OptionalNumber(obj, key, path, out)) return false;
     const IngestLimits& l = context_.limits;
     if (*out && (**out < l.min_power_dbm || **out > l.max_power_dbm)) {
@@ -226,7 +229,8 @@ class ReportDecoder {
       if (range.d < 0.0) return Fail(Item("ranges", i, "d"), "expected a distance >= 0 m");
       if (range.d > context_.limits.max_distance_m) {
         return Fail(Item("ranges", i, "d"),
-                    Fmt("expected a distance <= %g m (limits.max_distance_m)", context_.limits.max_distance_m));
+                    Fmt("expected a distance <= %g m (limits.max_distance_m)",
+                        context_.limits.max_distance_m));
       }
       if (!Power(e, "rssi", Item("ranges", i, "rssi"), &range.rssi)) return false;
       if (!Power(e, "fp_rssi", Item("ranges", i, "fp_rssi"), &range.fp_rssi)) return false;
@@ -258,8 +262,10 @@ class ReportDecoder {
       return Fail(twr->rb ? "da" : "rb", "missing (rb and da come together: double-sided)");
     }
     if (twr->unit == core::TimeUnit::kDwTicks) {
-      const std::pair<const char*, double> intervals[] = {
-          {"ra", twr->ra}, {"db", twr->db}, {"rb", twr->rb.value_or(0.0)}, {"da", twr->da.value_or(0.0)}};
+      const std::pair<const char*, double> intervals[] = {{"ra", twr->ra},
+                                                          {"db", twr->db},
+                                                          {"rb", twr->rb.value_or(0.0)},
+                                                          {"da", twr->da.value_or(0.0)}};
       for (const auto& [name, v] : intervals) {
         if (std::fabs(v) >= context_.limits.max_ticks) {
           return Fail(name, Fmt("expected DW1000 ticks, |value| < %.0f (a 40-bit counter)",
@@ -294,8 +300,9 @@ class ReportDecoder {
     const bool has_arrivals = r.contains("arrivals");
     const bool has_pairs = r.contains("pairs");
     if (has_arrivals == has_pairs) {
-      return Fail(has_arrivals ? "pairs" : "arrivals",
-                  has_arrivals ? "give arrivals or pairs, not both" : "missing (arrivals or pairs)");
+      return Fail(has_arrivals ? "pairs" : "arrivals", has_arrivals
+                                                           ? "give arrivals or pairs, not both"
+                                                           : "missing (arrivals or pairs)");
     }
     if (has_arrivals) {
       const json* arrivals = Entries(r, "arrivals");
@@ -303,7 +310,8 @@ class ReportDecoder {
       std::set<std::string> seen;
       for (std::size_t i = 0; i < arrivals->size(); ++i) {
         const json& e = (*arrivals)[i];
-        if (!e.is_object()) return Fail("arrivals[" + std::to_string(i) + "]", "expected an object");
+        if (!e.is_object())
+          return Fail("arrivals[" + std::to_string(i) + "]", "expected an object");
         core::TdoaArrival a;
         if (!Anchor(e, "anchor", Item("arrivals", i, "anchor"), &a.anchor)) return false;
         if (!seen.insert(a.anchor).second) {
@@ -424,9 +432,9 @@ class FastScanner {
   // m divided by an exact power of ten, and IEEE division rounds correctly, so m / 10^k is the
   // correctly rounded value from_chars would give (at a fraction of its cost). False otherwise.
   static bool Exact(const char* p, const char* end, double* out) {
-    static constexpr double kPow10[] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10,
-                                        1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19,
-                                        1e20, 1e21, 1e22};
+    static constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                        1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
     const bool negative = *p == '-';
     if (negative) ++p;
     std::uint64_t m = 0;
@@ -456,11 +464,16 @@ class FastScanner {
     std::string_view s;
     double d = 0.0;
     switch (*p_) {
-      case '"': return String(&s);
-      case 't': return Literal("true");
-      case 'f': return Literal("false");
-      case 'n': return Literal("null");
-      default: return Number(&d);
+      case '"':
+        return String(&s);
+      case 't':
+        return Literal("true");
+      case 'f':
+        return Literal("false");
+      case 'n':
+        return Literal("null");
+      default:
+        return Number(&d);
     }
   }
 
@@ -474,7 +487,8 @@ class FastScanner {
   }
   bool Literal(std::string_view lit) {
     Ws();
-    if (static_cast<std::size_t>(end_ - p_) < lit.size() || std::string_view(p_, lit.size()) != lit) {
+    if (static_cast<std::size_t>(end_ - p_) < lit.size() ||
+        std::string_view(p_, lit.size()) != lit) {
       return false;
     }
     p_ += lit.size();
@@ -510,18 +524,41 @@ class FastDecoder {
       }
       bool ok = true;
       switch (k) {
-        case kType: ok = s->String(&type); break;
-        case kTag: ok = s->String(&tag); break;
-        case kAnchor: ok = s->String(&anchor); break;
-        case kUnit: ok = s->String(&unit); break;
-        case kT: ok = s->Number(&t); break;
-        case kRa: ok = s->Number(&ra); break;
-        case kDb: ok = s->Number(&db); break;
-        case kRb: ok = OptionalNumber(s, &rb); break;
-        case kDa: ok = OptionalNumber(s, &da); break;
-        case kRanges: ok = Ranges(s); break;
-        case kOther: return false;  // tdoa keys: the DOM path
-        default: ok = s->SkipScalar(); break;
+        case kType:
+          ok = s->String(&type);
+          break;
+        case kTag:
+          ok = s->String(&tag);
+          break;
+        case kAnchor:
+          ok = s->String(&anchor);
+          break;
+        case kUnit:
+          ok = s->String(&unit);
+          break;
+        case kT:
+          ok = s->Number(&t);
+          break;
+        case kRa:
+          ok = s->Number(&ra);
+          break;
+        case kDb:
+          ok = s->Number(&db);
+          break;
+        case kRb:
+          ok = OptionalNumber(s, &rb);
+          break;
+        case kDa:
+          ok = OptionalNumber(s, &da);
+          break;
+        case kRanges:
+          ok = Ranges(s);
+          break;
+        case kOther:
+          return false;  // tdoa keys: the DOM path
+        default:
+          ok = s->SkipScalar();
+          break;
       }
       if (!ok) return false;
     } while (s->Eat(','));
@@ -543,7 +580,8 @@ class FastDecoder {
         const IngestLimits& l = context_.limits;
         if (r.d < 0.0 || r.d > l.max_distance_m) return false;
         if (r.rssi && (*r.rssi < l.min_power_dbm || *r.rssi > l.max_power_dbm)) return false;
-        if (r.fp_rssi && (*r.fp_rssi < l.min_power_dbm || *r.fp_rssi > l.max_power_dbm)) return false;
+        if (r.fp_rssi && (*r.fp_rssi < l.min_power_dbm || *r.fp_rssi > l.max_power_dbm))
+          return false;
         core::Range range;
         range.anchor.assign(r.anchor.data(), r.anchor.size());
         range.d = r.d;
@@ -599,9 +637,10 @@ class FastDecoder {
 
   static int KeyIndex(std::string_view key) {
     static constexpr std::pair<std::string_view, int> kKeys[] = {
-        {"type", kType}, {"tag", kTag}, {"anchor", kAnchor}, {"unit", kUnit}, {"t", kT},
-        {"ra", kRa}, {"db", kDb}, {"rb", kRb}, {"da", kDa}, {"ranges", kRanges},
-        {"seq", kOther}, {"arrivals", kOther}, {"pairs", kOther}};
+        {"type", kType},  {"tag", kTag},       {"anchor", kAnchor}, {"unit", kUnit},
+        {"t", kT},        {"ra", kRa},         {"db", kDb},         {"rb", kRb},
+        {"da", kDa},      {"ranges", kRanges}, {"seq", kOther},     {"arrivals", kOther},
+        {"pairs", kOther}};
     for (const auto& [name, index] : kKeys) {
       if (key == name) return index;
     }
@@ -628,21 +667,35 @@ class FastDecoder {
         std::string_view key;
         if (!s->String(&key) || !s->Eat(':')) return false;
         int k = 4;
-        if (key == "anchor") k = 0;
-        else if (key == "d") k = 1;
-        else if (key == "rssi") k = 2;
-        else if (key == "fp_rssi") k = 3;
+        if (key == "anchor")
+          k = 0;
+        else if (key == "d")
+          k = 1;
+        else if (key == "rssi")
+          k = 2;
+        else if (key == "fp_rssi")
+          k = 3;
         if (k < 4) {
           if (seen & (1u << k)) return false;
           seen |= 1u << k;
         }
         bool ok = true;
         switch (k) {
-          case 0: ok = s->String(&r.anchor); break;
-          case 1: ok = s->Number(&r.d); break;
-          case 2: ok = OptionalNumber(s, &r.rssi); break;
-          case 3: ok = OptionalNumber(s, &r.fp_rssi); break;
-          default: ok = s->SkipScalar(); break;
+          case 0:
+            ok = s->String(&r.anchor);
+            break;
+          case 1:
+            ok = s->Number(&r.d);
+            break;
+          case 2:
+            ok = OptionalNumber(s, &r.rssi);
+            break;
+          case 3:
+            ok = OptionalNumber(s, &r.fp_rssi);
+            break;
+          default:
+            ok = s->SkipScalar();
+            break;
         }
         if (!ok) return false;
       } while (s->Eat(','));
@@ -720,7 +773,8 @@ std::size_t Depth(std::string_view text, std::size_t limit) {
 bool IsAnchorRanges(const json& report) {
   if (!report.is_object()) return false;
   const auto it = report.find("type");
-  return it != report.end() && it->is_string() && it->get_ref<const std::string&>() == "anchor_ranges";
+  return it != report.end() && it->is_string() &&
+         it->get_ref<const std::string&>() == "anchor_ranges";
 }
 
 void DecodeOne(ReportDecoder* decoder, const json& report, std::size_t index, bool keep_raw,
@@ -855,7 +909,8 @@ DecodeResult DecodeReports(std::string_view body, bool ndjson, const DecodeConte
     DecodeNdjson(Lines(body), context, recv_time, &out);
     return out;
   }
-  if (context.fast_path && !context.keep_raw && FastBody(body, context, recv_time, &out)) return out;
+  if (context.fast_path && !context.keep_raw && FastBody(body, context, recv_time, &out))
+    return out;
   out = DecodeResult();
   if (Depth(body, context.limits.max_depth) > context.limits.max_depth) {
     out.error = DecodeError::kTooDeep;
@@ -894,7 +949,8 @@ DecodeResult DecodeReports(std::string_view body, bool ndjson, const DecodeConte
   }
   out.total = doc.size();
   out.measurements.reserve(doc.size());
-  for (std::size_t i = 0; i < doc.size(); ++i) DecodeOne(&decoder, doc[i], i, context.keep_raw, &out);
+  for (std::size_t i = 0; i < doc.size(); ++i)
+    DecodeOne(&decoder, doc[i], i, context.keep_raw, &out);
   return out;
 }
 

@@ -1,6 +1,7 @@
 // The ingest codec (CONTRACT.md section 2): ingest bodies -> core::Measurement; the answers' JSON
 // is written in server/wire.h. Decoding validates report by report and names the bad field, so one
-// bad report never stops the others. Stateless and thread safe: parsing runs on the connection threads.
+// bad report never stops the others. Stateless and thread safe: parsing runs on the connection
+// threads.
 #pragma once
 
 #include <cstddef>
@@ -43,16 +44,16 @@ struct RejectedReport {
 
 enum class DecodeError {
   kNone,
-  kNotJson,        // nothing in the body parses as JSON: 400 invalid_json
-  kNotReports,     // JSON, but neither an object nor an array of them: 400 invalid_body
-  kTooLarge,       // body bytes over the limit: 413 too_large
+  kNotJson,         // nothing in the body parses as JSON: 400 invalid_json
+  kNotReports,      // JSON, but neither an object nor an array of them: 400 invalid_body
+  kTooLarge,        // body bytes over the limit: 413 too_large
   kTooManyReports,  // more reports than the limit: 413 too_many_reports
   kTooDeep          // JSON nested deeper than max_depth: 400 too_deep
 };
 
 struct DecodeResult {
   DecodeError error = DecodeError::kNone;
-  std::string message;  // why, when error != kNone
+  std::string message;                          // why, when error != kNone
   std::vector<core::Measurement> measurements;  // the accepted reports, in body order
   // Accepted `anchor_ranges` reports (v1.1), in body order; not in `measurements` (they go to the
   // anchors' survey store, not the engine). total = measurements + anchor_ranges + rejected.

@@ -32,8 +32,21 @@ std::string_view Trim(std::string_view s) {
 bool IsTokenChar(char c) {
   if (std::isalnum(static_cast<unsigned char>(c))) return true;
   switch (c) {
-    case '!': case '#': case '$': case '%': case '&': case '\'': case '*': case '+': case '-':
-    case '.': case '^': case '_': case '`': case '|': case '~':
+    case '!':
+    case '#':
+    case '$':
+    case '%':
+    case '&':
+    case '\'':
+    case '*':
+    case '+':
+    case '-':
+    case '.':
+    case '^':
+    case '_':
+    case '`':
+    case '|':
+    case '~':
       return true;
     default:
       return false;
@@ -60,13 +73,15 @@ HeadVerdict Refuse(HeadVerdict v, int status, std::string message, std::string c
 }  // namespace
 
 bool TakesBody(std::string_view method, std::string_view path) {
-  const bool body_method = method == "POST" || method == "PUT" || method == "PATCH" || method == "DELETE";
+  const bool body_method =
+      method == "POST" || method == "PUT" || method == "PATCH" || method == "DELETE";
   return body_method && (StartsWith(path, "/api/") || StartsWith(path, "/v2/"));
 }
 
 bool IsJsonMediaType(std::string_view content_type) {
   const std::string type = LowerCopy(Trim(content_type.substr(0, content_type.find(';'))));
-  if (type == "application/json" || type == "application/x-ndjson" || type == "application/ndjson") {
+  if (type == "application/json" || type == "application/x-ndjson" ||
+      type == "application/ndjson") {
     return true;
   }
   const std::size_t slash = type.find('/');
@@ -78,7 +93,8 @@ std::string HostOf(std::string_view authority) {
   authority = Trim(authority);
   if (!authority.empty() && authority.front() == '[') {
     const std::size_t close = authority.find(']');
-    return LowerCopy(authority.substr(0, close == std::string_view::npos ? authority.size() : close + 1));
+    return LowerCopy(
+        authority.substr(0, close == std::string_view::npos ? authority.size() : close + 1));
   }
   return LowerCopy(authority.substr(0, authority.find(':')));
 }
@@ -103,7 +119,8 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
   };
 
   std::string_view line;
-  if (!next_line(&line) || line.empty()) return Refuse(v, 400, "request line: missing", "bad_request");
+  if (!next_line(&line) || line.empty())
+    return Refuse(v, 400, "request line: missing", "bad_request");
   // METHOD SP target SP HTTP/1.x
   const std::size_t sp1 = line.find(' ');
   const std::size_t sp2 = sp1 == std::string_view::npos ? sp1 : line.find(' ', sp1 + 1);
@@ -113,7 +130,8 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
   const std::string_view method = line.substr(0, sp1);
   const std::string_view target = line.substr(sp1 + 1, sp2 - sp1 - 1);
   const std::string_view version = line.substr(sp2 + 1);
-  if (!IsToken(method)) return Refuse(v, 400, "request line: the method is not a token", "bad_request");
+  if (!IsToken(method))
+    return Refuse(v, 400, "request line: the method is not a token", "bad_request");
   if (target.empty()) return Refuse(v, 400, "request line: no target", "bad_request");
   if (version != "HTTP/1.1" && version != "HTTP/1.0") {
     return Refuse(v, 505, "request line: only HTTP/1.0 and HTTP/1.1 are served", "http_version");
@@ -140,7 +158,8 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
   while (next_line(&line)) {
     if (line.empty()) break;  // the blank line: the head ends
     if (++lines > limits.max_header_lines) {
-      return Refuse(v, 431, "head: more than " + std::to_string(limits.max_header_lines) + " header lines",
+      return Refuse(v, 431,
+                    "head: more than " + std::to_string(limits.max_header_lines) + " header lines",
                     "headers_too_large");
     }
     if (line.front() == ' ' || line.front() == '\t') {
@@ -154,7 +173,8 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
     const std::string_view value = Trim(line.substr(colon + 1));
     for (char c : value) {
       if ((static_cast<unsigned char>(c) < 0x20 && c != '\t') || c == 0x7f) {
-        return Refuse(v, 400, std::string(name) + ": a control character in the value", "bad_request");
+        return Refuse(v, 400, std::string(name) + ": a control character in the value",
+                      "bad_request");
       }
     }
     if (EqualsNoCase(name, "Content-Length")) {
@@ -183,7 +203,8 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
   if (transfer_encoding && content_lengths > 0) {
     return Refuse(v, 400, "Transfer-Encoding: not with Content-Length", "bad_framing");
   }
-  if (content_lengths > 1) return Refuse(v, 400, "Content-Length: given more than once", "bad_framing");
+  if (content_lengths > 1)
+    return Refuse(v, 400, "Content-Length: given more than once", "bad_framing");
   if (hosts > 1) return Refuse(v, 400, "Host: given more than once", "bad_request");
   std::size_t length = 0;
   if (content_lengths == 1) {
@@ -196,15 +217,18 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
   }
   if (!limits.allowed_hosts.empty()) {
     const std::string name = HostOf(host);
-    const bool allowed = std::any_of(limits.allowed_hosts.begin(), limits.allowed_hosts.end(),
-                                     [&name](const std::string& h) { return EqualsNoCase(h, name); });
+    const bool allowed =
+        std::any_of(limits.allowed_hosts.begin(), limits.allowed_hosts.end(),
+                    [&name](const std::string& h) { return EqualsNoCase(h, name); });
     if (!allowed) {
-      return Refuse(v, 421, "Host: \"" + name + "\" is not one of http.allowed_hosts", "misdirected_request");
+      return Refuse(v, 421, "Host: \"" + name + "\" is not one of http.allowed_hosts",
+                    "misdirected_request");
     }
   }
   if (transfer_encoding) {
     if (chunked) {
-      return Refuse(v, 411, "Transfer-Encoding: chunked bodies are not accepted, send Content-Length",
+      return Refuse(v, 411,
+                    "Transfer-Encoding: chunked bodies are not accepted, send Content-Length",
                     "length_required");
     }
     return Refuse(v, 501, "Transfer-Encoding: not implemented", "not_implemented");
@@ -214,11 +238,13 @@ HeadVerdict CheckHead(std::string_view head, const FrontDoorLimits& limits) {
                   "unsupported_media_type");
   }
   // httplib reads a POST, PUT, PATCH or PRI without Content-Length until the connection closes.
-  if (content_lengths == 0 && (method == "POST" || method == "PUT" || method == "PATCH" || method == "PRI")) {
+  if (content_lengths == 0 &&
+      (method == "POST" || method == "PUT" || method == "PATCH" || method == "PRI")) {
     return Refuse(v, 411, "Content-Length: required on " + std::string(method), "length_required");
   }
   if (length > 0 && !TakesBody(method, v.path)) {
-    return Refuse(v, 413, "body: " + std::string(method) + " " + v.path + " takes no body", "too_large");
+    return Refuse(v, 413, "body: " + std::string(method) + " " + v.path + " takes no body",
+                  "too_large");
   }
   if (length > limits.max_body_bytes) {
     return Refuse(v, 413,

@@ -38,15 +38,15 @@ bool TakesBody(std::string_view method, std::string_view path);
 bool IsJsonMediaType(std::string_view content_type);
 
 struct HeadVerdict {
-  int status = 0;             // 0: accepted; otherwise the answer, after which the connection closes
-  std::string message;        // names the header ("Content-Encoding: ...")
-  std::string code;           // the error JSON's code
-  std::size_t body_bytes = 0; // Content-Length of an accepted request (0: none)
+  int status = 0;       // 0: accepted; otherwise the answer, after which the connection closes
+  std::string message;  // names the header ("Content-Encoding: ...")
+  std::string code;     // the error JSON's code
+  std::size_t body_bytes = 0;  // Content-Length of an accepted request (0: none)
   // "Expect: 100-continue" on an accepted request with a body: the offset of the header's name in
   // the head (the caller answers 100 itself and renames the header so httplib does not again).
   std::size_t expect_at = std::string_view::npos;
   std::string method;
-  std::string path;           // the target before '?'
+  std::string path;  // the target before '?'
 };
 
 // `head`: one request head, from the request line to the blank line that ends it (CRLF or LF).

@@ -29,8 +29,8 @@ std::string ConnectionMetricsText(const ConnectionServer& svr) {
   counter("rtls_http_connections_evicted_total", "Idle HTTP connections closed for a new one.",
           c.evicted);
   counter("rtls_http_read_timeouts_total", "HTTP connections cut for read_timeout_s.", c.timed_out);
-  counter("rtls_http_idle_closed_total", "Keep-alive connections closed after keep_alive_timeout_s.",
-          c.idle_closed);
+  counter("rtls_http_idle_closed_total",
+          "Keep-alive connections closed after keep_alive_timeout_s.", c.idle_closed);
   counter("rtls_http_front_door_refused_total",
           "Requests refused before parsing (framing, size, encoding, media type, Host).",
           c.front_door_refused);
@@ -45,28 +45,33 @@ std::string MetricsText(const HttpContext& ctx) {
   const Metrics& m = *ctx.metrics;
   std::string out;
   auto counter = [&out](const char* name, const char* help, const std::atomic<std::int64_t>& v) {
-    AppendMetric(name, "counter", help, static_cast<double>(v.load(std::memory_order_relaxed)), &out);
+    AppendMetric(name, "counter", help, static_cast<double>(v.load(std::memory_order_relaxed)),
+                 &out);
   };
   auto gauge = [&out](const char* name, const char* help, double v) {
     AppendMetric(name, "gauge", help, v, &out);
   };
   counter("rtls_http_requests_total", "HTTP requests received.", m.http_requests);
-  counter("rtls_ingest_bodies_total", "Ingest bodies (POST bodies and /ws/ingest frames).", m.ingest_bodies);
+  counter("rtls_ingest_bodies_total", "Ingest bodies (POST bodies and /ws/ingest frames).",
+          m.ingest_bodies);
   counter("rtls_reports_received_total", "Reports in decoded ingest bodies.", m.reports_received);
   counter("rtls_reports_accepted_total", "Reports queued for the engine.", m.reports_accepted);
   counter("rtls_reports_rejected_total", "Reports rejected by validation.", m.reports_rejected);
-  counter("rtls_reports_overload_total", "Reports in bodies refused with 503.", m.reports_refused_overload);
+  counter("rtls_reports_overload_total", "Reports in bodies refused with 503.",
+          m.reports_refused_overload);
   counter("rtls_ingest_503_total", "Ingest answers 503 (engine or db queue full or behind).",
           m.ingest_overloaded);
   counter("rtls_ingest_bad_body_total", "Ingest bodies answered 400 or 413.", m.ingest_bad_body);
-  counter("rtls_engine_refused_total", "Measurements the engine refused after decoding.", m.engine_refused);
+  counter("rtls_engine_refused_total", "Measurements the engine refused after decoding.",
+          m.engine_refused);
   counter("rtls_fixes_total", "Fixes produced by the engine.", m.fixes);
   counter("rtls_zone_events_total", "Zone enter/exit events.", m.zone_events);
   counter("rtls_writer_waits_total", "Times the engine worker waited for room in the db queue.",
           m.writer_retries);
   counter("rtls_auth_failures_total", "Answers 401 or 403.", m.auth_failures);
   counter("rtls_ws_connections_total", "WebSocket connections accepted.", m.ws_connections);
-  counter("rtls_ws_dropped_slow_total", "Live clients dropped for a full send queue.", m.ws_dropped_slow);
+  counter("rtls_ws_dropped_slow_total", "Live clients dropped for a full send queue.",
+          m.ws_dropped_slow);
   counter("rtls_ws_messages_sent_total", "WebSocket messages sent.", m.ws_messages_sent);
   counter("rtls_sim_reports_total", "Reports fed by the simulator.", m.sim_reports);
   counter("rtls_sim_skipped_total", "Simulated reports skipped while the engine was behind.",
@@ -121,8 +126,10 @@ std::string MetricsText(const HttpContext& ctx) {
                  static_cast<double>(s.rows_dropped), &out);
     AppendMetric("rtls_db_retention_deleted_total", "counter", "Rows deleted by retention.",
                  static_cast<double>(s.retention_deleted), &out);
-    gauge("rtls_db_queue_rows", "Rows accepted and not yet committed.", static_cast<double>(s.queue_rows));
-    gauge("rtls_db_queue_capacity", "Capacity of the db queue.", static_cast<double>(s.queue_capacity));
+    gauge("rtls_db_queue_rows", "Rows accepted and not yet committed.",
+          static_cast<double>(s.queue_rows));
+    gauge("rtls_db_queue_capacity", "Capacity of the db queue.",
+          static_cast<double>(s.queue_capacity));
     gauge("rtls_db_queue_age_seconds",
           "Age (by receive time) of the oldest row not yet committed, s.",
           s.oldest_row_age_ms / 1000.0);
@@ -136,9 +143,8 @@ std::string MetricsText(const HttpContext& ctx) {
     AppendMetric("rtls_db_checkpoints_total", "counter",
                  "WAL checkpoint rounds (off the writer's thread).",
                  static_cast<double>(st.checkpoints), &out);
-    AppendMetric("rtls_db_checkpoint_errors_total", "counter",
-                 "WAL checkpoint rounds that failed.", static_cast<double>(st.checkpoint_errors),
-                 &out);
+    AppendMetric("rtls_db_checkpoint_errors_total", "counter", "WAL checkpoint rounds that failed.",
+                 static_cast<double>(st.checkpoint_errors), &out);
     gauge("rtls_db_checkpoint_last_ms", "Duration of the last WAL checkpoint, ms.",
           st.checkpoint_last_ms);
     gauge("rtls_db_checkpoint_max_ms", "Longest WAL checkpoint, ms.", st.checkpoint_max_ms);
@@ -160,7 +166,8 @@ void RegisterHealthRoutes(const RouteContext& rc) {
   rc.svr->Get("/healthz", [ctx](const httplib::Request&, httplib::Response& res) {
     if (ctx->writer != nullptr) {
       const db::StoreHealth health = ctx->writer->health();
-      if (!health.ok) return SendJson(res, 503, DbUnhealthyJson("db: " + health.message, health.code));
+      if (!health.ok)
+        return SendJson(res, 503, DbUnhealthyJson("db: " + health.message, health.code));
     }
     SendJson(res, 200, HealthJson(ctx->pipeline->queue_depth()));
   });

@@ -1,5 +1,4 @@
 // Eigen (through codec.h's core headers) before httplib: <resolv.h>'s `_res` macro breaks Eigen.
-#include "server/codec.h"
 #include "server/http_connections.h"
 
 #include <arpa/inet.h>
@@ -16,6 +15,8 @@
 #include <string>
 #include <utility>
 
+#include "server/codec.h"
+
 namespace rtls::server {
 namespace {
 
@@ -25,7 +26,8 @@ int PollOne(int fd, short events, std::chrono::milliseconds timeout) {
   pollfd p{fd, events, 0};
   const auto deadline = Clock::now() + timeout;
   for (;;) {
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+    const auto left =
+        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
     const int r = ::poll(&p, 1, static_cast<int>(std::max<std::int64_t>(0, left.count())));
     if (r < 0 && errno == EINTR) continue;
     return r;
@@ -34,18 +36,30 @@ int PollOne(int fd, short events, std::chrono::milliseconds timeout) {
 
 const char* Reason(int status) {
   switch (status) {
-    case 400: return "Bad Request";
-    case 408: return "Request Timeout";
-    case 411: return "Length Required";
-    case 413: return "Payload Too Large";
-    case 415: return "Unsupported Media Type";
-    case 417: return "Expectation Failed";
-    case 421: return "Misdirected Request";
-    case 431: return "Request Header Fields Too Large";
-    case 501: return "Not Implemented";
-    case 503: return "Service Unavailable";
-    case 505: return "HTTP Version Not Supported";
-    default: return "Error";
+    case 400:
+      return "Bad Request";
+    case 408:
+      return "Request Timeout";
+    case 411:
+      return "Length Required";
+    case 413:
+      return "Payload Too Large";
+    case 415:
+      return "Unsupported Media Type";
+    case 417:
+      return "Expectation Failed";
+    case 421:
+      return "Misdirected Request";
+    case 431:
+      return "Request Header Fields Too Large";
+    case 501:
+      return "Not Implemented";
+    case 503:
+      return "Service Unavailable";
+    case 505:
+      return "HTTP Version Not Supported";
+    default:
+      return "Error";
   }
 }
 
@@ -65,7 +79,8 @@ void IpAndPort(const sockaddr_storage& addr, socklen_t len, std::string& ip, int
 // ElasticPool
 
 ElasticPool::ElasticPool(std::size_t min_threads, std::size_t max_threads,
-                         std::chrono::milliseconds idle_retire, std::function<void()> before_shutdown)
+                         std::chrono::milliseconds idle_retire,
+                         std::function<void()> before_shutdown)
     : min_threads_(std::max<std::size_t>(1, min_threads)),
       max_threads_(std::max(max_threads, std::max<std::size_t>(1, min_threads))),
       idle_retire_(idle_retire),
@@ -113,7 +128,8 @@ void ElasticPool::Work() {
   std::unique_lock<std::mutex> lock(mu_);
   for (;;) {
     ++idle_;
-    const bool woken = cv_.wait_for(lock, idle_retire_, [this] { return shutdown_ || !jobs_.empty(); });
+    const bool woken =
+        cv_.wait_for(lock, idle_retire_, [this] { return shutdown_ || !jobs_.empty(); });
     --idle_;
     if (!jobs_.empty()) {
       std::function<void()> fn = std::move(jobs_.front());
@@ -222,13 +238,15 @@ class Connection final : public httplib::Stream {
   void get_remote_ip_and_port(std::string& ip, int& port) const override {
     sockaddr_storage addr{};
     socklen_t len = sizeof(addr);
-    if (::getpeername(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0) IpAndPort(addr, len, ip, port);
+    if (::getpeername(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0)
+      IpAndPort(addr, len, ip, port);
   }
 
   void get_local_ip_and_port(std::string& ip, int& port) const override {
     sockaddr_storage addr{};
     socklen_t len = sizeof(addr);
-    if (::getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0) IpAndPort(addr, len, ip, port);
+    if (::getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len) == 0)
+      IpAndPort(addr, len, ip, port);
   }
 
   socket_t socket() const override { return fd_; }
@@ -277,8 +295,10 @@ class Connection final : public httplib::Stream {
       scan_ = buf_.size();
       if (end == std::string::npos) {
         if (buf_.size() - off_ <= options.front_door.max_head_bytes) return Step::kMore;
-        return Refusal(431, "head: no end within " + std::to_string(options.front_door.max_head_bytes) +
-                                " bytes", "headers_too_large");
+        return Refusal(
+            431,
+            "head: no end within " + std::to_string(options.front_door.max_head_bytes) + " bytes",
+            "headers_too_large");
       }
       head_complete_ = true;
       head_len_ = end - off_;
@@ -307,7 +327,8 @@ class Connection final : public httplib::Stream {
     if (have >= head_len_ + body_len_) return Step::kReady;
     // A body on its way: due at the minimum rate of what has come so far, after the grace.
     const std::size_t got = have - head_len_;
-    deadline_ = std::min(body_deadline_limit_, body_start_ + owner_->read_timeout_ + RateTime(got + 1));
+    deadline_ =
+        std::min(body_deadline_limit_, body_start_ + owner_->read_timeout_ + RateTime(got + 1));
     park_deadline_ = deadline_;
     in_body_ = true;
     return Step::kMore;
@@ -354,7 +375,8 @@ class Connection final : public httplib::Stream {
  private:
   std::chrono::milliseconds RateTime(std::size_t bytes) const {
     const std::size_t rate = std::max<std::size_t>(1, owner_->options_.min_body_rate);
-    return std::chrono::milliseconds(static_cast<std::int64_t>(bytes / rate * 1000 + bytes % rate * 1000 / rate));
+    return std::chrono::milliseconds(
+        static_cast<std::int64_t>(bytes / rate * 1000 + bytes % rate * 1000 / rate));
   }
 
   Step Refusal(int status, const std::string& message, const std::string& code) {
@@ -375,7 +397,8 @@ class Connection final : public httplib::Stream {
   bool Fill() {
     auto wait = owner_->read_timeout_;
     if (deadline_ != Clock::time_point{}) {
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline_ - Clock::now());
+      const auto left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline_ - Clock::now());
       if (left.count() <= 0) {
         timed_out_ = true;
         return false;
@@ -565,7 +588,8 @@ class Parker {
         next = std::min(next, c->linger_until_);
       }
       const auto wait = std::chrono::duration_cast<std::chrono::milliseconds>(next - Clock::now());
-      const int r = ::poll(fds.data(), fds.size(), static_cast<int>(std::max<std::int64_t>(0, wait.count()) + 1));
+      const int r = ::poll(fds.data(), fds.size(),
+                           static_cast<int>(std::max<std::int64_t>(0, wait.count()) + 1));
       if (r < 0 && errno != EINTR) continue;
       if (fds[0].revents != 0) {
         std::uint64_t n;
@@ -656,15 +680,15 @@ ConnectionServer::ConnectionServer(ConnectionOptions options) : options_(options
   new_task_queue = [this]() -> httplib::TaskQueue* {
     // Listening starts: read httplib's settings and start the parker.
     read_timeout_ = std::chrono::milliseconds(read_timeout_sec_ * 1000 + read_timeout_usec_ / 1000);
-    write_timeout_ = std::chrono::milliseconds(write_timeout_sec_ * 1000 + write_timeout_usec_ / 1000);
+    write_timeout_ =
+        std::chrono::milliseconds(write_timeout_sec_ * 1000 + write_timeout_usec_ / 1000);
     keep_alive_timeout_ = std::chrono::milliseconds(keep_alive_timeout_sec_ * 1000);
     keep_alive_max_ = std::max<std::size_t>(1, keep_alive_max_count_);
     parker_ = std::make_unique<Parker>(this);
-    auto* pool = new ElasticPool(options_.threads, options_.max_threads, kThreadIdleRetire,
-                                 [this] {
-                                   parker_->Stop();
-                                   pool_.store(nullptr);
-                                 });
+    auto* pool = new ElasticPool(options_.threads, options_.max_threads, kThreadIdleRetire, [this] {
+      parker_->Stop();
+      pool_.store(nullptr);
+    });
     pool_.store(pool);
     return pool;
   };
@@ -700,7 +724,8 @@ bool ConnectionServer::ReserveBody(std::size_t bytes) {
   std::size_t current = pending_body_bytes_.load(std::memory_order_relaxed);
   do {
     if (current + bytes > options_.max_pending_body_bytes) return false;
-  } while (!pending_body_bytes_.compare_exchange_weak(current, current + bytes, std::memory_order_relaxed));
+  } while (!pending_body_bytes_.compare_exchange_weak(current, current + bytes,
+                                                      std::memory_order_relaxed));
   return true;
 }
 
@@ -810,11 +835,12 @@ void ConnectionServer::Serve(std::shared_ptr<Connection> conn) {
 
 void ConnectionServer::Refuse(socket_t sock) {
   refused_.fetch_add(1, std::memory_order_relaxed);
-  const std::string body =
-      ErrorJson("connections: more than http.max_connections are busy, retry", "too_many_connections");
-  const std::string head = "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
-                           "Retry-After: 1\r\nConnection: close\r\nContent-Length: " +
-                           std::to_string(body.size()) + "\r\n\r\n";
+  const std::string body = ErrorJson("connections: more than http.max_connections are busy, retry",
+                                     "too_many_connections");
+  const std::string head =
+      "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
+      "Retry-After: 1\r\nConnection: close\r\nContent-Length: " +
+      std::to_string(body.size()) + "\r\n\r\n";
   const std::string answer = head + body;
   if (PollOne(sock, POLLOUT, write_timeout_) > 0) {
     (void)::send(sock, answer.data(), answer.size(), MSG_NOSIGNAL | MSG_DONTWAIT);

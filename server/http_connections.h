@@ -56,7 +56,8 @@ namespace rtls::server {
 // exits. Thread-safe.
 class ElasticPool final : public httplib::TaskQueue {
  public:
-  ElasticPool(std::size_t min_threads, std::size_t max_threads, std::chrono::milliseconds idle_retire,
+  ElasticPool(std::size_t min_threads, std::size_t max_threads,
+              std::chrono::milliseconds idle_retire,
               std::function<void()> before_shutdown = nullptr);
   ~ElasticPool() override;
   ElasticPool(const ElasticPool&) = delete;
@@ -71,7 +72,7 @@ class ElasticPool final : public httplib::TaskQueue {
 
  private:
   void Work();
-  void Spawn();  // mu_ held
+  void Spawn();                            // mu_ held
   std::vector<std::thread> TakeRetired();  // mu_ held
 
   const std::size_t min_threads_;
@@ -91,26 +92,26 @@ class ElasticPool final : public httplib::TaskQueue {
 };
 
 struct ConnectionOptions {
-  std::size_t threads = 16;          // workers kept ready
-  std::size_t max_threads = 64;      // workers at most (at least `threads`)
+  std::size_t threads = 16;      // workers kept ready
+  std::size_t max_threads = 64;  // workers at most (at least `threads`)
   std::size_t max_connections = 512;
   FrontDoorLimits front_door;
-  std::size_t min_body_rate = 16384;               // bytes/s a body must keep up after the grace
+  std::size_t min_body_rate = 16384;                // bytes/s a body must keep up after the grace
   std::size_t max_pending_body_bytes = 256u << 20;  // announced bodies being buffered, in all
-  int listen_backlog = 1024;                       // httplib's compiled-in backlog is 5
+  int listen_backlog = 1024;                        // httplib's compiled-in backlog is 5
   // Called on the worker after each request with its processing time (handler and answer), s.
   std::function<void(double)> on_request_seconds;
 };
 
 struct ConnectionStats {
-  std::size_t open = 0;       // open connections (busy and parked)
-  std::size_t parked = 0;     // waiting for a request head, holding no thread
-  std::size_t threads = 0;    // workers alive
-  std::size_t busy = 0;       // workers processing a request
-  std::int64_t accepted = 0;  // connections accepted in total
-  std::int64_t refused = 0;   // answered 503 for max_connections, all busy
-  std::int64_t evicted = 0;   // parked connections closed to make room for a new one
-  std::int64_t timed_out = 0; // closed for read_timeout (head too slow, or nothing sent)
+  std::size_t open = 0;          // open connections (busy and parked)
+  std::size_t parked = 0;        // waiting for a request head, holding no thread
+  std::size_t threads = 0;       // workers alive
+  std::size_t busy = 0;          // workers processing a request
+  std::int64_t accepted = 0;     // connections accepted in total
+  std::int64_t refused = 0;      // answered 503 for max_connections, all busy
+  std::int64_t evicted = 0;      // parked connections closed to make room for a new one
+  std::int64_t timed_out = 0;    // closed for read_timeout (head too slow, or nothing sent)
   std::int64_t idle_closed = 0;  // idle keep-alive connections closed after keep_alive_timeout
   std::int64_t front_door_refused = 0;  // heads refused by the front door (4xx/5xx and close)
   std::int64_t body_timeouts = 0;       // bodies below the minimum rate (408)

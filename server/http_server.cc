@@ -39,31 +39,45 @@ bool IsOmloxPath(const std::string& path) { return path.rfind("/v2/", 0) == 0 ||
 
 std::string AuthErrorMessage(AuthResult auth) {
   switch (auth) {
-    case AuthResult::kMissing: return "Authorization: a Bearer token is required";
-    case AuthResult::kInvalid: return "Authorization: the token is not valid";
-    default: return "Authorization: the token does not grant this access";
+    case AuthResult::kMissing:
+      return "Authorization: a Bearer token is required";
+    case AuthResult::kInvalid:
+      return "Authorization: the token is not valid";
+    default:
+      return "Authorization: the token does not grant this access";
   }
 }
 
 const char* StatusCode(int status) {
   switch (status) {
-    case 400: return "bad_request";
-    case 401: return "unauthorized";
-    case 403: return "forbidden";
-    case 404: return "not_found";
-    case 405: return "method_not_allowed";
-    case 413: return "too_large";
-    case 414: return "uri_too_long";
-    case 416: return "range_not_satisfiable";
-    case 503: return "unavailable";
-    default: return status >= 500 ? "internal" : "error";
+    case 400:
+      return "bad_request";
+    case 401:
+      return "unauthorized";
+    case 403:
+      return "forbidden";
+    case 404:
+      return "not_found";
+    case 405:
+      return "method_not_allowed";
+    case 413:
+      return "too_large";
+    case 414:
+      return "uri_too_long";
+    case 416:
+      return "range_not_satisfiable";
+    case 503:
+      return "unavailable";
+    default:
+      return status >= 500 ? "internal" : "error";
   }
 }
 
 }  // namespace
 
 struct HttpServer::Impl {
-  Impl(HttpContext c, std::string b, int p) : ctx(std::move(c)), bind(std::move(b)), requested_port(p) {}
+  Impl(HttpContext c, std::string b, int p)
+      : ctx(std::move(c)), bind(std::move(b)), requested_port(p) {}
 
   static ConnectionOptions Connections(const Settings& settings, Metrics* metrics) {
     const HttpSettings& http = settings.http;
@@ -148,7 +162,8 @@ struct HttpServer::Impl {
       ctx.metrics->auth_failures.fetch_add(1, std::memory_order_relaxed);
       if (AuthStatus(auth) == 401) res.set_header("WWW-Authenticate", "Bearer");
       if (IsOmloxPath(req.path)) {
-        SendJson(res, AuthStatus(auth), omlox::ErrorJson({AuthStatus(auth), AuthErrorMessage(auth)}));
+        SendJson(res, AuthStatus(auth),
+                 omlox::ErrorJson({AuthStatus(auth), AuthErrorMessage(auth)}));
       } else {
         SendJson(res, AuthStatus(auth), AuthErrorJson(auth));
       }
@@ -182,50 +197,50 @@ struct HttpServer::Impl {
     RegisterOmloxRoutes(rc);
     RegisterStaticRoutes(rc);
 
-    svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,
-                                                                  httplib::Response& res) {
-      // Called for every status >= 400; only fill in answers that have no body of their own.
-      if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
-      std::string message;
-      if (res.status == 404) {
-        message = "path: " + req.path + " not found";
-      } else if (res.status == 413) {
-        message = "body: larger than the limit (limits.max_body_bytes)";
-      } else {
-        message = "request: failed with HTTP status " + std::to_string(res.status);
-      }
-      if (IsOmloxPath(req.path)) {
-        res.set_content(omlox::ErrorJson({res.status, message}), "application/json");
-      } else {
-        res.set_content(ErrorJson(message, StatusCode(res.status)), "application/json");
-      }
-      return httplib::Server::HandlerResponse::Handled;
-    }));
+    svr.set_error_handler(httplib::Server::HandlerWithResponse(
+        [](const httplib::Request& req, httplib::Response& res) {
+          // Called for every status >= 400; only fill in answers that have no body of their own.
+          if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
+          std::string message;
+          if (res.status == 404) {
+            message = "path: " + req.path + " not found";
+          } else if (res.status == 413) {
+            message = "body: larger than the limit (limits.max_body_bytes)";
+          } else {
+            message = "request: failed with HTTP status " + std::to_string(res.status);
+          }
+          if (IsOmloxPath(req.path)) {
+            res.set_content(omlox::ErrorJson({res.status, message}), "application/json");
+          } else {
+            res.set_content(ErrorJson(message, StatusCode(res.status)), "application/json");
+          }
+          return httplib::Server::HandlerResponse::Handled;
+        }));
 
-    svr.set_exception_handler([](const httplib::Request& req, httplib::Response& res,
-                                 std::exception_ptr ep) {
-      int status = 500;
-      std::string code = "internal";
-      std::string what = "unknown error";
-      try {
-        std::rethrow_exception(ep);
-      } catch (const db::DbError& e) {
-        status = 503;
-        code = "storage";
-        what = e.what();
-      } catch (const std::exception& e) {
-        what = e.what();
-      } catch (...) {
-      }
-      std::fprintf(stderr, "rtls-server: %s %s failed: %s\n", req.method.c_str(), req.path.c_str(),
-                   what.c_str());
-      res.status = status;
-      if (IsOmloxPath(req.path)) {
-        res.set_content(omlox::ErrorJson({status, req.path + ": " + what}), "application/json");
-      } else {
-        res.set_content(ErrorJson(req.path + ": " + what, code), "application/json");
-      }
-    });
+    svr.set_exception_handler(
+        [](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
+          int status = 500;
+          std::string code = "internal";
+          std::string what = "unknown error";
+          try {
+            std::rethrow_exception(ep);
+          } catch (const db::DbError& e) {
+            status = 503;
+            code = "storage";
+            what = e.what();
+          } catch (const std::exception& e) {
+            what = e.what();
+          } catch (...) {
+          }
+          std::fprintf(stderr, "rtls-server: %s %s failed: %s\n", req.method.c_str(),
+                       req.path.c_str(), what.c_str());
+          res.status = status;
+          if (IsOmloxPath(req.path)) {
+            res.set_content(omlox::ErrorJson({status, req.path + ": " + what}), "application/json");
+          } else {
+            res.set_content(ErrorJson(req.path + ": " + what, code), "application/json");
+          }
+        });
   }
 };
 

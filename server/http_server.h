@@ -34,9 +34,9 @@ struct HttpContext {
   Metrics* metrics = nullptr;
   db::TrackStore* store = nullptr;
   db::TrackWriter* writer = nullptr;
-  omlox::Hub* omlox = nullptr;  // the omlox hub API under /v2; null: not served
-  std::function<int()> ws_port;  // the WebSocket port, for GET /api/v1/config
-  std::string web_root;          // static files at "/"; "" or missing folder: none
+  omlox::Hub* omlox = nullptr;       // the omlox hub API under /v2; null: not served
+  std::function<int()> ws_port;      // the WebSocket port, for GET /api/v1/config
+  std::string web_root;              // static files at "/"; "" or missing folder: none
   AnchorService* anchors = nullptr;  // /api/v1/anchors routes and metrics; null: none
 };
 

@@ -41,7 +41,8 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
   if (!decoded.anchor_ranges.empty() && !anchor_sink_) {
     for (std::size_t i = 0; i < decoded.anchor_ranges.size(); ++i) {
       const std::size_t index = decoded.anchor_ranges_index[i];
-      decoded.rejected.push_back({index, "[" + std::to_string(index) + "]: anchor_ranges: not stored by this server"});
+      decoded.rejected.push_back(
+          {index, "[" + std::to_string(index) + "]: anchor_ranges: not stored by this server"});
     }
     decoded.anchor_ranges.clear();
   }
@@ -56,14 +57,20 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
       refused_[static_cast<std::size_t>(result)].fetch_add(1, std::memory_order_relaxed);
       std::string why;
       switch (result) {
-        case SubmitResult::kQueueFull: why = "the engine queue is full"; break;
+        case SubmitResult::kQueueFull:
+          why = "the engine queue is full";
+          break;
         case SubmitResult::kQueueLate:
           // Accepting more would put its fixes in the file later than the flush interval.
           why = "the engine is behind (its oldest report waits longer than " +
                 std::to_string(pipeline_->max_queue_age().count()) + " ms)";
           break;
-        case SubmitResult::kStoreFull: why = "the track store is behind or failing"; break;
-        default: why = "the server is stopping"; break;
+        case SubmitResult::kStoreFull:
+          why = "the track store is behind or failing";
+          break;
+        default:
+          why = "the server is stopping";
+          break;
       }
       constexpr int kRetryAfterS = 1;
       std::string json = OverloadedJson(
@@ -78,7 +85,8 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
   }
   metrics_->reports_received.fetch_add(static_cast<std::int64_t>(decoded.total),
                                        std::memory_order_relaxed);
-  metrics_->reports_accepted.fetch_add(static_cast<std::int64_t>(accepted), std::memory_order_relaxed);
+  metrics_->reports_accepted.fetch_add(static_cast<std::int64_t>(accepted),
+                                       std::memory_order_relaxed);
   metrics_->reports_rejected.fetch_add(static_cast<std::int64_t>(decoded.rejected.size()),
                                        std::memory_order_relaxed);
   reply.status = 202;

@@ -1,8 +1,8 @@
 // One ingest body (an HTTP POST or a /ws/ingest frame) -> decoded reports -> the pipeline, and the
-// reply: 202 {"accepted","rejected"}, 400/413 {"error","code"}, or 503 {"error","code":"overloaded",
-// "retry_after_s"} when the pipeline has no room or is behind (the whole body is refused then, so a
-// client retries it as a whole; HTTP also sends Retry-After). The one measurement sink of
-// every ingest source. Thread safe (runs on the connection threads).
+// reply: 202 {"accepted","rejected"}, 400/413 {"error","code"}, or 503
+// {"error","code":"overloaded", "retry_after_s"} when the pipeline has no room or is behind (the
+// whole body is refused then, so a client retries it as a whole; HTTP also sends Retry-After). The
+// one measurement sink of every ingest source. Thread safe (runs on the connection threads).
 #pragma once
 
 #include <array>
@@ -20,7 +20,7 @@ namespace rtls::server {
 
 struct IngestReply {
   int status = 202;
-  std::string body;      // JSON
+  std::string body;       // JSON
   int retry_after_s = 0;  // > 0 with 503
 };
 

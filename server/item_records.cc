@@ -2,7 +2,8 @@
 
 namespace rtls::server {
 
-db::ItemRecord ItemRecordOf(const std::string& tag, const core::ItemEstimate& item, double updated) {
+db::ItemRecord ItemRecordOf(const std::string& tag, const core::ItemEstimate& item,
+                            double updated) {
   db::ItemRecord rec;
   rec.tag = tag;
   rec.pos = item.pos;

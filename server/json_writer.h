@@ -33,7 +33,9 @@ class JsonWriter {
   JsonWriter& Key(std::string_view key);
 
   JsonWriter& String(std::string_view s);
-  JsonWriter& StringOrNull(std::string_view s) { return s.empty() ? Null() : String(s); }  // "": null
+  JsonWriter& StringOrNull(std::string_view s) {
+    return s.empty() ? Null() : String(s);
+  }  // "": null
   JsonWriter& Number(double v);
   JsonWriter& Int(std::int64_t v);
   JsonWriter& Bool(bool v);

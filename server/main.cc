@@ -1,15 +1,15 @@
 // rtls-server --site FILE [--db FILE | --store URI] [--port N] [--ws-port N] [--config FILE]
-// [--simulate] (CONTRACT.md section 0). Exit status: 0 after a clean stop, 1 when the server cannot start,
-// 2 for a bad command line.
+// [--simulate] (CONTRACT.md section 0). Exit status: 0 after a clean stop, 1 when the server cannot
+// start, 2 for a bad command line.
 #include <malloc.h>
+#include <pthread.h>
+#include <sys/resource.h>
 
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <optional>
-#include <pthread.h>
-#include <sys/resource.h>
 #include <string>
 
 #include "db/open_track_store.h"
@@ -70,8 +70,7 @@ int main(int argc, char** argv) {
       continue;
     }
     const bool takes_value = arg == "--site" || arg == "--db" || arg == "--store" ||
-                             arg == "--port" ||
-                             arg == "--ws-port" || arg == "--config";
+                             arg == "--port" || arg == "--ws-port" || arg == "--config";
     if (!takes_value) return UsageError("unknown argument \"" + arg + "\"");
     std::string value;
     if (inline_value) {
@@ -100,7 +99,8 @@ int main(int argc, char** argv) {
       have_config = true;
     } else {
       const std::optional<int> port = ParsePort(value);
-      if (!port) return UsageError(arg + ": expected a port number 0..65535, got \"" + value + "\"");
+      if (!port)
+        return UsageError(arg + ": expected a port number 0..65535, got \"" + value + "\"");
       if (arg == "--port") {
         if (have_port) return UsageError("--port given twice");
         options.http_port = *port;
@@ -116,7 +116,8 @@ int main(int argc, char** argv) {
     return UsageError("--ws-port: must differ from --port (WebSocket is served on its own port)");
   }
   if (!options.ws_port && options.http_port == 65535) {
-    return UsageError("--port 65535: the default WebSocket port (+1) does not exist; give --ws-port");
+    return UsageError(
+        "--port 65535: the default WebSocket port (+1) does not exist; give --ws-port");
   }
 
   // glibc gives each of up to 8 x cores threads its own malloc arena, and an arena keeps what it

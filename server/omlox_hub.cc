@@ -3,10 +3,9 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
-
-#include <nlohmann/json.hpp>
 
 #include "core/site_geometry.h"
 #include "server/omlox_wire.h"
@@ -17,7 +16,8 @@ namespace {
 using nlohmann::json;
 
 bool IsTrackableKind(core::TagKind kind) {
-  return kind == core::TagKind::kAgv || kind == core::TagKind::kItem || kind == core::TagKind::kPerson;
+  return kind == core::TagKind::kAgv || kind == core::TagKind::kItem ||
+         kind == core::TagKind::kPerson;
 }
 
 }  // namespace
@@ -70,7 +70,8 @@ core::Status Hub::Load() {
   for (const char* key : {"providers", "trackables", "fences"}) {
     auto it = doc.find(key);
     if (it == doc.end()) continue;
-    if (!it->is_array()) return core::Status::Error(state_path_ + ": " + key + ": expected an array");
+    if (!it->is_array())
+      return core::Status::Error(state_path_ + ": " + key + ": expected an array");
     for (std::size_t i = 0; i < it->size(); ++i) {
       const std::string item = (*it)[i].dump();
       const std::string at = state_path_ + ": " + key + "[" + std::to_string(i) + "].";
@@ -80,7 +81,8 @@ core::Status Hub::Load() {
         providers_[p.id] = p;
       } else if (std::string_view(key) == "trackables") {
         Trackable t;
-        if (!ParseTrackable(item, &t, &error) || t.id.empty()) return core::Status::Error(at + error);
+        if (!ParseTrackable(item, &t, &error) || t.id.empty())
+          return core::Status::Error(at + error);
         trackables_[t.id] = t;
       } else {
         Fence f;
@@ -370,7 +372,8 @@ void Hub::DeletePushedLocations() {
 
 std::vector<std::string> Hub::ProvidersIn(const Fence& fence) const {
   std::vector<std::string> out;
-  const bool site_zone = FenceOfZone(fence.foreign_id).has_value() && fence.id == FenceOfZone(fence.foreign_id)->id;
+  const bool site_zone =
+      FenceOfZone(fence.foreign_id).has_value() && fence.id == FenceOfZone(fence.foreign_id)->id;
   if (site_zone) {
     for (const core::Fix& fix : pipeline_->LatestFixes()) {
       if (fix.zone == fence.foreign_id) out.push_back(fix.tag);

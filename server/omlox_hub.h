@@ -81,7 +81,7 @@ class Hub {
   const Pipeline* pipeline_;
   const std::string state_path_;
   Zone zone_;
-  std::vector<Fence> zone_fences_;        // our site zones, fixed
+  std::vector<Fence> zone_fences_;          // our site zones, fixed
   std::vector<Trackable> site_trackables_;  // AGVs, items, people of the site
 
   mutable std::mutex mu_;

@@ -78,10 +78,10 @@ struct Fence {
 
 struct Location {
   core::Vec3 position = core::Vec3::Zero();  // local frame, metres
-  std::string source;                         // the Zone's id
+  std::string source;                        // the Zone's id
   std::string provider_type = "uwb";
   std::string provider_id;
-  std::vector<std::string> trackables;  // filled in by the hub
+  std::vector<std::string> trackables;        // filled in by the hub
   std::optional<double> timestamp_generated;  // s since the epoch
   std::optional<double> timestamp_sent;
   std::string crs = "local";
@@ -95,7 +95,7 @@ struct Location {
 struct FenceEvent {
   std::string id;  // UUID
   std::string fence_id;
-  std::string event_type;  // region_entry | region_exit
+  std::string event_type;    // region_entry | region_exit
   std::string provider_id;   // "" for a trackable's event
   std::string trackable_id;  // "" for a provider's event
   std::vector<std::string> trackables;

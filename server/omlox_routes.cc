@@ -56,7 +56,8 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
     omlox::Provider p;
     std::string error;
     if (!omlox::ParseProvider(req.body, &p, &error)) return SendOmloxError(res, 400, error);
-    if (!hub->CreateProvider(p)) return SendOmloxError(res, 400, "id: provider \"" + p.id + "\" exists");
+    if (!hub->CreateProvider(p))
+      return SendOmloxError(res, 400, "id: provider \"" + p.id + "\" exists");
     res.set_header("Location", "/v2/providers/" + p.id);
     SendJson(res, 201, omlox::ObjectJson(p, omlox::WriteProvider));
   });
@@ -72,7 +73,8 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
   svr.Put("/v2/providers/locations", [hub](const httplib::Request& req, httplib::Response& res) {
     std::vector<omlox::Location> locations;
     std::string error;
-    if (!omlox::ParseLocations(req.body, true, &locations, &error)) return SendOmloxError(res, 400, error);
+    if (!omlox::ParseLocations(req.body, true, &locations, &error))
+      return SendOmloxError(res, 400, error);
     hub->Push(locations, WallNow());
     NoContent(res);
   });
@@ -90,59 +92,70 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
     omlox::Provider p;
     std::string error;
     if (!omlox::ParseProvider(req.body, &p, &error)) return SendOmloxError(res, 400, error);
-    if (p.id != req.matches[1]) return SendOmloxError(res, 400, "id: differs from the path's provider_id");
+    if (p.id != req.matches[1])
+      return SendOmloxError(res, 400, "id: differs from the path's provider_id");
     if (!hub->ReplaceProvider(p)) return SendOmloxError(res, 404, "provider_id: no such provider");
     NoContent(res);
   });
-  svr.Delete(R"(/v2/providers/([^/]+))", [hub](const httplib::Request& req, httplib::Response& res) {
-    if (!hub->DeleteProvider(req.matches[1])) {
-      return SendOmloxError(res, 404, "provider_id: no provider created through the API with this id");
-    }
-    NoContent(res);
-  });
+  svr.Delete(R"(/v2/providers/([^/]+))",
+             [hub](const httplib::Request& req, httplib::Response& res) {
+               if (!hub->DeleteProvider(req.matches[1])) {
+                 return SendOmloxError(
+                     res, 404, "provider_id: no provider created through the API with this id");
+               }
+               NoContent(res);
+             });
 
-  svr.Get(R"(/v2/providers/([^/]+)/location)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto l = hub->LocationOf(req.matches[1]);
-    if (!l) return SendOmloxError(res, 404, "provider_id: no location of this provider");
-    SendJson(res, 200, omlox::ObjectJson(*l, omlox::WriteLocation));
-  });
-  svr.Put(R"(/v2/providers/([^/]+)/location)", [hub](const httplib::Request& req, httplib::Response& res) {
-    std::vector<omlox::Location> locations;
-    std::string error;
-    if (!omlox::ParseLocations(req.body, false, &locations, &error)) return SendOmloxError(res, 400, error);
-    if (locations.front().provider_id != req.matches[1]) {
-      return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
-    }
-    hub->Push(locations, WallNow());
-    NoContent(res);
-  });
-  svr.Delete(R"(/v2/providers/([^/]+)/location)", [hub](const httplib::Request& req, httplib::Response& res) {
-    hub->DeletePushedLocation(req.matches[1]);
-    NoContent(res);
-  });
-  svr.Get(R"(/v2/providers/([^/]+)/trackables)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const std::string id = req.matches[1];
-    if (!hub->FindProvider(id)) return SendOmloxError(res, 404, "provider_id: no such provider");
-    std::vector<omlox::Trackable> out;
-    for (const std::string& t : hub->TrackablesOf(id)) {
-      if (auto found = hub->FindTrackable(t)) out.push_back(*found);
-    }
-    SendArray(res, out, omlox::WriteTrackable);
-  });
-  svr.Get(R"(/v2/providers/([^/]+)/fences)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const std::string id = req.matches[1];
-    if (!hub->FindProvider(id)) return SendOmloxError(res, 404, "provider_id: no such provider");
-    std::vector<omlox::Fence> out;
-    for (const omlox::Fence& f : hub->Fences()) {
-      for (const std::string& p : hub->ProvidersIn(f)) {
-        if (p == id) {
-          out.push_back(f);
-          break;
-        }
-      }
-    }
-    SendArray(res, out, omlox::WriteFence);
-  });
+  svr.Get(R"(/v2/providers/([^/]+)/location)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto l = hub->LocationOf(req.matches[1]);
+            if (!l) return SendOmloxError(res, 404, "provider_id: no location of this provider");
+            SendJson(res, 200, omlox::ObjectJson(*l, omlox::WriteLocation));
+          });
+  svr.Put(R"(/v2/providers/([^/]+)/location)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            std::vector<omlox::Location> locations;
+            std::string error;
+            if (!omlox::ParseLocations(req.body, false, &locations, &error))
+              return SendOmloxError(res, 400, error);
+            if (locations.front().provider_id != req.matches[1]) {
+              return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
+            }
+            hub->Push(locations, WallNow());
+            NoContent(res);
+          });
+  svr.Delete(R"(/v2/providers/([^/]+)/location)",
+             [hub](const httplib::Request& req, httplib::Response& res) {
+               hub->DeletePushedLocation(req.matches[1]);
+               NoContent(res);
+             });
+  svr.Get(R"(/v2/providers/([^/]+)/trackables)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const std::string id = req.matches[1];
+            if (!hub->FindProvider(id))
+              return SendOmloxError(res, 404, "provider_id: no such provider");
+            std::vector<omlox::Trackable> out;
+            for (const std::string& t : hub->TrackablesOf(id)) {
+              if (auto found = hub->FindTrackable(t)) out.push_back(*found);
+            }
+            SendArray(res, out, omlox::WriteTrackable);
+          });
+  svr.Get(R"(/v2/providers/([^/]+)/fences)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const std::string id = req.matches[1];
+            if (!hub->FindProvider(id))
+              return SendOmloxError(res, 404, "provider_id: no such provider");
+            std::vector<omlox::Fence> out;
+            for (const omlox::Fence& f : hub->Fences()) {
+              for (const std::string& p : hub->ProvidersIn(f)) {
+                if (p == id) {
+                  out.push_back(f);
+                  break;
+                }
+              }
+            }
+            SendArray(res, out, omlox::WriteFence);
+          });
 }
 
 void RegisterTrackables(httplib::Server& svr, Hub* hub) {
@@ -177,48 +190,58 @@ void RegisterTrackables(httplib::Server& svr, Hub* hub) {
     std::string error;
     if (!omlox::ParseTrackable(req.body, &t, &error)) return SendOmloxError(res, 400, error);
     if (t.id.empty()) t.id = req.matches[1];
-    if (t.id != req.matches[1]) return SendOmloxError(res, 400, "id: differs from the path's trackable_id");
+    if (t.id != req.matches[1])
+      return SendOmloxError(res, 400, "id: differs from the path's trackable_id");
     if (!hub->ReplaceTrackable(t)) {
-      return SendOmloxError(res, 404, "trackable_id: no trackable created through the API with this id");
+      return SendOmloxError(res, 404,
+                            "trackable_id: no trackable created through the API with this id");
     }
     res.status = 200;  // omlox: 200 (not 204), with no body in the OpenAPI file
   });
-  svr.Delete(R"(/v2/trackables/([^/]+))", [hub](const httplib::Request& req, httplib::Response& res) {
-    if (!hub->DeleteTrackable(req.matches[1])) {
-      return SendOmloxError(res, 404, "trackable_id: no trackable created through the API with this id");
-    }
-    NoContent(res);
-  });
+  svr.Delete(R"(/v2/trackables/([^/]+))",
+             [hub](const httplib::Request& req, httplib::Response& res) {
+               if (!hub->DeleteTrackable(req.matches[1])) {
+                 return SendOmloxError(
+                     res, 404, "trackable_id: no trackable created through the API with this id");
+               }
+               NoContent(res);
+             });
   // The most significant location: the newest of its providers' (no locating rules yet).
-  svr.Get(R"(/v2/trackables/([^/]+)/location)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto t = hub->FindTrackable(req.matches[1]);
-    if (!t) return SendOmloxError(res, 404, "trackable_id: no such trackable");
-    std::optional<omlox::Location> best;
-    for (const std::string& p : t->location_providers) {
-      auto l = hub->LocationOf(p);
-      if (l && (!best || l->timestamp_generated.value_or(0) > best->timestamp_generated.value_or(0))) best = l;
-    }
-    if (!best) return SendOmloxError(res, 404, "trackable_id: no location of this trackable yet");
-    SendJson(res, 200, omlox::ObjectJson(*best, omlox::WriteLocation));
-  });
-  svr.Get(R"(/v2/trackables/([^/]+)/locations)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto t = hub->FindTrackable(req.matches[1]);
-    if (!t) return SendOmloxError(res, 404, "trackable_id: no such trackable");
-    std::vector<omlox::Location> out;
-    for (const std::string& p : t->location_providers) {
-      if (auto l = hub->LocationOf(p)) out.push_back(*l);
-    }
-    SendArray(res, out, omlox::WriteLocation);
-  });
-  svr.Get(R"(/v2/trackables/([^/]+)/providers)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto t = hub->FindTrackable(req.matches[1]);
-    if (!t) return SendOmloxError(res, 404, "trackable_id: no such trackable");
-    std::vector<omlox::Provider> out;
-    for (const std::string& p : t->location_providers) {
-      if (auto found = hub->FindProvider(p)) out.push_back(*found);
-    }
-    SendArray(res, out, omlox::WriteProvider);
-  });
+  svr.Get(R"(/v2/trackables/([^/]+)/location)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto t = hub->FindTrackable(req.matches[1]);
+            if (!t) return SendOmloxError(res, 404, "trackable_id: no such trackable");
+            std::optional<omlox::Location> best;
+            for (const std::string& p : t->location_providers) {
+              auto l = hub->LocationOf(p);
+              if (l && (!best ||
+                        l->timestamp_generated.value_or(0) > best->timestamp_generated.value_or(0)))
+                best = l;
+            }
+            if (!best)
+              return SendOmloxError(res, 404, "trackable_id: no location of this trackable yet");
+            SendJson(res, 200, omlox::ObjectJson(*best, omlox::WriteLocation));
+          });
+  svr.Get(R"(/v2/trackables/([^/]+)/locations)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto t = hub->FindTrackable(req.matches[1]);
+            if (!t) return SendOmloxError(res, 404, "trackable_id: no such trackable");
+            std::vector<omlox::Location> out;
+            for (const std::string& p : t->location_providers) {
+              if (auto l = hub->LocationOf(p)) out.push_back(*l);
+            }
+            SendArray(res, out, omlox::WriteLocation);
+          });
+  svr.Get(R"(/v2/trackables/([^/]+)/providers)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto t = hub->FindTrackable(req.matches[1]);
+            if (!t) return SendOmloxError(res, 404, "trackable_id: no such trackable");
+            std::vector<omlox::Provider> out;
+            for (const std::string& p : t->location_providers) {
+              if (auto found = hub->FindProvider(p)) out.push_back(*found);
+            }
+            SendArray(res, out, omlox::WriteProvider);
+          });
 }
 
 void RegisterFences(httplib::Server& svr, Hub* hub) {
@@ -254,7 +277,8 @@ void RegisterFences(httplib::Server& svr, Hub* hub) {
     std::string error;
     if (!omlox::ParseFence(req.body, &f, &error)) return SendOmloxError(res, 400, error);
     if (f.id.empty()) f.id = req.matches[1];
-    if (f.id != req.matches[1]) return SendOmloxError(res, 400, "id: differs from the path's fence_id");
+    if (f.id != req.matches[1])
+      return SendOmloxError(res, 400, "id: differs from the path's fence_id");
     if (f.zone_id != hub->zone().id) return SendOmloxError(res, 400, "zone_id: no such zone");
     if (!hub->ReplaceFence(f)) {
       return SendOmloxError(res, 404, "fence_id: no fence created through the API with this id");
@@ -267,35 +291,38 @@ void RegisterFences(httplib::Server& svr, Hub* hub) {
     }
     NoContent(res);
   });
-  svr.Get(R"(/v2/fences/([^/]+)/providers)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto f = hub->FindFence(req.matches[1]);
-    if (!f) return SendOmloxError(res, 404, "fence_id: no such fence");
-    std::vector<omlox::Provider> out;
-    for (const std::string& p : hub->ProvidersIn(*f)) {
-      if (auto found = hub->FindProvider(p)) out.push_back(*found);
-    }
-    SendArray(res, out, omlox::WriteProvider);
-  });
-  svr.Get(R"(/v2/fences/([^/]+)/trackables)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto f = hub->FindFence(req.matches[1]);
-    if (!f) return SendOmloxError(res, 404, "fence_id: no such fence");
-    std::vector<omlox::Trackable> out;
-    for (const std::string& p : hub->ProvidersIn(*f)) {
-      for (const std::string& t : hub->TrackablesOf(p)) {
-        if (auto found = hub->FindTrackable(t)) out.push_back(*found);
-      }
-    }
-    SendArray(res, out, omlox::WriteTrackable);
-  });
-  svr.Get(R"(/v2/fences/([^/]+)/locations)", [hub](const httplib::Request& req, httplib::Response& res) {
-    const auto f = hub->FindFence(req.matches[1]);
-    if (!f) return SendOmloxError(res, 404, "fence_id: no such fence");
-    std::vector<omlox::Location> out;
-    for (const std::string& p : hub->ProvidersIn(*f)) {
-      if (auto l = hub->LocationOf(p)) out.push_back(*l);
-    }
-    SendArray(res, out, omlox::WriteLocation);
-  });
+  svr.Get(R"(/v2/fences/([^/]+)/providers)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto f = hub->FindFence(req.matches[1]);
+            if (!f) return SendOmloxError(res, 404, "fence_id: no such fence");
+            std::vector<omlox::Provider> out;
+            for (const std::string& p : hub->ProvidersIn(*f)) {
+              if (auto found = hub->FindProvider(p)) out.push_back(*found);
+            }
+            SendArray(res, out, omlox::WriteProvider);
+          });
+  svr.Get(R"(/v2/fences/([^/]+)/trackables)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto f = hub->FindFence(req.matches[1]);
+            if (!f) return SendOmloxError(res, 404, "fence_id: no such fence");
+            std::vector<omlox::Trackable> out;
+            for (const std::string& p : hub->ProvidersIn(*f)) {
+              for (const std::string& t : hub->TrackablesOf(p)) {
+                if (auto found = hub->FindTrackable(t)) out.push_back(*found);
+              }
+            }
+            SendArray(res, out, omlox::WriteTrackable);
+          });
+  svr.Get(R"(/v2/fences/([^/]+)/locations)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            const auto f = hub->FindFence(req.matches[1]);
+            if (!f) return SendOmloxError(res, 404, "fence_id: no such fence");
+            std::vector<omlox::Location> out;
+            for (const std::string& p : hub->ProvidersIn(*f)) {
+              if (auto l = hub->LocationOf(p)) out.push_back(*l);
+            }
+            SendArray(res, out, omlox::WriteLocation);
+          });
 }
 
 }  // namespace

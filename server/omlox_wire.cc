@@ -5,16 +5,16 @@
 #include <cstdio>
 #include <ctime>
 #include <mutex>
-#include <random>
-
 #include <nlohmann/json.hpp>
+#include <random>
 
 namespace rtls::server::omlox {
 namespace {
 
 using nlohmann::json;
 
-const char* const kProviderTypes[] = {"uwb", "gps", "wifi", "rfid", "ibeacon", "virtual", "unknown"};
+const char* const kProviderTypes[] = {"uwb",     "gps",     "wifi",   "rfid",
+                                      "ibeacon", "virtual", "unknown"};
 
 bool IsProviderType(const std::string& s) {
   for (const char* t : kProviderTypes) {
@@ -27,7 +27,8 @@ void WritePolygon(JsonWriter& w, const Polygon& p) {
   w.BeginObject().Key("type").String("Polygon").Key("coordinates").BeginArray().BeginArray();
   for (const core::Vec2& v : p.ring) w.BeginArray().Number(v.x()).Number(v.y()).EndArray();
   // Closed ring (OMLOX.md section 8 rule 7): the first position again.
-  if (!p.ring.empty()) w.BeginArray().Number(p.ring.front().x()).Number(p.ring.front().y()).EndArray();
+  if (!p.ring.empty())
+    w.BeginArray().Number(p.ring.front().x()).Number(p.ring.front().y()).EndArray();
   w.EndArray().EndArray().EndObject();
 }
 
@@ -110,7 +111,8 @@ struct Reader {
     for (std::size_t i = 0; i < ring.size(); ++i) {
       const json& p = ring[i];
       const std::string at = path + "[" + std::to_string(i) + "]";
-      if (!p.is_array() || p.size() < 2 || p.size() > 3) return Fail(at, "expected [x, y] or [x, y, z]");
+      if (!p.is_array() || p.size() < 2 || p.size() > 3)
+        return Fail(at, "expected [x, y] or [x, y, z]");
       for (const json& c : p) {
         if (!c.is_number() || !std::isfinite(c.get<double>())) return Fail(at, "expected numbers");
       }
@@ -127,7 +129,8 @@ struct Reader {
     std::vector<core::Vec2> ring;
     if (!Positions((*coords)[0], path + ".coordinates[0]", &ring)) return false;
     if (ring.size() < 4 || ring.front() != ring.back()) {
-      return Fail(path + ".coordinates[0]", "expected a closed ring (>= 4 positions, the last equal to the first)");
+      return Fail(path + ".coordinates[0]",
+                  "expected a closed ring (>= 4 positions, the last equal to the first)");
     }
     ring.pop_back();
     out->ring = std::move(ring);
@@ -179,7 +182,8 @@ bool LocationOf(const json& o, Reader& r, Location* loc) {
     if (text.empty()) continue;
     const std::optional<double> t = ParseRfc3339(text);
     if (!t) return r.Fail(key, "expected an RFC 3339 time with a zone (\"...Z\")");
-    (std::string_view(key) == "timestamp_generated" ? loc->timestamp_generated : loc->timestamp_sent) = t;
+    (std::string_view(key) == "timestamp_generated" ? loc->timestamp_generated
+                                                    : loc->timestamp_sent) = t;
   }
   return r.Number(o, "accuracy", &loc->accuracy) && r.Number(o, "floor", &loc->floor) &&
          r.Number(o, "speed", &loc->speed) && r.Number(o, "course", &loc->course) &&
@@ -290,7 +294,8 @@ std::string NewUuid() {
     std::lock_guard<std::mutex> lock(mu);
     for (int i = 0; i < 2; ++i) {
       const std::uint64_t v = rng();
-      for (int k = 0; k < 8; ++k) b[static_cast<std::size_t>(i * 8 + k)] = static_cast<std::uint8_t>(v >> (8 * k));
+      for (int k = 0; k < 8; ++k)
+        b[static_cast<std::size_t>(i * 8 + k)] = static_cast<std::uint8_t>(v >> (8 * k));
     }
   }
   return FormatUuid(b, 4);
@@ -425,14 +430,30 @@ std::string IdsJson(const std::vector<std::string>& ids) {
 std::string ErrorJson(const Error& e) {
   const char* type = "error";
   switch (e.code) {
-    case 400: type = "bad request"; break;
-    case 401: type = "unauthorized"; break;
-    case 403: type = "forbidden"; break;
-    case 404: type = "not found"; break;
-    case 409: type = "conflict"; break;
-    case 413: type = "payload too large"; break;
-    case 503: type = "service unavailable"; break;
-    default: type = e.code >= 500 ? "internal server error" : "bad request"; break;
+    case 400:
+      type = "bad request";
+      break;
+    case 401:
+      type = "unauthorized";
+      break;
+    case 403:
+      type = "forbidden";
+      break;
+    case 404:
+      type = "not found";
+      break;
+    case 409:
+      type = "conflict";
+      break;
+    case 413:
+      type = "payload too large";
+      break;
+    case 503:
+      type = "service unavailable";
+      break;
+    default:
+      type = e.code >= 500 ? "internal server error" : "bad request";
+      break;
   }
   std::string out;
   JsonWriter w(&out);
@@ -450,7 +471,8 @@ bool ParseProvider(std::string_view body, Provider* out, std::string* error) {
   if (!r.String(o, "id", &p.id, true)) return false;
   if (p.id.empty() || p.id.size() > 64) return r.Fail("id", "expected an id of 1-64 characters");
   if (!r.String(o, "type", &p.type, true)) return false;
-  if (!IsProviderType(p.type)) return r.Fail("type", "expected uwb, gps, wifi, rfid, ibeacon, virtual or unknown");
+  if (!IsProviderType(p.type))
+    return r.Fail("type", "expected uwb, gps, wifi, rfid, ibeacon, virtual or unknown");
   std::optional<double> tolerance;
   if (!r.String(o, "name", &p.name) || !r.Millis(o, "fence_timeout", &p.fence_timeout) ||
       !r.Number(o, "exit_tolerance", &p.exit_tolerance) ||
@@ -503,7 +525,8 @@ bool ParseFence(std::string_view body, Fence* out, std::string* error) {
   Fence f;
   if (!r.Id(o, &f.id)) return false;
   auto region = o.find("region");
-  if (region == o.end() || !region->is_object()) return r.Fail("region", "expected a GeoJSON Point or Polygon");
+  if (region == o.end() || !region->is_object())
+    return r.Fail("region", "expected a GeoJSON Point or Polygon");
   const std::string type = region->value("type", "");
   if (type == "Polygon") {
     Polygon poly;
@@ -523,10 +546,12 @@ bool ParseFence(std::string_view body, Fence* out, std::string* error) {
       !r.Number(o, "floor", &f.floor)) {
     return false;
   }
-  if (f.point && !(f.radius && *f.radius > 0)) return r.Fail("radius", "a Point region needs a radius > 0 m");
+  if (f.point && !(f.radius && *f.radius > 0))
+    return r.Fail("radius", "a Point region needs a radius > 0 m");
   if (!r.String(o, "crs", &f.crs)) return false;
   if (f.crs.empty()) f.crs = "EPSG:4326";  // omlox: a fence without crs is in WGS84
-  if (f.crs != "local") return r.Fail("crs", "only \"local\" (with zone_id) is served here; no georeference");
+  if (f.crs != "local")
+    return r.Fail("crs", "only \"local\" (with zone_id) is served here; no georeference");
   if (!r.String(o, "zone_id", &f.zone_id, true)) return false;
   std::optional<std::int64_t> timeout, tolerance_timeout, exit_delay;
   std::optional<double> exit_tolerance;
@@ -544,7 +569,8 @@ bool ParseFence(std::string_view body, Fence* out, std::string* error) {
   return true;
 }
 
-bool ParseLocations(std::string_view body, bool array, std::vector<Location>* out, std::string* error) {
+bool ParseLocations(std::string_view body, bool array, std::vector<Location>* out,
+                    std::string* error) {
   const json doc = json::parse(body.begin(), body.end(), nullptr, false);
   if (doc.is_discarded()) {
     *error = "body: not JSON";
@@ -583,7 +609,8 @@ bool ParseWsRequest(std::string_view text, WsRequest* out, int* code, std::strin
     return false;
   }
   out->event = event->get<std::string>();
-  if (auto topic = o.find("topic"); topic != o.end() && topic->is_string()) out->topic = topic->get<std::string>();
+  if (auto topic = o.find("topic"); topic != o.end() && topic->is_string())
+    out->topic = topic->get<std::string>();
   if (auto sid = o.find("subscription_id"); sid != o.end() && !sid->is_null()) {
     if (!sid->is_number_integer()) {
       *code = out->event == "unsubscribe" ? kUnsubscribeFailed : kUnknownEvent;

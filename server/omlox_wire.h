@@ -63,7 +63,8 @@ bool ParseProvider(std::string_view body, Provider* out, std::string* error);
 bool ParseTrackable(std::string_view body, Trackable* out, std::string* error);
 bool ParseFence(std::string_view body, Fence* out, std::string* error);
 // One Location, or with `array` a JSON array of them (PUT /providers/locations).
-bool ParseLocations(std::string_view body, bool array, std::vector<Location>* out, std::string* error);
+bool ParseLocations(std::string_view body, bool array, std::vector<Location>* out,
+                    std::string* error);
 
 // WebSocket (OMLOX.md section 5). Error codes:
 enum WsCode : int {
@@ -80,7 +81,7 @@ struct WsRequest {
   std::string topic;
   std::optional<std::int64_t> subscription_id;
   std::map<std::string, std::string> params;  // numbers and booleans given as their text
-  std::string payload;                         // the payload array's JSON text ("" when none)
+  std::string payload;                        // the payload array's JSON text ("" when none)
 };
 // False (with the WsCode to answer and why) when the text is not a wrapper object.
 bool ParseWsRequest(std::string_view text, WsRequest* out, int* code, std::string* error);

@@ -36,9 +36,12 @@ double TimeOf(const core::Measurement& m) {
 
 const char* TypeOf(const core::Measurement& m) {
   switch (m.index()) {
-    case 0: return "ranges";
-    case 1: return "twr";
-    default: return "tdoa";
+    case 0:
+      return "ranges";
+    case 1:
+      return "twr";
+    default:
+      return "tdoa";
   }
 }
 
@@ -97,9 +100,9 @@ struct Pipeline::Impl {
   // Worker state.
   std::unordered_set<std::string> kinds_written;  // tags whose kind the db has been given
   // Only the site lists items (unlisted tags are `unknown`): without any, no fix needs its kind.
-  const bool site_has_items = std::any_of(site.tags.begin(), site.tags.end(), [](const core::TagInfo& t) {
-    return t.kind == core::TagKind::kItem;
-  });
+  const bool site_has_items =
+      std::any_of(site.tags.begin(), site.tags.end(),
+                  [](const core::TagInfo& t) { return t.kind == core::TagKind::kItem; });
 
   void Run() {
     std::vector<Batch> batches;
@@ -181,7 +184,8 @@ struct Pipeline::Impl {
   // `recv`: the receive time the fixes are aged by in the writer (0: now).
   void Emit(core::EngineOutput* out, db::WriteBatch batch, double recv, bool stopping_now) {
     if (out->fixes.empty() && out->events.empty() && batch.raw.empty()) return;
-    metrics->fixes.fetch_add(static_cast<std::int64_t>(out->fixes.size()), std::memory_order_relaxed);
+    metrics->fixes.fetch_add(static_cast<std::int64_t>(out->fixes.size()),
+                             std::memory_order_relaxed);
     metrics->zone_events.fetch_add(static_cast<std::int64_t>(out->events.size()),
                                    std::memory_order_relaxed);
     {
@@ -252,7 +256,8 @@ Pipeline::Pipeline(core::Site site, core::EngineOptions engine_options, Pipeline
 
 Pipeline::~Pipeline() { Stop(); }
 
-void Pipeline::Restore(const std::vector<core::Fix>& latest, const std::vector<db::TagRecord>& tags) {
+void Pipeline::Restore(const std::vector<core::Fix>& latest,
+                       const std::vector<db::TagRecord>& tags) {
   std::lock_guard<std::mutex> lock(impl_->snap_mu);
   for (const db::TagRecord& t : tags) {
     impl_->kinds[t.id] = core::TagKindFromName(t.kind).value_or(core::TagKind::kUnknown);
@@ -308,8 +313,7 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
   // at it: admitted, but the next one waits until it is handed on.
   // Without a budget the age is only shown, and a bogus receive time shows as at most 1 s.
   const std::chrono::milliseconds budget = impl_->max_queue_age;
-  const double max_lag_s =
-      budget.count() > 0 ? std::chrono::duration<double>(budget).count() : 1.0;
+  const double max_lag_s = budget.count() > 0 ? std::chrono::duration<double>(budget).count() : 1.0;
   const double lag_s = std::clamp(WallNow() - recv_time, 0.0, max_lag_s);
   const Clock::time_point now = Clock::now();
   const Clock::time_point origin =

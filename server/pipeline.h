@@ -33,7 +33,8 @@
 namespace rtls::server {
 
 struct PipelineOptions {
-  std::size_t queue_capacity = 20000;  // measurements waiting for the engine (settings use this default)
+  std::size_t queue_capacity =
+      20000;  // measurements waiting for the engine (settings use this default)
   // Admission by age: Submit answers kQueueLate while the oldest batch not yet handed to the writer
   // was received this long ago or longer. Unset: half the writer's flush_interval (the engine's
   // share; the writer has the other half), no limit without a writer. 0: no limit.
@@ -75,8 +76,8 @@ class Pipeline {
   void SetOutputSink(OutputSink sink);
   // Called on the worker thread after each Engine::Push with the measurement, the fixes that push
   // produced and the batch's receive time (the anchors' health). Set before Start; keep it short.
-  using MeasurementObserver =
-      std::function<void(const core::Measurement& m, const core::Fix* fixes, std::size_t n, double recv)>;
+  using MeasurementObserver = std::function<void(const core::Measurement& m, const core::Fix* fixes,
+                                                 std::size_t n, double recv)>;
   void SetMeasurementObserver(MeasurementObserver observer);
   void Start();
   // Refuses new batches, processes every queued one, closes open TWR epochs, hands all fixes to
@@ -119,7 +120,7 @@ class Pipeline {
   // slice), by its receive time, in seconds; 0 when none. What max_queue_age limits.
   double queue_age_seconds() const;
   std::chrono::milliseconds max_queue_age() const;  // as resolved; 0: no limit
-  const core::Site& site() const;  // immutable after construction
+  const core::Site& site() const;                   // immutable after construction
 
  private:
   bool Post(std::function<void(const core::Engine&)> query);

@@ -24,7 +24,8 @@ class ParamReader {
       if (!name.empty() && name[0] == '_') continue;
       if (known_.count(name) == 0) {
         std::string expected;
-        for (std::string_view k : known_) expected += (expected.empty() ? "" : ", ") + std::string(k);
+        for (std::string_view k : known_)
+          expected += (expected.empty() ? "" : ", ") + std::string(k);
         return Fail(name, "unknown parameter (expected " + expected + ")");
       }
       if (!seen.insert(name).second) return Fail(name, "given more than once");
@@ -89,7 +90,8 @@ std::string Decode(std::string_view s) {
   for (std::size_t i = 0; i < s.size(); ++i) {
     if (s[i] == '+') {
       out.push_back(' ');
-    } else if (s[i] == '%' && i + 2 < s.size() && HexValue(s[i + 1]) >= 0 && HexValue(s[i + 2]) >= 0) {
+    } else if (s[i] == '%' && i + 2 < s.size() && HexValue(s[i + 1]) >= 0 &&
+               HexValue(s[i + 2]) >= 0) {
       out.push_back(static_cast<char>(HexValue(s[i + 1]) * 16 + HexValue(s[i + 2])));
       i += 2;
     } else {
@@ -148,8 +150,9 @@ bool ParseTagList(std::string_view text, std::size_t max_count, std::vector<std:
       for (char& c : shown) {
         if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7f) c = '?';
       }
-      *why = tag.empty() ? "empty tag id at position " + std::to_string(tags.size() + 1)
-                         : "\"" + shown + "\" is not a tag id (1-64 characters from [A-Za-z0-9._:-])";
+      *why = tag.empty()
+                 ? "empty tag id at position " + std::to_string(tags.size() + 1)
+                 : "\"" + shown + "\" is not a tag id (1-64 characters from [A-Za-z0-9._:-])";
       return false;
     }
     tags.emplace_back(tag);

@@ -11,7 +11,8 @@ void SendJson(httplib::Response& res, int status, std::string body) {
   res.set_content(std::move(body), "application/json");
 }
 
-void SendError(httplib::Response& res, int status, std::string_view message, std::string_view code) {
+void SendError(httplib::Response& res, int status, std::string_view message,
+               std::string_view code) {
   SendJson(res, status, ErrorJson(message, code));
 }
 

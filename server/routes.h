@@ -11,10 +11,6 @@
 
 // Project headers (Eigen, through core/) before httplib, whose <resolv.h> defines a `_res` macro
 // that breaks Eigen's headers included after it.
-#include "server/http_server.h"
-#include "server/query_params.h"
-#include "server/wire.h"
-
 #include <httplib.h>
 
 #include <chrono>
@@ -23,6 +19,9 @@
 #include <string_view>
 
 #include "server/http_connections.h"
+#include "server/http_server.h"
+#include "server/query_params.h"
+#include "server/wire.h"
 
 namespace rtls::server {
 
@@ -55,7 +54,8 @@ void RegisterOmloxRoutes(const RouteContext& rc);   // the omlox hub API under /
 // GET /api/v1/accuracy/grid: the predicted-accuracy grid the zones' `predicted` figures are the
 // mean of (docs/api-extensions.md).
 void RegisterAccuracyRoutes(const RouteContext& rc);
-// GET /api/v1/anchors, POST /api/v1/anchors/survey (anchor_routes.h); none when ctx->anchors is null.
+// GET /api/v1/anchors, POST /api/v1/anchors/survey (anchor_routes.h); none when ctx->anchors is
+// null.
 void RegisterAnchorRoutes(const RouteContext& rc);
 // The web page's files at "/" (web_root) and the MIME types they need.
 void RegisterStaticRoutes(const RouteContext& rc);

@@ -1,5 +1,8 @@
 #include "server/server.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -7,9 +10,7 @@
 #include <fstream>
 #include <mutex>
 #include <sstream>
-#include <sys/stat.h>
 #include <thread>
-#include <unistd.h>
 #include <utility>
 #include <vector>
 
@@ -219,13 +220,11 @@ core::Status Server::Start(const ServerOptions& options) {
     return core::Status::Error(store_name + ": anchor ranges: " + e.what());
   }
   AnchorService* anchors = s.anchors.get();
-  s.ingestor->SetAnchorRangeSink([anchors](const std::vector<core::AnchorRangeReport>& r, double recv) {
-    return anchors->AddRanges(r, recv);
-  });
-  s.pipeline->SetMeasurementObserver(
-      [anchors](const core::Measurement& m, const core::Fix* f, std::size_t n, double recv) {
-        anchors->Observe(m, f, n, recv);
-      });
+  s.ingestor->SetAnchorRangeSink([anchors](const std::vector<core::AnchorRangeReport>& r,
+                                           double recv) { return anchors->AddRanges(r, recv); });
+  s.pipeline->SetMeasurementObserver([anchors](const core::Measurement& m, const core::Fix* f,
+                                               std::size_t n,
+                                               double recv) { anchors->Observe(m, f, n, recv); });
 
   // WebSocket port: the HTTP port + 1 by default (a free one when the HTTP port is free).
   WsServerOptions ws_options;

@@ -3,11 +3,10 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 #include <utility>
-
-#include <nlohmann/json.hpp>
 
 #include "core/fix_json.h"
 
@@ -55,7 +54,8 @@ class ObjectReader {
     if (v == nullptr) return;
     if (!v->is_number() || !std::isfinite(v->get<double>())) return Fail(key, "expected a number");
     const double d = v->get<double>();
-    if (d < min || d > max) return Fail(key, "expected a number in [" + Num(min) + ", " + Num(max) + "]");
+    if (d < min || d > max)
+      return Fail(key, "expected a number in [" + Num(min) + ", " + Num(max) + "]");
     *out = d;
   }
 
@@ -66,13 +66,15 @@ class ObjectReader {
     if (!v->is_number_integer()) return Fail(key, "expected an integer");
     const std::int64_t i = v->get<std::int64_t>();
     if (i < min || i > max) {
-      return Fail(key, "expected an integer in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+      return Fail(
+          key, "expected an integer in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
     }
     *out = static_cast<Int>(i);
   }
 
   template <typename Enum>
-  void Choice(const char* key, const std::vector<std::pair<const char*, Enum>>& choices, Enum* out) {
+  void Choice(const char* key, const std::vector<std::pair<const char*, Enum>>& choices,
+              Enum* out) {
     const json* v = Find(key);
     if (v == nullptr) return;
     std::string names;
@@ -93,7 +95,8 @@ class ObjectReader {
     std::vector<std::string> list;
     for (std::size_t i = 0; i < v->size(); ++i) {
       if (!(*v)[i].is_string()) {
-        return Fail((std::string(key) + "[" + std::to_string(i) + "]").c_str(), "expected a string");
+        return Fail((std::string(key) + "[" + std::to_string(i) + "]").c_str(),
+                    "expected a string");
       }
       list.push_back((*v)[i].get<std::string>());
     }

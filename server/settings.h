@@ -1,8 +1,8 @@
-// Server settings (`--config FILE`, CONTRACT.md section 0): tokens, flush interval, queue capacities,
-// engine and solver options, retention, HTTP/WebSocket tuning, limits. Every key is documented in
-// config/server.md; config/server.json lists them all with their defaults. Unknown keys are refused
-// with the key named (a typo must not silently fall back to a default); keys that start with "_"
-// are comments and ignored.
+// Server settings (`--config FILE`, CONTRACT.md section 0): tokens, flush interval, queue
+// capacities, engine and solver options, retention, HTTP/WebSocket tuning, limits. Every key is
+// documented in config/server.md; config/server.json lists them all with their defaults. Unknown
+// keys are refused with the key named (a typo must not silently fall back to a default); keys that
+// start with "_" are comments and ignored.
 #pragma once
 
 #include <cstddef>
@@ -35,11 +35,11 @@ struct HttpSettings {
   int keep_alive_max_count = 100;  // requests per connection before it is closed
   int read_timeout_s = 5;          // slow clients (slowloris) are cut after this
   int write_timeout_s = 5;
-  std::string bind = "0.0.0.0";    // address both ports listen on
+  std::string bind = "0.0.0.0";  // address both ports listen on
   // The front door (front_door.h): checked on every request head before httplib reads it.
-  std::size_t max_head_bytes = 64 * 1024;  // request line and headers; more is 431
-  std::size_t max_header_lines = 100;      // more is 431
-  std::size_t min_body_rate_bytes_s = 16384;  // after read_timeout_s; slower bodies are 408
+  std::size_t max_head_bytes = 64 * 1024;           // request line and headers; more is 431
+  std::size_t max_header_lines = 100;               // more is 431
+  std::size_t min_body_rate_bytes_s = 16384;        // after read_timeout_s; slower bodies are 408
   std::size_t max_pending_body_bytes = 256u << 20;  // bodies being received, in all; then 503
   int listen_backlog = 1024;
   // Host names (no port) both ports answer to; empty: any. Set against DNS rebinding.
@@ -47,16 +47,16 @@ struct HttpSettings {
 };
 
 struct WsSettings {
-  int threads = 1;                   // io_context threads
+  int threads = 1;  // io_context threads
   // Per client: a client whose unsent messages exceed either bound is dropped (a slow reader).
   std::size_t send_queue_messages = 4096;  // zone events are one message each
   std::size_t send_queue_bytes = 8u << 20;
-  int batch_ms = 25;                 // live fixes wait at most this long for their batch
+  int batch_ms = 25;  // live fixes wait at most this long for their batch
   int ping_interval_s = 30;
   // The WebSocket front door (ws_server.h).
-  int max_connections = 256;         // open WebSocket connections (handshaking or not); more closed
+  int max_connections = 256;  // open WebSocket connections (handshaking or not); more closed
   int max_handshakes_per_address = 64;  // connections of one address still in their handshake
-  int handshake_timeout_s = 3;       // a handshake not complete by then is closed
+  int handshake_timeout_s = 3;          // a handshake not complete by then is closed
   std::size_t max_live_message_bytes = 65536;  // /ws/live client messages (subscribe)
   std::size_t max_subscribe_tags = 1024;       // ids in one subscribe
 };
@@ -90,7 +90,7 @@ struct AnchorSettings {
   std::size_t webhook_queue = 1000;  // events waiting for the webhook; older ones are dropped
   double survey_range_sigma = 0.05;  // m, one anchor-to-anchor range's noise
   double survey_height_prior_sigma = 0.0;  // m; > 0 keeps z near the site's (one mounting height)
-  double survey_gate_m = 1.0;        // samples this far from their pair's median are dropped
+  double survey_gate_m = 1.0;              // samples this far from their pair's median are dropped
 };
 
 struct Settings {
@@ -102,18 +102,18 @@ struct Settings {
   // Measurements waiting for the engine, fix rows waiting for the db; then 503.
   std::size_t engine_queue_capacity = PipelineOptions{}.queue_capacity;
   std::size_t writer_queue_capacity = db::TrackWriterOptions{}.queue_capacity;
-  int tick_interval_ms = 20;                // engine Tick period (closes TWR epochs)
-  core::EngineOptions engine;               // twr formula, twr window, solver, tracking, margins
-  double retention_days = 0.0;              // 0 keeps everything
+  int tick_interval_ms = 20;    // engine Tick period (closes TWR epochs)
+  core::EngineOptions engine;   // twr formula, twr window, solver, tracking, margins
+  double retention_days = 0.0;  // 0 keeps everything
   bool store_raw_reports = false;
-  int chunk_fixes = 32;                     // db::SqliteOptions: fixes a stored chunk holds
-  double chunk_max_age_s = 10.0;            // ... and how long a chunk stays open at most
-  int checkpoint_pages = 1000;              // db::SqliteOptions: WAL pages that start a checkpoint
+  int chunk_fixes = 32;           // db::SqliteOptions: fixes a stored chunk holds
+  double chunk_max_age_s = 10.0;  // ... and how long a chunk stays open at most
+  int checkpoint_pages = 1000;    // db::SqliteOptions: WAL pages that start a checkpoint
   HttpSettings http;
   WsSettings ws;
   IngestLimits limits = ServerIngestLimits();
-  std::vector<std::string> cors_origins;    // empty: no CORS headers; "*" allows any origin
-  std::string web_root;                     // "" = the built-in default (see server.h)
+  std::vector<std::string> cors_origins;  // empty: no CORS headers; "*" allows any origin
+  std::string web_root;                   // "" = the built-in default (see server.h)
   SimulateSettings simulate;
   AnchorSettings anchors;
 };

@@ -39,20 +39,22 @@ void RegisterTagRoutes(const RouteContext& rc) {
     SendJson(res, 200, TagsJson(ctx->pipeline->Tags()));
   });
 
-  rc.svr->Get(R"(/api/v1/tags/([^/]+))", [ctx](const httplib::Request& req, httplib::Response& res) {
-    const std::string id = req.matches[1];
-    if (!core::IsValidId(id)) return SendError(res, 400, kBadTagId, "bad_parameter");
-    std::optional<TagSummary> tag = ctx->pipeline->Tag(id);
-    if (!tag && ctx->store != nullptr) {
-      if (auto rec = ctx->store->Tag(id)) {
-        tag = TagSummary{id, core::TagKindFromName(rec->kind).value_or(core::TagKind::kUnknown), {}};
-      }
-    }
-    if (!tag) return SendError(res, 404, "id: no tag \"" + id + "\"", "not_found");
-    std::optional<core::ItemEstimate> item;
-    if (tag->kind == core::TagKind::kItem) item = ItemOf(*ctx, id);
-    SendJson(res, 200, TagJson(*tag, item));
-  });
+  rc.svr->Get(R"(/api/v1/tags/([^/]+))",
+              [ctx](const httplib::Request& req, httplib::Response& res) {
+                const std::string id = req.matches[1];
+                if (!core::IsValidId(id)) return SendError(res, 400, kBadTagId, "bad_parameter");
+                std::optional<TagSummary> tag = ctx->pipeline->Tag(id);
+                if (!tag && ctx->store != nullptr) {
+                  if (auto rec = ctx->store->Tag(id)) {
+                    tag = TagSummary{
+                        id, core::TagKindFromName(rec->kind).value_or(core::TagKind::kUnknown), {}};
+                  }
+                }
+                if (!tag) return SendError(res, 404, "id: no tag \"" + id + "\"", "not_found");
+                std::optional<core::ItemEstimate> item;
+                if (tag->kind == core::TagKind::kItem) item = ItemOf(*ctx, id);
+                SendJson(res, 200, TagJson(*tag, item));
+              });
 
   rc.svr->Get(R"(/api/v1/tags/([^/]+)/track)", [ctx](const httplib::Request& req,
                                                      httplib::Response& res) {

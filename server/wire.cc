@@ -28,7 +28,8 @@ void WriteCells(JsonWriter& w, const std::vector<double>& values) {
     if (v < 0.0) {
       w.Null();
     } else {
-      // 0.1 mm is far below any bound drawn; it keeps the demo site's 16 000 cells (two arrays) at 206 kB.
+      // 0.1 mm is far below any bound drawn; it keeps the demo site's 16 000 cells (two arrays) at
+      // 206 kB.
       w.Number(std::round(v * 1e4) / 1e4);
     }
   }
@@ -85,9 +86,17 @@ std::string HealthJson(std::size_t queue_depth) {
 std::string IngestReplyJson(std::size_t accepted, const std::vector<RejectedReport>& rejected) {
   std::string out;
   JsonWriter w(&out);
-  w.BeginObject().Key("accepted").Int(static_cast<std::int64_t>(accepted)).Key("rejected").BeginArray();
+  w.BeginObject()
+      .Key("accepted")
+      .Int(static_cast<std::int64_t>(accepted))
+      .Key("rejected")
+      .BeginArray();
   for (const RejectedReport& r : rejected) {
-    w.BeginObject().Key("index").Int(static_cast<std::int64_t>(r.index)).Key("error").String(r.error);
+    w.BeginObject()
+        .Key("index")
+        .Int(static_cast<std::int64_t>(r.index))
+        .Key("error")
+        .String(r.error);
     w.EndObject();
   }
   w.EndArray().EndObject();
@@ -134,7 +143,8 @@ std::string ZoneStatsJson(const core::ZoneStats& stats) {
   return out;
 }
 
-std::string ZonesJson(const std::vector<core::Zone>& zones, const std::vector<core::ZoneStats>& stats) {
+std::string ZonesJson(const std::vector<core::Zone>& zones,
+                      const std::vector<core::ZoneStats>& stats) {
   std::string out;
   JsonWriter w(&out);
   w.BeginArray();
@@ -205,8 +215,8 @@ std::string TagJson(const TagSummary& tag, const std::optional<core::ItemEstimat
   return out;
 }
 
-std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zone, const core::Site& site,
-                             const core::PredictionOptions& prediction) {
+std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zone,
+                             const core::Site& site, const core::PredictionOptions& prediction) {
   std::string out;
   JsonWriter w(&out);
   w.BeginObject().Key("zone").StringOrNull(zone);

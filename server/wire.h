@@ -45,7 +45,8 @@ std::string FixesJson(const std::vector<core::Fix>& fixes);
 void WriteZoneStats(JsonWriter& w, const core::ZoneStats& stats);
 std::string ZoneStatsJson(const core::ZoneStats& stats);
 // GET /api/v1/zones: [{"id","name","polygon":[[x,y],...],"stats"}], stats[i] for zones[i].
-std::string ZonesJson(const std::vector<core::Zone>& zones, const std::vector<core::ZoneStats>& stats);
+std::string ZonesJson(const std::vector<core::Zone>& zones,
+                      const std::vector<core::ZoneStats>& stats);
 
 // The `item` object of GET /api/v1/tags/{id}.
 void WriteItem(JsonWriter& w, const core::ItemEstimate& item);
@@ -83,10 +84,11 @@ void AppendTrackJson(std::string_view tag, AppendPoints&& points, std::string* o
 }
 
 // GET /api/v1/accuracy/grid: {"zone": id or null, "origin": [x, y], "step", "nx", "ny", "height",
-// "model": "toa"|"tdoa", "max_range", "max_links", "line_of_sight", "cells", "covered", "mean_rmse",
-// "mean_cep95", "rmse": [...], "cep95": [...]}, the cells row-major, null where there is no bound.
-std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zone, const core::Site& site,
-                             const core::PredictionOptions& prediction);
+// "model": "toa"|"tdoa", "max_range", "max_links", "line_of_sight", "cells", "covered",
+// "mean_rmse", "mean_cep95", "rmse": [...], "cep95": [...]}, the cells row-major, null where there
+// is no bound.
+std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zone,
+                             const core::Site& site, const core::PredictionOptions& prediction);
 
 // GET /api/v1/config.
 struct ConfigView {

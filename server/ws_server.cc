@@ -1,19 +1,7 @@
 #include "server/ws_server.h"
 
-#include <atomic>
 #include <algorithm>
-#include <chrono>
-#include <cstdio>
-#include <deque>
-#include <future>
-#include <map>
-#include <mutex>
-#include <optional>
-#include <set>
-#include <thread>
-#include <utility>
-#include <vector>
-
+#include <atomic>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -21,7 +9,18 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <chrono>
+#include <cstdio>
+#include <deque>
+#include <future>
+#include <map>
+#include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
+#include <set>
+#include <thread>
+#include <utility>
+#include <vector>
 
 #include "server/codec.h"
 #include "server/front_door.h"
@@ -83,9 +82,9 @@ std::string QueryValue(std::string_view query, std::string_view key) {
 struct LiveBatch {
   std::vector<core::Fix> fixes;
   std::vector<core::ZoneEvent> events;
-  Message all_fixes;                 // the batch for unsubscribed clients; null when no fixes
-  std::vector<Message> all_events;   // one message per event
-  std::vector<Message> notices;      // for every client (PublishMessage)
+  Message all_fixes;                // the batch for unsubscribed clients; null when no fixes
+  std::vector<Message> all_events;  // one message per event
+  std::vector<Message> notices;     // for every client (PublishMessage)
 };
 
 }  // namespace
@@ -161,10 +160,10 @@ class Session : public std::enable_shared_from_this<Session> {
   bool closed_ = false;
   bool counted_ = false;
   std::shared_ptr<ConnectionCaps> caps_;
-  std::string address_;             // the peer's address, for the handshake count
+  std::string address_;  // the peer's address, for the handshake count
   bool handshaking_ = true;
-  Message snapshot_;                // the snapshot queued and not yet sent (one at a time)
-  bool snapshot_again_ = false;     // a subscribe came meanwhile: one more snapshot after it
+  Message snapshot_;             // the snapshot queued and not yet sent (one at a time)
+  bool snapshot_again_ = false;  // a subscribe came meanwhile: one more snapshot after it
   std::optional<std::set<std::string>> filter_;  // subscribe: only these tags
 };
 
@@ -172,8 +171,14 @@ class Session : public std::enable_shared_from_this<Session> {
 
 struct WsServer::Impl {
   Impl(WsServerOptions o, const Authorizer* a, const Ingestor* i, const Pipeline* p, Metrics* m)
-      : options(std::move(o)), auth(a), ingestor(i), pipeline(p), metrics(m),
-        acceptor(net::make_strand(ioc)), batch_timer(ioc), ping_timer(ioc),
+      : options(std::move(o)),
+        auth(a),
+        ingestor(i),
+        pipeline(p),
+        metrics(m),
+        acceptor(net::make_strand(ioc)),
+        batch_timer(ioc),
+        ping_timer(ioc),
         accept_timer(acceptor.get_executor()) {}
 
   // Declared first: destroyed last, after the acceptor and timers that use it; the sessions'
@@ -238,7 +243,8 @@ struct WsServer::Impl {
       }
       beast::error_code ignored;
       const std::string address = socket.remote_endpoint(ignored).address().to_string();
-      if (!caps->Admit(address, options.ws.max_connections, options.ws.max_handshakes_per_address)) {
+      if (!caps->Admit(address, options.ws.max_connections,
+                       options.ws.max_handshakes_per_address)) {
         socket.close(ignored);  // beyond a cap: closed before anything is read
       } else {
         socket.set_option(tcp::no_delay(true), ignored);
@@ -275,7 +281,8 @@ struct WsServer::Impl {
       std::lock_guard<std::mutex> lock(pending_mu);
       batch->fixes.swap(pending_fixes);
       batch->events.swap(pending_events);
-      for (std::string& n : pending_notices) batch->notices.push_back(std::make_shared<const std::string>(std::move(n)));
+      for (std::string& n : pending_notices)
+        batch->notices.push_back(std::make_shared<const std::string>(std::move(n)));
       pending_notices.clear();
     }
     if (batch->fixes.empty() && batch->events.empty() && batch->notices.empty()) return;
@@ -336,11 +343,11 @@ bool Session::OriginAllowed(std::string* why) const {
 }
 
 void Session::Run() {
-  beast::get_lowest_layer(ws_).expires_after(std::chrono::seconds(server_->options.ws.handshake_timeout_s));
-  http::async_read(ws_.next_layer(), buffer_, req_,
-                   [self = shared_from_this()](beast::error_code ec, std::size_t) {
-                     self->OnRequest(ec);
-                   });
+  beast::get_lowest_layer(ws_).expires_after(
+      std::chrono::seconds(server_->options.ws.handshake_timeout_s));
+  http::async_read(
+      ws_.next_layer(), buffer_, req_,
+      [self = shared_from_this()](beast::error_code ec, std::size_t) { self->OnRequest(ec); });
 }
 
 void Session::Reject(http::status status, std::string body) {
@@ -349,18 +356,18 @@ void Session::Reject(http::status status, std::string body) {
   res_->keep_alive(false);
   res_->body() = std::move(body);
   res_->prepare_payload();
-  http::async_write(ws_.next_layer(), *res_,
-                    [self = shared_from_this()](beast::error_code, std::size_t) {
-                      beast::error_code ignored;
-                      beast::get_lowest_layer(self->ws_).socket().shutdown(
-                          tcp::socket::shutdown_send, ignored);
-                    });
+  http::async_write(
+      ws_.next_layer(), *res_, [self = shared_from_this()](beast::error_code, std::size_t) {
+        beast::error_code ignored;
+        beast::get_lowest_layer(self->ws_).socket().shutdown(tcp::socket::shutdown_send, ignored);
+      });
 }
 
 void Session::OnRequest(beast::error_code ec) {
   if (ec) return;
   std::string why;
-  if (!OriginAllowed(&why)) return Reject(http::status::forbidden, ErrorJson(why, "forbidden_origin"));
+  if (!OriginAllowed(&why))
+    return Reject(http::status::forbidden, ErrorJson(why, "forbidden_origin"));
   const std::string target(req_.target());
   const std::size_t q = target.find('?');
   const std::string path = target.substr(0, q);
@@ -372,8 +379,9 @@ void Session::OnRequest(beast::error_code ec) {
     kind_ = Kind::kIngest;
     access = Access::kIngest;
   } else {
-    return Reject(http::status::not_found,
-                  ErrorJson("path: " + path + " is not served here (/ws/live, /ws/ingest)", "not_found"));
+    return Reject(
+        http::status::not_found,
+        ErrorJson("path: " + path + " is not served here (/ws/live, /ws/ingest)", "not_found"));
   }
   if (!websocket::is_upgrade(req_)) {
     return Reject(http::status::upgrade_required,
@@ -390,7 +398,7 @@ void Session::OnRequest(beast::error_code ec) {
   beast::get_lowest_layer(ws_).expires_never();
   ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
   ws_.read_message_max(kind_ == Kind::kLive ? server_->options.ws.max_live_message_bytes
-                                             : server_->options.max_frame_bytes);
+                                            : server_->options.max_frame_bytes);
   ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
     res.set(http::field::server, "rtls-server");  // not Beast's name and version
   }));
@@ -453,7 +461,8 @@ void Session::OnRead(beast::error_code ec) {
 void Session::HandleLiveText(const std::string& text) {
   const nlohmann::json msg = nlohmann::json::parse(text, nullptr, false);
   if (msg.is_discarded() || !msg.is_object()) {
-    return Enqueue(std::make_shared<const std::string>(ErrorJson("message: not JSON", "invalid_json")));
+    return Enqueue(
+        std::make_shared<const std::string>(ErrorJson("message: not JSON", "invalid_json")));
   }
   const auto type = msg.find("type");
   if (type == msg.end() || !type->is_string() || type->get<std::string>() != "subscribe") {
@@ -467,17 +476,17 @@ void Session::HandleLiveText(const std::string& text) {
     return Enqueue(std::make_shared<const std::string>(
         ErrorJson("tags: expected an array of tag ids", "invalid_message")));
   } else if (tags->size() > server_->options.ws.max_subscribe_tags) {
-    return Enqueue(std::make_shared<const std::string>(ErrorJson(
-        "tags: more than " + std::to_string(server_->options.ws.max_subscribe_tags) +
-            " ids (ws.max_subscribe_tags)",
-        "invalid_message")));
+    return Enqueue(std::make_shared<const std::string>(
+        ErrorJson("tags: more than " + std::to_string(server_->options.ws.max_subscribe_tags) +
+                      " ids (ws.max_subscribe_tags)",
+                  "invalid_message")));
   } else {
     std::set<std::string> wanted;
     for (std::size_t i = 0; i < tags->size(); ++i) {
       const auto& t = (*tags)[i];
       if (!t.is_string() || !core::IsValidId(t.get<std::string>())) {
-        return Enqueue(std::make_shared<const std::string>(ErrorJson(
-            "tags[" + std::to_string(i) + "]: expected a tag id", "invalid_message")));
+        return Enqueue(std::make_shared<const std::string>(
+            ErrorJson("tags[" + std::to_string(i) + "]: expected a tag id", "invalid_message")));
       }
       wanted.insert(t.get<std::string>());
     }
@@ -511,9 +520,8 @@ void Session::DeliverBatch(std::shared_ptr<const LiveBatch> batch) {
 }
 
 void Session::DeliverMessage(Message message) {
-  net::post(ws_.get_executor(), [self = shared_from_this(), message = std::move(message)] {
-    self->Enqueue(message);
-  });
+  net::post(ws_.get_executor(),
+            [self = shared_from_this(), message = std::move(message)] { self->Enqueue(message); });
 }
 
 void Session::Close() {
@@ -545,8 +553,9 @@ void Session::Enqueue(Message message) {
 void Session::DoWrite() {
   writing_ = true;
   ws_.text(true);
-  ws_.async_write(net::buffer(*queue_.front()),
-                  [self = shared_from_this()](beast::error_code ec, std::size_t) { self->OnWrite(ec); });
+  ws_.async_write(
+      net::buffer(*queue_.front()),
+      [self = shared_from_this()](beast::error_code ec, std::size_t) { self->OnWrite(ec); });
 }
 
 void Session::OnWrite(beast::error_code ec) {
@@ -633,14 +642,17 @@ void WsServer::Publish(const core::EngineOutput& output) {
   auto& pending = impl_->pending_fixes;
   pending.insert(pending.end(), output.fixes.begin(), output.fixes.end());
   if (pending.size() > kMaxPendingFixes) {
-    pending.erase(pending.begin(), pending.begin() + static_cast<std::ptrdiff_t>(pending.size() - kMaxPendingFixes));
+    pending.erase(pending.begin(),
+                  pending.begin() + static_cast<std::ptrdiff_t>(pending.size() - kMaxPendingFixes));
   }
-  impl_->pending_events.insert(impl_->pending_events.end(), output.events.begin(), output.events.end());
+  impl_->pending_events.insert(impl_->pending_events.end(), output.events.begin(),
+                               output.events.end());
 }
 
 void WsServer::PublishMessage(std::string message) {
   std::lock_guard<std::mutex> lock(impl_->pending_mu);
-  if (impl_->pending_notices.size() < kMaxPendingFixes) impl_->pending_notices.push_back(std::move(message));
+  if (impl_->pending_notices.size() < kMaxPendingFixes)
+    impl_->pending_notices.push_back(std::move(message));
 }
 
 }  // namespace rtls::server

@@ -1,6 +1,6 @@
-// The WebSocket port (CONTRACT.md section 4): /ws/live (snapshot, batched fixes, zone events, pings,
-// subscribe) and /ws/ingest (each text frame an ingest body, answered with the same JSON as POST).
-// Boost.Beast on its own io_context thread(s); Beast's headers stay in ws_server.cc.
+// The WebSocket port (CONTRACT.md section 4): /ws/live (snapshot, batched fixes, zone events,
+// pings, subscribe) and /ws/ingest (each text frame an ingest body, answered with the same JSON as
+// POST). Boost.Beast on its own io_context thread(s); Beast's headers stay in ws_server.cc.
 //
 // A live client that does not read cannot hold up the others: each has a bounded send queue and is
 // dropped when it overflows (counted in metrics).

@@ -21,7 +21,8 @@ void RegisterZoneRoutes(const RouteContext& rc) {
     const double future = ctx->settings->limits.max_future_s;
     if (future > 0.0) {
       const double wall =
-          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+              .count();
       t_now = std::min(t_now, wall + future);
     }
     auto stats = ctx->pipeline->Query<std::vector<core::ZoneStats>>(

@@ -25,7 +25,8 @@ struct ItemTrack {
 
 double MinLevelGap(const core::Shelf& shelf) {
   double gap = 1e300;
-  for (size_t k = 1; k < shelf.levels.size(); ++k) gap = std::min(gap, shelf.levels[k] - shelf.levels[k - 1]);
+  for (size_t k = 1; k < shelf.levels.size(); ++k)
+    gap = std::min(gap, shelf.levels[k] - shelf.levels[k - 1]);
   return gap;
 }
 
@@ -166,8 +167,9 @@ ItemScenarioResult RunItemScenario(const core::Site& site_in, const ItemScenario
   }
 
   res.worst_items.assign(item_worst.begin(), item_worst.end());
-  std::sort(res.worst_items.begin(), res.worst_items.end(),
-            [](const auto& a, const auto& b) { return a.second > b.second || (a.second == b.second && a.first < b.first); });
+  std::sort(res.worst_items.begin(), res.worst_items.end(), [](const auto& a, const auto& b) {
+    return a.second > b.second || (a.second == b.second && a.first < b.first);
+  });
   res.rest_samples = static_cast<int>(rest_err.size());
   if (!rest_err.empty()) {
     double s2 = 0.0;

@@ -26,7 +26,8 @@ struct ItemScenarioOptions {
   // 1.2 k + level_offset m), solved at, and kept when it is moved (to the same level elsewhere).
   // false: no height declared; items stand on a random level of their shelf and the dwell solves z.
   bool declare_heights = true;
-  double settled_after = 5.0; // s at rest (truth) before an estimate counts for the at-rest figures
+  double settled_after =
+      5.0;  // s at rest (truth) before an estimate counts for the at-rest figures
   double placed_within = 0.10;  // m: a moved item is placed again once its estimate is this close
   core::EngineOptions engine;
 };
@@ -48,12 +49,12 @@ struct ItemScenarioResult {
   int reports = 0;
   // At rest (>= settled_after s since the item was set down): samples at each report.
   int rest_samples = 0;
-  double rest_rmse = 0.0;       // m, horizontal
-  double rest_rmse_z = 0.0;     // m, height (solved z against the true z)
-  double rest_p95 = 0.0;        // m, horizontal
-  double rest_max = 0.0;        // m, horizontal
-  double shelf_right = 0.0;     // share of samples with the truth's shelf
-  double level_right = 0.0;     // share of samples (on shelves with levels >= 0.4 m apart)
+  double rest_rmse = 0.0;    // m, horizontal
+  double rest_rmse_z = 0.0;  // m, height (solved z against the true z)
+  double rest_p95 = 0.0;     // m, horizontal
+  double rest_max = 0.0;     // m, horizontal
+  double shelf_right = 0.0;  // share of samples with the truth's shelf
+  double level_right = 0.0;  // share of samples (on shelves with levels >= 0.4 m apart)
   int level_samples = 0;
   // The same three at the run's end, per item at rest.
   double end_rmse = 0.0;
@@ -65,13 +66,13 @@ struct ItemScenarioResult {
   double max_flag_latency = 0.0;   // s, over the moves flagged
   double max_place_latency = 0.0;  // s, over the moves finished and placed
   int moves_unflagged = 0;
-  int moves_unplaced = 0;          // finished moves never placed again
-  int false_moves = 0;             // flags while the truth was at rest the whole time
+  int moves_unplaced = 0;  // finished moves never placed again
+  int false_moves = 0;     // flags while the truth was at rest the whole time
   std::vector<std::pair<std::string, double>> false_flags;  // (tag, t) of each
   // Per item, its largest at-rest error (m), largest first (diagnostics).
   std::vector<std::pair<std::string, double>> worst_items;
-  int missing_item = 0;            // item reports after which Engine::Item had no estimate
-  double nlos_share = 0.0;         // share of reported links whose straight path crosses a rack
+  int missing_item = 0;     // item reports after which Engine::Item had no estimate
+  double nlos_share = 0.0;  // share of reported links whose straight path crosses a rack
 };
 
 // Adds levels to the shelves that list none: every `step` m from 0 below the shelf's height.

@@ -35,7 +35,8 @@ MeasurementModel::MeasurementModel(const core::Site* site, const core::LosIndex*
   tdoa_sigma_ = options_.tdoa_sigma >= 0.0 ? options_.tdoa_sigma : site_->radio.tdoa_sigma;
   anchor_offsets_.resize(site_->anchors.size());
   for (size_t i = 0; i < anchor_offsets_.size(); ++i) {
-    anchor_offsets_[i] = OffsetFromSeed(MixSeed(options_.clock_seed) ^ (i + 1), options_.crystal_ppm);
+    anchor_offsets_[i] =
+        OffsetFromSeed(MixSeed(options_.clock_seed) ^ (i + 1), options_.crystal_ppm);
   }
   links_.reserve(site_->anchors.size());
 }
@@ -89,7 +90,8 @@ void MeasurementModel::Links(const Vec3& pos, double noise_sigma) {
     double d = truth + anchors[i].bias + rng_.Normal(noise_sigma) + excess;
     if (link.blocked) {
       // The direct path is blocked: the first detectable path is longer (always positive).
-      if (options_.nlos_model == NlosModel::kUniform) d += rng_.Exponential(options_.nlos_bias_mean);
+      if (options_.nlos_model == NlosModel::kUniform)
+        d += rng_.Exponential(options_.nlos_bias_mean);
       d += std::abs(rng_.Normal(options_.nlos_extra_sigma));
     }
     link.measured = std::max(d, 0.0);
@@ -175,14 +177,13 @@ void MeasurementModel::Measure(const std::string& tag, const Vec3& pos, const Ve
     case ReportType::kTwr: {
       const double et = TagClockOffset(tag);
       const bool ticks = options_.twr_unit == core::TimeUnit::kDwTicks;
-      auto unit = [&](double seconds) {
-        return ticks ? std::round(seconds / kDwTick) : seconds;
-      };
+      auto unit = [&](double seconds) { return ticks ? std::round(seconds / kDwTick) : seconds; };
       for (const Link& l : links_) {
         const double ea = anchor_offsets_[static_cast<size_t>(l.anchor)];
         const double tof = l.measured / core::kSpeedOfLight;
         // True reply delays; each device measures intervals on its own clock, (1 + e) times true.
-        const double reply_b = options_.reply_delay + rng_.Uniform(-1.0, 1.0) * options_.reply_jitter;
+        const double reply_b =
+            options_.reply_delay + rng_.Uniform(-1.0, 1.0) * options_.reply_jitter;
         const double reply_a =
             options_.reply_delay_initiator + rng_.Uniform(-1.0, 1.0) * options_.reply_jitter;
         SimReport& r = new_report();
@@ -227,14 +228,16 @@ void MeasurementModel::Measure(const std::string& tag, const Vec3& pos, const Ve
         for (size_t k = 1; k < links_.size(); ++k) {
           if (links_[k].measured < links_[ref].measured) ref = k;
         }
-        const double ref_m = links_[ref].measured + core::kSpeedOfLight * rng_.Normal(options_.sync_sigma);
+        const double ref_m =
+            links_[ref].measured + core::kSpeedOfLight * rng_.Normal(options_.sync_sigma);
         blink.pairs.reserve(links_.size() - 1);
         for (size_t k = 0; k < links_.size(); ++k) {
           if (k == ref) continue;
           core::TdoaPair p;
           p.a = anchors[static_cast<size_t>(links_[ref].anchor)].id;
           p.b = anchors[static_cast<size_t>(links_[k].anchor)].id;
-          p.dd = links_[k].measured + core::kSpeedOfLight * rng_.Normal(options_.sync_sigma) - ref_m;
+          p.dd =
+              links_[k].measured + core::kSpeedOfLight * rng_.Normal(options_.sync_sigma) - ref_m;
           blink.pairs.push_back(std::move(p));
         }
       }

@@ -1,6 +1,6 @@
-// The simulator's random numbers: a seeded 64-bit engine and distributions written out here, so that
-// a seed gives the same stream with every standard library (std::normal_distribution's algorithm is
-// implementation-defined).
+// The simulator's random numbers: a seeded 64-bit engine and distributions written out here, so
+// that a seed gives the same stream with every standard library (std::normal_distribution's
+// algorithm is implementation-defined).
 #pragma once
 
 #include <cmath>

@@ -21,7 +21,8 @@ constexpr double kMaxMotionStep = 0.05;
 // Speed an AGV slows to before turning into another aisle (m/s).
 constexpr double kTurnSpeed = 0.4;
 
-// A place where an AGV may change aisle: at arc length `s` of this aisle, onto `other` at `s_other`.
+// A place where an AGV may change aisle: at arc length `s` of this aisle, onto `other` at
+// `s_other`.
 struct Junction {
   double s = 0.0;
   int other = 0;
@@ -139,8 +140,8 @@ Vec2 RandomFreePoint(const core::Site& site, Random* rng) {
   return p;
 }
 
-// A point just off one face of a random shelf (where an item sits), or a free point without shelves.
-// *shelf (optional) gets the shelf's index, -1 for a free point.
+// A point just off one face of a random shelf (where an item sits), or a free point without
+// shelves. *shelf (optional) gets the shelf's index, -1 for a free point.
 Vec2 RandomShelfFace(const core::Site& site, Random* rng, int* shelf = nullptr) {
   if (shelf != nullptr) *shelf = -1;
   if (site.shelves.empty()) return RandomFreePoint(site, rng);
@@ -187,8 +188,8 @@ struct Simulator::Impl {
     double z = 1.0;
     double period = 0.1;
     double first_t = 0.0;
-    long count = 0;        // reports so far (the next one is at first_t + count * period)
-    double motion_t = 0.0; // time the motion state is at
+    long count = 0;         // reports so far (the next one is at first_t + count * period)
+    double motion_t = 0.0;  // time the motion state is at
     Random rng;
     MeasurementModel model;
     // Kinematic state (2D; z is constant per tag).
@@ -196,7 +197,7 @@ struct Simulator::Impl {
     Vec2 vel = Vec2::Zero();
     double speed = 0.0;
     double cruise = 1.0;
-    double pause = 0.0;    // s left standing still
+    double pause = 0.0;      // s left standing still
     std::vector<Vec2> path;  // points still to reach, in order (path[path_index] is next)
     size_t path_index = 0;
     double end_speed = 0.0;  // speed wanted at the end of the path
@@ -231,7 +232,7 @@ struct Simulator::Impl {
     net = BuildNet(site);
     now = options.start_time;
     end = options.duration >= 0.0 ? options.start_time + options.duration
-                                   : std::numeric_limits<double>::infinity();
+                                  : std::numeric_limits<double>::infinity();
     std::vector<std::string> ids = options.tags;
     if (ids.empty()) {
       for (const core::TagInfo& t : site.tags) ids.push_back(t.id);
@@ -239,7 +240,8 @@ struct Simulator::Impl {
     tags.reserve(ids.size());
     for (const std::string& id : ids) AddTag(id);
     heap.reserve(tags.size());
-    for (size_t i = 0; i < tags.size(); ++i) heap.emplace_back(tags[i].first_t, static_cast<int>(i));
+    for (size_t i = 0; i < tags.size(); ++i)
+      heap.emplace_back(tags[i].first_t, static_cast<int>(i));
     std::make_heap(heap.begin(), heap.end(), Later);
   }
 
@@ -358,7 +360,8 @@ struct Simulator::Impl {
       // At the end: the junctions there, else a U-turn.
       int options_at_end = 0;
       for (const Junction& j : lane.junctions) {
-        if (std::abs(j.s - s_end) < 0.5 * lane.width + 0.5 && (j.s - s0) * dir > -0.5) ++options_at_end;
+        if (std::abs(j.s - s_end) < 0.5 * lane.width + 0.5 && (j.s - s0) * dir > -0.5)
+          ++options_at_end;
       }
       if (options_at_end > 0) {
         int pick = t.rng.Index(options_at_end);
@@ -378,7 +381,8 @@ struct Simulator::Impl {
     for (int k = 0; k < nv; ++k) {
       const int v = dir > 0 ? k : nv - 1 - k;
       const double sv = lane.cum[static_cast<size_t>(v)];
-      if ((sv - s0) * dir > 1e-6 && (s_stop - sv) * dir > 1e-6) t.path.push_back(lane.line[static_cast<size_t>(v)]);
+      if ((sv - s0) * dir > 1e-6 && (s_stop - sv) * dir > 1e-6)
+        t.path.push_back(lane.line[static_cast<size_t>(v)]);
     }
     t.path.push_back(net.PointAt(t.lane, s_stop));
     if (take != nullptr) {
@@ -420,7 +424,8 @@ struct Simulator::Impl {
     return best < std::numeric_limits<double>::infinity();
   }
 
-  // Appends the centre-line vertices of `lane` strictly between arc lengths s0 and s1, then s1's point.
+  // Appends the centre-line vertices of `lane` strictly between arc lengths s0 and s1, then s1's
+  // point.
   void AlongLane(int lane, double s0, double s1, std::vector<Vec2>* path) const {
     const AisleNet::Lane& l = net.lanes[static_cast<size_t>(lane)];
     const int dir = s1 >= s0 ? 1 : -1;
@@ -428,7 +433,8 @@ struct Simulator::Impl {
     for (int k = 0; k < nv; ++k) {
       const int v = dir > 0 ? k : nv - 1 - k;
       const double sv = l.cum[static_cast<size_t>(v)];
-      if ((sv - s0) * dir > 1e-6 && (s1 - sv) * dir > 1e-6) path->push_back(l.line[static_cast<size_t>(v)]);
+      if ((sv - s0) * dir > 1e-6 && (s1 - sv) * dir > 1e-6)
+        path->push_back(l.line[static_cast<size_t>(v)]);
     }
     path->push_back(net.PointAt(lane, s1));
   }

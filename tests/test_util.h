@@ -1,9 +1,10 @@
 // Helpers shared by the tests: where the real recordings are, and a skip when they are absent.
 #pragma once
 
+#include <sys/stat.h>
+
 #include <cstdlib>
 #include <string>
-#include <sys/stat.h>
 
 namespace rtls::testing {
 
@@ -28,9 +29,9 @@ inline std::string SourceFile(const std::string& relative) {
 }  // namespace rtls::testing
 
 // Skips the test with a message naming the missing recording.
-#define RTLS_REQUIRE_DATA(var, relative)                                              \
-  const std::string var = ::rtls::testing::DataFile(relative);                        \
-  if (var.empty()) {                                                                  \
-    GTEST_SKIP() << "recording " << relative << " not found under "                   \
-                 << ::rtls::testing::DataDir() << " (set RTLS_DATA_DIR); skipping";   \
+#define RTLS_REQUIRE_DATA(var, relative)                                                          \
+  const std::string var = ::rtls::testing::DataFile(relative);                                    \
+  if (var.empty()) {                                                                              \
+    GTEST_SKIP() << "recording " << relative << " not found under " << ::rtls::testing::DataDir() \
+                 << " (set RTLS_DATA_DIR); skipping";                                             \
   }

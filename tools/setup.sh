@@ -13,10 +13,11 @@ PACKAGES=(
   python3-prometheus-client  # tests/server/metrics_prometheus_test.py parses /metrics with it
   python3 python3-jsonschema
   curl  # tests/server/readme_examples_test.sh runs the README's curl examples (it skips without)
+  clang-format  # the repo_format test runs tools/format.sh --check (it skips without)
 )
-# clang and its sanitizer/libFuzzer runtimes for tools/fuzz.sh, clang-format and clang-tidy for
-# tools/format.sh and tools/tidy.sh: RTLS_WITH_CLANG=1 (CI sets it).
-if [ "${RTLS_WITH_CLANG:-0}" = 1 ]; then PACKAGES+=(clang-14 libclang-rt-14-dev clang-format clang-tidy); fi
+# clang and its sanitizer/libFuzzer runtimes for tools/fuzz.sh, clang-tidy for tools/tidy.sh:
+# RTLS_WITH_CLANG=1.
+if [ "${RTLS_WITH_CLANG:-0}" = 1 ]; then PACKAGES+=(clang-14 libclang-rt-14-dev clang-tidy); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -42,9 +42,9 @@ AnchorCalibration CalibrateAnchorBiases(const std::vector<CalibrationEpoch>& epo
     for (const auto& r : epoch.ranges) {
       if (r.anchor < 0 || static_cast<std::size_t>(r.anchor) >= m || !std::isfinite(r.d)) continue;
       const std::size_t j = static_cast<std::size_t>(r.anchor);
-      problem.AddResidualBlock(batch::CalibrationRangeCost::Create(epoch.tag, r.d, options.range_sigma),
-                               batch::MakeLoss(options.loss, options.loss_scale), &bias[j],
-                               &scale[j], &pos[3 * j]);
+      problem.AddResidualBlock(
+          batch::CalibrationRangeCost::Create(epoch.tag, r.d, options.range_sigma),
+          batch::MakeLoss(options.loss, options.loss_scale), &bias[j], &scale[j], &pos[3 * j]);
       const double e = r.d - (epoch.tag - anchors[j]).norm();
       sq_before += e * e;
       ++cal.ranges_per_anchor[j];
@@ -66,8 +66,8 @@ AnchorCalibration CalibrateAnchorBiases(const std::vector<CalibrationEpoch>& epo
     }
     if (options.estimate_positions) {
       problem.AddResidualBlock(
-          batch::AnchorPriorCost::Create(anchors[j], options.position_prior_sigma),
-          nullptr, &pos[3 * j]);
+          batch::AnchorPriorCost::Create(anchors[j], options.position_prior_sigma), nullptr,
+          &pos[3 * j]);
     } else {
       problem.SetParameterBlockConstant(&pos[3 * j]);
     }
@@ -95,7 +95,8 @@ AnchorCalibration CalibrateAnchorBiases(const std::vector<CalibrationEpoch>& epo
     cal.scale[j] = scale[j];
     cal.anchors[j] = Vec3(pos[3 * j], pos[3 * j + 1], pos[3 * j + 2]);
   }
-  if (summary.termination_type == ceres::FAILURE || summary.termination_type == ceres::NO_CONVERGENCE) {
+  if (summary.termination_type == ceres::FAILURE ||
+      summary.termination_type == ceres::NO_CONVERGENCE) {
     cal.status = SolveStatus::kNotConverged;
     return cal;
   }

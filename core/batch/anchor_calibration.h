@@ -27,20 +27,20 @@ struct CalibrationEpoch {
 struct CalibrationOptions {
   double range_sigma = 0.05;  // m, one range's noise
   RobustLoss loss = RobustLoss::kHuber;
-  double loss_scale = 2.0;    // sigmas
-  bool estimate_scale = false;      // also s_j
-  bool estimate_positions = false;  // also a_j, with the prior below
+  double loss_scale = 2.0;             // sigmas
+  bool estimate_scale = false;         // also s_j
+  bool estimate_positions = false;     // also a_j, with the prior below
   double position_prior_sigma = 0.05;  // m, per coordinate
   int max_iterations = 100;
 };
 
 struct AnchorCalibration {
   SolveStatus status = SolveStatus::kInvalidInput;
-  std::vector<double> bias;         // m, per anchor (0 where an anchor had no range)
-  std::vector<double> bias_sigma;   // m, 1-sigma from the problem's covariance
-  std::vector<double> scale;        // per anchor, 0 unless estimated
+  std::vector<double> bias;        // m, per anchor (0 where an anchor had no range)
+  std::vector<double> bias_sigma;  // m, 1-sigma from the problem's covariance
+  std::vector<double> scale;       // per anchor, 0 unless estimated
   std::vector<double> scale_sigma;
-  std::vector<Vec3> anchors;        // the given positions, or the estimated ones
+  std::vector<Vec3> anchors;  // the given positions, or the estimated ones
   std::vector<int> ranges_per_anchor;
   int ranges_used = 0;
   double rms_before = 0.0;  // m, of d - |p - a| with the given anchors and no correction
@@ -48,7 +48,8 @@ struct AnchorCalibration {
   bool ok() const { return status == SolveStatus::kOk; }
   // A measured range to anchor j with this calibration removed.
   double Correct(int anchor, double d) const {
-    return (d - bias[static_cast<std::size_t>(anchor)]) / (1.0 + scale[static_cast<std::size_t>(anchor)]);
+    return (d - bias[static_cast<std::size_t>(anchor)]) /
+           (1.0 + scale[static_cast<std::size_t>(anchor)]);
   }
 };
 

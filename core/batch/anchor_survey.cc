@@ -130,15 +130,17 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
                   "gauge: origin, axis and plane must be three different anchors");
     }
   } else if (n_fixed < 3) {
-    return Fail(out, SolveStatus::kInvalidInput,
-                "gauge: three or more surveyed anchors, or an origin, axis and plane, are needed (" +
-                    std::to_string(n_fixed) + " surveyed)");
+    return Fail(
+        out, SolveStatus::kInvalidInput,
+        "gauge: three or more surveyed anchors, or an origin, axis and plane, are needed (" +
+            std::to_string(n_fixed) + " surveyed)");
   }
 
   // Samples by unordered pair, gated about the pair's median.
   std::map<std::pair<int, int>, std::vector<const AnchorRangeSample*>> by_pair;
   for (const AnchorRangeSample& r : ranges) {
-    if (!in_range(r.from) || !in_range(r.to) || r.from == r.to || !std::isfinite(r.d) || !(r.d > 0.0)) {
+    if (!in_range(r.from) || !in_range(r.to) || r.from == r.to || !std::isfinite(r.d) ||
+        !(r.d > 0.0)) {
       continue;
     }
     by_pair[{std::min(r.from, r.to), std::max(r.from, r.to)}].push_back(&r);
@@ -194,7 +196,8 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
       }
     }
     if (options.estimate_delays) {
-      problem.AddResidualBlock(DelayPriorCost::Create(options.delay_prior_sigma), nullptr, &delay[j]);
+      problem.AddResidualBlock(DelayPriorCost::Create(options.delay_prior_sigma), nullptr,
+                               &delay[j]);
     } else {
       problem.SetParameterBlockConstant(&delay[j]);
     }
@@ -202,8 +205,10 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
   if (use_gauge) {
     const auto o = static_cast<std::size_t>(g.origin), x = static_cast<std::size_t>(g.axis),
                p = static_cast<std::size_t>(g.plane);
-    if (out.ranges_per_anchor[o] == 0 || out.ranges_per_anchor[x] == 0 || out.ranges_per_anchor[p] == 0) {
-      return Fail(out, SolveStatus::kTooFewAnchors, "gauge: the origin, axis and plane anchors need ranges");
+    if (out.ranges_per_anchor[o] == 0 || out.ranges_per_anchor[x] == 0 ||
+        out.ranges_per_anchor[p] == 0) {
+      return Fail(out, SolveStatus::kTooFewAnchors,
+                  "gauge: the origin, axis and plane anchors need ranges");
     }
     const Vec3 u = initial[x] - initial[o];
     const Vec3 w = initial[p] - initial[o];
@@ -252,7 +257,8 @@ AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<b
   }
   out.rms_before = std::sqrt(sq_before / out.ranges_used);
   out.rms_after = std::sqrt(sq_after / out.ranges_used);
-  if (summary.termination_type == ceres::FAILURE || summary.termination_type == ceres::NO_CONVERGENCE) {
+  if (summary.termination_type == ceres::FAILURE ||
+      summary.termination_type == ceres::NO_CONVERGENCE) {
     return Fail(out, SolveStatus::kNotConverged, "solver: " + summary.message);
   }
 

@@ -40,22 +40,22 @@ struct SurveyGauge {
 struct SurveyOptions {
   double range_sigma = 0.05;  // m, one range's noise
   RobustLoss loss = RobustLoss::kHuber;
-  double loss_scale = 2.0;    // sigmas
+  double loss_scale = 2.0;  // sigmas
   // A sample farther than this from its pair's median is dropped before the solve (gateways
   // report the odd wild range: the real recording has values of 1e5 m).
-  double gate = 1.0;          // m; 0: no gate
+  double gate = 1.0;  // m; 0: no gate
   bool estimate_delays = true;
-  double delay_prior_sigma = 1.0;  // m, weak prior at 0 (keeps an anchor with few links bounded)
+  double delay_prior_sigma = 1.0;   // m, weak prior at 0 (keeps an anchor with few links bounded)
   double height_prior_sigma = 0.0;  // m; > 0: prior on z at the given height
   int max_iterations = 200;
   SurveyGauge gauge;
 };
 
 struct SurveyPair {
-  int a = 0, b = 0;       // a < b
-  int n = 0;              // samples used (both directions)
-  double before = 0.0;    // m, mean of d - |a_a - a_b| with the given positions and no delays
-  double after = 0.0;     // m, mean residual at the solution
+  int a = 0, b = 0;     // a < b
+  int n = 0;            // samples used (both directions)
+  double before = 0.0;  // m, mean of d - |a_a - a_b| with the given positions and no delays
+  double after = 0.0;   // m, mean residual at the solution
 };
 
 struct AnchorSurvey {
@@ -78,6 +78,7 @@ struct AnchorSurvey {
 // (same size): the surveyed anchors. Samples with an index out of range, from == to, or a
 // non-finite or non-positive d are skipped. An anchor without any range keeps its position.
 AnchorSurvey SurveyAnchors(const std::vector<Vec3>& initial, const std::vector<bool>& fixed,
-                           const std::vector<AnchorRangeSample>& ranges, const SurveyOptions& options);
+                           const std::vector<AnchorRangeSample>& ranges,
+                           const SurveyOptions& options);
 
 }  // namespace rtls::core

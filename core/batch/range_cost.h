@@ -1,11 +1,13 @@
-// Range measurement model, as Ceres residuals. Included only by core/batch/*.cc (Ceres stays private).
+// Range measurement model, as Ceres residuals. Included only by core/batch/*.cc (Ceres stays
+// private).
 //
 //   d_i = (1 + s_i) |p - a_i| + b_i + n_i,   n_i ~ N(0, sigma_i^2)
 //
-// d_i measured range (m), p tag position, a_i anchor position, b_i the anchor's range bias (m, measured
-// minus true; antenna delay plus the LOS-path excess), s_i a range-proportional scale error (clock
-// offset; 0 unless calibrated), sigma_i the range's standard deviation. Every residual is whitened,
-// r_i = (d_i - b_i - (1 + s_i) |p - a_i|) / sigma_i, so a robust loss' scale is in units of sigma.
+// d_i measured range (m), p tag position, a_i anchor position, b_i the anchor's range bias (m,
+// measured minus true; antenna delay plus the LOS-path excess), s_i a range-proportional scale
+// error (clock offset; 0 unless calibrated), sigma_i the range's standard deviation. Every residual
+// is whitened, r_i = (d_i - b_i - (1 + s_i) |p - a_i|) / sigma_i, so a robust loss' scale is in
+// units of sigma.
 #pragma once
 
 #include <ceres/ceres.h>
@@ -70,8 +72,8 @@ class CalibrationRangeCost {
 
   template <typename T>
   bool operator()(const T* bias, const T* scale, const T* anchor, T* residual) const {
-    const T dist = SafeNorm(T(tag_.x()) - anchor[0], T(tag_.y()) - anchor[1],
-                            T(tag_.z()) - anchor[2]);
+    const T dist =
+        SafeNorm(T(tag_.x()) - anchor[0], T(tag_.y()) - anchor[1], T(tag_.z()) - anchor[2]);
     residual[0] = (T(range_) - bias[0] - (T(1.0) + scale[0]) * dist) * T(inv_sigma_);
     return true;
   }
@@ -90,7 +92,8 @@ class CalibrationRangeCost {
 // Prior on a surveyed anchor position: r = (a - a0) / sigma, 3 residuals.
 class AnchorPriorCost {
  public:
-  AnchorPriorCost(const Vec3& surveyed, double sigma) : surveyed_(surveyed), inv_sigma_(1.0 / sigma) {}
+  AnchorPriorCost(const Vec3& surveyed, double sigma)
+      : surveyed_(surveyed), inv_sigma_(1.0 / sigma) {}
 
   template <typename T>
   bool operator()(const T* anchor, T* residual) const {
@@ -161,8 +164,8 @@ inline ceres::Covariance::Options PseudoInverseCovarianceOptions() {
 }
 
 // The factor an a-priori covariance (residuals whitened by `sigma`) is scaled by when the residuals
-// scatter more than sigma says: chi^2 per degree of freedom of `sq` (sum of squared residuals, m^2),
-// never below 1; 1 without a degree of freedom.
+// scatter more than sigma says: chi^2 per degree of freedom of `sq` (sum of squared residuals,
+// m^2), never below 1; 1 without a degree of freedom.
 inline double Chi2Scale(double sq, double sigma, int dof) {
   return dof > 0 ? std::max(1.0, sq / (sigma * sigma) / dof) : 1.0;
 }

@@ -28,8 +28,9 @@ std::vector<AnchorPool> PoolByAnchor(const std::vector<std::vector<RangeObservat
   for (const auto& epoch : epochs) {
     for (const auto& o : epoch) {
       if (!Usable(o)) continue;
-      auto it = std::find_if(pools.begin(), pools.end(),
-                             [&](const AnchorPool& a) { return (a.anchor - o.anchor).norm() < 1e-6; });
+      auto it = std::find_if(pools.begin(), pools.end(), [&](const AnchorPool& a) {
+        return (a.anchor - o.anchor).norm() < 1e-6;
+      });
       if (it == pools.end()) {
         pools.push_back(AnchorPool{o.anchor, o.sigma, {}});
         it = pools.end() - 1;
@@ -68,8 +69,9 @@ StaticEstimate EstimateStaticPosition(const std::vector<std::vector<RangeObserva
     start = *initial;
   } else {
     // The medians of each anchor's ranges make one clean epoch, robust to a share of NLOS ranges.
-    std::sort(pools.begin(), pools.end(),
-              [](const AnchorPool& a, const AnchorPool& b) { return a.ranges.size() > b.ranges.size(); });
+    std::sort(pools.begin(), pools.end(), [](const AnchorPool& a, const AnchorPool& b) {
+      return a.ranges.size() > b.ranges.size();
+    });
     std::vector<RangeObservation> medians;
     for (const auto& pool : pools) {
       if (static_cast<int>(medians.size()) == kMaxAnchorsPerEpoch) break;
@@ -100,7 +102,8 @@ StaticEstimate EstimateStaticPosition(const std::vector<std::vector<RangeObserva
     }
     if (any) ++est.epochs;
   }
-  // Two or three unknowns and thousands of residuals: the normal equations are tiny and well scaled.
+  // Two or three unknowns and thousands of residuals: the normal equations are tiny and well
+  // scaled.
   const ceres::Solver::Options solver_options =
       batch::BatchSolverOptions(ceres::DENSE_NORMAL_CHOLESKY, options.max_iterations);
   ceres::Solver::Summary summary;

@@ -1,5 +1,6 @@
 // One static tag over many epochs: every range of a dwell in one robust least-squares problem.
-//   model:  d_ki = |p - a_i| + n_ki,  n_ki ~ N(0, sigma_ki^2) independent over epochs k and anchors i
+//   model:  d_ki = |p - a_i| + n_ki,  n_ki ~ N(0, sigma_ki^2) independent over epochs k and anchors
+//   i
 // minimise sum_k sum_i rho(((d_ki - |p - a_i|) / sigma_ki)^2), rho Cauchy / Huber / none, scaled in
 // sigmas. The covariance is (J^T W J)^-1 at the solution, W the loss' weights rho'; with the
 // residuals' own scatter folded in when asked (real ranges are rarely as good as their sigma says).
@@ -18,7 +19,7 @@ namespace rtls::core {
 
 struct StaticOptions {
   RobustLoss loss = RobustLoss::kCauchy;
-  double loss_scale = 2.5;       // sigmas; Cauchy at 2.5 keeps ~96 % efficiency on Gaussian noise
+  double loss_scale = 2.5;  // sigmas; Cauchy at 2.5 keeps ~96 % efficiency on Gaussian noise
   int max_iterations = 50;
   // Multiply the covariance by max(1, chi^2 / dof) of the weighted residuals.
   bool scale_cov_by_residuals = false;
@@ -31,12 +32,12 @@ struct StaticOptions {
 
 struct StaticEstimate {
   SolveStatus status = SolveStatus::kInvalidInput;
-  Vec3 pos = Vec3::Zero();   // for a 2D solve z is the given height
-  Mat3 cov = Mat3::Zero();   // m^2; the z row/column is 0 for a 2D solve
-  int epochs = 0;            // epochs that contributed at least one range
-  int ranges_used = 0;       // finite ranges in the problem
-  double residual_rms = 0.0; // m, over all ranges used
-  double chi2_per_dof = 0.0; // weighted, whitened residuals
+  Vec3 pos = Vec3::Zero();    // for a 2D solve z is the given height
+  Mat3 cov = Mat3::Zero();    // m^2; the z row/column is 0 for a 2D solve
+  int epochs = 0;             // epochs that contributed at least one range
+  int ranges_used = 0;        // finite ranges in the problem
+  double residual_rms = 0.0;  // m, over all ranges used
+  double chi2_per_dof = 0.0;  // weighted, whitened residuals
   int iterations = 0;
   bool ok() const { return status == SolveStatus::kOk; }
 };

@@ -15,8 +15,8 @@ namespace {
 bool ValidObservations(const RangeObservation* obs, int n) {
   if (obs == nullptr || n <= 0 || n > kMaxAnchorsPerEpoch) return false;
   for (int i = 0; i < n; ++i) {
-    if (!obs[i].anchor.allFinite() || !std::isfinite(obs[i].range) || !std::isfinite(obs[i].sigma) ||
-        obs[i].sigma <= 0.0) {
+    if (!obs[i].anchor.allFinite() || !std::isfinite(obs[i].range) ||
+        !std::isfinite(obs[i].sigma) || obs[i].sigma <= 0.0) {
       return false;
     }
   }
@@ -64,8 +64,8 @@ std::optional<Eigen::Matrix<double, kDims, 1>> LinearSolve(const RangeObservatio
   return p;
 }
 
-// Smallest / largest eigenvalue of the linear start's normal matrix below which the anchors count as
-// collinear (2D) or too flat for a linear z (3D: a z spread of 1 % of the site's size, squared).
+// Smallest / largest eigenvalue of the linear start's normal matrix below which the anchors count
+// as collinear (2D) or too flat for a linear z (3D: a z spread of 1 % of the site's size, squared).
 constexpr double kCollinearRatio = 1e-10;
 constexpr double kCoplanarRatio = 1e-4;
 
@@ -107,8 +107,9 @@ Solution SolveToaCeres(const RangeObservation* obs, int n, const SolveSpec& spec
   for (int i = 0; i < n; ++i) {
     const double sigma = EffectiveSigma(obs[i]);
     ceres::CostFunction* cost =
-        spec.dims == 2 ? batch::RangeCost<2>::Create(obs[i].anchor, obs[i].range, sigma, spec.height)
-                       : batch::RangeCost<3>::Create(obs[i].anchor, obs[i].range, sigma);
+        spec.dims == 2
+            ? batch::RangeCost<2>::Create(obs[i].anchor, obs[i].range, sigma, spec.height)
+            : batch::RangeCost<3>::Create(obs[i].anchor, obs[i].range, sigma);
     problem.AddResidualBlock(cost, batch::MakeLoss(options.loss, options.loss_scale), x);
   }
   ceres::Solver::Options solver_options;
@@ -184,8 +185,8 @@ std::optional<Vec3> LinearToaStart(const RangeObservation* obs, int n,
   if (n < 4) return std::nullopt;
   for (int i = 0; i < n; ++i) rho_sq[i] = obs[i].range * obs[i].range;
   if (const auto p = LinearSolve<3>(obs, n, rho_sq, kCoplanarRatio)) return *p;
-  // Coplanar anchors: x, y from the 2D equations at the anchors' mean height (the |dz|^2 term is the
-  // same for every anchor and drops out of the differences), then |dz| from the mean residual.
+  // Coplanar anchors: x, y from the 2D equations at the anchors' mean height (the |dz|^2 term is
+  // the same for every anchor and drops out of the differences), then |dz| from the mean residual.
   double zm = 0.0;
   for (int i = 0; i < n; ++i) zm += obs[i].anchor.z();
   zm /= n;

@@ -1,10 +1,10 @@
 // Ceres reference solver of the single-epoch TOA problem, the yardstick the Eigen fast path
 // (core/toa_solver.h) is tested against, and the building blocks the batch problems share.
 //   model:  d_i = |p - a_i| + n_i,  n_i ~ N(0, sigma_i^2)   (core/batch/range_cost.h)
-// Levenberg-Marquardt (dense QR) to tight tolerances, optional Huber / Cauchy loss in units of sigma.
-// No outlier rejection here: SolverOptions::rejection is ignored (the fast path owns that). A range
-// with nlos_hint counts with kNlosHintSigmaFactor (core/toa_solver.h) times its sigma, as there.
-// This header stays free of Ceres so that callers do not parse its headers.
+// Levenberg-Marquardt (dense QR) to tight tolerances, optional Huber / Cauchy loss in units of
+// sigma. No outlier rejection here: SolverOptions::rejection is ignored (the fast path owns that).
+// A range with nlos_hint counts with kNlosHintSigmaFactor (core/toa_solver.h) times its sigma, as
+// there. This header stays free of Ceres so that callers do not parse its headers.
 #pragma once
 
 #include <optional>
@@ -25,8 +25,8 @@ Solution SolveToaCeres3D(const RangeObservation* obs, int n, const SolverOptions
                          const Vec3* initial = nullptr);
 
 // Linear least-squares start (first paper's eq. 10/11 against the mean equation, N anchors,
-// weighted by 1/sigma^2). With `height` it solves x, y at that z; without, x, y, z, falling back to a
-// 2D start below the anchors' mean height when they are (nearly) coplanar. nullopt when the
+// weighted by 1/sigma^2). With `height` it solves x, y at that z; without, x, y, z, falling back to
+// a 2D start below the anchors' mean height when they are (nearly) coplanar. nullopt when the
 // anchors are degenerate (collinear for 2D) or the input is not finite.
 std::optional<Vec3> LinearToaStart(const RangeObservation* obs, int n,
                                    std::optional<double> height);

@@ -232,8 +232,9 @@ class ServerProcess {
 };
 
 void BenchInsert(rtls::db::TrackStore& store, int tags, int per_tag, int batch_rows) {
-  // 1. Direct batches of 1000 rows (--batch), interleaved by time as a live feed writes them, while another
-  // thread reads one tag's recent track every 100 ms (a dashboard): the WAL must let both go on.
+  // 1. Direct batches of 1000 rows (--batch), interleaved by time as a live feed writes them, while
+  // another thread reads one tag's recent track every 100 ms (a dashboard): the WAL must let both
+  // go on.
   std::atomic<bool> done{false};
   std::atomic<long> reads{0};
   std::thread reader([&] {
@@ -274,8 +275,8 @@ void BenchInsert(rtls::db::TrackStore& store, int tags, int per_tag, int batch_r
       "insert, direct %d-row transactions: %ld rows in %.2f s = %.0f rows/s wall; writer thread "
       "CPU %.2f s = %.0f rows per CPU-s (fix generation included); transaction median %.2f ms, "
       "max %.2f ms; %ld reads beside it\n",
-      batch_rows, written, s, static_cast<double>(written) / s, cpu, static_cast<double>(written) / cpu,
-      commit_ms.Get(), worst, reads.load());
+      batch_rows, written, s, static_cast<double>(written) / s, cpu,
+      static_cast<double>(written) / cpu, commit_ms.Get(), worst, reads.load());
 
   // 2. Through the TrackWriter (its thread, queue and batching), 200 000 more rows of 20 fresh
   // tags.
@@ -336,7 +337,8 @@ void BenchQuery(const Args& args, rtls::db::TrackStore& store, int tags) {
     rtls::server::AppendTrackJson(
         tag,
         [&](std::string* o) {
-          const rtls::db::TrackJsonPage p = store.AppendTrackPoints(tag, kT0, kT0 + 3600.0, kHour + 10, o);
+          const rtls::db::TrackJsonPage p =
+              store.AppendTrackPoints(tag, kT0, kT0 + 3600.0, kHour + 10, o);
           return rtls::server::TrackPoints{p.points, p.next};
         },
         &body);
@@ -346,7 +348,8 @@ void BenchQuery(const Args& args, rtls::db::TrackStore& store, int tags) {
   }
   std::printf(
       "query, one tag's hour (%zu points): store read as Fix values median %.2f ms (CPU %.2f ms); "
-      "Fix JSON encoding alone CPU %.2f ms; REST body (server::AppendTrackJson, %.1f MB) median %.2f ms "
+      "Fix JSON encoding alone CPU %.2f ms; REST body (server::AppendTrackJson, %.1f MB) median "
+      "%.2f ms "
       "(CPU %.2f ms, min %.2f)\n",
       points, ms.Get(), cpu_ms.Get(), enc_ms.Get(), static_cast<double>(bytes) / 1e6, json_ms.Get(),
       json_cpu.Get(), json_cpu.Min());
@@ -464,9 +467,9 @@ int main(int argc, char** argv) {
   const int per_tag = static_cast<int>(args.rows / tags);
   args.rows = static_cast<long>(tags) * per_tag;
   const bool sqlite = args.store.empty() || args.store.rfind("sqlite:", 0) == 0;
-  const std::string path = !args.store.empty() ? (sqlite ? args.store.substr(7) : "")
-                                               : args.dir + "/db_bench_" +
-                                                     std::to_string(getpid()) + ".db";
+  const std::string path = !args.store.empty()
+                               ? (sqlite ? args.store.substr(7) : "")
+                               : args.dir + "/db_bench_" + std::to_string(getpid()) + ".db";
   if (sqlite) RemoveDb(path);
   std::printf("db_bench: %d tags x %d fixes (10 Hz) = %ld rows, store %s\n", tags, per_tag,
               args.rows, sqlite ? path.c_str() : rtls::db::RedactStoreUri(args.store).c_str());

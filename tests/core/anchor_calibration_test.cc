@@ -42,7 +42,8 @@ std::vector<CalibrationEpoch> Simulate(double sigma, bool with_scale, int per_po
 
 TEST(AnchorCalibration, RecoversEachAnchorsBiasWithinItsSigma) {
   // 70 grid points x 5 epochs = 350 ranges per anchor, sigma 5 cm: a bias' standard error is about
-  // 0.05 / sqrt(350) = 2.7 mm; its estimate must land within 4 of them and its reported sigma near it.
+  // 0.05 / sqrt(350) = 2.7 mm; its estimate must land within 4 of them and its reported sigma near
+  // it.
   const auto epochs = Simulate(0.05, false, 5, 1);
   CalibrationOptions options;
   options.range_sigma = 0.05;
@@ -111,9 +112,9 @@ TEST(AnchorCalibration, RefinesAMisSurveyedAnchorUnderItsPrior) {
 }
 
 TEST(AnchorCalibration, HuberLossShrugsOffNlosRanges) {
-  // 5 % of anchor 0's ranges come 1 m long (NLOS): least squares shifts its bias by 0.05 x 1 m = 5 cm;
-  // Huber at 2 sigma by (outliers / inliers) x 2 sigma = 0.053 x 0.1 m = 5 mm. Both compared with the
-  // fit of the same ranges without the outliers, so the noise's own mean drops out.
+  // 5 % of anchor 0's ranges come 1 m long (NLOS): least squares shifts its bias by 0.05 x 1 m = 5
+  // cm; Huber at 2 sigma by (outliers / inliers) x 2 sigma = 0.053 x 0.1 m = 5 mm. Both compared
+  // with the fit of the same ranges without the outliers, so the noise's own mean drops out.
   auto epochs = Simulate(0.05, false, 5, 4);
   const AnchorCalibration clean = CalibrateAnchorBiases(epochs, Anchors(), CalibrationOptions{});
   for (std::size_t k = 0; k < epochs.size(); k += 20) epochs[k].ranges[0].d += 1.0;
@@ -131,8 +132,8 @@ TEST(AnchorCalibration, HuberLossShrugsOffNlosRanges) {
 
 TEST(AnchorCalibration, AnchorsWithoutRangesKeepZeroAndBadInputIsRefused) {
   auto epochs = Simulate(0.05, false, 1, 5);
-  for (auto& e : epochs) e.ranges.pop_back();  // anchor 5 never heard
-  epochs[0].ranges.push_back({17, 3.0});        // unknown anchor index: skipped
+  for (auto& e : epochs) e.ranges.pop_back();     // anchor 5 never heard
+  epochs[0].ranges.push_back({17, 3.0});          // unknown anchor index: skipped
   epochs[1].ranges.push_back({1, std::nan("")});  // skipped
   CalibrationOptions options;
   const AnchorCalibration cal = CalibrateAnchorBiases(epochs, Anchors(), options);

@@ -21,21 +21,24 @@ Site Hall() {
   Site s;
   s.name = "hall";
   s.bounds_max = Vec2(30, 20);
-  const double xy[10][2] = {{0, 0}, {10, 0}, {20, 0}, {30, 0}, {0, 20}, {10, 20}, {20, 20}, {30, 20}, {0, 10}, {30, 10}};
+  const double xy[10][2] = {{0, 0},   {10, 0},  {20, 0},  {30, 0}, {0, 20},
+                            {10, 20}, {20, 20}, {30, 20}, {0, 10}, {30, 10}};
   for (int i = 0; i < 10; ++i) {
-    s.anchors.push_back({"A" + std::to_string(i), Vec3(xy[i][0], xy[i][1], 3.0 + 0.3 * (i % 3)), 0.0});
+    s.anchors.push_back(
+        {"A" + std::to_string(i), Vec3(xy[i][0], xy[i][1], 3.0 + 0.3 * (i % 3)), 0.0});
   }
-  for (int k = 0; k < 6; ++k) s.tags.push_back({"agv-" + std::to_string(k), TagKind::kAgv, 1.0, std::nullopt});
+  for (int k = 0; k < 6; ++k)
+    s.tags.push_back({"agv-" + std::to_string(k), TagKind::kAgv, 1.0, std::nullopt});
   s.tags.push_back({"ref-0", TagKind::kReference, 1.0, Vec3(8, 6, 1.0)});
   s.tags.push_back({"ref-1", TagKind::kReference, 1.0, Vec3(22, 14, 1.0)});
   s.radio.range_sigma = 0.05;
   return s;
 }
 
-constexpr int kDead = 3;       // silent from kDeadAt on
+constexpr int kDead = 3;  // silent from kDeadAt on
 constexpr double kDeadAt = 120.0;
-constexpr int kDrift = 5;      // bias 0 -> 0.30 m linearly over 600 s
-constexpr int kBlocked = 7;    // NLOS from kBlockedAt on
+constexpr int kDrift = 5;    // bias 0 -> 0.30 m linearly over 600 s
+constexpr int kBlocked = 7;  // NLOS from kBlockedAt on
 constexpr double kBlockedAt = 240.0;
 
 struct SimRun {
@@ -44,7 +47,8 @@ struct SimRun {
 };
 
 // `faults` false: every anchor healthy.
-SimRun Simulate(bool faults, std::uint64_t seed, AnchorHealthOptions options = {}, bool references = true) {
+SimRun Simulate(bool faults, std::uint64_t seed, AnchorHealthOptions options = {},
+                bool references = true) {
   const Site site = Hall();
   Engine engine(site);
   AnchorHealth health(site, options);
@@ -75,7 +79,8 @@ SimRun Simulate(bool faults, std::uint64_t seed, AnchorHealthOptions options = {
     const double t = 0.5 * step;
     for (int k = 0; k < 6; ++k) {
       const double w = 0.03 + 0.004 * k, ph = 1.1 * k;
-      const Vec3 p(15.0 + 12.0 * std::sin(w * t + ph), 10.0 + 7.0 * std::sin(1.3 * w * t + 2.0 * ph), 1.0);
+      const Vec3 p(15.0 + 12.0 * std::sin(w * t + ph),
+                   10.0 + 7.0 * std::sin(1.3 * w * t + 2.0 * ph), 1.0);
       ranges("agv-" + std::to_string(k), p, t + 0.01 * k);
     }
     if (references && step % 2 == 0) {
@@ -106,7 +111,8 @@ TEST(AnchorHealth, DeadDriftingAndBlockedAnchorsAreFlaggedWithinThirtySecondsAnd
   const SimRun run = Simulate(true, 42);
   for (const auto& [anchor, events] : run.events) {
     for (const auto& e : events) {
-      std::printf("%6.1f s  %s -> %s: %s\n", e.t, anchor.c_str(), AnchorStateName(e.state), e.reason.c_str());
+      std::printf("%6.1f s  %s -> %s: %s\n", e.t, anchor.c_str(), AnchorStateName(e.state),
+                  e.reason.c_str());
     }
   }
   const double dead = FirstFlag(run, kDead, AnchorState::kSilent);
@@ -130,7 +136,8 @@ TEST(AnchorHealth, WithoutReferenceTagsTheRejectionsFlagTheBlockedAnchor) {
   const SimRun run = Simulate(true, 7, {}, false);
   for (const auto& [anchor, events] : run.events) {
     for (const auto& e : events) {
-      std::printf("%6.1f s  %s -> %s: %s\n", e.t, anchor.c_str(), AnchorStateName(e.state), e.reason.c_str());
+      std::printf("%6.1f s  %s -> %s: %s\n", e.t, anchor.c_str(), AnchorStateName(e.state),
+                  e.reason.c_str());
     }
   }
   const double dead = FirstFlag(run, kDead, AnchorState::kSilent);
@@ -141,7 +148,8 @@ TEST(AnchorHealth, WithoutReferenceTagsTheRejectionsFlagTheBlockedAnchor) {
   EXPECT_LE(blocked, kBlockedAt + 30.0);
   for (const auto& [anchor, events] : run.events) {
     if (anchor == "A3" || anchor == "A5" || anchor == "A7") continue;
-    ADD_FAILURE() << anchor << " (healthy) was flagged at " << events.front().t << " s: " << events.front().reason;
+    ADD_FAILURE() << anchor << " (healthy) was flagged at " << events.front().t
+                  << " s: " << events.front().reason;
   }
 }
 

@@ -5,7 +5,6 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/LU>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -62,7 +61,8 @@ Scenario Simulate(double move_xy, double move_z, double sigma, double max_delay,
       const double d = (s.truth[i] - s.truth[j]).norm();
       if (i == j || d > 40.0) continue;
       for (int k = 0; k < per_pair; ++k) {
-        s.ranges.push_back({static_cast<int>(i), static_cast<int>(j), d + s.delay[i] + s.delay[j] + noise(rng)});
+        s.ranges.push_back(
+            {static_cast<int>(i), static_cast<int>(j), d + s.delay[i] + s.delay[j] + noise(rng)});
       }
     }
   }
@@ -92,10 +92,12 @@ TEST(AnchorSurvey, PutsTwentyMovedAnchorsBackWithinFiveCentimetresFromThreeSurve
   ASSERT_TRUE(out.ok()) << out.message;
   const double rmse = Rmse(out.pos, s.truth);
   double delay_err = 0.0;
-  for (std::size_t j = 0; j < s.delay.size(); ++j) delay_err = std::max(delay_err, std::abs(out.delay[j] - s.delay[j]));
-  std::printf("survey sim seed 17: site file RMSE %.3f m -> surveyed %.4f m (3D); max delay error %.4f m; "
-              "residual rms %.3f -> %.4f m over %d ranges\n",
-              rmse_site, rmse, delay_err, out.rms_before, out.rms_after, out.ranges_used);
+  for (std::size_t j = 0; j < s.delay.size(); ++j)
+    delay_err = std::max(delay_err, std::abs(out.delay[j] - s.delay[j]));
+  std::printf(
+      "survey sim seed 17: site file RMSE %.3f m -> surveyed %.4f m (3D); max delay error %.4f m; "
+      "residual rms %.3f -> %.4f m over %d ranges\n",
+      rmse_site, rmse, delay_err, out.rms_before, out.rms_after, out.ranges_used);
   EXPECT_GT(rmse_site, 0.2);  // the site file is decimetres off
   EXPECT_LT(rmse, 0.05);
   // The residuals are the ranges' noise once the delays are in: 5 cm.
@@ -111,10 +113,13 @@ TEST(AnchorSurvey, MovedInThreeDimensionsTheyComeBackWithinFiveCentimetresHorizo
   const AnchorSurvey out = SurveyAnchors(s.site, s.fixed, s.ranges, SurveyOptions{});
   ASSERT_TRUE(out.ok()) << out.message;
   double sigma_z = 0.0;
-  for (std::size_t j = 0; j < s.truth.size(); ++j) sigma_z = std::max(sigma_z, std::sqrt(out.cov[j](2, 2)));
-  std::printf("survey sim seed 19 (3D moves): xy RMSE %.3f -> %.4f m; 3D %.3f -> %.3f m; largest sigma_z %.3f m\n",
-              RmseXy(s.site, s.truth), RmseXy(out.pos, s.truth), Rmse(s.site, s.truth), Rmse(out.pos, s.truth),
-              sigma_z);
+  for (std::size_t j = 0; j < s.truth.size(); ++j)
+    sigma_z = std::max(sigma_z, std::sqrt(out.cov[j](2, 2)));
+  std::printf(
+      "survey sim seed 19 (3D moves): xy RMSE %.3f -> %.4f m; 3D %.3f -> %.3f m; largest sigma_z "
+      "%.3f m\n",
+      RmseXy(s.site, s.truth), RmseXy(out.pos, s.truth), Rmse(s.site, s.truth),
+      Rmse(out.pos, s.truth), sigma_z);
   EXPECT_LT(RmseXy(out.pos, s.truth), 0.05);
   EXPECT_GT(sigma_z, 0.05);  // the weak direction is reported as weak
 }
@@ -230,7 +235,8 @@ TEST(AnchorSurveyReal, DelaysExplainTheCnspyAnchorsDisagreementWithTheirSurveyAt
     }
   }
   // config.yaml's surveyed positions; all three surveyed.
-  const std::vector<Vec3> surveyed = {{-1.306, -4.146, 0.662}, {1.748, -4.173, 1.878}, {2.928, 2.47, 2.153}};
+  const std::vector<Vec3> surveyed = {
+      {-1.306, -4.146, 0.662}, {1.748, -4.173, 1.878}, {2.928, 2.47, 2.153}};
   const AnchorSurvey out = SurveyAnchors(surveyed, {true, true, true}, ranges, SurveyOptions{});
   ASSERT_TRUE(out.ok()) << out.message;
   // The ranges' own noise: spread of each directed pair's samples about that pair's median (after
@@ -250,13 +256,14 @@ TEST(AnchorSurveyReal, DelaysExplainTheCnspyAnchorsDisagreementWithTheirSurveyAt
     }
   }
   const double noise = std::sqrt(sq / n);
-  std::printf("cnspy: %d ranges (%d gated); vs survey rms %.3f m; after delays %.4f m; ranges' own "
-              "spread %.4f m; delays %.3f %.3f %.3f m (+- %.3f)\n",
-              out.ranges_used, out.ranges_gated, out.rms_before, out.rms_after, noise, out.delay[0],
-              out.delay[1], out.delay[2], out.delay_sigma[0]);
+  std::printf(
+      "cnspy: %d ranges (%d gated); vs survey rms %.3f m; after delays %.4f m; ranges' own "
+      "spread %.4f m; delays %.3f %.3f %.3f m (+- %.3f)\n",
+      out.ranges_used, out.ranges_gated, out.rms_before, out.rms_after, noise, out.delay[0],
+      out.delay[1], out.delay[2], out.delay_sigma[0]);
   for (const auto& p : out.pairs) {
-    std::printf("  pair %d-%d: %d ranges, mean %+.3f m vs survey, %+.4f m after\n", p.a + 1, p.b + 1,
-                p.n, p.before, p.after);
+    std::printf("  pair %d-%d: %d ranges, mean %+.3f m vs survey, %+.4f m after\n", p.a + 1,
+                p.b + 1, p.n, p.before, p.after);
   }
   // The README: the pairs disagree with the survey by -0.41, +0.15, -0.19 m.
   EXPECT_GT(out.rms_before, 0.2);

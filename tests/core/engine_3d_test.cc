@@ -64,7 +64,8 @@ TEST(Engine3D, ATagSolvedIn3DIsTrackedIn3DAndPublishesItsHeightAndSigmaZ) {
       e.tag = tag;
       e.t = t;
       const Vec3 truth = tag == "fork" ? Vec3(p.x(), p.y(), 0.6) : p;
-      for (size_t a = 0; a < site.anchors.size(); ++a) e.ranges.push_back(R(site, a, truth, noise(rng)));
+      for (size_t a = 0; a < site.anchors.size(); ++a)
+        e.ranges.push_back(R(site, a, truth, noise(rng)));
       EngineOutput out;
       ASSERT_TRUE(engine.Push(e, t, &out).ok());
       ASSERT_EQ(out.fixes.size(), 1u);
@@ -129,9 +130,10 @@ TEST(Engine3D, UnderACeilingOfFourAnchorsTheHeightIsSolvedAndBeatsANaive2DSolve)
     ++n;
   }
   const double ours = std::sqrt(ours_sq / n), naive = std::sqrt(naive_sq / n);
-  std::printf("ceiling, 4 anchors at 3 m, tag 0.1-2.1 m: 2D RMSE ours %.3f m, naive 2D %.3f m; "
-              "height RMSE %.3f m, mean sigma_z %.3f m (n %d)\n",
-              ours, naive, std::sqrt(z_sq / n), sigma_z_sum / n, n);
+  std::printf(
+      "ceiling, 4 anchors at 3 m, tag 0.1-2.1 m: 2D RMSE ours %.3f m, naive 2D %.3f m; "
+      "height RMSE %.3f m, mean sigma_z %.3f m (n %d)\n",
+      ours, naive, std::sqrt(z_sq / n), sigma_z_sum / n, n);
   EXPECT_GT(n, 1100);
   EXPECT_LT(ours, 0.6 * naive);  // measured 0.040 vs 0.079 m (seed 11)
   EXPECT_LT(std::sqrt(z_sq / n), 0.6 * std::sqrt(1.0 / 3.0));  // truth's own spread about 1.1 m
@@ -200,10 +202,10 @@ TEST(Engine3D, OneAnchorAtATimeUpdatesTheTrackAtEveryRangeAndBeatsEpochGrouping)
     }
     const double single_rmse = std::sqrt(single_sq / single_fixes);
     const double grouped_rmse = std::sqrt(grouped_sq / grouped_fixes);
-    std::printf("%s one anchor a report: %d fixes of %d reports, RMSE %.3f m; 0.2 s epochs: %d "
-                "fixes, RMSE %.3f m\n",
-                three_d ? "3D" : "2D", single_fixes, reports, single_rmse, grouped_fixes,
-                grouped_rmse);
+    std::printf(
+        "%s one anchor a report: %d fixes of %d reports, RMSE %.3f m; 0.2 s epochs: %d "
+        "fixes, RMSE %.3f m\n",
+        three_d ? "3D" : "2D", single_fixes, reports, single_rmse, grouped_fixes, grouped_rmse);
     EXPECT_GE(single_fixes, static_cast<int>(0.98 * reports));
     EXPECT_LT(single_rmse, grouped_rmse);
     if (three_d) {

@@ -1,9 +1,9 @@
 #include "core/engine.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "core/ranging.h"
 
@@ -37,7 +37,8 @@ RangeEpoch Epoch(const Site& site, const std::string& tag, double t, const Vec3&
   RangeEpoch e;
   e.tag = tag;
   e.t = t;
-  for (const Anchor& a : site.anchors) e.ranges.push_back({a.id, (p - a.pos).norm() + n(*rng), {}, {}});
+  for (const Anchor& a : site.anchors)
+    e.ranges.push_back({a.id, (p - a.pos).norm() + n(*rng), {}, {}});
   return e;
 }
 
@@ -88,7 +89,8 @@ TEST(Engine, UnlistedTagIsCreatedUnlessStrict) {
   {
     Engine engine(Hall());
     EngineOutput out;
-    ASSERT_TRUE(engine.Push(Epoch(engine.site(), "stranger", 1.0, Vec3(3, 3, 1), &rng), 1.0, &out).ok());
+    ASSERT_TRUE(
+        engine.Push(Epoch(engine.site(), "stranger", 1.0, Vec3(3, 3, 1), &rng), 1.0, &out).ok());
     EXPECT_EQ(engine.KindOf("stranger"), TagKind::kUnknown);
     EXPECT_NE(engine.Latest("stranger"), nullptr);
   }
@@ -96,7 +98,8 @@ TEST(Engine, UnlistedTagIsCreatedUnlessStrict) {
   strict.strict_tags = true;
   Engine engine(Hall(), strict);
   EngineOutput out;
-  const Status st = engine.Push(Epoch(engine.site(), "stranger", 1.0, Vec3(3, 3, 1), &rng), 1.0, &out);
+  const Status st =
+      engine.Push(Epoch(engine.site(), "stranger", 1.0, Vec3(3, 3, 1), &rng), 1.0, &out);
   EXPECT_FALSE(st.ok());
   EXPECT_NE(st.message().find("tag"), std::string::npos);
 }
@@ -122,7 +125,7 @@ TEST(Engine, TwrExchangesOfOneTimeFormOneEpoch) {
   EXPECT_TRUE(out.fixes.empty());  // the epoch is still open
   engine.Tick(50.01, &out);        // before the 50 ms window
   EXPECT_TRUE(out.fixes.empty());
-  engine.Tick(50.06, &out);        // after it
+  engine.Tick(50.06, &out);  // after it
   ASSERT_EQ(out.fixes.size(), 1u);
   EXPECT_EQ(out.fixes[0].source, FixSource::kTwr);
   EXPECT_EQ(out.fixes[0].anchors, 6);

@@ -73,8 +73,7 @@ TEST(HeightSolver, FindsTheTagBelowTheCeilingNotItsMirrorImage) {
 TEST(HeightSolver, RefusesTooFewAnchorsCollinearAnchorsAndBadInput) {
   std::vector<RangeObservation> obs;
   for (const Vec3& a : Ceiling()) obs.push_back(RangeObservation{a, 8.0, kSigma});
-  EXPECT_EQ(SolveToaHeight(obs.data(), 3, SolverOptions(), {}).status,
-            SolveStatus::kTooFewAnchors);
+  EXPECT_EQ(SolveToaHeight(obs.data(), 3, SolverOptions(), {}).status, SolveStatus::kTooFewAnchors);
   std::vector<RangeObservation> line = obs;
   for (int i = 0; i < 4; ++i) line[static_cast<size_t>(i)].anchor = Vec3(5.0 * i, 0, 4);
   EXPECT_EQ(SolveToaHeight(line.data(), 4, SolverOptions(), {}).status,
@@ -107,9 +106,10 @@ TEST(HeightSolver, HeightBelowCoplanarAnchorsIsWithinItsCramerRaoBound) {
         ++n;
       }
       const double rmse = std::sqrt(sum_sq / n);
-      std::printf("%d anchors, tag (%.0f, %.0f, %.1f): height RMSE %.4f m, CRB %.4f m (%.3fx), "
-                  "bias %+.4f m, %d failed\n",
-                  n_anchors, p.x(), p.y(), p.z(), rmse, crb, rmse / crb, sum / n, failed);
+      std::printf(
+          "%d anchors, tag (%.0f, %.0f, %.1f): height RMSE %.4f m, CRB %.4f m (%.3fx), "
+          "bias %+.4f m, %d failed\n",
+          n_anchors, p.x(), p.y(), p.z(), rmse, crb, rmse / crb, sum / n, failed);
       EXPECT_EQ(failed, 0);
       EXPECT_LT(rmse, 1.2 * crb);
     }
@@ -150,7 +150,7 @@ TEST(HeightSolver, APriorKeepsTheHeightWhereTheRangesCannotTellIt) {
     const auto obs = Ranges(anchors, p, &rng);
     const Solution s = SolveToaHeight(obs.data(), 6, SolverOptions(), ho);
     ASSERT_TRUE(s.ok()) << SolveStatusName(s.status);
-    EXPECT_LT(s.pos.z(), 1.0);  // still on the tags' side
+    EXPECT_LT(s.pos.z(), 1.0);                      // still on the tags' side
     EXPECT_LE(std::sqrt(s.cov(2, 2)), 1.0 + 1e-9);  // no worse than the prior
     xy_sq += (s.pos - p).head<2>().squaredNorm();
   }

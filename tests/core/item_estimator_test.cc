@@ -6,7 +6,6 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
-
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -21,7 +20,8 @@ constexpr double kSigma = 0.05;
 constexpr double kHeight = 1.0;
 
 std::vector<Vec3> HallAnchors() {
-  return {{0, 0, 6}, {20, 0, 6}, {20, 14, 6}, {0, 14, 6}, {10, 0, 6}, {10, 14, 6}, {0, 7, 6}, {20, 7, 6}};
+  return {{0, 0, 6},  {20, 0, 6},  {20, 14, 6}, {0, 14, 6},
+          {10, 0, 6}, {10, 14, 6}, {0, 7, 6},   {20, 7, 6}};
 }
 
 // One epoch of ranges to `anchors` from p; bias[i] is added to range i (NLOS), hint[i] hinted.
@@ -106,8 +106,8 @@ TEST(ItemEstimator, LongDwellIsWithinOnePointTwoTimesTheBatchBoundOfItsLinks) {
   }
   const double rmse = std::sqrt(sq / seeds);
   const double bound = std::sqrt(Crb2(truth, HallAnchors(), epochs).trace());
-  std::printf("item at rest, %d epochs: RMSE %.2f mm, CRB %.2f mm, ratio %.3f\n", epochs, rmse * 1e3,
-              bound * 1e3, rmse / bound);
+  std::printf("item at rest, %d epochs: RMSE %.2f mm, CRB %.2f mm, ratio %.3f\n", epochs,
+              rmse * 1e3, bound * 1e3, rmse / bound);
   EXPECT_LT(rmse, 1.2 * bound);
 }
 

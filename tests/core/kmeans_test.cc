@@ -29,7 +29,8 @@ TEST(KMeans, ClusterCentresLandOnTheStaticTargets) {
   const KMeansResult r = KMeans(pts, 3);
   ASSERT_TRUE(r.ok);
   EXPECT_TRUE(r.converged);
-  // Each centre is a mean of 500 fixes: standard error 0.1 / sqrt(500) = 4.5 mm per axis; allow 2 cm.
+  // Each centre is a mean of 500 fixes: standard error 0.1 / sqrt(500) = 4.5 mm per axis; allow 2
+  // cm.
   for (const Vec2& t : kTargets) {
     double best = 1e9;
     for (const Vec2& c : r.centres) best = std::min(best, (c - t).norm());

@@ -52,12 +52,14 @@ TEST(PointInPolygon, TreatsTheNotchOfAConcavePolygonAsOutside) {
 
 TEST(SignedDistanceToPolygon, IsPositiveInsideAndNegativeOutside) {
   const auto sq = Square(0, 0, 10, 10, true);
-  // (5, 5) is 5 from every side; (12, 5) is 2 right of x = 10; (13, 14) is 5 from the corner (10, 10).
+  // (5, 5) is 5 from every side; (12, 5) is 2 right of x = 10; (13, 14) is 5 from the corner (10,
+  // 10).
   EXPECT_DOUBLE_EQ(SignedDistanceToPolygon(sq, Vec2(5, 5)), 5.0);
   EXPECT_DOUBLE_EQ(SignedDistanceToPolygon(sq, Vec2(9, 5)), 1.0);
   EXPECT_DOUBLE_EQ(SignedDistanceToPolygon(sq, Vec2(12, 5)), -2.0);
   EXPECT_DOUBLE_EQ(SignedDistanceToPolygon(sq, Vec2(13, 14)), -5.0);
-  // In the U's notch at (3, 4): 1 m from each inner wall x = 2 and x = 4, and 2 from the floor y = 2.
+  // In the U's notch at (3, 4): 1 m from each inner wall x = 2 and x = 4, and 2 from the floor y
+  // = 2.
   EXPECT_DOUBLE_EQ(SignedDistanceToPolygon(UShape(), Vec2(3, 4)), -1.0);
   // In the left arm at (1, 4): 1 from x = 0 and from x = 2.
   EXPECT_DOUBLE_EQ(SignedDistanceToPolygon(UShape(), Vec2(1, 4)), 1.0);
@@ -150,7 +152,7 @@ TEST(ProjectOntoAisle, GivesAlongTrackLateralOffsetAndDistancesToTheEnds) {
   EXPECT_NEAR((m.projected - Vec2(7, 5)).norm(), 0.0, 1e-12);
   EXPECT_NEAR(m.along, 7.0, 1e-12);
   EXPECT_NEAR(m.lateral, 0.8, 1e-12);  // left of +x
-  EXPECT_TRUE(m.within_width);          // 0.8 <= 2 / 2
+  EXPECT_TRUE(m.within_width);         // 0.8 <= 2 / 2
   EXPECT_NEAR(m.to_segment_start, 7.0, 1e-12);
   EXPECT_NEAR(m.to_segment_end, 13.0, 1e-12);
   EXPECT_NEAR(m.to_turn, 7.0, 1e-12);  // the nearer end
@@ -165,10 +167,10 @@ TEST(ProjectOntoAisle, MeasuresAlongAnLShapedLaneAndTheDistanceToItsTurn) {
   const Aisle aisle{"L", {{0, 0}, {10, 0}, {10, 8}}, 2.0};
   const LaneMatch m = ProjectOntoAisle(aisle, Vec2(10.5, 3));
   EXPECT_EQ(m.segment, 1);
-  EXPECT_NEAR(m.along, 13.0, 1e-12);      // 10 + 3
-  EXPECT_NEAR(m.lateral, -0.5, 1e-12);    // east of a northbound segment is its right
+  EXPECT_NEAR(m.along, 13.0, 1e-12);    // 10 + 3
+  EXPECT_NEAR(m.lateral, -0.5, 1e-12);  // east of a northbound segment is its right
   EXPECT_NEAR(m.to_segment_start, 3.0, 1e-12);
-  EXPECT_NEAR(m.to_turn, 3.0, 1e-12);     // the corner at along 10
+  EXPECT_NEAR(m.to_turn, 3.0, 1e-12);  // the corner at along 10
   EXPECT_EQ(m.direction, Vec2(0, 1));
   // Beyond the end (10, 8) by 0.5: the projection is the end point, the offset 0.5.
   const LaneMatch e = ProjectOntoAisle(aisle, Vec2(10, 8.5));
@@ -317,10 +319,11 @@ TEST(LosIndex, CrossingsMeasureThePathInsideEachPrismAndThroughItsGoods) {
   for (Vec2& v : site.shelves[1].polygon) v += Vec2(10, 0);
   const LosIndex index(site);
   std::vector<ShelfCrossing> c;
-  // Level at z = 1 along y = 5 from x = 0 to 20: 2 m inside R (all of it deeper than 0.5 m below the
-  // top), and through the U's two arms at y = 5 (x 10..12 and 14..16): 4 m, none in the notch.
+  // Level at z = 1 along y = 5 from x = 0 to 20: 2 m inside R (all of it deeper than 0.5 m below
+  // the top), and through the U's two arms at y = 5 (x 10..12 and 14..16): 4 m, none in the notch.
   ASSERT_EQ(index.Crossings(Vec3(0, 5, 1), Vec3(20, 5, 1), 0.5, &c), 2);
-  std::sort(c.begin(), c.end(), [](const ShelfCrossing& a, const ShelfCrossing& b) { return a.shelf < b.shelf; });
+  std::sort(c.begin(), c.end(),
+            [](const ShelfCrossing& a, const ShelfCrossing& b) { return a.shelf < b.shelf; });
   EXPECT_NEAR(c[0].length, 2.0, 1e-9);
   EXPECT_NEAR(c[0].deep_length, 2.0, 1e-9);
   EXPECT_NEAR(c[0].depth, 4.0, 1e-9);

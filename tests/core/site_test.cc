@@ -119,7 +119,8 @@ TEST(ParseSite, ReadsTagsAboveAnchorsAndWritesItBack) {
 TEST(ParseSite, LeavesTheSiteUnchangedOnError) {
   Site site;
   site.name = "before";
-  EXPECT_FALSE(ParseSite(R"({"bounds": {"min": [0, 0], "max": [1, 1]}, "anchors": []})", &site).ok());
+  EXPECT_FALSE(
+      ParseSite(R"({"bounds": {"min": [0, 0], "max": [1, 1]}, "anchors": []})", &site).ok());
   EXPECT_EQ(site.name, "before");
 }
 
@@ -138,8 +139,10 @@ TEST(ParseSite, NamesTheJsonPathOfEveryInlineError) {
       {"{\"bounds\": ", "site: invalid JSON"},
       {R"({"anchors": []})", "bounds: missing"},
       {R"({"bounds": {"min": [0, 0], "max": [9, 9]}})", "anchors: missing"},
-      {R"({"bounds": {"min": [0], "max": [9, 9]}, "anchors": []})", "bounds.min: expected 2 numbers"},
-      {R"({"bounds": {"min": [0, 0], "max": [9, 9]}, "anchors": {}})", "anchors: expected an array"},
+      {R"({"bounds": {"min": [0], "max": [9, 9]}, "anchors": []})",
+       "bounds.min: expected 2 numbers"},
+      {R"({"bounds": {"min": [0, 0], "max": [9, 9]}, "anchors": {}})",
+       "anchors: expected an array"},
       {R"({"bounds": {"min": [0, 0], "max": [9, 9]}, "anchors": [{"id": "a", "pos": [0, "x", 3]}]})",
        "anchors[0].pos: expected 3 numbers"},
       {R"({"bounds": {"min": [0, 0], "max": [9, 9]}, "anchors": [{"pos": [0, 0, 3]}]})",
@@ -156,15 +159,20 @@ TEST(ParseSite, NamesTheJsonPathOfEveryInlineError) {
        "shelves[0].height: expected a positive finite number"},
       {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [2, 0]], "height": 1}]})"),
        "shelves[0].polygon: the polygon has no area"},
-      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": 1.2}]})"),
+      {(head +
+        R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": 1.2}]})"),
        "shelves[0].levels: expected an array of heights"},
-      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, "x"]}]})"),
+      {(head +
+        R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, "x"]}]})"),
        "shelves[0].levels[1]: expected a number"},
-      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 2, 1.5]}]})"),
+      {(head +
+        R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 2, 1.5]}]})"),
        "shelves[0].levels[2]: expected heights in ascending order"},
-      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [-0.1]}]})"),
+      {(head +
+        R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [-0.1]}]})"),
        "shelves[0].levels[0]: expected a height >= 0 and below the shelf's height"},
-      {(head + R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 5]}]})"),
+      {(head +
+        R"(, "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 5]}]})"),
        "shelves[0].levels[1]: expected a height >= 0 and below the shelf's height"},
       {(head + R"(, "aisles": [{"id": "a", "polyline": [[0, 0]], "width": 1}]})"),
        "aisles[0].polyline: a polyline needs at least 2 points"},
@@ -239,7 +247,8 @@ TEST(ParseSite, NamesThePathOfEachBrokenFileInTestData) {
 TEST(ValidateSite, ChecksASiteBuiltInCode) {
   Site site;
   site.bounds_max = Vec2(10, 10);
-  site.anchors = {{"a", Vec3(0, 0, 3), 0.0}, {"b", Vec3(10, 0, 3), 0.0}, {"c", Vec3(0, 10, 3), 0.0}};
+  site.anchors = {
+      {"a", Vec3(0, 0, 3), 0.0}, {"b", Vec3(10, 0, 3), 0.0}, {"c", Vec3(0, 10, 3), 0.0}};
   EXPECT_TRUE(ValidateSite(site).ok());
   site.anchors[1].pos.x() = std::nan("");
   EXPECT_EQ(ValidateSite(site).message().rfind("anchors[1].pos", 0), 0u);
@@ -312,7 +321,8 @@ TEST(ParseSite, ReadsAShelfsLevelsAndWritesThemBack) {
   const Status s = ParseSite(R"({"bounds": {"min": [0, 0], "max": [9, 9]},
       "anchors": [{"id": "a", "pos": [0, 0, 3]}, {"id": "b", "pos": [9, 0, 3]}, {"id": "c", "pos": [0, 9, 3]}],
       "shelves": [{"id": "s", "polygon": [[0, 0], [1, 0], [1, 1]], "height": 5, "levels": [0, 1.2, 2.4]},
-                  {"id": "t", "polygon": [[2, 0], [3, 0], [3, 1]], "height": 2}]})", &site);
+                  {"id": "t", "polygon": [[2, 0], [3, 0], [3, 1]], "height": 2}]})",
+                             &site);
   ASSERT_TRUE(s.ok()) << s.message();
   ASSERT_EQ(site.shelves.size(), 2u);
   EXPECT_EQ(site.shelves[0].levels, (std::vector<double>{0.0, 1.2, 2.4}));
@@ -353,7 +363,8 @@ void ExpectReferencesInFreeSpace(const Site& site) {
     const Vec2 p(t.pos->x(), t.pos->y());
     EXPECT_GE(p.x(), site.bounds_min.x()) << t.id;
     EXPECT_LE(p.y(), site.bounds_max.y()) << t.id;
-    for (const Shelf& s : site.shelves) EXPECT_FALSE(PointInPolygon(s.polygon, p)) << t.id << " in " << s.id;
+    for (const Shelf& s : site.shelves)
+      EXPECT_FALSE(PointInPolygon(s.polygon, p)) << t.id << " in " << s.id;
   }
 }
 
@@ -422,7 +433,8 @@ TEST(ConfigSites, GreenhouseHasThePapersAnchorsAndEightPointsBetweenRows) {
   EXPECT_EQ(refs, 8);
   EXPECT_GE(agvs, 1);
   // Rows 10.2 m long and 0.6 m wide: each row's footprint is a 10.2 x 0.6 rectangle (area 6.12).
-  for (const Shelf& s : site.shelves) EXPECT_NEAR(std::abs(PolygonSignedArea(s.polygon)), 6.12, 1e-9) << s.id;
+  for (const Shelf& s : site.shelves)
+    EXPECT_NEAR(std::abs(PolygonSignedArea(s.polygon)), 6.12, 1e-9) << s.id;
   ExpectReferencesInFreeSpace(site);
   ExpectRoundTrip(site);
 }

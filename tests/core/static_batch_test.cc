@@ -16,13 +16,15 @@ constexpr double kSigma = 0.05;
 constexpr double kHeight = 1.0;
 
 std::vector<Vec3> HallAnchors() {
-  return {{0, 0, 3}, {20, 0, 3}, {20, 14, 3}, {0, 14, 3}, {10, 0, 3}, {10, 14, 3}, {0, 7, 3}, {20, 7, 3}};
+  return {{0, 0, 3},  {20, 0, 3},  {20, 14, 3}, {0, 14, 3},
+          {10, 0, 3}, {10, 14, 3}, {0, 7, 3},   {20, 7, 3}};
 }
 
 std::vector<RangeObservation> Epoch(const Vec3& p, std::mt19937_64* rng) {
   std::normal_distribution<double> noise(0.0, kSigma);
   std::vector<RangeObservation> obs;
-  for (const Vec3& a : HallAnchors()) obs.push_back({a, (p - a).norm() + noise(*rng), kSigma, false});
+  for (const Vec3& a : HallAnchors())
+    obs.push_back({a, (p - a).norm() + noise(*rng), kSigma, false});
   return obs;
 }
 
@@ -108,8 +110,8 @@ TEST(StaticBatch, ThreeDimensionalDwellNeedsAnchorsOffThePlane) {
 
 TEST(StaticBatch, BiasSigmaKeepsTheCovarianceFromShrinkingAsOneOverN) {
   // 1000 epochs at sigma 5 cm, bias_sigma 3 cm, no loss (weights 1): with s_j = N u_j / sigma^2 and
-  // A = N sum u u^T / sigma^2 the bias term A^-1 (sum s s^T) A^-1 sigma_b^2 is sigma_b^2 (sum u u^T)^-1,
-  // the single-epoch bound at sigma = 3 cm. So trace = CRB_1000(5 cm) + CRB_1(3 cm).
+  // A = N sum u u^T / sigma^2 the bias term A^-1 (sum s s^T) A^-1 sigma_b^2 is sigma_b^2 (sum u
+  // u^T)^-1, the single-epoch bound at sigma = 3 cm. So trace = CRB_1000(5 cm) + CRB_1(3 cm).
   const Vec3 truth(6.0, 10.0, kHeight);
   std::mt19937_64 rng(12);
   std::vector<std::vector<RangeObservation>> epochs;
@@ -128,7 +130,8 @@ TEST(StaticBatch, BiasSigmaKeepsTheCovarianceFromShrinkingAsOneOverN) {
 }
 
 TEST(StaticBatch, EmptyOrTooFewAnchorsIsReported) {
-  EXPECT_EQ(EstimateStaticPosition({}, kHeight, StaticOptions{}).status, SolveStatus::kTooFewAnchors);
+  EXPECT_EQ(EstimateStaticPosition({}, kHeight, StaticOptions{}).status,
+            SolveStatus::kTooFewAnchors);
   std::mt19937_64 rng(1);
   auto e = Epoch(Vec3(3, 3, kHeight), &rng);
   e.resize(2);

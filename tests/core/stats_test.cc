@@ -1,10 +1,10 @@
 #include "core/stats.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <limits>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 namespace rtls::core {
 namespace {
@@ -28,8 +28,8 @@ TEST(ErrorStats, EmptyInputGivesZerosAndNoNaN) {
 TEST(ErrorStats, FourErrorsGiveHandDerivedFigures) {
   // errors (unsorted) 0.04, 0.01, 0.03, 0.02:
   // mean = 0.10 / 4 = 0.025; rmse = sqrt((1 + 4 + 9 + 16) e-4 / 4) = sqrt(7.5e-4) = 0.0273861;
-  // CEP50: h = 3 * 0.5 = 1.5 -> 0.02 + 0.5 * 0.01 = 0.025; CEP95: h = 2.85 -> 0.03 + 0.85 * 0.01 = 0.0385;
-  // within 0.025: {0.01, 0.02} = 0.5; within 0.03: three of four = 0.75 (<= is inclusive).
+  // CEP50: h = 3 * 0.5 = 1.5 -> 0.02 + 0.5 * 0.01 = 0.025; CEP95: h = 2.85 -> 0.03 + 0.85 * 0.01 =
+  // 0.0385; within 0.025: {0.01, 0.02} = 0.5; within 0.03: three of four = 0.75 (<= is inclusive).
   const ErrorStats s = ComputeErrorStats({0.04, 0.01, 0.03, 0.02}, {0.025, 0.03, 1.0});
   EXPECT_EQ(s.n, 4);
   EXPECT_NEAR(s.mean, 0.025, 1e-15);
@@ -74,8 +74,8 @@ TEST(Quantile, InterpolatesBetweenOrderStatisticsAndClampsP) {
 }
 
 TEST(EmpiricalCdf, FivePointsOfFiveErrorsAreTheOrderStatistics) {
-  // errors 5, 1, 4, 2, 3 with 5 points: q = 0, .25, .5, .75, 1 -> h = 0..4, exactly the order statistics
-  // 1..5, and the share <= each is 1/5 .. 5/5.
+  // errors 5, 1, 4, 2, 3 with 5 points: q = 0, .25, .5, .75, 1 -> h = 0..4, exactly the order
+  // statistics 1..5, and the share <= each is 1/5 .. 5/5.
   const auto cdf = EmpiricalCdf({5, 1, 4, 2, 3}, 5);
   ASSERT_EQ(cdf.size(), 5u);
   for (int k = 0; k < 5; ++k) {
@@ -85,7 +85,8 @@ TEST(EmpiricalCdf, FivePointsOfFiveErrorsAreTheOrderStatistics) {
 }
 
 TEST(EmpiricalCdf, InterpolatedPointsCountTheShareAtOrBelow) {
-  // errors {1, 2} with 3 points: q = 0 -> 1 (share 0.5), q = 0.5 -> 1.5 (share 0.5), q = 1 -> 2 (share 1).
+  // errors {1, 2} with 3 points: q = 0 -> 1 (share 0.5), q = 0.5 -> 1.5 (share 0.5), q = 1 -> 2
+  // (share 1).
   const auto cdf = EmpiricalCdf({2, 1}, 3);
   ASSERT_EQ(cdf.size(), 3u);
   EXPECT_DOUBLE_EQ(cdf[0].first, 1.0);

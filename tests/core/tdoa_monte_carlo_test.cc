@@ -1,13 +1,13 @@
 // Monte Carlo of the TDOA arrivals solver against the Cramer-Rao bound, and under NLOS.
 // Fixed seeds; the figures printed here are the ones quoted in the commit / README.
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <gtest/gtest.h>
 
 #include "core/bounds.h"
 #include "core/stats.h"
@@ -63,7 +63,8 @@ std::vector<ArrivalObservation> Blink(const std::vector<Vec3>& anchors, const Ve
     std::vector<int> idx(anchors.size());
     for (std::size_t i = 0; i < idx.size(); ++i) idx[i] = static_cast<int>(i);
     std::shuffle(idx.begin(), idx.end(), rng);
-    for (int k = 0; k < nlos_count; ++k) pick[static_cast<std::size_t>(idx[static_cast<std::size_t>(k)])] = true;
+    for (int k = 0; k < nlos_count; ++k)
+      pick[static_cast<std::size_t>(idx[static_cast<std::size_t>(k)])] = true;
   }
   std::vector<ArrivalObservation> obs;
   if (nlos != nullptr) nlos->assign(anchors.size(), false);
@@ -79,9 +80,9 @@ std::vector<ArrivalObservation> Blink(const std::vector<Vec3>& anchors, const Ve
 }
 
 struct McResult {
-  double rmse = 0.0;      // m, over all fixes (horizontal for 2D, 3D for 3D)
-  double crb_rmse = 0.0;  // m, sqrt of the mean trace of the bound over the same points
-  double bounds_h_rmse = 0.0;  // the same from core/bounds.h
+  double rmse = 0.0;                // m, over all fixes (horizontal for 2D, 3D for 3D)
+  double crb_rmse = 0.0;            // m, sqrt of the mean trace of the bound over the same points
+  double bounds_h_rmse = 0.0;       // the same from core/bounds.h
   double max_bound_mismatch = 0.0;  // max relative difference of this test's CRB and bounds.h's
   int failed = 0;
   int rejected = 0;  // fixes with at least one observation rejected
@@ -159,9 +160,9 @@ McResult RunLos(bool three_d, int fixes, OutlierRejection rejection = OutlierRej
 }
 
 TEST(TdoaMonteCarlo, LosRmseIn2DIsWithinTenPercentOfTheCramerRaoBound) {
-  // 2000 fixes, 100 at each of 20 points, sigma 0.05 m per arrival. The ML estimator is efficient at
-  // this SNR (ranges of metres against 5 cm), so RMSE / CRB should be 1 within the Monte Carlo error
-  // of about 1 / sqrt(2 * 2000) = 1.6 %; 10 % is the requirement.
+  // 2000 fixes, 100 at each of 20 points, sigma 0.05 m per arrival. The ML estimator is efficient
+  // at this SNR (ranges of metres against 5 cm), so RMSE / CRB should be 1 within the Monte Carlo
+  // error of about 1 / sqrt(2 * 2000) = 1.6 %; 10 % is the requirement.
   const McResult r = RunLos(false, 2000);
   std::printf("2D LOS: RMSE %.4f m, CRB %.4f m (bounds.h %.4f m), ratio %.3f, failed %d\n", r.rmse,
               r.crb_rmse, r.bounds_h_rmse, r.rmse / r.crb_rmse, r.failed);
@@ -191,10 +192,11 @@ TEST(TdoaMonteCarlo, LosWithRejectionOnStaysWithinTwoPercentOfTheBound) {
   for (const bool three_d : {false, true}) {
     const McResult on = RunLos(three_d, 20000, OutlierRejection::kAuto, Form::kArrivals, 31);
     const McResult off = RunLos(three_d, 20000, OutlierRejection::kNone, Form::kArrivals, 31);
-    std::printf("%s LOS arrivals, rejection auto: RMSE %.4f m, CRB %.4f m, ratio %.4f (off %.4f), "
-                "fixes with a rejection %d of 20000\n",
-                three_d ? "3D" : "2D", on.rmse, on.crb_rmse, on.rmse / on.crb_rmse,
-                off.rmse / off.crb_rmse, on.rejected);
+    std::printf(
+        "%s LOS arrivals, rejection auto: RMSE %.4f m, CRB %.4f m, ratio %.4f (off %.4f), "
+        "fixes with a rejection %d of 20000\n",
+        three_d ? "3D" : "2D", on.rmse, on.crb_rmse, on.rmse / on.crb_rmse, off.rmse / off.crb_rmse,
+        on.rejected);
     // Seen: 2D 1.0110 (off 1.0002), 83 fixes with a rejection; 3D 1.0116 (off 0.9981), 79. Before
     // the shared estimator: 2D 1.0313 with 390, 3D 1.0490 with 356.
     EXPECT_EQ(on.failed, 0);
@@ -212,11 +214,12 @@ TEST(TdoaMonteCarlo, PairsSharingAnchorsAreWhitenedAndReachTheBound) {
   for (const Form form : {Form::kStarPairs, Form::kChainPairs}) {
     for (const OutlierRejection rej : {OutlierRejection::kNone, OutlierRejection::kAuto}) {
       const McResult r = RunLos(false, 20000, rej, form, 32);
-      std::printf("2D LOS %s pairs, rejection %s: RMSE %.4f m, CRB %.4f m, ratio %.4f, "
-                  "fixes with a rejection %d\n",
-                  form == Form::kStarPairs ? "star" : "chain",
-                  rej == OutlierRejection::kNone ? "none" : "auto", r.rmse, r.crb_rmse,
-                  r.rmse / r.crb_rmse, r.rejected);
+      std::printf(
+          "2D LOS %s pairs, rejection %s: RMSE %.4f m, CRB %.4f m, ratio %.4f, "
+          "fixes with a rejection %d\n",
+          form == Form::kStarPairs ? "star" : "chain",
+          rej == OutlierRejection::kNone ? "none" : "auto", r.rmse, r.crb_rmse, r.rmse / r.crb_rmse,
+          r.rejected);
       EXPECT_EQ(r.failed, 0);
       // Seen: star none 0.9990, auto 1.0047; chain none 0.9990, auto 1.0276 (a rejected chain pair
       // costs more than a rejected star pair). Before (independent weights): star 1.2263 / 1.2483,
@@ -233,7 +236,7 @@ TEST(TdoaMonteCarlo, PairsSharingAnchorsAreWhitenedAndReachTheBound) {
 
 struct NlosResult {
   ErrorStats stats;
-  double los_crb = 0.0;  // m, the all-LOS bound over the same points
+  double los_crb = 0.0;      // m, the all-LOS bound over the same points
   double oracle_rmse = 0.0;  // m, the LOS arrivals alone solved without rejection (ok ones)
   int fixes = 0;
   int failed = 0;
@@ -288,7 +291,8 @@ NlosResult RunNlos(int n_anchors, double share, OutlierRejection rejection, int 
     }
     SolverOptions plain = o;
     plain.rejection = OutlierRejection::kNone;
-    const Solution so = SolveTdoaArrivals2D(los.data(), static_cast<int>(los.size()), truth.z(), plain);
+    const Solution so =
+        SolveTdoaArrivals2D(los.data(), static_cast<int>(los.size()), truth.z(), plain);
     if (so.ok()) {
       oracle_sq += (so.pos - truth).head<2>().squaredNorm();
       ++oracle_n;
@@ -309,7 +313,8 @@ void Print(const char* name, const NlosResult& r) {
       r.nlos_rejected, r.los_rejected);
   std::printf("  within 0.5 m by NLOS count:");
   for (int k = 0; k <= kMaxAnchorsPerEpoch; ++k) {
-    if (r.blinks_by_nlos[k] > 0) std::printf(" %d: %d/%d", k, r.good_by_nlos[k], r.blinks_by_nlos[k]);
+    if (r.blinks_by_nlos[k] > 0)
+      std::printf(" %d: %d/%d", k, r.good_by_nlos[k], r.blinks_by_nlos[k]);
   }
   std::printf("\n");
 }

@@ -1,11 +1,11 @@
 #include "core/tdoa_solver.h"
 
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <cmath>
 #include <random>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <gtest/gtest.h>
 
 namespace rtls::core {
 namespace {
@@ -20,8 +20,8 @@ constexpr double kT0 = 0.01;  // s, the blink's emission time in the anchors' cl
 
 // Arrivals of a blink from p, with per-anchor extra path (noise or NLOS delay) in metres.
 std::vector<ArrivalObservation> Arrivals(const std::vector<Vec3>& anchors, const Vec3& p,
-                                         const std::vector<double>& extra = {},
-                                         double sigma = 0.05, double t0 = kT0) {
+                                         const std::vector<double>& extra = {}, double sigma = 0.05,
+                                         double t0 = kT0) {
   std::vector<ArrivalObservation> obs;
   for (std::size_t i = 0; i < anchors.size(); ++i) {
     const double e = i < extra.size() ? extra[i] : 0.0;
@@ -144,11 +144,13 @@ TEST(TdoaArrivalResidual, JacobianMatchesCentralDifferences) {
     Vec3 dp = Vec3::Zero();
     dp(k) = h;
     const double num = -(TdoaArrivalResidual(a, 12.0, p + dp, b, nullptr) -
-                         TdoaArrivalResidual(a, 12.0, p - dp, b, nullptr)) / (2 * h);
+                         TdoaArrivalResidual(a, 12.0, p - dp, b, nullptr)) /
+                       (2 * h);
     EXPECT_NEAR(jac(k), num, 1e-8) << "coordinate " << k;
   }
   const double num_b = -(TdoaArrivalResidual(a, 12.0, p, b + h, nullptr) -
-                         TdoaArrivalResidual(a, 12.0, p, b - h, nullptr)) / (2 * h);
+                         TdoaArrivalResidual(a, 12.0, p, b - h, nullptr)) /
+                       (2 * h);
   EXPECT_NEAR(jac(3), num_b, 1e-8);
 }
 
@@ -169,16 +171,16 @@ TEST(TdoaPairResidual, JacobianMatchesCentralDifferences) {
 }
 
 TEST(TdoaPairs, PairsAndArrivalsAgreeOnNoiselessData) {
-  // Pairs against anchor 0 (dd = |p - a_i| - |p - a_0|) and a chain 1-2, 2-3, ...: both the star and the
-  // chain connect every anchor, so both starts see all of them.
+  // Pairs against anchor 0 (dd = |p - a_i| - |p - a_0|) and a chain 1-2, 2-3, ...: both the star
+  // and the chain connect every anchor, so both starts see all of them.
   const std::vector<Vec3> anchors = Anchors8();
   const Vec3 truth(17.2, 4.4, 1.0);
   const auto arrivals = Arrivals(anchors, truth);
   std::vector<PairObservation> star;
   std::vector<PairObservation> chain;
   for (std::size_t i = 1; i < anchors.size(); ++i) {
-    star.push_back({anchors[0], anchors[i],
-                    (truth - anchors[i]).norm() - (truth - anchors[0]).norm(), 0.05});
+    star.push_back(
+        {anchors[0], anchors[i], (truth - anchors[i]).norm() - (truth - anchors[0]).norm(), 0.05});
     chain.push_back({anchors[i - 1], anchors[i],
                      (truth - anchors[i]).norm() - (truth - anchors[i - 1]).norm(), 0.05});
   }
@@ -214,8 +216,8 @@ TEST(TdoaPairs, OnePairIsTooFewAndDisconnectedPairsStillSolve) {
 }
 
 // The differenced form the solver does not use: d_i = rho_i - rho_r with the correlated covariance
-// diag(s_i^2) + s_r^2 1 1^T, whitened by Sherman-Morrison, Gauss-Newton in x, y. Returns the fix and
-// (J^T W J)^-1.
+// diag(s_i^2) + s_r^2 1 1^T, whitened by Sherman-Morrison, Gauss-Newton in x, y. Returns the fix
+// and (J^T W J)^-1.
 struct Differenced {
   Eigen::Vector2d pos;
   Eigen::Matrix2d cov;
@@ -277,7 +279,8 @@ TEST(TdoaArrivals, EmissionTimeNuisanceEqualsTheWhitenedDifferences) {
     for (std::size_t i = 0; i < obs.size(); ++i) obs[i].sigma = sigmas[i];
     const Solution s = SolveTdoaArrivals2D(obs.data(), 8, 1.0, Plain());
     ASSERT_TRUE(s.ok());
-    const Differenced dref = SolveDifferenced2D(obs, 1.0, s.pos.head<2>() + Eigen::Vector2d(0.3, -0.2));
+    const Differenced dref =
+        SolveDifferenced2D(obs, 1.0, s.pos.head<2>() + Eigen::Vector2d(0.3, -0.2));
     EXPECT_LT((s.pos.head<2>() - dref.pos).norm(), 1e-7) << "trial " << trial;
     EXPECT_LT((s.cov.topLeftCorner<2, 2>() - dref.cov).norm(), 1e-9 * dref.cov.norm() + 1e-12)
         << "trial " << trial;
@@ -291,8 +294,8 @@ SolverOptions Robust(OutlierRejection rejection) {
 }
 
 TEST(TdoaArrivals, AnNlosDelayOnTheReferenceAnchorIsRejectedAndTheReferenceRechosen) {
-  // Anchor 0 is nearest (|p - a_0| = 2.8 m, earliest); a 1.5 m NLOS delay on it shifts every difference
-  // to it. Rejection drops arrival 0 (bit 0) and the other seven give the truth exactly.
+  // Anchor 0 is nearest (|p - a_0| = 2.8 m, earliest); a 1.5 m NLOS delay on it shifts every
+  // difference to it. Rejection drops arrival 0 (bit 0) and the other seven give the truth exactly.
   const Vec3 truth(2.0, 1.5, 1.0);
   const auto obs = Arrivals(Anchors8(), truth, {1.5});
   const Solution plain = SolveTdoaArrivals2D(obs.data(), 8, 1.0, Plain());

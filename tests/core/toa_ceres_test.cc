@@ -15,7 +15,8 @@ namespace {
 
 // A 20 x 14 m hall with 6 anchors at 3 m (coplanar) and two at 5 m so 3D is observable.
 std::vector<Vec3> HallAnchors() {
-  return {{0, 0, 3}, {20, 0, 3}, {20, 14, 3}, {0, 14, 3}, {10, 0, 5}, {10, 14, 5}, {0, 7, 3}, {20, 7, 3}};
+  return {{0, 0, 3},  {20, 0, 3},  {20, 14, 3}, {0, 14, 3},
+          {10, 0, 5}, {10, 14, 5}, {0, 7, 3},   {20, 7, 3}};
 }
 
 std::vector<RangeObservation> Ranges(const std::vector<Vec3>& anchors, const Vec3& p, double sigma,
@@ -31,7 +32,8 @@ std::vector<RangeObservation> Ranges(const std::vector<Vec3>& anchors, const Vec
 TEST(ToaCeres, ExactRangesGiveTheTruePositionIn2D) {
   const Vec3 truth(6.5, 4.25, 1.2);
   const auto obs = Ranges(HallAnchors(), truth, 0.05, nullptr);
-  const Solution s = SolveToaCeres2D(obs.data(), static_cast<int>(obs.size()), 1.2, SolverOptions{});
+  const Solution s =
+      SolveToaCeres2D(obs.data(), static_cast<int>(obs.size()), 1.2, SolverOptions{});
   ASSERT_TRUE(s.ok()) << SolveStatusName(s.status);
   // Noise-free ranges: the minimum of the cost is the truth itself (up to the solver's tolerance).
   EXPECT_LT((s.pos - truth).norm(), 1e-6);
@@ -52,7 +54,8 @@ TEST(ToaCeres, ExactRangesGiveTheTruePositionIn3D) {
 }
 
 TEST(ToaCeres, CoplanarAnchorsStillSolve3DBelowThePlane) {
-  // All anchors at 3 m: the linear 3D start is singular, so the start falls back to 2D plus a z below.
+  // All anchors at 3 m: the linear 3D start is singular, so the start falls back to 2D plus a z
+  // below.
   std::vector<Vec3> anchors = {{0, 0, 3}, {20, 0, 3}, {20, 14, 3}, {0, 14, 3}, {10, 7, 3}};
   const Vec3 truth(4.0, 9.0, 0.8);
   const auto obs = Ranges(anchors, truth, 0.05, nullptr);
@@ -106,12 +109,14 @@ TEST(ToaCeres, BadInputIsReportedNotThrown) {
   const auto good = Ranges(HallAnchors(), Vec3(5, 5, 1), 0.05, nullptr);
   auto nan = good;
   nan[1].range = std::nan("");
-  EXPECT_EQ(SolveToaCeres2D(nan.data(), 8, 1.0, SolverOptions{}).status, SolveStatus::kInvalidInput);
+  EXPECT_EQ(SolveToaCeres2D(nan.data(), 8, 1.0, SolverOptions{}).status,
+            SolveStatus::kInvalidInput);
   auto zero_sigma = good;
   zero_sigma[0].sigma = 0.0;
   EXPECT_EQ(SolveToaCeres2D(zero_sigma.data(), 8, 1.0, SolverOptions{}).status,
             SolveStatus::kInvalidInput);
-  EXPECT_EQ(SolveToaCeres2D(good.data(), 2, 1.0, SolverOptions{}).status, SolveStatus::kTooFewAnchors);
+  EXPECT_EQ(SolveToaCeres2D(good.data(), 2, 1.0, SolverOptions{}).status,
+            SolveStatus::kTooFewAnchors);
   EXPECT_EQ(SolveToaCeres3D(good.data(), 3, SolverOptions{}).status, SolveStatus::kTooFewAnchors);
   // Three collinear anchors: a 2D fix is ambiguous (mirror image), the linear start is singular.
   std::vector<Vec3> line = {{0, 0, 3}, {10, 0, 3}, {20, 0, 3}};

@@ -152,7 +152,7 @@ TEST(ToaMonteCarlo, RobustPathIn3DLosesMoreToNlos) {
               o.rmse, o.bound, o.rmse / o.bound, o.within_05);
   // Height is the weak direction here (CRB ~0.12 m of 3D error): a bias on a low anchor moves z
   // while the residuals stay consistent, so 3D keeps a looser check than 2D.
-  EXPECT_GE(o.within_05, 0.965);   // 0.974 with this seed
+  EXPECT_GE(o.within_05, 0.965);     // 0.974 with this seed
   EXPECT_LT(o.rmse, 1.8 * o.bound);  // 1.727 with this seed (2.5 before the fallback fix)
 }
 

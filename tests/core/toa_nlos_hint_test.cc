@@ -71,7 +71,8 @@ std::vector<Link> Load(const std::string& path) {
     l.label = lab == "LOS" ? kLos : lab == "NLOS" ? kNlos : kNdp;
     l.error = std::stod(cells[static_cast<size_t>(i_dist)]) -
               std::stod(cells[static_cast<size_t>(i_true)]);
-    l.gap = std::stod(cells[static_cast<size_t>(i_rsl)]) - std::stod(cells[static_cast<size_t>(i_fsl)]);
+    l.gap =
+        std::stod(cells[static_cast<size_t>(i_rsl)]) - std::stod(cells[static_cast<size_t>(i_fsl)]);
     out.push_back(l);
   }
   return out;
@@ -158,7 +159,8 @@ TEST_F(KolakowskiNlos, ThePowerGapSeparatesNoDirectPathFromLineOfSight) {
 TEST_F(KolakowskiNlos, TheGradedSigmaFitsTheErrorsBetterThanTheBinaryHint) {
   double z_none[3], z_binary[3], z_reject[3], z_graded[3];
   const double none = Nll([](double) { return 1.0; }, z_none);
-  const double binary = Nll([](double g) { return g > 6.0 ? kNlosHintSigmaFactor : 1.0; }, z_binary);
+  const double binary =
+      Nll([](double g) { return g > 6.0 ? kNlosHintSigmaFactor : 1.0; }, z_binary);
   // Rejection as a sigma so large the range carries no weight (its NLL term is then log(s)).
   const double reject = Nll([](double g) { return g > 6.0 ? 1e3 : 1.0; }, z_reject);
   const double graded = Nll([](double g) { return NlosSigmaFactor(g); }, z_graded);

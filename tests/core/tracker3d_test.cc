@@ -74,8 +74,8 @@ NeesResult RunMonteCarlo(bool ranges, std::uint64_t seed) {
   Mat3 r;
   r << 0.0025, 0.0005, 0.0, 0.0005, 0.0025, 0.001, 0.0, 0.001, 0.0625;
   const Eigen::LLT<Mat3> r_llt(r);
-  const std::vector<Vec3> anchors = {{0, 0, 0.3},  {8, 0, 2.5},  {8, 6, 0.3}, {0, 6, 2.5},
-                                     {4, -1, 2.6}, {9, 3, 0.2},  {4, 7, 2.4}, {-1, 3, 0.4}};
+  const std::vector<Vec3> anchors = {{0, 0, 0.3},  {8, 0, 2.5}, {8, 6, 0.3}, {0, 6, 2.5},
+                                     {4, -1, 2.6}, {9, 3, 0.2}, {4, 7, 2.4}, {-1, 3, 0.4}};
   const double range_sigma = 0.08;
   std::vector<double> sum(kSteps, 0.0);
   double nis_sum = 0.0;
@@ -137,9 +137,10 @@ TEST(Tracker3D, NeesOfFixUpdatesLiesWithinItsChiSquareBounds) {
 
 TEST(Tracker3D, NeesOfOneRangeAtATimeLiesWithinItsChiSquareBounds) {
   const NeesResult r = RunMonteCarlo(/*ranges=*/true, 22);
-  std::printf("3D one range a step: mean NEES %.3f (6 expected), %.1f %% of steps within "
-              "[%.3f, %.3f], range NIS %.3f (1 expected)\n",
-              r.mean, 100.0 * r.inside, r.lo, r.hi, r.range_nis);
+  std::printf(
+      "3D one range a step: mean NEES %.3f (6 expected), %.1f %% of steps within "
+      "[%.3f, %.3f], range NIS %.3f (1 expected)\n",
+      r.mean, 100.0 * r.inside, r.lo, r.hi, r.range_nis);
   // The EKF linearises |p - a| at 8 cm noise and 2-8 m distances: a second-order term of
   // sigma^2 / d, below a millimetre, so it stays consistent.
   EXPECT_NEAR(r.mean, 6.0, 0.4);

@@ -72,7 +72,7 @@ core::Fix FromJson(const nlohmann::json& j) {
   f.rejected = j.at("rejected").get<std::vector<std::string>>();
   f.residual = j.at("residual").get<double>();
   const std::string source = j.at("source").get<std::string>();
-  f.source = source == "twr" ? core::FixSource::kTwr
+  f.source = source == "twr"    ? core::FixSource::kTwr
              : source == "tdoa" ? core::FixSource::kTdoa
                                 : core::FixSource::kRanges;
   f.filtered = j.at("filtered").get<bool>();
@@ -137,7 +137,7 @@ TEST_F(ExportTest, CsvHasTheContractsHeaderAndOneRowPerFix) {
     got.zone = f[8];
     got.anchors = std::stoi(f[9]);
     got.residual = std::stod(f[10]);
-    got.source = f[11] == "twr" ? core::FixSource::kTwr
+    got.source = f[11] == "twr"    ? core::FixSource::kTwr
                  : f[11] == "tdoa" ? core::FixSource::kTdoa
                                    : core::FixSource::kRanges;
     got.filtered = f[12] == "true";
@@ -175,7 +175,8 @@ TEST_F(ExportTest, AnEmptySelectionIsStillAValidDocument) {
   const nlohmann::json doc = nlohmann::json::parse(Run(request));
   EXPECT_TRUE(doc.at("features").empty());
   request.format = ExportFormat::kCsv;
-  EXPECT_EQ(Run(request), "tag,t,x,y,z,cov_xx,cov_xy,cov_yy,zone,anchors,residual,source,filtered\n");
+  EXPECT_EQ(Run(request),
+            "tag,t,x,y,z,cov_xx,cov_xy,cov_yy,zone,anchors,residual,source,filtered\n");
   request.format = ExportFormat::kNdjson;
   EXPECT_EQ(Run(request), "");
 }

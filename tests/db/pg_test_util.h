@@ -32,8 +32,8 @@ class PgServer {
   std::string NewDatabase() {
     static std::atomic<int> n{0};
     const std::string name = "rtls_test_" + std::to_string(getpid()) + "_" + std::to_string(++n);
-    const std::string cmd = Bin() + "/createdb -h 127.0.0.1 -p " + port_ + " -U rtls " + name +
-                            " 2>&1";
+    const std::string cmd =
+        Bin() + "/createdb -h 127.0.0.1 -p " + port_ + " -U rtls " + name + " 2>&1";
     if (std::system(cmd.c_str()) != 0) {
       why_ = "createdb failed: " + cmd;
       return "";
@@ -59,8 +59,7 @@ class PgServer {
   static std::string Script() { return std::string(RTLS_SOURCE_DIR) + "/tests/db/pg_local.sh"; }
 
   PgServer() {
-    std::string pattern =
-        (std::filesystem::temp_directory_path() / "rtls_pg_XXXXXX").string();
+    std::string pattern = (std::filesystem::temp_directory_path() / "rtls_pg_XXXXXX").string();
     if (mkdtemp(pattern.data()) == nullptr) {
       why_ = "mkdtemp failed";
       return;

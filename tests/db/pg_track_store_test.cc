@@ -30,10 +30,10 @@ constexpr double kT0 = 1765600000.125;  // 2025-12-13 04:26:40.125 UTC
 constexpr double kDay = 86400.0;
 
 // A fresh database's URI, or skips the test.
-#define RTLS_PG_URI(uri)                              \
-  PgServer& pg_server = PgServer::Shared();           \
+#define RTLS_PG_URI(uri)                                \
+  PgServer& pg_server = PgServer::Shared();             \
   if (!pg_server.ok()) GTEST_SKIP() << pg_server.why(); \
-  const std::string uri = pg_server.NewDatabase();    \
+  const std::string uri = pg_server.NewDatabase();      \
   ASSERT_FALSE(uri.empty()) << pg_server.why()
 
 // Fixes of 5 tags at 10 Hz over 60 s, written in batches of ~100, with seeded positions, some
@@ -137,8 +137,8 @@ TEST(PgTrackStore, TheSameFixesGiveTheSameTracksAsSqliteThroughTheInterfaceAndEx
   for (std::size_t i = 0; i < la.size(); ++i) ExpectSameFix(la[i], lb[i]);
 
   // Export: the same bytes in every format (the texts are the same AppendFixJson output).
-  for (const ExportFormat format : {ExportFormat::kNdjson, ExportFormat::kCsv,
-                                    ExportFormat::kGeoJson}) {
+  for (const ExportFormat format :
+       {ExportFormat::kNdjson, ExportFormat::kCsv, ExportFormat::kGeoJson}) {
     const std::string a = Export(sqlite, format), b = Export(pg, format);
     EXPECT_GT(a.size(), 3000u * 50u) << ExportFormatName(format);
     EXPECT_EQ(a, b) << ExportFormatName(format);
@@ -194,12 +194,11 @@ TEST(PgTrackStore, RetentionDropsWholeDayPartitionsAndTrimsTheDayOfTheCutoff) {
   pg.Write(b);
   // The three days, and one created ahead of the newest.
   EXPECT_EQ(pg.Partitions(), (std::vector<std::string>{"fixes_20251213", "fixes_20251214",
-                                                      "fixes_20251215", "fixes_20251216"}));
+                                                       "fixes_20251215", "fixes_20251216"}));
   // Cutoff at day 2, 05:30: days 0 and 1 dropped whole (48 fixes), day 2's 00:00..05:00 (6).
   const double cutoff = day0 + 2 * kDay + 5.5 * 3600.0;
   EXPECT_EQ(pg.DeleteOlderThan(cutoff, 1000), 48 + 6);
-  EXPECT_EQ(pg.Partitions(),
-            (std::vector<std::string>{"fixes_20251215", "fixes_20251216"}));
+  EXPECT_EQ(pg.Partitions(), (std::vector<std::string>{"fixes_20251215", "fixes_20251216"}));
   EXPECT_EQ(pg.CountFixes(), 18);
   const TrackPage page = pg.Track("a", 0, 1e12, 100);
   ASSERT_EQ(page.points.size(), 18u);
@@ -237,9 +236,10 @@ TEST(PgTrackStore, AWriterReconnectsAfterItsConnectionWasLost) {
   {
     // The server ends every other session of the database (as a restart would).
     pg::Connection admin(uri);
-    admin.Exec("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = "
-               "current_database() AND pid <> pg_backend_pid()",
-               "terminate the store's sessions");
+    admin.Exec(
+        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = "
+        "current_database() AND pid <> pg_backend_pid()",
+        "terminate the store's sessions");
   }
   WriteBatch again;
   again.fixes.push_back(SampleFix("a", kT0 + 1, 1));

@@ -16,10 +16,9 @@ using sqlite::Statement;
 using testing::TempDir;
 
 std::int64_t TableCount(Connection& c, const std::string& name) {
-  return c.QueryInt(("SELECT count(*) FROM sqlite_schema WHERE type = 'table' AND name = '" + name +
-                     "'")
-                        .c_str(),
-                    "test");
+  return c.QueryInt(
+      ("SELECT count(*) FROM sqlite_schema WHERE type = 'table' AND name = '" + name + "'").c_str(),
+      "test");
 }
 
 TEST(Schema, ANewFileGetsTheCurrentSchemaInWalMode) {
@@ -67,7 +66,8 @@ TEST(Schema, AVersionThreeFileIsConvertedToChunksWithEveryRow) {
                     rejected.c_str(), f.residual, core::FixSourceName(f.source), f.filtered ? 1 : 0,
                     json.c_str());
       c.Exec(("INSERT INTO tracks (tag, t, x, y, z, cov_xx, cov_xy, cov_yy, zone, anchors, "
-              "rejected, residual, source, filtered, json) VALUES (" + std::string(values) + ")")
+              "rejected, residual, source, filtered, json) VALUES (" +
+              std::string(values) + ")")
                  .c_str(),
              "test");
     }

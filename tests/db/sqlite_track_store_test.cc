@@ -1,3 +1,5 @@
+#include "db/sqlite_track_store.h"
+
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -9,7 +11,6 @@
 #include "core/fix_json.h"
 #include "db/sqlite.h"
 #include "db/track_json.h"
-#include "db/sqlite_track_store.h"
 #include "db_test_util.h"
 
 namespace rtls::db {

@@ -28,7 +28,8 @@ std::vector<core::Fix> Fixes(const std::string& tag, int n, double t0 = kT0) {
 // Passes everything to a real store, but fails the first `failures` writes with `code`.
 class FlakyStore : public TrackStore {
  public:
-  FlakyStore(TrackStore* inner, int failures, int code) : inner_(inner), left_(failures), code_(code) {}
+  FlakyStore(TrackStore* inner, int failures, int code)
+      : inner_(inner), left_(failures), code_(code) {}
   using TrackStore::Write;
   void Write(const WriteBatch* batches, std::size_t count) override {
     attempts_++;
@@ -177,8 +178,8 @@ TEST(TrackWriter, RefusesBatchesBeyondItsCapacityForBackpressure) {
   options.stop_timeout = 50ms;
   TrackWriter writer(&store, options);
   EXPECT_TRUE(writer.TryEnqueue(Fixes("a", 60)));
-  EXPECT_TRUE(writer.TryEnqueue(Fixes("b", 40)));   // exactly full
-  EXPECT_FALSE(writer.TryEnqueue(Fixes("c", 1)));   // 101 > 100
+  EXPECT_TRUE(writer.TryEnqueue(Fixes("b", 40)));    // exactly full
+  EXPECT_FALSE(writer.TryEnqueue(Fixes("c", 1)));    // 101 > 100
   EXPECT_FALSE(writer.TryEnqueue(Fixes("d", 200)));  // larger than the whole queue
   EXPECT_EQ(writer.stats().rows_refused, 201);
   writer.Stop();  // gives up after stop_timeout, and says how many rows it lost
@@ -225,7 +226,7 @@ TEST(TrackWriter, RetriesThroughALockHeldByAnotherConnection) {
   ASSERT_TRUE(writer.TryEnqueue(Fixes("a", 20)));
   ASSERT_TRUE(WaitFor([&] { return writer.stats().errors >= 2; }));
   EXPECT_EQ(writer.health().code & 0xff, 5);  // SQLITE_BUSY
-  lock.reset();  // rolls back, releasing the lock
+  lock.reset();                               // rolls back, releasing the lock
   EXPECT_TRUE(writer.Flush(10s));
   EXPECT_EQ(store.CountFixes(), 20);
   EXPECT_TRUE(writer.health().ok);

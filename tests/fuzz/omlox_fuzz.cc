@@ -5,11 +5,10 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "server/omlox_wire.h"
 
@@ -48,7 +47,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   omlox::Fence f;
   if (omlox::ParseFence(body, &f, &error)) {
     const nlohmann::json j = nlohmann::json::parse(omlox::ObjectJson(f, omlox::WriteFence));
-    if (!j.at("timeout").is_number_integer() || !j.at("exit_delay").is_number_integer()) std::abort();
+    if (!j.at("timeout").is_number_integer() || !j.at("exit_delay").is_number_integer())
+      std::abort();
     if (f.polygon) {
       const auto& ring = j.at("region").at("coordinates").at(0);
       if (ring.size() < 4 || ring.front() != ring.back()) std::abort();
@@ -60,7 +60,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     error.clear();
     std::vector<omlox::Location> locations;
     if (omlox::ParseLocations(body, array, &locations, &error)) {
-      for (const omlox::Location& l : locations) MustParse(omlox::ObjectJson(l, omlox::WriteLocation));
+      for (const omlox::Location& l : locations)
+        MustParse(omlox::ObjectJson(l, omlox::WriteLocation));
     } else {
       MustName(error);
     }

@@ -1,13 +1,12 @@
 // The anchors' endpoints on a real server: anchor_ranges ingest, POST /api/v1/anchors/survey, GET
 // /api/v1/anchors, per-anchor /metrics, anchor events on /ws/live and the webhook.
-#include "test_harness.h"
-
-#include "server/codec.h"
-
 #include <atomic>
 #include <mutex>
 #include <string>
 #include <vector>
+
+#include "server/codec.h"
+#include "test_harness.h"
 
 namespace rtls::server::testing {
 namespace {
@@ -25,7 +24,8 @@ Settings WithTokens() {
 const core::Vec3 kTrue[4] = {{0, 0, 3}, {20, 0, 3}, {19.6, 20.3, 3}, {0, 20, 3}};
 
 json AnchorRanges(int from, double t) {
-  json r = {{"type", "anchor_ranges"}, {"anchor", kAnchorIds[from]}, {"t", t}, {"ranges", json::array()}};
+  json r = {
+      {"type", "anchor_ranges"}, {"anchor", kAnchorIds[from]}, {"t", t}, {"ranges", json::array()}};
   for (int j = 0; j < 4; ++j) {
     if (j == from) continue;
     r["ranges"].push_back({{"anchor", kAnchorIds[j]}, {"d", (kTrue[from] - kTrue[j]).norm()}});
@@ -59,22 +59,32 @@ TEST(AnchorRangesCodec, RejectsBadAnchorRangesNamingTheField) {
   DecodeContext context;
   context.site = &site;
   const std::pair<const char*, const char*> cases[] = {
-      {R"({"type": "anchor_ranges", "t": 1, "ranges": [{"anchor": "BS2", "d": 1}]})", "[0].anchor: missing"},
-      {R"({"type": "anchor_ranges", "anchor": "BS9", "t": 1, "ranges": [{"anchor": "BS2", "d": 1}]})", "[0].anchor: unknown anchor"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "ranges": [{"anchor": "BS2", "d": 1}]})", "[0].t: missing"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": []})", "[0].ranges: expected at least one"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS1", "d": 1}]})", "[0].ranges[0].anchor: an anchor's range to itself"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": 1}, {"anchor": "BS2", "d": 2}]})", "[0].ranges[1].anchor: anchor \"BS2\" given twice"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": 0}]})", "[0].ranges[0].d: expected a distance > 0"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": "x"}]})", "[0].ranges[0].d: expected a finite number"},
-      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": 5000}]})", "[0].ranges[0].d: expected a distance <="},
+      {R"({"type": "anchor_ranges", "t": 1, "ranges": [{"anchor": "BS2", "d": 1}]})",
+       "[0].anchor: missing"},
+      {R"({"type": "anchor_ranges", "anchor": "BS9", "t": 1, "ranges": [{"anchor": "BS2", "d": 1}]})",
+       "[0].anchor: unknown anchor"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "ranges": [{"anchor": "BS2", "d": 1}]})",
+       "[0].t: missing"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": []})",
+       "[0].ranges: expected at least one"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS1", "d": 1}]})",
+       "[0].ranges[0].anchor: an anchor's range to itself"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": 1}, {"anchor": "BS2", "d": 2}]})",
+       "[0].ranges[1].anchor: anchor \"BS2\" given twice"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": 0}]})",
+       "[0].ranges[0].d: expected a distance > 0"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": "x"}]})",
+       "[0].ranges[0].d: expected a finite number"},
+      {R"({"type": "anchor_ranges", "anchor": "BS1", "t": 1, "ranges": [{"anchor": "BS2", "d": 5000}]})",
+       "[0].ranges[0].d: expected a distance <="},
   };
   for (const auto& [body, want] : cases) {
     const DecodeResult r = DecodeReports(body, false, context);
     ASSERT_EQ(r.error, DecodeError::kNone) << body;
     EXPECT_TRUE(r.anchor_ranges.empty()) << body;
     ASSERT_EQ(r.rejected.size(), 1u) << body;
-    EXPECT_EQ(r.rejected[0].error.rfind(want, 0), 0u) << r.rejected[0].error << " (wanted " << want << ")";
+    EXPECT_EQ(r.rejected[0].error.rfind(want, 0), 0u)
+        << r.rejected[0].error << " (wanted " << want << ")";
   }
 }
 
@@ -93,7 +103,9 @@ TEST(AnchorRoutes, SurveyProposesTheMovedAnchorAndMovesNothing) {
     for (int i = 0; i < 4; ++i) body.push_back(AnchorRanges(i, 1765600000.0 + k));
   }
   // A bad one among them is rejected by index, naming the field; the others are accepted.
-  body.push_back({{"type", "anchor_ranges"}, {"anchor", "BS1"}, {"t", 1765600010.0},
+  body.push_back({{"type", "anchor_ranges"},
+                  {"anchor", "BS1"},
+                  {"t", 1765600010.0},
                   {"ranges", {{{"anchor", "BS9"}, {"d", 3.0}}}}});
   auto posted = ingest->Post("/api/v1/reports", body.dump(), "application/json");
   ASSERT_TRUE(posted);
@@ -102,7 +114,8 @@ TEST(AnchorRoutes, SurveyProposesTheMovedAnchorAndMovesNothing) {
   EXPECT_EQ(reply["accepted"], 20);
   ASSERT_EQ(reply["rejected"].size(), 1u);
   EXPECT_EQ(reply["rejected"][0]["index"], 20);
-  EXPECT_NE(reply["rejected"][0]["error"].get<std::string>().find("ranges[0].anchor"), std::string::npos);
+  EXPECT_NE(reply["rejected"][0]["error"].get<std::string>().find("ranges[0].anchor"),
+            std::string::npos);
 
   // The survey needs the admin token.
   auto refused = ingest->Post("/api/v1/anchors/survey", "", "application/json");
@@ -160,8 +173,8 @@ TEST(AnchorRoutes, AnchorRangesSurviveARestart) {
   }
   TestServer again(WithTokens(), db);
   auto res = again.Client("adm")->Post(
-      "/api/v1/anchors/survey", R"({"origin": "BS1", "axis": "BS2", "plane": "BS4", "delays": false})",
-      "application/json");
+      "/api/v1/anchors/survey",
+      R"({"origin": "BS1", "axis": "BS2", "plane": "BS4", "delays": false})", "application/json");
   ASSERT_TRUE(res);
   ASSERT_EQ(res->status, 200) << res->body;
   EXPECT_EQ(json::parse(res->body)["ranges_used"], 12);
@@ -206,7 +219,8 @@ TEST(AnchorRoutes, AnchorsAnswerHealthAndMetricsAndAnnounceASilentAnchor) {
   ASSERT_EQ(anchors->status, 200);
   const json list = json::parse(anchors->body);
   ASSERT_EQ(list.size(), 4u);
-  for (const char* key : {"state", "reports_per_s", "rejected_share", "residual_mean", "bias", "last_heard"}) {
+  for (const char* key :
+       {"state", "reports_per_s", "rejected_share", "residual_mean", "bias", "last_heard"}) {
     EXPECT_TRUE(list[0]["health"].contains(key)) << key;
   }
   EXPECT_EQ(list[3]["id"], "BS4");
@@ -217,11 +231,13 @@ TEST(AnchorRoutes, AnchorsAnswerHealthAndMetricsAndAnnounceASilentAnchor) {
   auto metrics = client->Get("/metrics");
   ASSERT_TRUE(metrics);
   EXPECT_NE(metrics->body.find("rtls_anchor_state{anchor=\"BS4\"} 1"), std::string::npos);
-  EXPECT_NE(metrics->body.find("rtls_anchor_reports_per_second{anchor=\"BS1\"}"), std::string::npos);
+  EXPECT_NE(metrics->body.find("rtls_anchor_reports_per_second{anchor=\"BS1\"}"),
+            std::string::npos);
   EXPECT_TRUE(Eventually([&] {
     std::lock_guard<std::mutex> lock(mu);
     for (const auto& b : hooked) {
-      if (b.find("\"BS4\"") != std::string::npos && b.find("silent") != std::string::npos) return true;
+      if (b.find("\"BS4\"") != std::string::npos && b.find("silent") != std::string::npos)
+        return true;
     }
     return false;
   }));

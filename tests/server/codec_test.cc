@@ -1,11 +1,11 @@
-// The wire codec: every report type of CONTRACT.md section 2, body shapes, limits, and the reply and
-// error JSON.
+// The wire codec: every report type of CONTRACT.md section 2, body shapes, limits, and the reply
+// and error JSON.
 #include "server/codec.h"
 
 #include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
 #include <variant>
@@ -108,11 +108,13 @@ TEST(Codec, NamesEachKindOfBadField) {
   };
   const Case cases[] = {
       {R"({"tag":"a","t":1})", "[0].type: missing (ranges, twr or tdoa)"},
-      {R"({"type":"gps","tag":"a","t":1})", "[0].type: unknown report type \"gps\" (ranges, twr or tdoa)"},
+      {R"({"type":"gps","tag":"a","t":1})",
+       "[0].type: unknown report type \"gps\" (ranges, twr or tdoa)"},
       {R"({"type":"ranges","tag":"bad tag","t":1,"ranges":[{"anchor":"BS1","d":1}]})",
        "[0].tag: expected an id of 1-64 characters from [A-Za-z0-9._:-]"},
       {R"({"type":"ranges","tag":"a","ranges":[{"anchor":"BS1","d":1}]})", "[0].t: missing"},
-      {R"({"type":"ranges","tag":"a","t":1,"ranges":[]})", "[0].ranges: expected at least one entry"},
+      {R"({"type":"ranges","tag":"a","t":1,"ranges":[]})",
+       "[0].ranges: expected at least one entry"},
       {R"({"type":"ranges","tag":"a","t":1,"ranges":[{"anchor":"BS9","d":1}]})",
        "[0].ranges[0].anchor: unknown anchor \"BS9\""},
       {R"({"type":"ranges","tag":"a","t":1,"ranges":[{"anchor":"BS1","d":1},{"anchor":"BS1","d":2}]})",
@@ -140,7 +142,8 @@ TEST(Codec, NamesEachKindOfBadField) {
 TEST(Codec, RefusesANumberBeyondTheDoubleRange) {
   // 1e999 overflows a double: nlohmann refuses the text, so the body is not (usable) JSON. Finite
   // numbers are all the contract allows either way.
-  const DecodeResult r = Decode(R"({"type":"ranges","tag":"a","t":1,"ranges":[{"anchor":"BS1","d":1e999}]})");
+  const DecodeResult r =
+      Decode(R"({"type":"ranges","tag":"a","t":1,"ranges":[{"anchor":"BS1","d":1e999}]})");
   EXPECT_EQ(r.error, DecodeError::kNotJson);
   EXPECT_TRUE(r.measurements.empty());
 }
@@ -246,7 +249,8 @@ TEST(CodecLimits, TheDistanceLimitIsASetting) {
   const DecodeResult r = DecodeReports(
       R"({"type":"ranges","tag":"a","t":1,"ranges":[{"anchor":"BS1","d":60}]})", false, context);
   ASSERT_EQ(r.rejected.size(), 1u);
-  EXPECT_EQ(r.rejected[0].error, "[0].ranges[0].d: expected a distance <= 50 m (limits.max_distance_m)");
+  EXPECT_EQ(r.rejected[0].error,
+            "[0].ranges[0].d: expected a distance <= 50 m (limits.max_distance_m)");
 }
 
 TEST(CodecLimits, RejectsTimesTooFarAheadOrBehindTheReceiveClockWhenSet) {
@@ -266,9 +270,12 @@ TEST(CodecLimits, RejectsTimesTooFarAheadOrBehindTheReceiveClockWhenSet) {
   const DecodeResult r = DecodeReports(body, false, context, 1000.0);
   EXPECT_EQ(r.measurements.size(), 1u);
   ASSERT_EQ(r.rejected.size(), 3u);
-  EXPECT_EQ(r.rejected[0].error, "[1].t: more than 10 s ahead of the server clock (limits.max_future_s)");
-  EXPECT_EQ(r.rejected[1].error, "[2].t: more than 60 s behind the server clock (limits.max_past_s)");
-  EXPECT_EQ(r.rejected[2].error, "[3].t: more than 10 s ahead of the server clock (limits.max_future_s)");
+  EXPECT_EQ(r.rejected[0].error,
+            "[1].t: more than 10 s ahead of the server clock (limits.max_future_s)");
+  EXPECT_EQ(r.rejected[1].error,
+            "[2].t: more than 60 s behind the server clock (limits.max_past_s)");
+  EXPECT_EQ(r.rejected[2].error,
+            "[3].t: more than 10 s ahead of the server clock (limits.max_future_s)");
   // Without a receive clock (0) the checks are skipped.
   EXPECT_EQ(DecodeReports(body, false, context).measurements.size(), 4u);
 }
@@ -306,11 +313,12 @@ TEST(CodecLimits, IdsAreOneTo64CharactersOfTheContractsSet) {
   };
   EXPECT_EQ(Decode(body(id64), &site).measurements.size(), 1u);
   EXPECT_EQ(Decode(body("A-z_0.9:x"), &site).measurements.size(), 1u);
-  for (const std::string& bad : {id65, std::string(""), std::string("a/b"), std::string("tag\\u0020x"),
-                                 std::string("t\xc3\xa9")}) {
+  for (const std::string& bad : {id65, std::string(""), std::string("a/b"),
+                                 std::string("tag\\u0020x"), std::string("t\xc3\xa9")}) {
     const DecodeResult r = Decode(body(bad), &site);
     ASSERT_EQ(r.rejected.size(), 1u) << bad;
-    EXPECT_EQ(r.rejected[0].error, "[0].tag: expected an id of 1-64 characters from [A-Za-z0-9._:-]")
+    EXPECT_EQ(r.rejected[0].error,
+              "[0].tag: expected an id of 1-64 characters from [A-Za-z0-9._:-]")
         << bad;
   }
 }
@@ -352,7 +360,8 @@ TEST(CodecFastPath, AgreesWithTheDomPathOnAcceptedAndRejectedReports) {
     ndjson += std::string(r) + "\n";
   }
   array += "]";
-  std::vector<std::pair<std::string, bool>> bodies = {{array, false}, {ndjson, true}, {ndjson, false}};
+  std::vector<std::pair<std::string, bool>> bodies = {
+      {array, false}, {ndjson, true}, {ndjson, false}};
   for (const char* r : reports) bodies.push_back({r, false});
   for (const auto& [body, is_ndjson] : bodies) {
     DecodeContext fast;
@@ -401,12 +410,24 @@ TEST(CodecFastPath, AgreesWithTheDomPathOnAcceptedAndRejectedReports) {
 TEST(CodecFastPath, ReadsDecimalsBitForBitAsTheDomPathDoes) {
   // Clinger's exact path (<= 15 digits) and from_chars (longer) against nlohmann's reading (in
   // `t`, which has no upper limit).
-  const char* numbers[] = {"0.1", "12.345", "1765600000.125", "1765600000.1234", "0.000123456789",
-                           "999999999999999", "9999999999999999", "0.30000000000000004",
-                           "123456.7890123456789", "1e-5", "2.5E+3", "-0.0", "0", "7"};
+  const char* numbers[] = {"0.1",
+                           "12.345",
+                           "1765600000.125",
+                           "1765600000.1234",
+                           "0.000123456789",
+                           "999999999999999",
+                           "9999999999999999",
+                           "0.30000000000000004",
+                           "123456.7890123456789",
+                           "1e-5",
+                           "2.5E+3",
+                           "-0.0",
+                           "0",
+                           "7"};
   for (const char* n : numbers) {
     const std::string body =
-        std::string(R"({"type":"ranges","tag":"x","ranges":[{"anchor":"BS1","d":1}],"t":)") + n + "}";
+        std::string(R"({"type":"ranges","tag":"x","ranges":[{"anchor":"BS1","d":1}],"t":)") + n +
+        "}";
     const DecodeResult r = Decode(body);
     ASSERT_EQ(r.measurements.size(), 1u) << n;
     const double got = std::get<core::RangeEpoch>(r.measurements[0]).t;

@@ -5,7 +5,8 @@
 //     report answered 202 more than one flush interval before the kill has its fix in the file;
 //   - disk full (the child's RLIMIT_FSIZE, so no root is needed; raised again with prlimit):
 //     /healthz 503 naming the error, /metrics rtls_db_healthy 0 and the error counter, ingest 503
-//     with Retry-After; once the limit is lifted the writer recovers and nothing answered 202 is lost;
+//     with Retry-After; once the limit is lifted the writer recovers and nothing answered 202 is
+//     lost;
 //   - a write lock held by another connection for longer than busy_timeout: the same, with
 //     SQLITE_BUSY;
 //   - a filesystem gone read-only under the running server (fault_preload.cc: file writes fail
@@ -14,9 +15,6 @@
 //     a start on a file or in a folder the server cannot write is refused, naming the file.
 //     Permissions do not bind root: as root the child runs as nobody.
 // No test asserts a time: waits are bounded polls of the server's own answers.
-#include "server_process.h"
-#include "test_harness.h"
-
 #include <grp.h>
 #include <signal.h>
 #include <sqlite3.h>
@@ -38,6 +36,8 @@
 #include <vector>
 
 #include "db/sqlite_track_store.h"
+#include "server_process.h"
+#include "test_harness.h"
 
 namespace rtls::server {
 namespace {
@@ -77,7 +77,8 @@ class Ingest {
  public:
   // Tags "<prefix>0".."<prefix>(tags-1)": one Ingest per client, so that each tag's times only grow
   // (the engine refuses a report older than the tag's last).
-  explicit Ingest(int tags, std::string prefix = "fault-") : tags_(tags), prefix_(std::move(prefix)) {}
+  explicit Ingest(int tags, std::string prefix = "fault-")
+      : tags_(tags), prefix_(std::move(prefix)) {}
   // One body of `steps` x tags reports, and the (tag, t) it carries.
   std::string Body(int steps, std::vector<Acked>* carried) {
     nlohmann::json body = nlohmann::json::array();
@@ -218,16 +219,16 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
     {
       const httplib::Result m = server.Client()->Get("/metrics");
       if (m) {
-        std::printf("before the kill: engine queue %.0f (age %.3f s, max %.3f s), db queue %.0f "
-                    "rows (age %.3f s); 503s: engine full %.0f, engine late %.0f, store %.0f\n",
-                    Metric(m->body, "rtls_engine_queue_depth"),
-                    Metric(m->body, "rtls_engine_queue_age_seconds"),
-                    Metric(m->body, "rtls_engine_queue_max_age_seconds"),
-                    Metric(m->body, "rtls_db_queue_rows"),
-                    Metric(m->body, "rtls_db_queue_age_seconds"),
-                    Metric(m->body, "rtls_ingest_503_engine_full_total"),
-                    Metric(m->body, "rtls_ingest_503_engine_late_total"),
-                    Metric(m->body, "rtls_ingest_503_store_total"));
+        std::printf(
+            "before the kill: engine queue %.0f (age %.3f s, max %.3f s), db queue %.0f "
+            "rows (age %.3f s); 503s: engine full %.0f, engine late %.0f, store %.0f\n",
+            Metric(m->body, "rtls_engine_queue_depth"),
+            Metric(m->body, "rtls_engine_queue_age_seconds"),
+            Metric(m->body, "rtls_engine_queue_max_age_seconds"),
+            Metric(m->body, "rtls_db_queue_rows"), Metric(m->body, "rtls_db_queue_age_seconds"),
+            Metric(m->body, "rtls_ingest_503_engine_full_total"),
+            Metric(m->body, "rtls_ingest_503_engine_late_total"),
+            Metric(m->body, "rtls_ingest_503_store_total"));
       }
     }
     {
@@ -256,10 +257,11 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
                                << " reports acknowledged > flush interval before the kill have no "
                                   "fix, e.g. "
                                << missing.front().tag << " t=" << std::to_string(missing.front().t);
-  std::printf("kill -9 (%d clients, %s): %zu of %zu reports due in the file are there; %zu more "
-              "acknowledged within the last flush interval; %d bodies refused with 503\n",
-              clients, paced ? "paced" : "unpaced", due.size() - missing.size(), due.size(), later,
-              refused.load());
+  std::printf(
+      "kill -9 (%d clients, %s): %zu of %zu reports due in the file are there; %zu more "
+      "acknowledged within the last flush interval; %d bodies refused with 503\n",
+      clients, paced ? "paced" : "unpaced", due.size() - missing.size(), due.size(), later,
+      refused.load());
   // And the server starts again on the same file and serves it.
   ServerProcess again(site, db);
   ASSERT_GT(again.port(), 0) << "the server did not restart on the killed file";
@@ -267,8 +269,7 @@ void KillNineDuringIngest(const std::string& site, const std::string& db, int cl
   const httplib::Result health = client->Get("/healthz");
   ASSERT_TRUE(health);
   EXPECT_EQ(health->status, 200) << health->body;
-  const httplib::Result track =
-      client->Get("/api/v1/tags/" + due.front().tag + "/track?limit=10");
+  const httplib::Result track = client->Get("/api/v1/tags/" + due.front().tag + "/track?limit=10");
   ASSERT_TRUE(track);
   EXPECT_EQ(track->status, 200);
   EXPECT_EQ(nlohmann::json::parse(track->body)["points"].size(), 10u);
@@ -366,9 +367,10 @@ void ExpectUnhealthyThenRecovered(ServerProcess& server, const std::string& db,
   EXPECT_TRUE(missing.empty()) << what << ": " << missing.size() << " of " << acked.size()
                                << " accepted reports have no fix";
   EXPECT_EQ(IntegrityCheck(db), "ok");
-  std::printf("%s: %zu reports accepted, all in the file after recovery; %d refused with "
-              "Retry-After meanwhile\n",
-              what, acked.size(), retry_after);
+  std::printf(
+      "%s: %zu reports accepted, all in the file after recovery; %d refused with "
+      "Retry-After meanwhile\n",
+      what, acked.size(), retry_after);
 }
 
 TEST_F(FaultTest, ADiskFullMakesHealthAndIngestSay503AndTheWriterRecoversWithoutLoss) {
@@ -397,7 +399,9 @@ TEST_F(FaultTest, AWriteLockHeldByAnotherProcessMakesTheWriterWaitThenRecoverWit
   ASSERT_EQ(sqlite3_exec(holder, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK);
   ExpectUnhealthyThenRecovered(
       server, db_,
-      [holder] { ASSERT_EQ(sqlite3_exec(holder, "ROLLBACK", nullptr, nullptr, nullptr), SQLITE_OK); },
+      [holder] {
+        ASSERT_EQ(sqlite3_exec(holder, "ROLLBACK", nullptr, nullptr, nullptr), SQLITE_OK);
+      },
       "write lock held");
   sqlite3_close(holder);
 }
@@ -426,15 +430,15 @@ TEST_F(FaultTest,
 constexpr int kNobody = 65534;
 
 // Starts the server as `uid` (-1: this user); skips the test when the child could not run as it.
-#define START_OR_SKIP(server, uid)                                                               \
-  do {                                                                                           \
-    if ((server).port() == 0) {                                                                  \
-      const int st = (server).Wait();                                                            \
-      if ((uid) >= 0 && WIFEXITED(st) && (WEXITSTATUS(st) == 126 || WEXITSTATUS(st) == 127)) {   \
+#define START_OR_SKIP(server, uid)                                                             \
+  do {                                                                                         \
+    if ((server).port() == 0) {                                                                \
+      const int st = (server).Wait();                                                          \
+      if ((uid) >= 0 && WIFEXITED(st) && (WEXITSTATUS(st) == 126 || WEXITSTATUS(st) == 127)) { \
         GTEST_SKIP() << "cannot run the server as uid " << (uid) << " (root ignores chmod)";   \
-      }                                                                                          \
-      FAIL() << "the server did not start: " << (server).startup_output();                      \
-    }                                                                                            \
+      }                                                                                        \
+      FAIL() << "the server did not start: " << (server).startup_output();                     \
+    }                                                                                          \
   } while (false)
 
 TEST_F(FaultTest, ADatabaseFileMadeReadOnlyUnderARunningServerIsStillWrittenUntilItsNextStart) {

@@ -4,6 +4,7 @@
 // kHealthBound during and after the probe (a bound on availability, not a speed figure: a
 // healthy server answers in well under 10 ms).
 #include <arpa/inet.h>
+#include <gtest/gtest.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
@@ -21,13 +22,11 @@
 #include <cstring>
 #include <fstream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "raw_client.h"
 #include "server_process.h"
@@ -41,8 +40,8 @@ using testing::kServerBinary;
 using testing::RawClient;
 using testing::TempDir;
 
-constexpr long kRssBoundKb = 100 * 1024;                        // peak RSS above start
-constexpr std::chrono::milliseconds kHealthBound{1000};         // /healthz answered within
+constexpr long kRssBoundKb = 100 * 1024;                 // peak RSS above start
+constexpr std::chrono::milliseconds kHealthBound{1000};  // /healthz answered within
 
 long ProcKb(pid_t pid, const char* key) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");
@@ -122,7 +121,8 @@ bool HealthyNow(int port) {
   RawClient c(port, 1 + static_cast<int>(kHealthBound.count() / 1000));
   if (!c.connected()) return false;
   const auto start = Clock::now();
-  if (!c.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")) return false;
+  if (!c.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"))
+    return false;
   const std::string r = c.ReadResponse();
   return Status(r) == 200 && Clock::now() - start <= kHealthBound;
 }
@@ -130,16 +130,17 @@ bool HealthyNow(int port) {
 // Probes /healthz every 100 ms while a probe runs; counts the answers slower than the bound.
 class HealthWatch {
  public:
-  explicit HealthWatch(int port) : thread_([this, port] {
-      while (!stop_) {
-        if (HealthyNow(port)) {
-          ++ok_;
-        } else {
-          ++late_;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(100));
-      }
-    }) {}
+  explicit HealthWatch(int port)
+      : thread_([this, port] {
+          while (!stop_) {
+            if (HealthyNow(port)) {
+              ++ok_;
+            } else {
+              ++late_;
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(100));
+          }
+        }) {}
   ~HealthWatch() { Stop(); }
   void Stop() {
     stop_ = true;
@@ -155,23 +156,23 @@ class HealthWatch {
   std::thread thread_;
 };
 
-#define EXPECT_SERVER_HELD(child, watch)                                                    \
-  do {                                                                                      \
-    (watch).Stop();                                                                         \
+#define EXPECT_SERVER_HELD(child, watch)                                                          \
+  do {                                                                                            \
+    (watch).Stop();                                                                               \
     EXPECT_EQ((watch).late(), 0) << "/healthz slower than the bound or failing during the probe"; \
-    EXPECT_GT((watch).ok(), 0);                                                             \
-    EXPECT_TRUE(HealthyNow((child).http())) << "/healthz after the probe";                 \
-    EXPECT_LT((child).PeakAboveStartKb(), kRssBoundKb) << "peak RSS above start, kB";     \
-    std::printf("[ figures  ] peak RSS %ld kB above start; /healthz %d answered in bound\n", \
-                (child).PeakAboveStartKb(), (watch).ok());                                  \
+    EXPECT_GT((watch).ok(), 0);                                                                   \
+    EXPECT_TRUE(HealthyNow((child).http())) << "/healthz after the probe";                        \
+    EXPECT_LT((child).PeakAboveStartKb(), kRssBoundKb) << "peak RSS above start, kB";             \
+    std::printf("[ figures  ] peak RSS %ld kB above start; /healthz %d answered in bound\n",      \
+                (child).PeakAboveStartKb(), (watch).ok());                                        \
   } while (0)
 
 nlohmann::json BaseConfig() {
   return {{"http", {{"threads", 4}, {"max_threads", 8}, {"read_timeout_s", 2}}}};
 }
 
-#define REQUIRE_CHILD(child)                                                         \
-  if (kServerBinary == nullptr) GTEST_SKIP() << "built without RTLS_SERVER_BINARY";  \
+#define REQUIRE_CHILD(child)                                                        \
+  if (kServerBinary == nullptr) GTEST_SKIP() << "built without RTLS_SERVER_BINARY"; \
   ASSERT_GT((child).http(), 0) << (child).output();                                 \
   ASSERT_GT((child).ws(), 0) << (child).output()
 
@@ -224,7 +225,9 @@ TEST(FrontDoor, CompressedBodyBombsAreRefused415BeforeAnyDecompression) {
   for (const Case& c : cases) {
     RawClient client(child.http());
     ASSERT_TRUE(client.connected());
-    client.Send(Post(c.path, "Content-Type: application/json\r\nContent-Encoding: " + c.encoding + "\r\n", c.body));
+    client.Send(Post(c.path,
+                     "Content-Type: application/json\r\nContent-Encoding: " + c.encoding + "\r\n",
+                     c.body));
     const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), 415) << c.path << " " << c.encoding << ": " << r;
     EXPECT_EQ(Code(r), "unsupported_media_type") << r;
@@ -240,7 +243,8 @@ TEST(FrontDoor, BodiesWithoutALengthAreRefused411AndNeverBuffered) {
   for (const std::string path : {"/x", "/api/v1/reports"}) {
     RawClient client(child.http());
     ASSERT_TRUE(client.connected());
-    ASSERT_TRUE(client.Send("POST " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+    ASSERT_TRUE(client.Send("POST " + path +
+                            " HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                             "Transfer-Encoding: chunked\r\n\r\n"));
     // 300 MB of chunks (the review's probe), until the server stops taking them.
     std::atomic<bool> done{false};
@@ -260,16 +264,19 @@ TEST(FrontDoor, BodiesWithoutALengthAreRefused411AndNeverBuffered) {
   {
     // A POST without Content-Length, its body until the client closes.
     RawClient client(child.http());
-    client.Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n\r\n" +
-                std::string(1 << 20, ' '));
+    client.Send(
+        "POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
+        "application/json\r\n\r\n" +
+        std::string(1 << 20, ' '));
     client.ShutWrite();
     EXPECT_EQ(Status(client.ReadResponse()), 411);
   }
   {
     // A length beyond limits.max_body_bytes is 413 at once: none of the 300 MB is awaited.
     RawClient client(child.http());
-    client.Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
-                "Content-Length: 300000000\r\n\r\n[");
+    client.Send(
+        "POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+        "Content-Length: 300000000\r\n\r\n[");
     const std::string r = client.ReadResponse();
     EXPECT_EQ(Status(r), 413) << r;
     EXPECT_TRUE(client.Closed());
@@ -315,7 +322,8 @@ TEST(FrontDoor, HeaderFloodsAreRefused431AfterTheHeadLimit) {
   {
     // One header past 64 KiB.
     RawClient client(child.http());
-    client.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Big: " + std::string(70000, 'a') + "\r\n\r\n");
+    client.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Big: " + std::string(70000, 'a') +
+                "\r\n\r\n");
     EXPECT_EQ(Status(client.ReadResponse()), 431);
   }
   EXPECT_SERVER_HELD(child, watch);
@@ -331,8 +339,9 @@ TEST(FrontDoor, SlowBodiesHoldNoWorkerAndAreCut408) {
   for (int i = 0; i < 80; ++i) {
     slow.push_back(std::make_unique<RawClient>(child.http(), 15));
     ASSERT_TRUE(slow.back()->connected());
-    ASSERT_TRUE(slow.back()->Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-                                  "Content-Type: application/json\r\nContent-Length: 100000\r\n\r\n["));
+    ASSERT_TRUE(
+        slow.back()->Send("POST /api/v1/reports HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                          "Content-Type: application/json\r\nContent-Length: 100000\r\n\r\n["));
   }
   for (int step = 0; step < 6; ++step) {
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
@@ -363,18 +372,24 @@ TEST(FrontDoor, FramingIsStrictAndAnAmbiguousRequestIsRefusedAndClosed) {
   const std::vector<std::pair<std::string, int>> cases = {
       // Content-Length with Transfer-Encoding (a request smuggling gadget).
       {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json +
-           "Content-Length: 2\r\nTransfer-Encoding: chunked\r\n\r\n[]", 400},
-      {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json + "Content-Length: 2\r\nContent-Length: 2\r\n\r\n[]",
+           "Content-Length: 2\r\nTransfer-Encoding: chunked\r\n\r\n[]",
+       400},
+      {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json +
+           "Content-Length: 2\r\nContent-Length: 2\r\n\r\n[]",
        400},
       {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json + "Content-Length: +2\r\n\r\n[]", 400},
-      {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json + "Content-Length: 0x2\r\n\r\n[]", 400},
-      {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json + "Transfer-Encoding: gzip\r\n\r\n", 501},
+      {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json + "Content-Length: 0x2\r\n\r\n[]",
+       400},
+      {"POST /api/v1/reports HTTP/1.1\r\nHost: a\r\n" + json + "Transfer-Encoding: gzip\r\n\r\n",
+       501},
       {"GET /healthz HTTP/1.1\r\nHost: a\r\nX-Folded: a\r\n b\r\n\r\n", 400},
       {"GET /healthz HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n", 400},
       {"GET /healthz HTTP/1.1\r\nBad Header: x\r\n\r\n", 400},
       {"GET /healthz HTTP/2.0\r\nHost: a\r\n\r\n", 505},
       // A GET's body was parsed as the next request: now the GET is refused and closed.
-      {"GET /healthz HTTP/1.1\r\nHost: a\r\nContent-Length: 39\r\n\r\nGET /api/v1/config HTTP/1.1\r\nHost: a\r\n\r\n", 413},
+      {"GET /healthz HTTP/1.1\r\nHost: a\r\nContent-Length: 39\r\n\r\nGET /api/v1/config "
+       "HTTP/1.1\r\nHost: a\r\n\r\n",
+       413},
   };
   for (const auto& [request, status] : cases) {
     RawClient client(child.http());
@@ -403,14 +418,16 @@ TEST(FrontDoor, OpenModeRefusesWhatAForeignWebPageCouldSend) {
   }
   {
     RawClient client(child.http());
-    client.Send(Post("/api/v1/reports", "Content-Type: application/json; charset=utf-8\r\n", report));
+    client.Send(
+        Post("/api/v1/reports", "Content-Type: application/json; charset=utf-8\r\n", report));
     EXPECT_EQ(Status(client.ReadResponse()), 202);
   }
   const auto handshake = [&](const std::string& path, const std::string& origin) {
     RawClient client(child.ws());
-    std::string request = "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1:" + std::to_string(child.ws()) +
-                          "\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                          "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n";
+    std::string request =
+        "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1:" + std::to_string(child.ws()) +
+        "\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n";
     if (!origin.empty()) request += "Origin: " + origin + "\r\n";
     client.Send(request + "\r\n");
     return client.ReadResponse();
@@ -423,7 +440,8 @@ TEST(FrontDoor, OpenModeRefusesWhatAForeignWebPageCouldSend) {
   // The map page of this server (its HTTP port), a configured origin, and a non-browser client.
   const std::string own = handshake("/ws/live", "http://127.0.0.1:" + std::to_string(child.http()));
   EXPECT_EQ(Status(own), 101) << own;
-  EXPECT_EQ(own.find("Beast"), std::string::npos) << "the handshake names no library version: " << own;
+  EXPECT_EQ(own.find("Beast"), std::string::npos)
+      << "the handshake names no library version: " << own;
   EXPECT_EQ(Status(handshake("/ws/live", "https://map.example")), 101);
   EXPECT_EQ(Status(handshake("/ws/live", "")), 101);
 }
@@ -440,9 +458,10 @@ TEST(FrontDoor, AllowedHostsRefusesARebindingHostOnBothPorts) {
   good.Send("GET /api/v1/positions HTTP/1.1\r\nHost: RTLS.local:8080\r\n\r\n");
   EXPECT_EQ(Status(good.ReadResponse()), 200);
   RawClient ws(child.ws());
-  ws.Send("GET /ws/live HTTP/1.1\r\nHost: evil.example\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-          "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
-          "Origin: http://evil.example\r\n\r\n");
+  ws.Send(
+      "GET /ws/live HTTP/1.1\r\nHost: evil.example\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+      "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+      "Origin: http://evil.example\r\n\r\n");
   EXPECT_EQ(Status(ws.ReadResponse()), 403);
 }
 
@@ -463,7 +482,8 @@ TEST(FrontDoor, AReportFarInTheFutureIsRejectedByDefault) {
 
 TEST(FrontDoor, WebSocketConnectionsAreCappedAndSilentHandshakesCut) {
   nlohmann::json config = BaseConfig();
-  config["ws"] = {{"max_connections", 64}, {"max_handshakes_per_address", 16}, {"handshake_timeout_s", 1}};
+  config["ws"] = {
+      {"max_connections", 64}, {"max_handshakes_per_address", 16}, {"handshake_timeout_s", 1}};
   Child child(config);
   REQUIRE_CHILD(child);
   HealthWatch watch(child.http());
@@ -520,8 +540,9 @@ TEST(FrontDoor, LiveSubscribeIsCappedInIdsAndMessageSize) {
   REQUIRE_CHILD(child);
   HealthWatch watch(child.http());
   const auto open_live = [&](RawClient& c) {
-    c.Send("GET /ws/live HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-           "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n");
+    c.Send(
+        "GET /ws/live HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n");
     return Status(c.ReadResponse()) == 101;
   };
   {
@@ -538,7 +559,8 @@ TEST(FrontDoor, LiveSubscribeIsCappedInIdsAndMessageSize) {
     EXPECT_TRUE(refused) << c.buffer().substr(0, 300);
   }
   {
-    // 230 000 ids (the review's 21 MB a client): beyond max_live_message_bytes, the connection closes.
+    // 230 000 ids (the review's 21 MB a client): beyond max_live_message_bytes, the connection
+    // closes.
     RawClient c(child.ws());
     ASSERT_TRUE(open_live(c));
     std::string big = "{\"type\":\"subscribe\",\"tags\":[";
@@ -554,7 +576,9 @@ TEST(FrontDoor, StaticPathsServeNoNulSuffixNoDotFilesAndOnlyThePagesPackages) {
   Child child(BaseConfig());
   REQUIRE_CHILD(child);
   const std::vector<std::pair<std::string, int>> cases = {
-      {"/README.md%00.html", 400}, {"/.git/config", 404}, {"/node_modules/leaflet/package.json", 404},
+      {"/README.md%00.html", 400},
+      {"/.git/config", 404},
+      {"/node_modules/leaflet/package.json", 404},
       {"/node_modules/.bin/x", 404}};
   for (const auto& [path, status] : cases) {
     RawClient c(child.http());

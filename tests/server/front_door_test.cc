@@ -7,7 +7,9 @@
 namespace rtls::server {
 namespace {
 
-HeadVerdict Check(const std::string& head, FrontDoorLimits limits = {}) { return CheckHead(head, limits); }
+HeadVerdict Check(const std::string& head, FrontDoorLimits limits = {}) {
+  return CheckHead(head, limits);
+}
 
 TEST(FrontDoor, AcceptsAJsonPostWithItsLengthAndAGetWithout) {
   const HeadVerdict post = Check(
@@ -27,7 +29,8 @@ TEST(FrontDoor, OnlyApiAndV2PathsTakeABody) {
   EXPECT_FALSE(TakesBody("GET", "/api/v1/site"));
   EXPECT_FALSE(TakesBody("POST", "/healthz"));
   EXPECT_FALSE(TakesBody("POST", "/v2"));
-  const HeadVerdict v = Check("POST /x HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: 1\r\n\r\n");
+  const HeadVerdict v =
+      Check("POST /x HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: 1\r\n\r\n");
   EXPECT_EQ(v.status, 413);
 }
 
@@ -38,7 +41,8 @@ TEST(FrontDoor, EachRefusalHasItsStatus) {
   EXPECT_EQ(Check(post + json + "Transfer-Encoding: chunked\r\n\r\n").status, 411);
   EXPECT_EQ(Check(post + json + "Transfer-Encoding: gzip, chunked\r\n\r\n").status, 501);
   EXPECT_EQ(Check(post + json + "\r\n").status, 411);
-  EXPECT_EQ(Check(post + json + "Content-Length: 1\r\nTransfer-Encoding: chunked\r\n\r\n").status, 400);
+  EXPECT_EQ(Check(post + json + "Content-Length: 1\r\nTransfer-Encoding: chunked\r\n\r\n").status,
+            400);
   EXPECT_EQ(Check(post + json + "Content-Length: 1\r\nContent-Length: 1\r\n\r\n").status, 400);
   EXPECT_EQ(Check(post + json + "Content-Length: +1\r\n\r\n").status, 400);
   EXPECT_EQ(Check(post + json + "Content-Length: 5000000\r\n\r\n").status, 413);

@@ -1,9 +1,10 @@
 // The REST side under hostile or careless clients (issue #7): idle keep-alive connections beyond
 // the worker count, slowloris clients, the connection cap, CORS, query validation and static
 // files. Real server in-process, raw loopback sockets where httplib's client would be too polite.
+#include <sys/stat.h>
+
 #include <atomic>
 #include <fstream>
-#include <sys/stat.h>
 
 #include "raw_client.h"
 #include "test_harness.h"
@@ -210,15 +211,17 @@ TEST(HttpHardening, CorsAllowsTheConfiguredOriginsAndAnswersPreflights) {
   settings.tokens.ingest = "in-token";
   TestServer server(settings);
   auto client = server.Client();
-  const httplib::Headers allowed = {{"Origin", "https://map.example"},
-                                    {"Access-Control-Request-Method", "POST"},
-                                    {"Access-Control-Request-Headers", "authorization, content-type"}};
+  const httplib::Headers allowed = {
+      {"Origin", "https://map.example"},
+      {"Access-Control-Request-Method", "POST"},
+      {"Access-Control-Request-Headers", "authorization, content-type"}};
   // The preflight needs no token (browsers send none) and names what the real request may use.
   const auto preflight = client->Options("/api/v1/reports", allowed);
   ASSERT_TRUE(preflight);
   EXPECT_EQ(preflight->status, 204);
   EXPECT_EQ(preflight->get_header_value("Access-Control-Allow-Origin"), "https://map.example");
-  EXPECT_NE(preflight->get_header_value("Access-Control-Allow-Methods").find("POST"), std::string::npos);
+  EXPECT_NE(preflight->get_header_value("Access-Control-Allow-Methods").find("POST"),
+            std::string::npos);
   EXPECT_NE(preflight->get_header_value("Access-Control-Allow-Headers").find("Authorization"),
             std::string::npos);
   // The real request carries the origin back, an error answer too (so the page can read it).
@@ -289,7 +292,9 @@ TEST(HttpHardening, StaticFilesRefuseEveryFormOfTraversal) {
   TestServer server(settings);
 
   const std::vector<std::pair<std::string, std::string>> types = {
-      {"/", "text/html"}, {"/index.html", "text/html"}, {"/sub/app.mjs", "text/javascript"},
+      {"/", "text/html"},
+      {"/index.html", "text/html"},
+      {"/sub/app.mjs", "text/javascript"},
       {"/style.css", "text/css"}};
   for (const auto& [path, type] : types) {
     RawClient c(server.http_port());
@@ -300,11 +305,20 @@ TEST(HttpHardening, StaticFilesRefuseEveryFormOfTraversal) {
     EXPECT_NE(r.find("X-Content-Type-Options: nosniff"), std::string::npos) << path;
   }
   // Sent raw: httplib's client would normalise some of these before sending.
-  const std::vector<std::string> attacks = {
-       "/../secret.txt", "/%2e%2e/secret.txt", "/%2E%2E/secret.txt", "/sub/../../secret.txt",
-        "/sub/%2e%2e/%2e%2e/secret.txt", "/..%2fsecret.txt", "/..%5csecret.txt", "/..\\secret.txt",
-        "/sub\\..\\..\\secret.txt", "//etc/passwd", "/%2fetc/passwd", "/" + probe.path() + "/secret.txt",
-        "/%00../secret.txt", "/.%2e/secret.txt"};
+  const std::vector<std::string> attacks = {"/../secret.txt",
+                                            "/%2e%2e/secret.txt",
+                                            "/%2E%2E/secret.txt",
+                                            "/sub/../../secret.txt",
+                                            "/sub/%2e%2e/%2e%2e/secret.txt",
+                                            "/..%2fsecret.txt",
+                                            "/..%5csecret.txt",
+                                            "/..\\secret.txt",
+                                            "/sub\\..\\..\\secret.txt",
+                                            "//etc/passwd",
+                                            "/%2fetc/passwd",
+                                            "/" + probe.path() + "/secret.txt",
+                                            "/%00../secret.txt",
+                                            "/.%2e/secret.txt"};
   for (const std::string& path : attacks) {
     RawClient c(server.http_port());
     ASSERT_TRUE(c.Send("GET " + path + " HTTP/1.1\r\nHost: x\r\n\r\n"));

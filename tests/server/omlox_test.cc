@@ -1,10 +1,9 @@
 // The omlox hub API v2 REST surface under /v2 (CONTRACT.md section 8, OMLOX.md section 7): every
 // answer is also checked against docs/api/omlox-hub-2.0.0.json by the AnswerLog (test_harness.h).
-#include "test_harness.h"
-
 #include <regex>
 
 #include "server/omlox_wire.h"
+#include "test_harness.h"
 
 namespace rtls::server::testing {
 namespace {
@@ -30,15 +29,23 @@ int PostReport(ApiClient& client, const json& report) {
 }
 
 json ProviderBody(const std::string& id) {
-  return {{"id", id}, {"type", "uwb"}, {"name", "tag " + id}, {"fence_timeout", 5000},
-          {"exit_delay", 0}, {"properties", {{"vendor", "acme"}}}};
+  return {{"id", id},
+          {"type", "uwb"},
+          {"name", "tag " + id},
+          {"fence_timeout", 5000},
+          {"exit_delay", 0},
+          {"properties", {{"vendor", "acme"}}}};
 }
 
 json FenceBody(const std::string& zone_id) {
-  return {{"region", {{"type", "Polygon"},
-                      {"coordinates", {{{0, 0}, {5, 0}, {5, 5}, {0, 5}, {0, 0}}}}}},
-          {"crs", "local"}, {"zone_id", zone_id}, {"name", "dock"},
-          {"exit_tolerance", 0.5}, {"tolerance_timeout", 2000}, {"exit_delay", 1000}};
+  return {{"region",
+           {{"type", "Polygon"}, {"coordinates", {{{0, 0}, {5, 0}, {5, 5}, {0, 5}, {0, 0}}}}}},
+          {"crs", "local"},
+          {"zone_id", zone_id},
+          {"name", "dock"},
+          {"exit_tolerance", 0.5},
+          {"tolerance_timeout", 2000},
+          {"exit_delay", 1000}};
 }
 
 TEST(Omlox, ServesTheSiteFloorAsOneUwbZoneInItsLocalFrame) {
@@ -74,15 +81,17 @@ TEST(Omlox, OurZonesAreLocalFencesWithClosedRingsAndIntegerDurations) {
     EXPECT_TRUE(f.at("exit_delay").is_number_integer());
   }
   // A site zone's fence cannot be deleted.
-  EXPECT_EQ(Body(client->Delete("/v2/fences/" + fences[0].at("id").get<std::string>()), 404).at("code"), 404);
+  EXPECT_EQ(
+      Body(client->Delete("/v2/fences/" + fences[0].at("id").get<std::string>()), 404).at("code"),
+      404);
 }
 
 TEST(Omlox, CreatesReadsReplacesAndDeletesAProvider) {
   TestServer server;
   auto client = server.Client();
-  const json created = Body(client->Post("/v2/providers", ProviderBody("AABBCCDDEEFF0022").dump(),
-                                         "application/json"),
-                            201);
+  const json created = Body(
+      client->Post("/v2/providers", ProviderBody("AABBCCDDEEFF0022").dump(), "application/json"),
+      201);
   EXPECT_EQ(created.at("id"), "AABBCCDDEEFF0022");
   EXPECT_TRUE(created.at("fence_timeout").is_number_integer());
   EXPECT_EQ(created.at("properties").at("vendor"), "acme");
@@ -149,8 +158,11 @@ TEST(Omlox, OurTagsAreUwbProvidersAndOurAgvsTrackablesWithTheirLocation) {
 TEST(Omlox, CreatesATrackableWithAGeneratedUuidForTheNilOne) {
   TestServer server;
   auto client = server.Client();
-  const json body = {{"id", "00000000-0000-0000-0000-000000000000"}, {"type", "virtual"},
-                     {"name", "cart"}, {"location_providers", {"EXT-1"}}, {"radius", 0.5}};
+  const json body = {{"id", "00000000-0000-0000-0000-000000000000"},
+                     {"type", "virtual"},
+                     {"name", "cart"},
+                     {"location_providers", {"EXT-1"}},
+                     {"radius", 0.5}};
   const json created = Body(client->Post("/v2/trackables", body.dump(), "application/json"), 201);
   const std::string id = created.at("id");
   EXPECT_TRUE(omlox::IsUuid(id));
@@ -172,23 +184,32 @@ TEST(Omlox, APushedLocationIsReadBackWithItsTrackable) {
   const std::string tid =
       Body(client->Post("/v2/trackables", trackable.dump(), "application/json"), 201).at("id");
   const json loc = {{"position", {{"type", "Point"}, {"coordinates", {2.5, 3.5, 0.0}}}},
-                    {"source", "foreign-rtls"}, {"provider_type", "uwb"}, {"provider_id", "EXT-1"},
-                    {"timestamp_generated", "2026-12-19T10:00:00.500+01:00"}, {"accuracy", 0.3}};
+                    {"source", "foreign-rtls"},
+                    {"provider_type", "uwb"},
+                    {"provider_id", "EXT-1"},
+                    {"timestamp_generated", "2026-12-19T10:00:00.500+01:00"},
+                    {"accuracy", 0.3}};
   Body(client->Put("/v2/providers/EXT-1/location", loc.dump(), "application/json"), 204);
   const json back = Body(client->Get("/v2/providers/EXT-1/location"), 200);
   EXPECT_EQ(back.at("timestamp_generated"), "2026-12-19T09:00:00.500Z");
   EXPECT_EQ(back.at("trackables"), json::array({tid}));
-  EXPECT_EQ(Body(client->Get("/v2/trackables/" + tid + "/location"), 200).at("provider_id"), "EXT-1");
+  EXPECT_EQ(Body(client->Get("/v2/trackables/" + tid + "/location"), 200).at("provider_id"),
+            "EXT-1");
   // The bulk form, and its refusal of a location without a zone in its time.
   json second = loc;
   second["provider_id"] = "EXT-2";
-  Body(client->Put("/v2/providers/locations", json::array({loc, second}).dump(), "application/json"), 204);
+  Body(
+      client->Put("/v2/providers/locations", json::array({loc, second}).dump(), "application/json"),
+      204);
   EXPECT_EQ(Body(client->Get("/v2/providers/EXT-2"), 200).at("type"), "uwb");
   second["timestamp_generated"] = "2026-12-19T10:00:00";
   const json refused = Body(
-      client->Put("/v2/providers/locations", json::array({loc, second}).dump(), "application/json"), 400);
-  EXPECT_NE(refused.at("message").get<std::string>().find("[1].timestamp_generated"), std::string::npos);
-  const json open_ring = {{"region", {{"type", "Polygon"}, {"coordinates", {{{0, 0}, {1, 0}, {1, 1}}}}}}};
+      client->Put("/v2/providers/locations", json::array({loc, second}).dump(), "application/json"),
+      400);
+  EXPECT_NE(refused.at("message").get<std::string>().find("[1].timestamp_generated"),
+            std::string::npos);
+  const json open_ring = {
+      {"region", {{"type", "Polygon"}, {"coordinates", {{{0, 0}, {1, 0}, {1, 1}}}}}}};
   Body(client->Post("/v2/fences", open_ring.dump(), "application/json"), 400);
 }
 
@@ -198,7 +219,8 @@ TEST(Omlox, CreatedFencesSurviveARestart) {
   {
     auto client = server.Client();
     const std::string zone_id = Body(client->Get("/v2/zones"), 200).at(0);
-    const json created = Body(client->Post("/v2/fences", FenceBody(zone_id).dump(), "application/json"), 201);
+    const json created =
+        Body(client->Post("/v2/fences", FenceBody(zone_id).dump(), "application/json"), 201);
     id = created.at("id");
     EXPECT_TRUE(created.at("tolerance_timeout").is_number_integer());
     EXPECT_EQ(created.at("exit_delay"), 1000);

@@ -26,7 +26,8 @@ TEST(QueryParams, BoundedIntegersAreDigitsOnlyWithinTheRange) {
   long n = 0;
   EXPECT_TRUE(ParseBoundedInt("100000", 1, 100000, &n));
   EXPECT_EQ(n, 100000);
-  for (const char* bad : {"", "0", "100001", "-1", "+5", " 5", "5 ", "1e3", "5.0", "99999999999999999999"}) {
+  for (const char* bad :
+       {"", "0", "100001", "-1", "+5", " 5", "5 ", "1e3", "5.0", "99999999999999999999"}) {
     EXPECT_FALSE(ParseBoundedInt(bad, 1, 100000, &n)) << bad;
   }
 }
@@ -53,7 +54,8 @@ TEST(QueryParams, TrackQueryHasDefaultsAndNamesEachViolation) {
   ASSERT_TRUE(ParseTrackQuery({}, &q, &e));
   EXPECT_EQ(q.limit, kDefaultTrackLimit);
   EXPECT_LT(q.from, q.to);
-  ASSERT_TRUE(ParseTrackQuery({{"from", "10"}, {"to", "20.5"}, {"limit", "7"}, {"_", "123"}}, &q, &e))
+  ASSERT_TRUE(
+      ParseTrackQuery({{"from", "10"}, {"to", "20.5"}, {"limit", "7"}, {"_", "123"}}, &q, &e))
       << e.message;
   EXPECT_DOUBLE_EQ(q.from, 10.0);
   EXPECT_DOUBLE_EQ(q.to, 20.5);
@@ -80,7 +82,8 @@ TEST(QueryParams, TrackQueryHasDefaultsAndNamesEachViolation) {
 TEST(QueryParams, ExportQueryChecksFormatTagsAndSmoothed) {
   ExportQuery q;
   QueryError e;
-  ASSERT_TRUE(ParseExportQuery({{"tags", "a,b"}, {"format", "csv"}, {"smoothed", "1"}}, &q, &e)) << e.message;
+  ASSERT_TRUE(ParseExportQuery({{"tags", "a,b"}, {"format", "csv"}, {"smoothed", "1"}}, &q, &e))
+      << e.message;
   EXPECT_EQ(q.format, db::ExportFormat::kCsv);
   EXPECT_EQ(q.tags.size(), 2u);
   EXPECT_TRUE(q.smoothed);
@@ -92,12 +95,9 @@ TEST(QueryParams, ExportQueryChecksFormatTagsAndSmoothed) {
   std::string many;
   for (std::size_t i = 0; i <= kMaxExportTags; ++i) many += (i ? ",t" : "t") + std::to_string(i);
   const std::vector<std::pair<QueryParams, std::string>> bad = {
-      {{{"format", "xml"}}, "format"},
-      {{{"format", "CSV"}}, "format"},
-      {{{"tags", "ok,no way"}}, "tags"},
-      {{{"tags", many}}, "tags"},
-      {{{"smoothed", "yes"}}, "smoothed"},
-      {{{"from", "1e400"}}, "from"},
+      {{{"format", "xml"}}, "format"},     {{{"format", "CSV"}}, "format"},
+      {{{"tags", "ok,no way"}}, "tags"},   {{{"tags", many}}, "tags"},
+      {{{"smoothed", "yes"}}, "smoothed"}, {{{"from", "1e400"}}, "from"},
       {{{"limit", "5"}}, "limit"},  // not an export parameter
   };
   for (const auto& [params, param] : bad) {
@@ -119,12 +119,9 @@ TEST(QueryParams, AccuracyGridQueryDefaultsItsStepByZoneAndNamesEachViolation) {
   EXPECT_EQ(q.step, 0.25);
 
   const std::vector<std::pair<QueryParams, std::string>> bad = {
-      {{{"step", "abc"}}, "step"},
-      {{{"step", "0.01"}}, "step"},
-      {{{"step", "11"}}, "step"},
-      {{{"step", "1"}, {"step", "2"}}, "step"},
-      {{{"zone", "no way"}}, "zone"},
-      {{{"bogus", "1"}}, "bogus"},
+      {{{"step", "abc"}}, "step"},    {{{"step", "0.01"}}, "step"},
+      {{{"step", "11"}}, "step"},     {{{"step", "1"}, {"step", "2"}}, "step"},
+      {{{"zone", "no way"}}, "zone"}, {{{"bogus", "1"}}, "bogus"},
   };
   for (const auto& [params, param] : bad) {
     EXPECT_FALSE(ParseAccuracyGridQuery(params, &q, &e)) << param;

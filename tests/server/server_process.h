@@ -3,15 +3,12 @@
 // front door's probes with the process's own RSS and file limits (front_door_probe_test.cc).
 #pragma once
 
-#include "test_harness.h"  // first: it orders Eigen before httplib
-
 #include <grp.h>
+#include <httplib.h>
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <httplib.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -21,6 +18,8 @@
 #include <thread>
 #include <utility>
 #include <vector>
+
+#include "test_harness.h"  // first: it orders Eigen before httplib
 
 namespace rtls::server::testing {
 
@@ -63,8 +62,9 @@ class ServerProcess {
       dup2(out[1], 2);
       close(out[0]);
       close(out[1]);
-      if (options.uid >= 0 && (setgroups(0, nullptr) != 0 || setgid(static_cast<gid_t>(options.uid)) != 0 ||
-                               setuid(static_cast<uid_t>(options.uid)) != 0)) {
+      if (options.uid >= 0 &&
+          (setgroups(0, nullptr) != 0 || setgid(static_cast<gid_t>(options.uid)) != 0 ||
+           setuid(static_cast<uid_t>(options.uid)) != 0)) {
         _exit(126);
       }
       for (const auto& [name, value] : options.env) setenv(name.c_str(), value.c_str(), 1);
@@ -124,7 +124,9 @@ class ServerProcess {
     return status_;
   }
   // Still running (not killed, not reaped, not exited).
-  bool Alive() const { return pid_ > 0 && ::kill(pid_, 0) == 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+  bool Alive() const {
+    return pid_ > 0 && ::kill(pid_, 0) == 0 && waitpid(pid_, nullptr, WNOHANG) == 0;
+  }
   pid_t pid() const { return pid_; }
   int port() const { return port_; }  // 0: it did not start (see startup_output)
   int ws_port() const { return ws_port_; }

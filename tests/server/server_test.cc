@@ -1,6 +1,7 @@
 // The REST side end to end: a real server in-process on free ports with a temporary SQLite file,
 // talked to over loopback with httplib::Client. Every read of CONTRACT.md section 3, every report
-// type, each class of error, tokens, backpressure, restart on the same db and the export round trip.
+// type, each class of error, tokens, backpressure, restart on the same db and the export round
+// trip.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -45,7 +46,8 @@ httplib::Result Post(rtls::server::testing::ApiClient& client, const json& body)
   return client.Post("/api/v1/reports", body.dump(), "application/json");
 }
 
-json Track(rtls::server::testing::ApiClient& client, const std::string& tag, const std::string& query = "") {
+json Track(rtls::server::testing::ApiClient& client, const std::string& tag,
+           const std::string& query = "") {
   return Parse(client.Get(("/api/v1/tags/" + tag + "/track" + query).c_str()));
 }
 
@@ -67,7 +69,8 @@ TEST(ServerHttp, IngestedRangesBecomePositionsTagsAndATrack) {
   TestServer server;
   auto client = server.Client();
   json body = json::array();
-  for (int i = 0; i < 10; ++i) body.push_back(RangesReport("agv-1", kT0 + 0.1 * i, 4.0 + 0.05 * i, 6.0));
+  for (int i = 0; i < 10; ++i)
+    body.push_back(RangesReport("agv-1", kT0 + 0.1 * i, 4.0 + 0.05 * i, 6.0));
   const auto posted = Post(*client, body);
   ASSERT_TRUE(posted);
   ASSERT_EQ(posted->status, 202) << posted->body;
@@ -156,7 +159,8 @@ TEST(ServerHttp, IngestsEveryReportType) {
   EXPECT_EQ(twr_reply.at("accepted"), 16) << twr_reply.dump();
   EXPECT_TRUE(twr_reply.at("rejected").empty()) << twr_reply.dump();
 
-  json tdoa = json::array({TdoaReport("tdoa-a", kT0, 12.0, 7.0, false), TdoaReport("tdoa-p", kT0, 12.0, 7.0, true)});
+  json tdoa = json::array(
+      {TdoaReport("tdoa-a", kT0, 12.0, 7.0, false), TdoaReport("tdoa-p", kT0, 12.0, 7.0, true)});
   const json tdoa_reply = Parse(Post(*client, tdoa));
   EXPECT_EQ(tdoa_reply.at("accepted"), 2) << tdoa_reply.dump();
 
@@ -201,7 +205,8 @@ TEST(ServerHttp, AnswersEachClassOfErrorAsJsonNamingTheProblem) {
   settings.limits.max_body_bytes = 4096;
   TestServer server(settings);
   auto client = server.Client();
-  ExpectErrorJson(client->Post("/api/v1/reports", "this is not json", "application/json"), 400, "JSON");
+  ExpectErrorJson(client->Post("/api/v1/reports", "this is not json", "application/json"), 400,
+                  "JSON");
   ExpectErrorJson(client->Post("/api/v1/reports", std::string(5000, ' '), "application/json"), 413);
   ExpectErrorJson(client->Get("/api/v1/nothing-here"), 404, "/api/v1/nothing-here");
   ExpectErrorJson(client->Get("/api/v1/tags/agv-1/track?from=abc"), 400, "from");
@@ -291,8 +296,9 @@ TEST(ServerHttp, HealthAndMetricsReportTheCounters) {
   const auto metrics = client->Get("/metrics");
   ASSERT_EQ(metrics->status, 200);
   EXPECT_NE(metrics->get_header_value("Content-Type").find("text/plain"), std::string::npos);
-  for (const char* line : {"rtls_reports_accepted_total 1", "rtls_fixes_total 1", "rtls_engine_queue_depth 0",
-                           "rtls_db_write_latency_avg_ms", "rtls_ws_clients 0", "rtls_ingest_503_total 0"}) {
+  for (const char* line :
+       {"rtls_reports_accepted_total 1", "rtls_fixes_total 1", "rtls_engine_queue_depth 0",
+        "rtls_db_write_latency_avg_ms", "rtls_ws_clients 0", "rtls_ingest_503_total 0"}) {
     EXPECT_NE(metrics->body.find(line), std::string::npos) << line << "\n" << metrics->body;
   }
 }
@@ -337,7 +343,8 @@ TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
     if (!line.empty()) exported.push_back(json::parse(line));
   }
   ASSERT_EQ(exported.size(), 6u);
-  for (std::size_t i = 0; i < exported.size(); ++i) EXPECT_EQ(exported[i], track.at("points").at(i)) << i;
+  for (std::size_t i = 0; i < exported.size(); ++i)
+    EXPECT_EQ(exported[i], track.at("points").at(i)) << i;
 
   const auto csv = client->Get("/api/v1/export?tags=agv-1,ref-1&format=csv");
   ASSERT_EQ(csv->status, 200);
@@ -388,7 +395,8 @@ TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
   ASSERT_EQ(smoothed->status, 200);
   EXPECT_FALSE(smoothed->body.empty());
   const auto ranged = client->Get(("/api/v1/export?format=ndjson&from=" + std::to_string(kT0 + 2) +
-                                   "&to=" + std::to_string(kT0 + 3)).c_str());
+                                   "&to=" + std::to_string(kT0 + 3))
+                                      .c_str());
   ASSERT_EQ(ranged->status, 200);
   EXPECT_EQ(std::count(ranged->body.begin(), ranged->body.end(), '\n'), 4);  // 2 tags x 2 times
 }

@@ -1,7 +1,7 @@
 // The server on either store (--store, CONTRACT.md section 0): the same reports POSTed to a server
 // on SQLite and to one on PostgreSQL give the same tracks over REST and the same export, and a
-// restart on PostgreSQL keeps the positions. PostgreSQL is the test's own (tests/db/pg_test_util.h);
-// the tests skip with the reason when its binaries are absent.
+// restart on PostgreSQL keeps the positions. PostgreSQL is the test's own
+// (tests/db/pg_test_util.h); the tests skip with the reason when its binaries are absent.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -37,7 +37,8 @@ void PostReports(httplib::Client& client) {
   json body = json::array();
   for (int i = 0; i < 200; ++i) {
     const double a = 0.05 * i;
-    body.push_back(RangesReport("agv-1", kT0 + 0.1 * i, 10 + 5 * std::cos(a), 10 + 5 * std::sin(a)));
+    body.push_back(
+        RangesReport("agv-1", kT0 + 0.1 * i, 10 + 5 * std::cos(a), 10 + 5 * std::sin(a)));
     body.push_back(RangesReport("pallet-1", kT0 + 0.1 * i, 4 + 0.01 * i, 15));
     if (body.size() == 50) {
       const httplib::Result r = client.Post("/api/v1/reports", body.dump(), "application/json");

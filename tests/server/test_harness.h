@@ -5,13 +5,8 @@
 
 // Eigen (through core/) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks
 // Eigen's headers when they come after it.
-#include "core/ranging.h"
-#include "core/site.h"
-#include "server/server.h"
-
 #include <gtest/gtest.h>
 #include <httplib.h>
-#include <nlohmann/json.hpp>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -19,7 +14,6 @@
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
-
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -27,10 +21,15 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "core/ranging.h"
+#include "core/site.h"
+#include "server/server.h"
 
 namespace rtls::server::testing {
 
@@ -74,7 +73,8 @@ inline nlohmann::json RangesReport(const std::string& tag, double t, double x, d
 }
 
 // Exact `twr` reports (one per anchor) of one exchange round. With ideal clocks ra = 2 tof + db and
-// rb = 2 tof + da, so every formula gives tof back: ads (ra rb - da db) / (ra + rb + da + db) = tof.
+// rb = 2 tof + da, so every formula gives tof back: ads (ra rb - da db) / (ra + rb + da + db) =
+// tof.
 inline std::vector<nlohmann::json> TwrReports(const std::string& tag, double t, double x, double y,
                                               bool ticks, bool double_sided) {
   std::vector<nlohmann::json> out;
@@ -83,11 +83,12 @@ inline std::vector<nlohmann::json> TwrReports(const std::string& tag, double t, 
   const double scale = ticks ? 1.0 / core::kDwTickSeconds : 1.0;
   for (int i = 0; i < 4; ++i) {
     const double tof = Dist(i, x, y) / core::kSpeedOfLight;
-    nlohmann::json r = {{"type", "twr"}, {"tag", tag}, {"anchor", kAnchorIds[i]}, {"t", t},
+    nlohmann::json r = {{"type", "twr"},
+                        {"tag", tag},
+                        {"anchor", kAnchorIds[i]},
+                        {"t", t},
                         {"unit", ticks ? "dwt" : "s"}};
-    auto value = [&](double seconds) {
-      return ticks ? std::round(seconds * scale) : seconds;
-    };
+    auto value = [&](double seconds) { return ticks ? std::round(seconds * scale) : seconds; };
     r["ra"] = value(2 * tof + db);
     r["db"] = value(db);
     if (double_sided) {
@@ -105,12 +106,14 @@ inline nlohmann::json TdoaReport(const std::string& tag, double t, double x, dou
   if (pairs) {
     r["pairs"] = nlohmann::json::array();
     for (int i = 1; i < 4; ++i) {
-      r["pairs"].push_back({{"a", "BS1"}, {"b", kAnchorIds[i]}, {"dd", Dist(i, x, y) - Dist(0, x, y)}});
+      r["pairs"].push_back(
+          {{"a", "BS1"}, {"b", kAnchorIds[i]}, {"dd", Dist(i, x, y) - Dist(0, x, y)}});
     }
   } else {
     r["arrivals"] = nlohmann::json::array();
     for (int i = 0; i < 4; ++i) {
-      r["arrivals"].push_back({{"anchor", kAnchorIds[i]}, {"toa", 0.001 + Dist(i, x, y) / core::kSpeedOfLight}});
+      r["arrivals"].push_back(
+          {{"anchor", kAnchorIds[i]}, {"toa", 0.001 + Dist(i, x, y) / core::kSpeedOfLight}});
     }
   }
   return r;
@@ -126,7 +129,8 @@ class TempDir {
   }
   ~TempDir() {
     const std::string command = "rm -rf '" + path_ + "'";
-    if (std::system(command.c_str()) != 0) std::fprintf(stderr, "could not remove %s\n", path_.c_str());
+    if (std::system(command.c_str()) != 0)
+      std::fprintf(stderr, "could not remove %s\n", path_.c_str());
   }
   const std::string& path() const { return path_; }
 
@@ -145,8 +149,11 @@ class AnswerLog {
   }
   void Answer(const std::string& method, const std::string& path, const httplib::Result& r) {
     if (!r) return;
-    Add({{"method", method}, {"path", path}, {"status", r->status},
-         {"content_type", r->get_header_value("Content-Type")}, {"body", r->body}});
+    Add({{"method", method},
+         {"path", path},
+         {"status", r->status},
+         {"content_type", r->get_header_value("Content-Type")},
+         {"body", r->body}});
   }
   // A WebSocket message, checked against components.schemas[schema] of the document at `prefix`.
   void Message(const std::string& schema, const std::string& prefix, const std::string& body) {
@@ -168,8 +175,8 @@ class AnswerLog {
     std::fclose(f);
     const std::string src = RTLS_SOURCE_DIR;
     const std::string out = std::string(tmpl) + ".out";
-    const std::string command = "python3 '" + src + "/tests/server/openapi_check.py' --spec '" + src +
-                                "/docs/api/openapi.json' --spec '" + src +
+    const std::string command = "python3 '" + src + "/tests/server/openapi_check.py' --spec '" +
+                                src + "/docs/api/openapi.json' --spec '" + src +
                                 "/docs/api/omlox-hub-2.0.0.json=/v2' '" + tmpl + "' > '" + out +
                                 "' 2>&1";
     const int rc = std::system(command.c_str());
@@ -321,7 +328,8 @@ class WsClient {
     beast::error_code ec;
     if (receive_buffer > 0) {
       Lowest().socket().open(boost::asio::ip::tcp::v4(), ec);
-      Lowest().socket().set_option(boost::asio::socket_base::receive_buffer_size(receive_buffer), ec);
+      Lowest().socket().set_option(boost::asio::socket_base::receive_buffer_size(receive_buffer),
+                                   ec);
     }
     Lowest().expires_after(std::chrono::seconds(5));
     Lowest().connect(endpoint, ec);
@@ -353,7 +361,8 @@ class WsClient {
   }
 
   // The next text message, or nullopt after `timeout` or an error.
-  std::optional<std::string> Read(std::chrono::milliseconds timeout = std::chrono::milliseconds(5000)) {
+  std::optional<std::string> Read(
+      std::chrono::milliseconds timeout = std::chrono::milliseconds(5000)) {
     namespace beast = boost::beast;
     beast::error_code ec;
     bool done = false;
@@ -371,8 +380,9 @@ class WsClient {
   }
 
   // The next message of `type` (skipping others such as pings), parsed.
-  std::optional<nlohmann::json> ReadType(const std::string& type,
-                                         std::chrono::milliseconds timeout = std::chrono::milliseconds(5000)) {
+  std::optional<nlohmann::json> ReadType(
+      const std::string& type,
+      std::chrono::milliseconds timeout = std::chrono::milliseconds(5000)) {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < deadline) {
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(

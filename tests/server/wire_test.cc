@@ -1,13 +1,14 @@
 // The JSON writer under every wire shape (server/json_writer.h) and a few shapes of server/wire.h
 // that the integration tests do not reach (overloaded, db_unhealthy, an empty track page).
-#include "server/json_writer.h"
 #include "server/wire.h"
 
 #include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <string>
+
+#include "server/json_writer.h"
 
 namespace rtls::server {
 namespace {
@@ -26,7 +27,8 @@ TEST(JsonWriter, PutsCommasBetweenMembersAndElementsAtEveryDepth) {
 TEST(JsonWriter, WritesIntegersAsIntegersAndNonFiniteNumbersAsNull) {
   std::string out;
   JsonWriter w(&out);
-  w.BeginArray().Int(5000).Number(5000.0).Number(0.125).Number(std::numeric_limits<double>::infinity());
+  w.BeginArray().Int(5000).Number(5000.0).Number(0.125).Number(
+      std::numeric_limits<double>::infinity());
   w.Int(-1).EndArray();
   EXPECT_EQ(out, "[5000,5000,0.125,null,-1]");
   const json j = json::parse(out);
@@ -57,7 +59,11 @@ TEST(JsonWriter, SplicesRawElementsAndKeepsItsCommasAfterThem) {
 TEST(Wire, TrackBodyHasTagPointsAndNextAndNullWhenExhausted) {
   std::string body;
   AppendTrackJson(
-      "agv-1", [](std::string*) { return TrackPoints{0, std::nullopt}; }, &body);
+      "agv-1",
+      [](std::string*) {
+        return TrackPoints{0, std::nullopt};
+      },
+      &body);
   EXPECT_EQ(body, R"({"tag":"agv-1","points":[],"next":null})");
   body.clear();
   AppendTrackJson(
@@ -109,10 +115,11 @@ TEST(Wire, AccuracyGridRoundsCellsToATenthOfAMillimetreAndWritesNoBoundAsNull) {
   site.tag_height = 1.2;
   const core::PredictionOptions prediction;
   // 0.123456 m to 0.1 mm: 0.1235; 4.00004 -> 4.
-  EXPECT_EQ(AccuracyGridJson(g, "", site, prediction),
-            R"({"zone":null,"origin":[0.25,-1],"step":0.5,"nx":3,"ny":1,"height":1.2,"model":"toa",)"
-            R"("max_range":40,"max_links":6,"line_of_sight":true,"cells":3,"covered":2,)"
-            R"("mean_rmse":1.061728,"mean_cep95":2.15,"rmse":[0.1235,null,2],"cep95":[0.3,null,4]})");
+  EXPECT_EQ(
+      AccuracyGridJson(g, "", site, prediction),
+      R"({"zone":null,"origin":[0.25,-1],"step":0.5,"nx":3,"ny":1,"height":1.2,"model":"toa",)"
+      R"("max_range":40,"max_links":6,"line_of_sight":true,"cells":3,"covered":2,)"
+      R"("mean_rmse":1.061728,"mean_cep95":2.15,"rmse":[0.1235,null,2],"cep95":[0.3,null,4]})");
   EXPECT_EQ(json::parse(AccuracyGridJson(g, "Z1", site, prediction)).at("zone"), "Z1");
 }
 

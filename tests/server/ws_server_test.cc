@@ -76,7 +76,8 @@ TEST(ServerWs, ZoneEventsReachLiveClients) {
   ASSERT_TRUE(client.ReadType("snapshot"));
   // A walk from the left zone into the right one, well past the 0.3 m hysteresis.
   json body = json::array();
-  for (int i = 0; i <= 16; ++i) body.push_back(RangesReport("walker", kT0 + 0.25 * i, 6.0 + 0.5 * i, 10.0));
+  for (int i = 0; i <= 16; ++i)
+    body.push_back(RangesReport("walker", kT0 + 0.25 * i, 6.0 + 0.5 * i, 10.0));
   ASSERT_EQ(PostReports(server, body), 202);
   const auto zone = client.ReadType("zone");
   ASSERT_TRUE(zone);

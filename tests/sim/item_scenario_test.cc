@@ -33,12 +33,13 @@ TEST(ItemScenario, ItemsBehindRacksAreRightAtRestAndTheirMovesAreCaughtAndPlaced
   o.moved_share = 0.3;
   o.max_links = 8;
   const ItemScenarioResult r = RunItemScenario(DemoWarehouse(), o);
-  std::printf("items %d, reports %d, NLOS links %.1f %%; at rest RMSE %.4f m (z %.4f), p95 %.4f, "
-              "shelf %.3f, level %.3f; moves %zu, unflagged %d, unplaced %d, flag <= %.2f s, "
-              "place <= %.2f s, false %d, missing %d\n",
-              r.items, r.reports, 100 * r.nlos_share, r.rest_rmse, r.rest_rmse_z, r.rest_p95,
-              r.shelf_right, r.level_right, r.moves.size(), r.moves_unflagged, r.moves_unplaced,
-              r.max_flag_latency, r.max_place_latency, r.false_moves, r.missing_item);
+  std::printf(
+      "items %d, reports %d, NLOS links %.1f %%; at rest RMSE %.4f m (z %.4f), p95 %.4f, "
+      "shelf %.3f, level %.3f; moves %zu, unflagged %d, unplaced %d, flag <= %.2f s, "
+      "place <= %.2f s, false %d, missing %d\n",
+      r.items, r.reports, 100 * r.nlos_share, r.rest_rmse, r.rest_rmse_z, r.rest_p95, r.shelf_right,
+      r.level_right, r.moves.size(), r.moves_unflagged, r.moves_unplaced, r.max_flag_latency,
+      r.max_place_latency, r.false_moves, r.missing_item);
   ASSERT_EQ(r.items, 200);
   // The scenario is behind racks: a good share of the links cross one.
   EXPECT_GT(r.nlos_share, 0.1);

@@ -59,7 +59,8 @@ TEST(MeasurementModel, RangesAreUnbiasedWithTheSitesSigmaPlusTheAnchorsBias) {
     const double sd = std::sqrt(sum2[k] / n - mean * mean);
     // Mean: the bias (0 or 0.1) within 5 standard errors, 5 * 0.05 / sqrt(4000) = 0.004.
     EXPECT_NEAR(mean, site.anchors[k].bias, 0.004) << k;
-    // Spread: sigma 0.05 within 5 % (the standard error of a sd estimate is sigma / sqrt(2n), 1.1 %).
+    // Spread: sigma 0.05 within 5 % (the standard error of a sd estimate is sigma / sqrt(2n), 1.1
+    // %).
     EXPECT_NEAR(sd, 0.05, 0.0025) << k;
   }
 }
@@ -82,7 +83,8 @@ TEST(MeasurementModel, DropsLinksBeyondTheMaximumRangeAndAtTheDropoutRate) {
   const int epochs = 2000;
   out.clear();
   for (int i = 0; i < epochs; ++i) lossy.Measure("t", Vec3(10, 10, 1), Vec3::Zero(), i, 0, &out);
-  for (const SimReport& r : out) links += static_cast<int>(std::get<core::RangeEpoch>(r.m).ranges.size());
+  for (const SimReport& r : out)
+    links += static_cast<int>(std::get<core::RangeEpoch>(r.m).ranges.size());
   // 8000 links kept with probability 0.75: 6000, standard deviation sqrt(8000 * .75 * .25) = 39.
   EXPECT_NEAR(links, 6000, 200);
 }
@@ -138,7 +140,8 @@ core::Site RackRowSite(int racks) {
   site.anchors[0].pos = Vec3(-10, 5, 1);
   for (int k = 0; k < racks; ++k) {
     const double x0 = -8.0 + 2.0 * k;
-    site.shelves.push_back({"R" + std::to_string(k), {{x0, 0}, {x0 + 1, 0}, {x0 + 1, 10}, {x0, 10}}, 5.0});
+    site.shelves.push_back(
+        {"R" + std::to_string(k), {{x0, 0}, {x0 + 1, 0}, {x0 + 1, 10}, {x0, 10}}, 5.0});
   }
   return site;
 }
@@ -260,8 +263,9 @@ TEST(MeasurementModel, SingleSidedTwrDriftsWithTheReplyDelayAsThePaperDerives) {
     const double ea = model.AnchorClockOffset(static_cast<int>(k));
     const double d = (site.anchors[k].pos - p).norm() + site.anchors[k].bias;
     const double tof = d / core::kSpeedOfLight;
-    // ToF_ss = (ra - db) / 2 = ((1 + et)(2 tof + Db) - (1 + ea) Db) / 2 = (1 + et) tof + Db (et - ea) / 2:
-    // the error grows with the reply delay Db (0.5 * T2 * (e_BS - e_MS) in the paper's words).
+    // ToF_ss = (ra - db) / 2 = ((1 + et)(2 tof + Db) - (1 + ea) Db) / 2 = (1 + et) tof + Db (et -
+    // ea) / 2: the error grows with the reply delay Db (0.5 * T2 * (e_BS - e_MS) in the paper's
+    // words).
     const double expected = (1.0 + et) * tof + o.reply_delay * (et - ea) / 2.0;
     EXPECT_NEAR((x.ra - x.db) / 2.0, expected, 1e-15) << k;
   }
@@ -282,7 +286,8 @@ TEST(MeasurementModel, TdoaArrivalDifferencesAreRangeDifferencesWithTheSitesSigm
   for (int i = 0; i < n; ++i) {
     out.clear();
     // A large absolute time: the arrivals stay small numbers (the emission time wraps).
-    model.Measure("t", p, Vec3::Zero(), 1765600000.0 + 0.1 * i, static_cast<std::uint32_t>(i), &out);
+    model.Measure("t", p, Vec3::Zero(), 1765600000.0 + 0.1 * i, static_cast<std::uint32_t>(i),
+                  &out);
     const auto& b = std::get<core::TdoaBlink>(out[0].m);
     ASSERT_EQ(b.arrivals.size(), 4u);
     EXPECT_EQ(*b.seq, static_cast<std::uint32_t>(i));
@@ -311,7 +316,8 @@ TEST(MeasurementModel, TdoaPairsAreDifferencesToTheNearestAnchor) {
     EXPECT_EQ(pr.a, "B");
     const int ib = site.AnchorIndex(pr.b);
     const double expected = (site.anchors[static_cast<size_t>(ib)].pos - p).norm() +
-                            site.anchors[static_cast<size_t>(ib)].bias - (site.anchors[1].pos - p).norm();
+                            site.anchors[static_cast<size_t>(ib)].bias -
+                            (site.anchors[1].pos - p).norm();
     EXPECT_NEAR(pr.dd, expected, 1e-9) << pr.b;
   }
 }
@@ -350,9 +356,9 @@ TEST(SamplePath, WalksThePolylineAtTheSpeedAndEndsOnTheLastVertex) {
   ASSERT_EQ(s.size(), 29u);
   EXPECT_DOUBLE_EQ(s[0].t, 10.0);
   EXPECT_EQ(s[0].pos, Vec3(0, 0, 1));
-  EXPECT_NEAR((s[4].pos - Vec3(1, 0, 1)).norm(), 0.0, 1e-12);     // t 2 s: 1 m
+  EXPECT_NEAR((s[4].pos - Vec3(1, 0, 1)).norm(), 0.0, 1e-12);  // t 2 s: 1 m
   EXPECT_NEAR((s[4].vel - Vec3(0.5, 0, 0)).norm(), 0.0, 1e-12);
-  EXPECT_NEAR((s[16].pos - Vec3(3, 1, 1)).norm(), 0.0, 1e-12);    // t 8 s: 4 m, 1 m up the leg
+  EXPECT_NEAR((s[16].pos - Vec3(3, 1, 1)).norm(), 0.0, 1e-12);  // t 8 s: 4 m, 1 m up the leg
   EXPECT_NEAR((s[16].vel - Vec3(0, 0.5, 0)).norm(), 0.0, 1e-12);
   EXPECT_EQ(s.back().pos, Vec3(3, 4, 1));
   EXPECT_DOUBLE_EQ(s.back().t, 24.0);

@@ -36,9 +36,11 @@ std::string Dump(const std::vector<SimReport>& reports) {
   for (const SimReport& r : reports) {
     o << r.tag << ' ' << r.t << ' ' << r.true_pos.transpose() << ' ' << r.m.index();
     if (const auto* e = std::get_if<core::RangeEpoch>(&r.m)) {
-      for (const auto& g : e->ranges) o << ' ' << g.anchor << ':' << g.d << ':' << g.rssi.value_or(0);
+      for (const auto& g : e->ranges)
+        o << ' ' << g.anchor << ':' << g.d << ':' << g.rssi.value_or(0);
     } else if (const auto* x = std::get_if<core::TwrExchange>(&r.m)) {
-      o << ' ' << x->anchor << ' ' << x->ra << ' ' << x->db << ' ' << x->rb.value_or(0) << ' ' << x->da.value_or(0);
+      o << ' ' << x->anchor << ' ' << x->ra << ' ' << x->db << ' ' << x->rb.value_or(0) << ' '
+        << x->da.value_or(0);
     } else if (const auto* b = std::get_if<core::TdoaBlink>(&r.m)) {
       for (const auto& a : b->arrivals) o << ' ' << a.anchor << ':' << a.toa;
     }

@@ -1,12 +1,11 @@
 // The short version of rtls-eval, asserting the targets the evaluation exists to show.
-#include "tools/eval/experiments.h"
+#include <gtest/gtest.h>
 
 #include <fstream>
 #include <sstream>
 
-#include <gtest/gtest.h>
-
 #include "test_util.h"
+#include "tools/eval/experiments.h"
 
 namespace rtls::eval {
 namespace {

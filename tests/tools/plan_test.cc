@@ -1,7 +1,5 @@
 // The anchor planner on the demo warehouse (config/demo-warehouse.json): remove the anchors of one
 // aisle block and let the planner put that many back.
-#include "tools/plan/planner.h"
-
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -11,6 +9,7 @@
 #include <string>
 
 #include "core/site.h"
+#include "tools/plan/planner.h"
 
 namespace rtls::plan {
 namespace {
@@ -66,10 +65,11 @@ TEST(Planner, RestoresARemovedAisleBlockToWithinTenPercentOfTheOriginalLayout) {
   const ZoneAccuracy orig = ZoneOf(PredictZones(original, options.prediction), "Z4");
   const ZoneAccuracy before = ZoneOf(result.before, "Z4");
   const ZoneAccuracy after = ZoneOf(result.after, "Z4");
-  std::printf("demo-warehouse Z4: original cep95 %.3f m (%.0f %% covered); without 12 anchors %.3f m "
-              "(%.0f %%); planned (%zu added from %zu candidates, %.1f s) %.3f m (%.0f %%)\n",
-              orig.cep95, 100 * orig.coverage, before.cep95, 100 * before.coverage, result.added.size(),
-              result.candidates.size(), secs, after.cep95, 100 * after.coverage);
+  std::printf(
+      "demo-warehouse Z4: original cep95 %.3f m (%.0f %% covered); without 12 anchors %.3f m "
+      "(%.0f %%); planned (%zu added from %zu candidates, %.1f s) %.3f m (%.0f %%)\n",
+      orig.cep95, 100 * orig.coverage, before.cep95, 100 * before.coverage, result.added.size(),
+      result.candidates.size(), secs, after.cep95, 100 * after.coverage);
   // Removing the block costs accuracy there (the wall and cross-aisle anchors keep it covered).
   EXPECT_GT(before.cep95, 1.2 * orig.cep95);
   EXPECT_GE(after.coverage, orig.coverage - 1e-9);

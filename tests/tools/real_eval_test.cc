@@ -2,13 +2,12 @@
 // per-epoch Gauss-Newton on each recording present, one-anchor-at-a-time range updates against
 // 0.2 s epochs on the 3D round-robin recording. Skips where the data is absent. The figures the
 // tolerances come from are in docs/accuracy-real.md (same code, same data, no randomness).
-#include "tools/eval/real.h"
-
 #include <gtest/gtest.h>
 
 #include <cstdio>
 
 #include "test_util.h"
+#include "tools/eval/real.h"
 
 namespace rtls::eval {
 namespace {
@@ -29,11 +28,11 @@ const RealResult* Result(std::vector<RealRecording>* recordings) {
   return &result;
 }
 
-#define REQUIRE_RECORDING(name)                                                           \
-  const RealRow* naive = Result(nullptr)->Find(name, "naive");                           \
-  if (naive == nullptr) {                                                                \
-    GTEST_SKIP() << "recording " << name << " not found under "                          \
-                 << rtls::testing::DataDir() << " (set RTLS_DATA_DIR); skipping";        \
+#define REQUIRE_RECORDING(name)                                                             \
+  const RealRow* naive = Result(nullptr)->Find(name, "naive");                              \
+  if (naive == nullptr) {                                                                   \
+    GTEST_SKIP() << "recording " << name << " not found under " << rtls::testing::DataDir() \
+                 << " (set RTLS_DATA_DIR); skipping";                                       \
   }
 
 TEST(RealEval, GroupingKeepsTheNewestRangeOfEachAnchorPerWindow) {
@@ -106,7 +105,8 @@ TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnHanyang) {
     // Measured: LOS 1.31 -> 0.73 m, NLOS 2.49 -> 0.70 m (the anchors' cluster, the tag 50 m out).
     EXPECT_LT(at->rmse_2d, 0.8 * naive->rmse_2d) << name;
   }
-  if (checked == 0) GTEST_SKIP() << "hanyang-outdoor-twr not found under " << rtls::testing::DataDir();
+  if (checked == 0)
+    GTEST_SKIP() << "hanyang-outdoor-twr not found under " << rtls::testing::DataDir();
 }
 
 TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnLabyrinth) {

@@ -66,12 +66,12 @@ double Share(const std::vector<double>& v, double lo, double hi) {
 // columns, 18-40 and 28-60 mm). The crystals differ by 0.73 ppm and the reply delays are 0.5 ms,
 // so single-sided TWR reads 0.5 * c * Db * de = 55 mm long (its TWR difference column minus SDS).
 struct PaperOneRadio {
-  double bias0 = 0.015;       // m
+  double bias0 = 0.015;  // m
   double bias_per_m = 0.0006;
-  double leg_sigma = 0.07;    // m of round-trip distance
+  double leg_sigma = 0.07;  // m of round-trip distance
   double e_initiator = 0.5e-6;
   double e_responder = -0.23e-6;
-  double reply = 0.5e-3;      // s
+  double reply = 0.5e-3;  // s
   double reply_jitter = 20e-6;
 };
 
@@ -106,8 +106,8 @@ struct PaperPoint {
   double sds_dev, sds_rmse, twr_dev, twr_rmse;
 };
 constexpr PaperPoint kPaperOnePoints[] = {
-    {5.800, 9.950, 9.15, 18.15, 55.95, 49.37},     {22.250, 9.950, 11.40, 16.06, 65.43, 56.41},
-    {22.250, 5.100, 47.07, 24.91, 94.07, 95.85},   {14.026, 11.000, 24.66, 34.35, 79.70, 85.72},
+    {5.800, 9.950, 9.15, 18.15, 55.95, 49.37},    {22.250, 9.950, 11.40, 16.06, 65.43, 56.41},
+    {22.250, 5.100, 47.07, 24.91, 94.07, 95.85},  {14.026, 11.000, 24.66, 34.35, 79.70, 85.72},
     {14.026, 5.700, 27.87, 63.80, 73.54, 115.82},
 };
 // Its table 3: mean deviation from the walked path and RMSE (mm), paths 1-9.
@@ -201,19 +201,20 @@ std::string Table::ToCsv() const {
 
 RangingResult RunRanging(const EvalOptions& options) {
   // Paper 1, table 1 (mm): SDS difference, RMSE; TWR difference, RMSE.
-  constexpr double kPaper[6][5] = {{10, 20.98, 19.69, 71.61, 28.49}, {15, 28.10, 17.53, 80.67, 33.86},
-                                   {20, 26.87, 37.05, 95.69, 44.05}, {30, 27.44, 20.63, 85.56, 46.04},
-                                   {40, 49.39, 40.34, 110.38, 60.34}, {50, 47.77, 22.34, 110.77, 59.85}};
+  constexpr double kPaper[6][5] = {
+      {10, 20.98, 19.69, 71.61, 28.49},  {15, 28.10, 17.53, 80.67, 33.86},
+      {20, 26.87, 37.05, 95.69, 44.05},  {30, 27.44, 20.63, 85.56, 46.04},
+      {40, 49.39, 40.34, 110.38, 60.34}, {50, 47.77, 22.34, 110.77, 59.85}};
   const PaperOneRadio radio;
   const int n = options.quick ? 500 : 3000;
   std::mt19937_64 rng(options.seed);
   RangingResult result;
   result.table.id = "paper1_table1_ranging";
   result.table.title = "Paper 1, table 1: ranging error (mm) at 10-50 m";
-  result.table.header = {"distance m", "paper SDS diff", "paper SDS RMSE", "ours SDS diff",
-                         "ours SDS RMSE", "ours SDS <=100 mm", "paper TWR diff", "paper TWR RMSE",
-                         "ours TWR diff", "ours TWR RMSE", "ours TWR <=100 mm", "ours ADS diff",
-                         "ours ADS RMSE", "ours ADS <=100 mm"};
+  result.table.header = {
+      "distance m",        "paper SDS diff", "paper SDS RMSE", "ours SDS diff",    "ours SDS RMSE",
+      "ours SDS <=100 mm", "paper TWR diff", "paper TWR RMSE", "ours TWR diff",    "ours TWR RMSE",
+      "ours TWR <=100 mm", "ours ADS diff",  "ours ADS RMSE",  "ours ADS <=100 mm"};
   for (const auto& p : kPaper) {
     const double d = p[0];
     std::vector<double> err[3];  // ss, sds, ads
@@ -223,7 +224,8 @@ RangingResult RunRanging(const EvalOptions& options) {
     for (int k = 0; k < n; ++k) {
       // One exchange read with all three formulas: the same noise, the formulas' own errors.
       const core::TwrExchange x = MakeExchange(d, radio, rng);
-      for (int f = 0; f < 3; ++f) err[f].push_back(core::ComputeTwrRange(x, formulas[f]).distance - d);
+      for (int f = 0; f < 3; ++f)
+        err[f].push_back(core::ComputeTwrRange(x, formulas[f]).distance - d);
     }
     auto within = [](const std::vector<double>& e) {
       size_t c = 0;
@@ -241,8 +243,8 @@ RangingResult RunRanging(const EvalOptions& options) {
                                  Mm(StdDev(err[2])), Pct(within(err[2]))});
   }
   result.table.note =
-      "Simulated raw DW1000 exchanges (ticks), " + std::to_string(n) +
-      " per distance, seed " + std::to_string(options.seed) +
+      "Simulated raw DW1000 exchanges (ticks), " + std::to_string(n) + " per distance, seed " +
+      std::to_string(options.seed) +
       ". \"diff\" is mean(measured) - true and \"RMSE\" the scatter about that mean, as the paper "
       "uses them. Noise chosen to match the paper's raw figures: channel bias 15 mm + 0.6 mm/m, "
       "70 mm round-trip noise, crystals 0.73 ppm apart, 0.5 ms reply delays. The paper reports "
@@ -259,9 +261,14 @@ StaticResult RunStatic(const core::Site& agri, const EvalOptions& options) {
   StaticResult result;
   result.table.id = "paper1_table2_static";
   result.table.title = "Paper 1, table 2: static positioning, deviation / RMSE (mm)";
-  result.table.header = {"point m",          "paper SDS",       "ours SDS linear",
-                         "ours SDS Gauss-Newton", "ours SDS batch dev", "paper TWR",
-                         "ours TWR Gauss-Newton", "ours TWR batch dev"};
+  result.table.header = {"point m",
+                         "paper SDS",
+                         "ours SDS linear",
+                         "ours SDS Gauss-Newton",
+                         "ours SDS batch dev",
+                         "paper TWR",
+                         "ours TWR Gauss-Newton",
+                         "ours TWR batch dev"};
   for (const PaperPoint& pt : kPaperOnePoints) {
     const Vec3 truth(pt.x, pt.y, height);
     std::vector<std::string> row = {Num(pt.x, "%.3f") + ", " + Num(pt.y, "%.3f"),
@@ -288,7 +295,8 @@ StaticResult RunStatic(const core::Site& agri, const EvalOptions& options) {
         mean /= std::max<double>(1.0, static_cast<double>(fixes.size()));
         double ss = 0.0;
         for (const Vec2& p : fixes) ss += (p - mean).squaredNorm();
-        const double rmse = std::sqrt(ss / std::max<double>(1.0, static_cast<double>(fixes.size())));
+        const double rmse =
+            std::sqrt(ss / std::max<double>(1.0, static_cast<double>(fixes.size())));
         return Mm((mean - truth.head<2>()).norm()) + " / " + Mm(rmse);
       };
       // The batch starts where the dwell's fixes are, as the item estimator's does.
@@ -316,7 +324,8 @@ StaticResult RunStatic(const core::Site& agri, const EvalOptions& options) {
   result.table.note =
       "The paper's three anchors (0, 0), (50, 0), (25, 43.3) m, tag at " + Num(height, "%.1f") +
       " m, " + std::to_string(n) + " epochs per point, seed " + std::to_string(options.seed) +
-      ", ranges from the table-1 radio model. Deviation = |mean fix - truth|, RMSE = scatter of the "
+      ", ranges from the table-1 radio model. Deviation = |mean fix - truth|, RMSE = scatter of "
+      "the "
       "fixes about their mean (the paper's definitions). \"linear\" is the paper's closed form "
       "(eq. 10/11), \"Gauss-Newton\" our per-epoch solver, \"batch\" our robust estimate of the "
       "whole dwell. The channel's common positive bias is not calibrated here, so it remains in "
@@ -334,8 +343,8 @@ DynamicResult RunDynamic(const core::Site& agri_in, const EvalOptions& options) 
   result.table.id = "paper1_table3_dynamic";
   result.table.title =
       "Paper 1, table 3: walking the aisle paths, mean deviation from the path / RMS (mm)";
-  result.table.header = {"path", "aisle", "paper", "ours raw fixes", "ours tracker",
-                         "ours tracker + lane"};
+  result.table.header = {"path",           "aisle",        "paper",
+                         "ours raw fixes", "ours tracker", "ours tracker + lane"};
   const size_t paths = std::min<size_t>(9, agri.aisles.size());
   for (size_t i = 0; i < paths; ++i) {
     const core::Aisle& aisle = agri.aisles[i];
@@ -345,8 +354,8 @@ DynamicResult RunDynamic(const core::Site& agri_in, const EvalOptions& options) 
     std::vector<core::Measurement> stream;
     std::vector<double> times;
     for (const sim::TrajectoryPoint& p : points) {
-      stream.emplace_back(ToEpoch(agri, tag, p.t,
-                                  PaperOneEpoch(agri, p.pos, core::TwrFormula::kSymmetric, radio, rng)));
+      stream.emplace_back(ToEpoch(
+          agri, tag, p.t, PaperOneEpoch(agri, p.pos, core::TwrFormula::kSymmetric, radio, rng)));
       times.push_back(p.t);
     }
     double means[3], rms[3];
@@ -379,11 +388,13 @@ DynamicResult RunDynamic(const core::Site& agri_in, const EvalOptions& options) 
   }
   result.table.note =
       "The first " + std::to_string(paths) + " aisles of the site walked end to end at " +
-      Num(speed, "%.1f") + " m/s, " + Num(rate, "%.0f") + " Hz SDS-TWR epochs from the paper's three "
-      "anchors (table-1 radio model), seed " + std::to_string(options.seed) +
-      (options.quick ? ", first 30 s of each path" : "") +
+      Num(speed, "%.1f") + " m/s, " + Num(rate, "%.0f") +
+      " Hz SDS-TWR epochs from the paper's three "
+      "anchors (table-1 radio model), seed " +
+      std::to_string(options.seed) + (options.quick ? ", first 30 s of each path" : "") +
       ". Deviation = distance of each fix from the walked line (the paper's definition). Raw = the "
-      "Engine's per-epoch solve; tracker = its constant-velocity Kalman filter; lane = the same with "
+      "Engine's per-epoch solve; tracker = its constant-velocity Kalman filter; lane = the same "
+      "with "
       "the soft aisle-centre constraint AGVs get.";
   return result;
 }
@@ -413,7 +424,8 @@ ItemsResult RunItems(const core::Site& agri, const EvalOptions& options) {
       }
       epochs.push_back(std::move(obs));
     }
-    const core::StaticEstimate est = core::EstimateStaticPosition(epochs, height, core::StaticOptions());
+    const core::StaticEstimate est =
+        core::EstimateStaticPosition(epochs, height, core::StaticOptions());
     const auto crb = core::StaticCrb(epochs, truth, true);
     if (!est.ok() || !crb) continue;
     ss_err += (est.pos - truth).head<2>().squaredNorm();
@@ -425,24 +437,24 @@ ItemsResult RunItems(const core::Site& agri, const EvalOptions& options) {
   result.crb = n ? std::sqrt(ss_crb / n) : 0.0;
   result.table.id = "static_items_crb";
   result.table.title = "Static items: batch estimate vs its Cramer-Rao bound";
-  result.table.header = {"dwells", "epochs each", "range sigma mm", "RMSE mm", "batch CRB mm",
-                         "ratio"};
+  result.table.header = {"dwells",  "epochs each",  "range sigma mm",
+                         "RMSE mm", "batch CRB mm", "ratio"};
   result.table.rows.push_back({std::to_string(n), std::to_string(epochs_per_dwell), Mm(sigma),
                                Mm(result.rmse), Mm(result.crb),
                                Num(result.crb > 0 ? result.rmse / result.crb : 0.0)});
-  result.table.note = "Items at uniform random places of the site's bounds, the site's anchors, "
-                      "Gaussian ranges, robust (Cauchy) batch estimate of each dwell, seed " +
-                      std::to_string(options.seed) + ". Target: RMSE within 1.2x the bound.";
+  result.table.note =
+      "Items at uniform random places of the site's bounds, the site's anchors, "
+      "Gaussian ranges, robust (Cauchy) batch estimate of each dwell, seed " +
+      std::to_string(options.seed) + ". Target: RMSE within 1.2x the bound.";
   return result;
 }
 
 namespace {
 
 // The second paper's glasshouse: its eight static points and K-means errors (table 1, m).
-constexpr double kPaperTwoPoints[8][3] = {{5.36, 3.10, 0.088}, {10.05, 2.59, 0.070},
-                                          {13.76, 6.82, 0.022}, {7.93, 6.49, 0.052},
-                                          {6.61, 1.42, 0.044},  {8.67, 4.54, 0.100},
-                                          {14.24, 6.98, 0.096}, {7.23, 7.96, 0.035}};
+constexpr double kPaperTwoPoints[8][3] = {
+    {5.36, 3.10, 0.088}, {10.05, 2.59, 0.070}, {13.76, 6.82, 0.022}, {7.93, 6.49, 0.052},
+    {6.61, 1.42, 0.044}, {8.67, 4.54, 0.100},  {14.24, 6.98, 0.096}, {7.23, 7.96, 0.035}};
 
 // The TDOA radio of the second paper (Ubisense): chosen so that raw fixes scatter as its section 3
 // reports (errors above 120 mm, up to 260 mm; 8.3 % within 8 cm while driving).
@@ -487,8 +499,8 @@ GreenhouseStaticResult RunGreenhouseStatic(const core::Site& gh, const EvalOptio
     sim::MeasurementModel model(&gh, &los, PaperTwoRadio(kPaperTwoSigma), options.seed * 100 + i);
     std::vector<sim::SimReport> reports;
     for (int k = 0; k < blinks; ++k) {
-      model.Measure("eval-point", truth, Vec3::Zero(), 100.0 + k * 0.1, static_cast<std::uint32_t>(k),
-                    &reports);
+      model.Measure("eval-point", truth, Vec3::Zero(), 100.0 + k * 0.1,
+                    static_cast<std::uint32_t>(k), &reports);
     }
     // Our batch: per anchor, the median over the dwell of its arrival minus the reference's (robust
     // to the NLOS delays of single blinks), then one solve of those differences.
@@ -513,7 +525,8 @@ GreenhouseStaticResult RunGreenhouseStatic(const core::Site& gh, const EvalOptio
     std::vector<core::PairObservation> pairs;
     for (size_t a = 1; a < gh.anchors.size(); ++a) {
       if (dd[a].empty()) continue;
-      std::nth_element(dd[a].begin(), dd[a].begin() + static_cast<long>(dd[a].size() / 2), dd[a].end());
+      std::nth_element(dd[a].begin(), dd[a].begin() + static_cast<long>(dd[a].size() / 2),
+                       dd[a].end());
       core::PairObservation p;
       p.a = gh.anchors[0].pos;
       p.b = gh.anchors[a].pos;
@@ -534,8 +547,8 @@ GreenhouseStaticResult RunGreenhouseStatic(const core::Site& gh, const EvalOptio
   GreenhouseStaticResult result;
   result.table.id = "paper2_table1_static";
   result.table.title = "Paper 2, table 1: static TDOA points, error of the estimate (mm)";
-  result.table.header = {"point m", "paper K-means", "ours raw fix RMSE", "ours K-means",
-                         "ours mean of fixes", "ours robust batch"};
+  result.table.header = {"point m",      "paper K-means",      "ours raw fix RMSE",
+                         "ours K-means", "ours mean of fixes", "ours robust batch"};
   std::vector<double> e_km, e_batch;
   for (int i = 0; i < 8; ++i) {
     const Vec2 truth(kPaperTwoPoints[i][0], kPaperTwoPoints[i][1]);
@@ -547,24 +560,26 @@ GreenhouseStaticResult RunGreenhouseStatic(const core::Site& gh, const EvalOptio
       mean += f;
       ss += (f - truth).squaredNorm();
     }
-    const double nf = std::max<double>(1.0, static_cast<double>(fixes[static_cast<size_t>(i)].size()));
+    const double nf =
+        std::max<double>(1.0, static_cast<double>(fixes[static_cast<size_t>(i)].size()));
     mean /= nf;
-    const double eb = batch_ok[static_cast<size_t>(i)]
-                          ? (batch[static_cast<size_t>(i)] - truth).norm() : -1.0;
+    const double eb =
+        batch_ok[static_cast<size_t>(i)] ? (batch[static_cast<size_t>(i)] - truth).norm() : -1.0;
     e_km.push_back(best);
     e_batch.push_back(eb);
-    result.table.rows.push_back({Num(truth.x()) + ", " + Num(truth.y()),
-                                 Mm(kPaperTwoPoints[i][2]), Mm(std::sqrt(ss / nf)), Mm(best),
-                                 Mm((mean - truth).norm()), Mm(eb)});
+    result.table.rows.push_back({Num(truth.x()) + ", " + Num(truth.y()), Mm(kPaperTwoPoints[i][2]),
+                                 Mm(std::sqrt(ss / nf)), Mm(best), Mm((mean - truth).norm()),
+                                 Mm(eb)});
   }
   result.kmeans_mean_error = Mean(e_km);
   result.batch_mean_error = Mean(e_batch);
-  result.table.rows.push_back({"mean", "63.4", "", Mm(result.kmeans_mean_error), "",
-                               Mm(result.batch_mean_error)});
+  result.table.rows.push_back(
+      {"mean", "63.4", "", Mm(result.kmeans_mean_error), "", Mm(result.batch_mean_error)});
   result.table.note =
       "The paper's glasshouse (anchors (0.1, 0.1), (25, 0), (12, 10) at 2.4 m), " +
       std::to_string(blinks) + " blinks per point, seed " + std::to_string(options.seed) +
-      ". TDOA noise " + Mm(kPaperTwoSigma) + " mm per range difference, chosen to match the paper's "
+      ". TDOA noise " + Mm(kPaperTwoSigma) +
+      " mm per range difference, chosen to match the paper's "
       "raw scatter (errors above 120 mm, up to 260 mm). Raw fixes start from the house's centre "
       "(three anchors leave two roots). Robust batch = "
       "per-anchor median of the dwell's range differences, solved once.";
@@ -598,7 +613,8 @@ GreenhouseDynamicResult RunGreenhouseDynamic(const core::Site& gh_in, const Eval
       std::vector<Vec3> velocity;
       for (size_t k = 0; k < path.size(); ++k) {
         reports.clear();
-        model.Measure(tag, path[k].pos, path[k].vel, path[k].t, static_cast<std::uint32_t>(k), &reports);
+        model.Measure(tag, path[k].pos, path[k].vel, path[k].t, static_cast<std::uint32_t>(k),
+                      &reports);
         for (sim::SimReport& r : reports) {
           stream.push_back(r.m);
           times.push_back(r.t);

@@ -13,11 +13,11 @@
 namespace rtls::eval {
 
 struct Table {
-  std::string id;     // file stem of the CSV: "paper1_table1_ranging"
+  std::string id;  // file stem of the CSV: "paper1_table1_ranging"
   std::string title;
   std::vector<std::string> header;
   std::vector<std::vector<std::string>> rows;
-  std::string note;   // how it was made: noise, rates, seeds
+  std::string note;  // how it was made: noise, rates, seeds
 
   std::string ToMarkdown() const;
   std::string ToCsv() const;
@@ -32,7 +32,7 @@ struct EvalOptions {
 // double-sided formula, from raw exchanges with drifting crystals.
 struct RangingResult {
   Table table;
-  std::vector<double> distance;   // m
+  std::vector<double> distance;                                             // m
   std::vector<double> sds_within_100mm, ads_within_100mm, ss_within_100mm;  // shares
 };
 RangingResult RunRanging(const EvalOptions& options);
@@ -65,13 +65,14 @@ struct GreenhouseStaticResult {
   Table table;
   double kmeans_mean_error = 0.0, batch_mean_error = 0.0;  // m
 };
-GreenhouseStaticResult RunGreenhouseStatic(const core::Site& greenhouse, const EvalOptions& options);
+GreenhouseStaticResult RunGreenhouseStatic(const core::Site& greenhouse,
+                                           const EvalOptions& options);
 
 // Paper 2, tables 2-4: the robot along the rows at 0.1, 0.2, 0.3 m/s: share of fixes within 0-8 cm,
 // 8-15 cm, > 15 cm for raw TDOA, the paper's heading-line projection and our tracker.
 struct GreenhouseDynamicResult {
   Table table;
-  std::vector<double> speed;                          // m/s
+  std::vector<double> speed;                                             // m/s
   std::vector<double> raw_within8, projection_within8, tracker_within8;  // shares
 };
 GreenhouseDynamicResult RunGreenhouseDynamic(const core::Site& greenhouse,

@@ -3,13 +3,14 @@
 //   rtls-eval [--out DIR] [--seed N] [--quick] [--config-dir DIR]
 //   rtls-eval --real DATA_DIR [--out DIR]: the public recordings instead (tools/eval/real.h),
 //   one table in DIR/accuracy-real.md and its CSV.
+#include <sys/stat.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <sstream>
 #include <string>
-#include <sys/stat.h>
 
 #include "core/site.h"
 #include "tools/eval/experiments.h"
@@ -46,11 +47,16 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (arg == "--out") out_dir = value();
-    else if (arg == "--seed") options.seed = std::strtoull(value().c_str(), nullptr, 10);
-    else if (arg == "--quick") options.quick = true;
-    else if (arg == "--config-dir") config_dir = value();
-    else if (arg == "--real") real_dir = value();
+    if (arg == "--out")
+      out_dir = value();
+    else if (arg == "--seed")
+      options.seed = std::strtoull(value().c_str(), nullptr, 10);
+    else if (arg == "--quick")
+      options.quick = true;
+    else if (arg == "--config-dir")
+      config_dir = value();
+    else if (arg == "--real")
+      real_dir = value();
     else {
       std::cerr << "usage: rtls-eval [--out DIR] [--seed N] [--quick] [--config-dir DIR]\n"
                    "       rtls-eval --real DATA_DIR [--out DIR]\n";

@@ -1,5 +1,7 @@
 #include "tools/eval/real.h"
 
+#include <sys/stat.h>
+
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -9,7 +11,6 @@
 #include <map>
 #include <memory>
 #include <sstream>
-#include <sys/stat.h>
 
 #include "core/engine.h"
 #include "core/smoother.h"
@@ -125,8 +126,8 @@ bool LoadLias(const std::string& dir, RealRecording* rec) {
   const std::string uwb = dir + "/" + lias::kDynamicFastUwb;
   const std::string mocap = dir + "/" + lias::kDynamicFastMocap;
   if (!Exists(uwb) || !Exists(mocap)) return false;
-  auto truth = std::make_shared<lias::Truth>(lias::LoadMocap(mocap),
-                                             lias::QuatOrder::kWxyzBodyFlipped);
+  auto truth =
+      std::make_shared<lias::Truth>(lias::LoadMocap(mocap), lias::QuatOrder::kWxyzBodyFlipped);
   if (truth->empty()) return false;
   std::vector<double> z;
   for (double t = truth->begin_time(); t < truth->end_time(); t += 0.5) {
@@ -160,8 +161,11 @@ bool LoadLias(const std::string& dir, RealRecording* rec) {
   }
   rec->truth = [truth](double t) { return truth->TagAt(t, 0); };
   rec->three_d = false;
-  rec->note = "tag 0, 8 anchors per epoch at 100 Hz, sigma 0.2 m (scatter and the anchors' bias spread), 2D at the trolley's median "
-              "height " + Fmt(height) + " m; no bias correction";
+  rec->note =
+      "tag 0, 8 anchors per epoch at 100 Hz, sigma 0.2 m (scatter and the anchors' bias spread), "
+      "2D at the trolley's median "
+      "height " +
+      Fmt(height) + " m; no bias correction";
   return true;
 }
 
@@ -209,8 +213,9 @@ bool LoadInrol(const std::string& dir, const std::string& sequence, const std::s
   rec->three_d = true;
   rec->one_at_a_time = true;
   rec->epoch_window = 0.1;
-  rec->note = "one range a report, 8 anchors on two levels, sigma 0.1 m, 3D; epochs for the "
-              "per-epoch solvers: 0.1 s windows; truth with the tag's lever arm";
+  rec->note =
+      "one range a report, 8 anchors on two levels, sigma 0.1 m, 3D; epochs for the "
+      "per-epoch solvers: 0.1 s windows; truth with the tag's lever arm";
   return true;
 }
 
@@ -239,8 +244,8 @@ bool LoadHanyang(const std::string& dir, const std::string& which, RealRecording
         anchors.emplace_back(id, Vec3(Num(w[3]), Num(w[4]), Num(w[5])));
         first = false;
       }
-      rows.push_back(Row{std::strtoll(w[0].c_str(), nullptr, 10), id, Num(w[6]), Num(w[7]),
-                         Num(w[8])});
+      rows.push_back(
+          Row{std::strtoll(w[0].c_str(), nullptr, 10), id, Num(w[6]), Num(w[7]), Num(w[8])});
     }
   }
   if (rows.empty()) return false;
@@ -272,8 +277,9 @@ bool LoadHanyang(const std::string& dir, const std::string& which, RealRecording
   rec->three_d = false;
   rec->one_at_a_time = true;
   rec->epoch_window = 0.1;
-  rec->note = "one range a report (~10 Hz per anchor), 4 anchors in a 1.9 x 1.7 m cluster, the "
-              "tag out to 50 m; sigma 0.15 m, 2D at 1.1 m; rssi - fp_rssi given";
+  rec->note =
+      "one range a report (~10 Hz per anchor), 4 anchors in a 1.9 x 1.7 m cluster, the "
+      "tag out to 50 m; sigma 0.15 m, 2D at 1.1 m; rssi - fp_rssi given";
   return true;
 }
 
@@ -307,8 +313,9 @@ bool LoadLabyrinth(const std::string& dir, RealRecording* rec) {
   rec->three_d = false;
   rec->one_at_a_time = true;
   rec->epoch_window = 0.55;  // one round of the 4 anchors at 7.8 ranges/s
-  rec->note = "one range a report, 4 anchors, 2D (anchors and tag in one plane), sigma 0.15 m; "
-              "epochs for the per-epoch solvers: 0.55 s windows (one round)";
+  rec->note =
+      "one range a report, 4 anchors, 2D (anchors and tag in one plane), sigma 0.15 m; "
+      "epochs for the per-epoch solvers: 0.55 s windows (one round)";
   return true;
 }
 
@@ -448,8 +455,8 @@ std::vector<RealRecording> LoadRealRecordings(const std::string& data_dir, std::
       *log += "loaded " + rec.name + ": " + std::to_string(rec.reports.size()) + " reports\n";
       out.push_back(std::move(rec));
     } else {
-      *log += std::string("skipped ") + what + ": not found or not readable under " + data_dir +
-              "\n";
+      *log +=
+          std::string("skipped ") + what + ": not found or not readable under " + data_dir + "\n";
     }
   };
   {
@@ -488,8 +495,8 @@ RealResult RunReal(const std::vector<RealRecording>& recordings, const EvalOptio
   RealResult res;
   res.table.id = "real_recordings";
   res.table.title = "Real recordings: naive per-epoch Gauss-Newton vs ours";
-  res.table.header = {"recording", "method",     "reports",    "fixes",
-                      "2D RMSE m", "2D CEP95 m", "3D RMSE m",  "3D CEP95 m"};
+  res.table.header = {"recording", "method",     "reports",   "fixes",
+                      "2D RMSE m", "2D CEP95 m", "3D RMSE m", "3D CEP95 m"};
   std::string notes;
   for (const RealRecording& rec : recordings) {
     const std::vector<core::RangeEpoch> epochs = GroupEpochs(rec.reports, rec.epoch_window);
@@ -540,7 +547,8 @@ RealResult RunReal(const std::vector<RealRecording>& recordings, const EvalOptio
       size_t j = 0;
       for (const Est& e : naive) {
         while (j < ours_tracker.size() && ours_tracker[j].t < e.t) ++j;
-        if (j < ours_tracker.size() && ours_tracker[j].t == e.t) at_epochs.push_back(ours_tracker[j]);
+        if (j < ours_tracker.size() && ours_tracker[j].t == e.t)
+          at_epochs.push_back(ours_tracker[j]);
       }
     }
     res.rows.push_back(Score(rec, "ours-tracker@epochs", at_epochs, n_epochs, offset));
@@ -551,8 +559,9 @@ RealResult RunReal(const std::vector<RealRecording>& recordings, const EvalOptio
     }
     res.rows.push_back(Score(rec, "ours-smoother", smoothed, n_epochs, offset));
     notes += "- " + rec.name + ": " + rec.note +
-             (offset != 0.0 ? "; truth clock offset " + Fmt(offset, "%+.3f", true) + " s (found on "
-                                                                               "the naive fixes)"
+             (offset != 0.0 ? "; truth clock offset " + Fmt(offset, "%+.3f", true) +
+                                  " s (found on "
+                                  "the naive fixes)"
                             : std::string()) +
              ".\n";
   }

@@ -17,9 +17,9 @@
 namespace rtls::eval {
 
 struct RealRecording {
-  std::string name;                      // "inrol-3d-twr/model_test"
-  core::Site site;                       // anchors, radio sigma; the tag listed where it is 2D
-  std::string tag = "tag";               // the tag id the reports carry
+  std::string name;                       // "inrol-3d-twr/model_test"
+  core::Site site;                        // anchors, radio sigma; the tag listed where it is 2D
+  std::string tag = "tag";                // the tag id the reports carry
   std::vector<core::RangeEpoch> reports;  // as the recording has them, in time order
   // Truth at a time (s, the reports' clock), nullopt outside it. For lias the clock offset
   // between the files is found on the naive fixes and folded in here.
@@ -41,8 +41,8 @@ std::vector<core::RangeEpoch> GroupEpochs(const std::vector<core::RangeEpoch>& r
 struct RealRow {
   std::string recording;
   std::string method;
-  int fixes = 0;         // fixes with truth
-  int reports = 0;       // the input's reports (ranges or epochs) for the method
+  int fixes = 0;    // fixes with truth
+  int reports = 0;  // the input's reports (ranges or epochs) for the method
   double rmse_2d = 0.0, cep95_2d = 0.0;
   double rmse_3d = -1.0, cep95_3d = -1.0;  // -1: no height truth
 };

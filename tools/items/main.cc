@@ -78,16 +78,19 @@ int main(int argc, char** argv) {
   const auto t0 = std::chrono::steady_clock::now();
   const rtls::sim::ItemScenarioResult r = rtls::sim::RunItemScenario(site, o);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("site %s, %d items (%s), %.0f s at %.1f Hz, %d links, seed %llu: %d reports, %.1f %% of links through racks\n",
-              site.name.c_str(), r.items, o.declare_heights ? "heights declared" : "heights solved",
-              o.duration, o.rate_hz, o.max_links,
-              static_cast<unsigned long long>(o.seed), r.reports, 100.0 * r.nlos_share);
+  std::printf(
+      "site %s, %d items (%s), %.0f s at %.1f Hz, %d links, seed %llu: %d reports, %.1f %% of "
+      "links through racks\n",
+      site.name.c_str(), r.items, o.declare_heights ? "heights declared" : "heights solved",
+      o.duration, o.rate_hz, o.max_links, static_cast<unsigned long long>(o.seed), r.reports,
+      100.0 * r.nlos_share);
   std::printf("at rest (>= %.0f s): %d samples, RMSE %.4f m (z %.4f m), p95 %.4f m, max %.3f m\n",
               o.settled_after, r.rest_samples, r.rest_rmse, r.rest_rmse_z, r.rest_p95, r.rest_max);
   std::printf("  right shelf %.2f %%, right level %.2f %% (%d samples on levels >= 0.4 m apart)\n",
               100.0 * r.shelf_right, 100.0 * r.level_right, r.level_samples);
-  std::printf("at the end: %d items at rest, RMSE %.4f m, right shelf %.2f %%, right level %.2f %%\n",
-              r.end_items, r.end_rmse, 100.0 * r.end_shelf_right, 100.0 * r.end_level_right);
+  std::printf(
+      "at the end: %d items at rest, RMSE %.4f m, right shelf %.2f %%, right level %.2f %%\n",
+      r.end_items, r.end_rmse, 100.0 * r.end_shelf_right, 100.0 * r.end_level_right);
   int zone_changes = 0, zone_events = 0;
   for (const auto& m : r.moves) {
     if (m.stop >= 0.0 && m.from_zone != m.to_zone && !m.to_zone.empty()) {
@@ -95,17 +98,20 @@ int main(int argc, char** argv) {
       if (m.zone_event) ++zone_events;
     }
   }
-  std::printf("moves: %zu (%d unflagged, %d finished but not placed), flagged within %.2f s, placed "
-              "within %.2f s of stopping; %d false flags; zone changes %d, with the enter event %d\n",
-              r.moves.size(), r.moves_unflagged, r.moves_unplaced, r.max_flag_latency,
-              r.max_place_latency, r.false_moves, zone_changes, zone_events);
+  std::printf(
+      "moves: %zu (%d unflagged, %d finished but not placed), flagged within %.2f s, placed "
+      "within %.2f s of stopping; %d false flags; zone changes %d, with the enter event %d\n",
+      r.moves.size(), r.moves_unflagged, r.moves_unplaced, r.max_flag_latency, r.max_place_latency,
+      r.false_moves, zone_changes, zone_events);
   std::printf("item reports without an item object: %d\n", r.missing_item);
   std::printf("wall %.2f s, %.2f us per report (simulator + engine)\n", wall,
               1e6 * wall / std::max(1, r.reports));
   if (list_moves) {
-    for (const auto& [tag, t] : r.false_flags) std::printf("  false flag %s at %.2f\n", tag.c_str(), t);
+    for (const auto& [tag, t] : r.false_flags)
+      std::printf("  false flag %s at %.2f\n", tag.c_str(), t);
     for (size_t i = 0; i < r.worst_items.size() && i < 10; ++i) {
-      std::printf("  worst at rest %s %.3f m\n", r.worst_items[i].first.c_str(), r.worst_items[i].second);
+      std::printf("  worst at rest %s %.3f m\n", r.worst_items[i].first.c_str(),
+                  r.worst_items[i].second);
     }
     for (const auto& m : r.moves) {
       std::printf("  %s start %.2f stop %.2f flagged %+.2f placed %+.2f %s->%s%s\n", m.tag.c_str(),

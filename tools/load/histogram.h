@@ -23,7 +23,8 @@ class LatencyHistogram {
     counts_[static_cast<std::size_t>(b)].fetch_add(1, std::memory_order_relaxed);
     total_.fetch_add(1, std::memory_order_relaxed);
     double prev = max_.load(std::memory_order_relaxed);
-    while (seconds > prev && !max_.compare_exchange_weak(prev, seconds, std::memory_order_relaxed)) {
+    while (seconds > prev &&
+           !max_.compare_exchange_weak(prev, seconds, std::memory_order_relaxed)) {
     }
   }
 
@@ -46,7 +47,8 @@ class LatencyHistogram {
       }
       return std::pow(kGrowth, kBuckets) * 1e-6;
     }
-    // The largest sample of the interval, to the bucket's upper edge (exact max when before = null).
+    // The largest sample of the interval, to the bucket's upper edge (exact max when before =
+    // null).
     double IntervalMax(const Snapshot* before) const {
       if (before == nullptr) return max;
       for (int b = kBuckets - 1; b >= 0; --b) {
@@ -59,7 +61,8 @@ class LatencyHistogram {
 
   Snapshot Take() const {
     Snapshot s;
-    for (std::size_t i = 0; i < counts_.size(); ++i) s.counts[i] = counts_[i].load(std::memory_order_relaxed);
+    for (std::size_t i = 0; i < counts_.size(); ++i)
+      s.counts[i] = counts_[i].load(std::memory_order_relaxed);
     s.total = total_.load(std::memory_order_relaxed);
     s.max = max_.load(std::memory_order_relaxed);
     return s;

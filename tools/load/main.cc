@@ -1,5 +1,5 @@
-// rtls-load: drives a running rtls-server over loopback with simulated `ranges` reports (N tags at R
-// Hz, 8 anchors an epoch, over HTTP NDJSON or /ws/ingest), and measures what it does with them:
+// rtls-load: drives a running rtls-server over loopback with simulated `ranges` reports (N tags at
+// R Hz, 8 anchors an epoch, over HTTP NDJSON or /ws/ingest), and measures what it does with them:
 // accepted reports/s, 503s and errors, fixes stored/s, report-to-live latency, server CPU and
 // memory, database size per million fixes, and whether every accepted report came out as a fix.
 //
@@ -19,10 +19,7 @@
 //   feed closed); 2 bad options or no server; 3 nothing lost and no error, but 503s (overload);
 //   4 the run did not finish in time; 6 (--soak) memory grew or latency drifted.
 // core (Eigen) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen.
-#include "core/site.h"
-
 #include <httplib.h>
-#include <nlohmann/json.hpp>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -39,12 +36,14 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "core/site.h"
 #include "tools/load/histogram.h"
 #include "tools/load/proc_stats.h"
 #include "tools/load/ws_client.h"
@@ -71,18 +70,23 @@ constexpr const char* kUsage =
     "  --transport http|ws HTTP NDJSON POSTs or /ws/ingest frames (default http)\n"
     "  --batch N           reports per request or frame at most (default 100)\n"
     "  --connections N     parallel keep-alive connections (default 4)\n"
-    "  --linger-ms N       a partial batch goes out when its oldest report waited this (default 10)\n"
+    "  --linger-ms N       a partial batch goes out when its oldest report waited this (default "
+    "10)\n"
     "  --anchors N         ranges per report, the nearest anchors (default 8)\n"
     "  --no-live           do not watch /ws/live (no latency, no live check)\n"
     "  --verify-tags N     tags whose /track is counted at the end (default 20; 0: none)\n"
-    "  --query-every S     every S s: GET /positions, a /track of the last minute, /zones, /metrics\n"
+    "  --query-every S     every S s: GET /positions, a /track of the last minute, /zones, "
+    "/metrics\n"
     "  --interval S        a row of the per-interval table every S s (default 10)\n"
-    "  --drain-timeout S   wait at most this for the server to catch up after sending (default 30)\n"
-    "  --kind K            agv|item|person|reference|unknown: the kind the server's site lists the\n"
+    "  --drain-timeout S   wait at most this for the server to catch up after sending (default "
+    "30)\n"
+    "  --kind K            agv|item|person|reference|unknown: the kind the server's site lists "
+    "the\n"
     "                      tags as (default: not listed, so the server makes them unknown); items\n"
     "                      stand still (see --moving). The server must be started with the site\n"
     "                      --print-site writes (run-load.sh does it when it sees --kind)\n"
-    "  --moving SHARE      share of the tags that drive their circle (default 1, 0 for --kind item)\n"
+    "  --moving SHARE      share of the tags that drive their circle (default 1, 0 for --kind "
+    "item)\n"
     "  --print-site        print the site with the tags listed as --kind and exit\n"
     "  --server-pid PID    the server's process (default: the one listening on --port)\n"
     "  --db FILE           the server's SQLite file (size of file + -wal per million fixes)\n"
@@ -91,7 +95,8 @@ constexpr const char* kUsage =
     "  --seed N            positions and noise (default 1)\n"
     "  --json FILE         also write the results as JSON\n"
     "  --soak              also judge the intervals from the first ending at >= 120 s (after the\n"
-    "                      zones' 60 s live window filled) to the last: RssAnon growth <= 1 kB per\n"
+    "                      zones' 60 s live window filled) to the last: RssAnon growth <= 1 kB "
+    "per\n"
     "                      tag, last p99 <= 2 x that first p99 + 20 ms (exit 6 when not)\n";
 
 // ---- options ----
@@ -120,9 +125,9 @@ struct Options {
   std::string tag_prefix = "ld-";
   std::uint64_t seed = 1;
   std::string json_path;
-  bool soak = false;  // also judge memory flatness and latency stability over the intervals
-  std::string kind;     // "": the tags are not listed in the site
-  double moving = -1.0; // share of tags moving; < 0: 1, or 0 for items
+  bool soak = false;     // also judge memory flatness and latency stability over the intervals
+  std::string kind;      // "": the tags are not listed in the site
+  double moving = -1.0;  // share of tags moving; < 0: 1, or 0 for items
   bool print_site = false;
 };
 
@@ -181,10 +186,11 @@ Options ParseOptions(int argc, char** argv) {
       continue;
     }
     static const char* const kValued[] = {
-        "--port", "--ws-port", "--host", "--site", "--tags", "--rate", "--duration", "--transport",
-        "--batch", "--connections", "--linger-ms", "--anchors", "--verify-tags", "--query-every",
-        "--interval", "--drain-timeout", "--server-pid", "--db", "--token", "--tag-prefix", "--seed",
-        "--json", "--kind", "--moving"};
+        "--port",          "--ws-port",    "--host",        "--site",        "--tags",
+        "--rate",          "--duration",   "--transport",   "--batch",       "--connections",
+        "--linger-ms",     "--anchors",    "--verify-tags", "--query-every", "--interval",
+        "--drain-timeout", "--server-pid", "--db",          "--token",       "--tag-prefix",
+        "--seed",          "--json",       "--kind",        "--moving"};
     bool known = false;
     for (const char* k : kValued) known = known || arg == k;
     if (!known) UsageError("unknown argument \"" + arg + "\"");
@@ -195,45 +201,69 @@ Options ParseOptions(int argc, char** argv) {
       if (i + 1 >= argc) UsageError(arg + ": missing its value");
       v = argv[++i];
     }
-    if (arg == "--port") o.port = ParseInt(arg, v, 1, 65535);
-    else if (arg == "--ws-port") o.ws_port = ParseInt(arg, v, 1, 65535);
-    else if (arg == "--host") o.host = v;
-    else if (arg == "--site") o.site_path = v;
-    else if (arg == "--tags") o.tags = ParseInt(arg, v, 1, 1000000);
-    else if (arg == "--rate") o.rate = ParseNumber(arg, v, 0.01, 1000);
-    else if (arg == "--duration") o.duration = ParseNumber(arg, v, 0.5, 86400);
+    if (arg == "--port")
+      o.port = ParseInt(arg, v, 1, 65535);
+    else if (arg == "--ws-port")
+      o.ws_port = ParseInt(arg, v, 1, 65535);
+    else if (arg == "--host")
+      o.host = v;
+    else if (arg == "--site")
+      o.site_path = v;
+    else if (arg == "--tags")
+      o.tags = ParseInt(arg, v, 1, 1000000);
+    else if (arg == "--rate")
+      o.rate = ParseNumber(arg, v, 0.01, 1000);
+    else if (arg == "--duration")
+      o.duration = ParseNumber(arg, v, 0.5, 86400);
     else if (arg == "--transport") {
-      if (v != "http" && v != "ws") UsageError("--transport: expected http or ws, got \"" + v + "\"");
+      if (v != "http" && v != "ws")
+        UsageError("--transport: expected http or ws, got \"" + v + "\"");
       o.ws = v == "ws";
-    } else if (arg == "--batch") o.batch = ParseInt(arg, v, 1, 10000);
-    else if (arg == "--connections") o.connections = ParseInt(arg, v, 1, 256);
-    else if (arg == "--linger-ms") o.linger_s = ParseNumber(arg, v, 0, 10000) / 1000.0;
-    else if (arg == "--anchors") o.anchors = ParseInt(arg, v, 3, 32);
-    else if (arg == "--verify-tags") o.verify_tags = ParseInt(arg, v, 0, 1000000);
-    else if (arg == "--query-every") o.query_every = ParseNumber(arg, v, 0.1, 3600);
-    else if (arg == "--interval") o.interval = ParseNumber(arg, v, 0.5, 86400);
-    else if (arg == "--drain-timeout") o.drain_timeout = ParseNumber(arg, v, 0, 3600);
-    else if (arg == "--server-pid") o.server_pid = ParseInt(arg, v, 1, 1 << 30);
-    else if (arg == "--db") o.db_path = v;
-    else if (arg == "--token") o.token = v;
+    } else if (arg == "--batch")
+      o.batch = ParseInt(arg, v, 1, 10000);
+    else if (arg == "--connections")
+      o.connections = ParseInt(arg, v, 1, 256);
+    else if (arg == "--linger-ms")
+      o.linger_s = ParseNumber(arg, v, 0, 10000) / 1000.0;
+    else if (arg == "--anchors")
+      o.anchors = ParseInt(arg, v, 3, 32);
+    else if (arg == "--verify-tags")
+      o.verify_tags = ParseInt(arg, v, 0, 1000000);
+    else if (arg == "--query-every")
+      o.query_every = ParseNumber(arg, v, 0.1, 3600);
+    else if (arg == "--interval")
+      o.interval = ParseNumber(arg, v, 0.5, 86400);
+    else if (arg == "--drain-timeout")
+      o.drain_timeout = ParseNumber(arg, v, 0, 3600);
+    else if (arg == "--server-pid")
+      o.server_pid = ParseInt(arg, v, 1, 1 << 30);
+    else if (arg == "--db")
+      o.db_path = v;
+    else if (arg == "--token")
+      o.token = v;
     else if (arg == "--tag-prefix") {
       if (v.empty() || v.size() > 40 || !core::IsValidId(v)) {
         UsageError("--tag-prefix: expected 1-40 characters of [A-Za-z0-9._:-], got \"" + v + "\"");
       }
       o.tag_prefix = v;
-    } else if (arg == "--seed") o.seed = static_cast<std::uint64_t>(ParseInt(arg, v, 0, 1 << 30));
-    else if (arg == "--json") o.json_path = v;
+    } else if (arg == "--seed")
+      o.seed = static_cast<std::uint64_t>(ParseInt(arg, v, 0, 1 << 30));
+    else if (arg == "--json")
+      o.json_path = v;
     else if (arg == "--kind") {
       if (!core::TagKindFromName(v)) {
         UsageError("--kind: expected agv, item, person, reference or unknown, got \"" + v + "\"");
       }
       o.kind = v;
-    } else if (arg == "--moving") o.moving = ParseNumber(arg, v, 0, 1);
+    } else if (arg == "--moving")
+      o.moving = ParseNumber(arg, v, 0, 1);
   }
   if (o.moving < 0.0) o.moving = o.kind == "item" ? 0.0 : 1.0;
   // The load goes to this machine only: a load tool pointed elsewhere by mistake is a flood.
-  if (o.host != "127.0.0.1" && o.host != "localhost" && o.host != "::1" && o.host.rfind("127.", 0) != 0) {
-    UsageError("--host: only loopback addresses (127.0.0.0/8, localhost, ::1), got \"" + o.host + "\"");
+  if (o.host != "127.0.0.1" && o.host != "localhost" && o.host != "::1" &&
+      o.host.rfind("127.", 0) != 0) {
+    UsageError("--host: only loopback addresses (127.0.0.0/8, localhost, ::1), got \"" + o.host +
+               "\"");
   }
   if (o.verify_tags > o.tags) o.verify_tags = o.tags;
   if (o.connections > o.tags) UsageError("--connections: more connections than tags");
@@ -278,7 +308,9 @@ struct Rng {
   }
   double Uniform() { return static_cast<double>(Next() >> 11) * (1.0 / 9007199254740992.0); }
   // Unit-variance noise, nearly Gaussian: the sum of four uniforms (Irwin-Hall), rescaled.
-  double Normal() { return (Uniform() + Uniform() + Uniform() + Uniform() - 2.0) * 1.7320508075688772; }
+  double Normal() {
+    return (Uniform() + Uniform() + Uniform() + Uniform() - 2.0) * 1.7320508075688772;
+  }
 };
 
 // Each tag drives a circle of radius 1.5 m at 0.45 m/s around its home (under the tracker's 3 m/s),
@@ -286,13 +318,14 @@ struct Rng {
 struct TagModel {
   std::string prefix_text;  // {"type":"ranges","tag":"ld-00042","t":
   double home_x = 0, home_y = 0, phase = 0;
-  bool moving = true;       // drives its circle; else stands at home (items)
+  bool moving = true;  // drives its circle; else stands at home (items)
   std::vector<int> anchors;
 };
 
 class ReportMaker {
  public:
-  ReportMaker(const core::Site& site, const Options& o) : site_(site), range_sigma_(site.radio.range_sigma) {
+  ReportMaker(const core::Site& site, const Options& o)
+      : site_(site), range_sigma_(site.radio.range_sigma) {
     Rng rng(o.seed);
     for (const core::Anchor& a : site.anchors) {
       anchor_text_.push_back("{\"anchor\":\"" + a.id + "\",\"d\":");
@@ -316,11 +349,13 @@ class ReportMaker {
         by_distance.push_back({dx * dx + dy * dy, static_cast<int>(a)});
       }
       std::sort(by_distance.begin(), by_distance.end());
-      for (int k = 0; k < o.anchors; ++k) m.anchors.push_back(by_distance[static_cast<std::size_t>(k)].second);
+      for (int k = 0; k < o.anchors; ++k)
+        m.anchors.push_back(by_distance[static_cast<std::size_t>(k)].second);
     }
   }
 
-  // One NDJSON line: tag j at measurement time t_us (us since the UNIX epoch), `tau` s into the run.
+  // One NDJSON line: tag j at measurement time t_us (us since the UNIX epoch), `tau` s into the
+  // run.
   void Append(int j, std::int64_t t_us, double tau, Rng* rng, std::string* out) const {
     const TagModel& m = tags_[static_cast<std::size_t>(j)];
     const double angle = m.phase + (m.moving ? 0.3 * tau : 0.0);
@@ -332,7 +367,8 @@ class ReportMaker {
     for (std::size_t i = 0; i < m.anchors.size(); ++i) {
       const core::Anchor& a = site_.anchors[static_cast<std::size_t>(m.anchors[i])];
       const double dx = x - a.pos.x(), dy = y - a.pos.y(), dz = site_.tag_height - a.pos.z();
-      const double d = std::sqrt(dx * dx + dy * dy + dz * dz) + a.bias + range_sigma_ * rng->Normal();
+      const double d =
+          std::sqrt(dx * dx + dy * dy + dz * dz) + a.bias + range_sigma_ * rng->Normal();
       if (i > 0) out->push_back(',');
       out->append(anchor_text_[static_cast<std::size_t>(m.anchors[i])]);
       AppendFixed(std::llround(std::max(0.0, d) * 1000.0), 3, out);
@@ -359,17 +395,17 @@ struct SendSlot {
 
 struct Counters {
   std::atomic<std::int64_t> requests{0};
-  std::atomic<std::int64_t> generated{0};        // reports made (each sent at least once)
-  std::atomic<std::int64_t> accepted{0};         // reports the server accepted
-  std::atomic<std::int64_t> rejected{0};         // reports listed in "rejected" (an error: ours are valid)
+  std::atomic<std::int64_t> generated{0};  // reports made (each sent at least once)
+  std::atomic<std::int64_t> accepted{0};   // reports the server accepted
+  std::atomic<std::int64_t> rejected{0};  // reports listed in "rejected" (an error: ours are valid)
   std::atomic<std::int64_t> overload_bodies{0};  // 503 answers (retried)
   std::atomic<std::int64_t> overload_reports{0};
-  std::atomic<std::int64_t> given_up{0};         // reports still refused with 503 at the end
-  std::atomic<std::int64_t> error_bodies{0};     // transport failures and answers other than 202/503
-  std::atomic<std::int64_t> error_reports{0};    // reports in those bodies (fate unknown)
-  std::atomic<std::int64_t> live_fixes{0};       // fixes of our tags seen on /ws/live
-  std::atomic<std::int64_t> live_unmatched{0};   // ... whose send time was no longer kept
-  std::atomic<std::int64_t> live_repeated{0};    // ... not newer than the tag's previous one
+  std::atomic<std::int64_t> given_up{0};        // reports still refused with 503 at the end
+  std::atomic<std::int64_t> error_bodies{0};    // transport failures and answers other than 202/503
+  std::atomic<std::int64_t> error_reports{0};   // reports in those bodies (fate unknown)
+  std::atomic<std::int64_t> live_fixes{0};      // fixes of our tags seen on /ws/live
+  std::atomic<std::int64_t> live_unmatched{0};  // ... whose send time was no longer kept
+  std::atomic<std::int64_t> live_repeated{0};   // ... not newer than the tag's previous one
   std::atomic<std::int64_t> query_errors{0};
   std::atomic<bool> live_closed{false};
 };
@@ -468,7 +504,8 @@ class HttpTransport : public Transport {
     } else if (res->status == 503) {
       a.outcome = Outcome::kOverloaded;
     } else {
-      a.what = "POST /api/v1/reports: " + std::to_string(res->status) + " " + res->body.substr(0, 200);
+      a.what =
+          "POST /api/v1/reports: " + std::to_string(res->status) + " " + res->body.substr(0, 200);
     }
     return a;
   }
@@ -552,7 +589,8 @@ void CountAccepted(Shared& s, const std::string& body, const std::vector<Pending
   if (at != std::string::npos) {
     const long long said = std::atoll(body.c_str() + at + 11);
     if (said != accepted) {
-      s.NoteError("reply says accepted " + std::to_string(said) + ", expected " + std::to_string(accepted));
+      s.NoteError("reply says accepted " + std::to_string(said) + ", expected " +
+                  std::to_string(accepted));
       s.c.error_bodies.fetch_add(1, std::memory_order_relaxed);
     }
   }
@@ -561,11 +599,13 @@ void CountAccepted(Shared& s, const std::string& body, const std::vector<Pending
 }
 
 // Sends the batch; a 503 is retried (the whole body, as the server asks) until 5 s after the end.
-void SendBatch(Shared& s, Transport* t, const std::string& body, const std::vector<Pending>& pending) {
+void SendBatch(Shared& s, Transport* t, const std::string& body,
+               const std::vector<Pending>& pending) {
   for (int attempt = 0;; ++attempt) {
     const std::int64_t now_ns = s.NowNs();
     for (const Pending& p : pending) {
-      SendSlot& slot = s.slots[static_cast<std::size_t>(p.tag) * kRing + static_cast<std::size_t>(p.k % kRing)];
+      SendSlot& slot =
+          s.slots[static_cast<std::size_t>(p.tag) * kRing + static_cast<std::size_t>(p.k % kRing)];
       slot.sent_ns.store(now_ns, std::memory_order_relaxed);
       slot.k.store(p.k, std::memory_order_release);
     }
@@ -631,7 +671,8 @@ void SenderLoop(Shared& s, int c) {
       if (at > now) break;
       if (pending.empty()) first_due = at;
       const int j = mine[idx];
-      s.maker->Append(j, s.t0_wall_us + static_cast<std::int64_t>(std::llround(at * 1e6)), at, &rng, &body);
+      s.maker->Append(j, s.t0_wall_us + static_cast<std::int64_t>(std::llround(at * 1e6)), at, &rng,
+                      &body);
       pending.push_back({j, k});
       if (++idx == mine.size()) {
         idx = 0;
@@ -684,7 +725,8 @@ void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
     }
     if (digits == 0 || p >= end || *p != '"' || j >= s.o.tags) continue;
     static constexpr char kT[] = "\",\"t\":";
-    if (static_cast<std::size_t>(end - p) < sizeof kT || std::strncmp(p, kT, sizeof kT - 1) != 0) continue;
+    if (static_cast<std::size_t>(end - p) < sizeof kT || std::strncmp(p, kT, sizeof kT - 1) != 0)
+      continue;
     p += sizeof kT - 1;
     char* after = nullptr;
     const double t = std::strtod(p, &after);
@@ -697,12 +739,15 @@ void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
     ++s.tag_live[tag];
     if (k <= s.tag_live_last_k[tag]) s.c.live_repeated.fetch_add(1, std::memory_order_relaxed);
     s.tag_live_last_k[tag] = std::max(s.tag_live_last_k[tag], k);
-    const SendSlot& slot = s.slots[tag * kRing + static_cast<std::size_t>(((k % kRing) + kRing) % kRing)];
+    const SendSlot& slot =
+        s.slots[tag * kRing + static_cast<std::size_t>(((k % kRing) + kRing) % kRing)];
     const std::int64_t slot_k = slot.k.load(std::memory_order_acquire);
-    const double latency = static_cast<double>(recv_ns - slot.sent_ns.load(std::memory_order_relaxed)) * 1e-9;
+    const double latency =
+        static_cast<double>(recv_ns - slot.sent_ns.load(std::memory_order_relaxed)) * 1e-9;
     if (slot_k != k) {
       // The slot was reused: epoch slot_k > k was sent before this fix came, and epochs go out one
-      // period apart, so the latency was at least that much. Recorded as that lower bound (counted).
+      // period apart, so the latency was at least that much. Recorded as that lower bound
+      // (counted).
       s.c.live_unmatched.fetch_add(1, std::memory_order_relaxed);
       if (slot_k > k) s.latency.Record(latency + static_cast<double>(slot_k - k) / s.o.rate);
       continue;
@@ -742,7 +787,8 @@ struct QueryStat {
   std::int64_t bytes = 0;
 };
 
-void QueryLoop(Shared& s, std::map<std::string, QueryStat>* stats, std::mutex* mu, std::atomic<bool>* stop) {
+void QueryLoop(Shared& s, std::map<std::string, QueryStat>* stats, std::mutex* mu,
+               std::atomic<bool>* stop) {
   auto cli = MakeClient(s, 30);
   char track[160];
   std::snprintf(track, sizeof track, "%s%0*d", s.o.tag_prefix.c_str(),
@@ -757,10 +803,12 @@ void QueryLoop(Shared& s, std::map<std::string, QueryStat>* stats, std::mutex* m
     next += s.o.query_every;
     const double now_wall = static_cast<double>(s.t0_wall_us) * 1e-6 + s.Since();
     char path[256];
-    std::snprintf(path, sizeof path, "/api/v1/tags/%s/track?from=%.3f&to=%.3f&limit=1000", tag0.c_str(),
-                  now_wall - 60.0, now_wall + 1.0);
-    const std::pair<const char*, std::string> queries[] = {
-        {"positions", "/api/v1/positions"}, {"track", path}, {"zones", "/api/v1/zones"}, {"metrics", "/metrics"}};
+    std::snprintf(path, sizeof path, "/api/v1/tags/%s/track?from=%.3f&to=%.3f&limit=1000",
+                  tag0.c_str(), now_wall - 60.0, now_wall + 1.0);
+    const std::pair<const char*, std::string> queries[] = {{"positions", "/api/v1/positions"},
+                                                           {"track", path},
+                                                           {"zones", "/api/v1/zones"},
+                                                           {"metrics", "/metrics"}};
     for (const auto& [name, target] : queries) {
       const auto t0 = Clock::now();
       auto res = cli->Get(target);
@@ -801,7 +849,8 @@ struct IntervalRow {
   double engine_queue = 0, db_queue = 0;
 };
 
-// Verifies, through the REST API, that every accepted epoch of tag j is stored: its track over the run.
+// Verifies, through the REST API, that every accepted epoch of tag j is stored: its track over the
+// run.
 std::int64_t CountStoredPoints(const Shared& s, httplib::Client* cli, int j, std::string* error) {
   char id[64];
   std::snprintf(id, sizeof id, "%s%0*d", s.o.tag_prefix.c_str(),
@@ -812,10 +861,12 @@ std::int64_t CountStoredPoints(const Shared& s, httplib::Client* cli, int j, std
   double cursor = from;
   for (int page = 0; page < 10000; ++page) {
     char path[256];
-    std::snprintf(path, sizeof path, "/api/v1/tags/%s/track?from=%.6f&to=%.6f&limit=1000", id, cursor, to);
+    std::snprintf(path, sizeof path, "/api/v1/tags/%s/track?from=%.6f&to=%.6f&limit=1000", id,
+                  cursor, to);
     auto res = cli->Get(path);
     if (!res || res->status != 200) {
-      *error = std::string("GET ") + path + ": " + (res ? std::to_string(res->status) : httplib::to_string(res.error()));
+      *error = std::string("GET ") + path + ": " +
+               (res ? std::to_string(res->status) : httplib::to_string(res.error()));
       return -1;
     }
     const json j_res = json::parse(res->body, nullptr, false);
@@ -864,8 +915,10 @@ int Run(const Options& o) {
   // The server must be there and must know our site's anchors.
   auto cfg = control->Get("/api/v1/config");
   if (!cfg || cfg->status != 200) {
-    std::fprintf(stderr, "rtls-load: no rtls-server answers GET /api/v1/config on %s:%d (%s)\n", o.host.c_str(),
-                 o.port, cfg ? std::to_string(cfg->status).c_str() : httplib::to_string(cfg.error()).c_str());
+    std::fprintf(
+        stderr, "rtls-load: no rtls-server answers GET /api/v1/config on %s:%d (%s)\n",
+        o.host.c_str(), o.port,
+        cfg ? std::to_string(cfg->status).c_str() : httplib::to_string(cfg.error()).c_str());
     return 2;
   }
   const json config = json::parse(cfg->body, nullptr, false);
@@ -883,13 +936,18 @@ int Run(const Options& o) {
       }
     }
     if (known != s.site.anchors.size()) {
-      std::fprintf(stderr, "rtls-load: the server's site does not have the anchors of %s (start it with --site %s)\n",
+      std::fprintf(stderr,
+                   "rtls-load: the server's site does not have the anchors of %s (start it with "
+                   "--site %s)\n",
                    o.site_path.c_str(), o.site_path.c_str());
       return 2;
     }
   }
   const int pid = o.server_pid != 0 ? o.server_pid : FindListeningPid(o.port);
-  if (pid == 0) std::fprintf(stderr, "rtls-load: no process found listening on port %d: no CPU/memory figures\n", o.port);
+  if (pid == 0)
+    std::fprintf(stderr,
+                 "rtls-load: no process found listening on port %d: no CPU/memory figures\n",
+                 o.port);
 
   s.maker = std::make_unique<ReportMaker>(s.site, o);
   s.slots = std::make_unique<SendSlot[]>(static_cast<std::size_t>(o.tags) * kRing);
@@ -901,7 +959,8 @@ int Run(const Options& o) {
   const double budget = o.duration + o.drain_timeout + 120.0;
   std::thread([budget] {
     std::this_thread::sleep_for(std::chrono::duration<double>(budget));
-    std::fprintf(stderr, "rtls-load: the run did not finish within %.0f s (server stuck?)\n", budget);
+    std::fprintf(stderr, "rtls-load: the run did not finish within %.0f s (server stuck?)\n",
+                 budget);
     std::_Exit(4);
   }).detach();
 
@@ -924,7 +983,8 @@ int Run(const Options& o) {
 
   s.t0 = Clock::now();
   s.t0_wall_us = std::chrono::duration_cast<std::chrono::microseconds>(
-                     std::chrono::system_clock::now().time_since_epoch()).count();
+                     std::chrono::system_clock::now().time_since_epoch())
+                     .count();
   if (o.live) live_thread = std::thread([&] { LiveLoop(s, &live_ws); });
   rusage self_start{};
   getrusage(RUSAGE_SELF, &self_start);
@@ -943,7 +1003,8 @@ int Run(const Options& o) {
     std::int64_t sent_last = 0, acc_last = 0, ovl_last = 0, err_last = 0, live_last = 0;
     double cpu_last = proc_start.cpu_s;
     for (int tick = 1; !stop_monitor.load(); ++tick) {
-      while (s.Since() < tick && !stop_monitor.load()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      while (s.Since() < tick && !stop_monitor.load())
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
       if (stop_monitor.load()) break;
       const double now = s.Since();
       ProcSample p = pid ? SampleProcess(pid) : ProcSample{};
@@ -960,7 +1021,8 @@ int Run(const Options& o) {
       const LatencyHistogram::Snapshot lat_now = s.latency.Take();
       const std::int64_t sent = s.c.generated.load(), acc = s.c.accepted.load(),
                          ovl = s.c.overload_bodies.load(),
-                         err = s.c.error_bodies.load() + s.c.rejected.load() + s.c.query_errors.load(),
+                         err = s.c.error_bodies.load() + s.c.rejected.load() +
+                               s.c.query_errors.load(),
                          live = s.c.live_fixes.load();
       r.sent_per_s = static_cast<double>(sent - sent_last) / r.seconds;
       r.accepted_per_s = static_cast<double>(acc - acc_last) / r.seconds;
@@ -968,7 +1030,9 @@ int Run(const Options& o) {
       r.overload = ovl - ovl_last;
       r.errors = err - err_last;
       if (m_now) {
-        r.stored_per_s = (Metric(*m_now, "rtls_db_fixes_written_total") - Metric(m_last, "rtls_db_fixes_written_total")) / r.seconds;
+        r.stored_per_s = (Metric(*m_now, "rtls_db_fixes_written_total") -
+                          Metric(m_last, "rtls_db_fixes_written_total")) /
+                         r.seconds;
         r.engine_queue = Metric(*m_now, "rtls_engine_queue_depth");
         r.db_queue = Metric(*m_now, "rtls_db_queue_rows");
         r.sqlite_mb = Metric(*m_now, "rtls_db_sqlite_memory_bytes") / 1048576.0;
@@ -982,10 +1046,11 @@ int Run(const Options& o) {
       r.cpu_cores = p.ok ? (p.cpu_s - cpu_last) / r.seconds : 0.0;
       cpu_last = p.cpu_s;
       std::fprintf(stderr,
-                   "rtls-load: %6.1f s  sent %8.0f/s  accepted %8.0f/s  stored %8.0f/s  live %8.0f/s  503 %5" PRId64
-                   "  errors %3" PRId64 "  p50 %7.1f ms  p99 %7.1f ms  rss %7.1f MB  cpu %4.2f\n",
-                   r.t_end, r.sent_per_s, r.accepted_per_s, r.stored_per_s, r.live_per_s, r.overload, r.errors,
-                   r.p50_ms, r.p99_ms, r.rss_mb, r.cpu_cores);
+                   "rtls-load: %6.1f s  sent %8.0f/s  accepted %8.0f/s  stored %8.0f/s  live "
+                   "%8.0f/s  503 %5" PRId64 "  errors %3" PRId64
+                   "  p50 %7.1f ms  p99 %7.1f ms  rss %7.1f MB  cpu %4.2f\n",
+                   r.t_end, r.sent_per_s, r.accepted_per_s, r.stored_per_s, r.live_per_s,
+                   r.overload, r.errors, r.p50_ms, r.p99_ms, r.rss_mb, r.cpu_cores);
       rows.push_back(r);
       lat_before = lat_now;
       sent_last = sent;
@@ -1001,7 +1066,8 @@ int Run(const Options& o) {
   std::mutex query_mu;
   std::atomic<bool> stop_queries{false};
   std::thread queries;
-  if (o.query_every > 0) queries = std::thread([&] { QueryLoop(s, &query_stats, &query_mu, &stop_queries); });
+  if (o.query_every > 0)
+    queries = std::thread([&] { QueryLoop(s, &query_stats, &query_mu, &stop_queries); });
 
   std::vector<std::thread> senders;
   for (int c = 0; c < o.connections; ++c) senders.emplace_back([&s, c] { SenderLoop(s, c); });
@@ -1028,11 +1094,13 @@ int Run(const Options& o) {
     double last_stored = -1, last_live = -1;
     for (;;) {
       m_after = FetchMetrics(control.get());
-      const double stored = m_after ? Metric(*m_after, "rtls_db_fixes_written_total") - stored0 : last_stored;
+      const double stored =
+          m_after ? Metric(*m_after, "rtls_db_fixes_written_total") - stored0 : last_stored;
       const double fixes = m_after ? Metric(*m_after, "rtls_fixes_total") - fixes0 : 0;
       const auto live = static_cast<double>(s.c.live_fixes.load());
-      const bool complete = stored >= static_cast<double>(accepted) && fixes >= static_cast<double>(accepted) &&
-                            (!o.live || s.c.live_closed.load() || live >= static_cast<double>(accepted));
+      const bool complete =
+          stored >= static_cast<double>(accepted) && fixes >= static_cast<double>(accepted) &&
+          (!o.live || s.c.live_closed.load() || live >= static_cast<double>(accepted));
       if (complete) {
         // One more batch interval, so that a duplicate on the live feed would show.
         std::this_thread::sleep_for(std::chrono::milliseconds(250));
@@ -1095,9 +1163,10 @@ int Run(const Options& o) {
   const std::int64_t scheduled = Scheduled(o);
   const std::int64_t generated = s.c.generated.load();
   const auto fixes_delta = static_cast<std::int64_t>(Metric(ma, "rtls_fixes_total") - fixes0);
-  const auto stored_delta = static_cast<std::int64_t>(Metric(ma, "rtls_db_fixes_written_total") - stored0);
-  const auto server_accepted =
-      static_cast<std::int64_t>(Metric(ma, "rtls_reports_accepted_total") - Metric(*m_before, "rtls_reports_accepted_total"));
+  const auto stored_delta =
+      static_cast<std::int64_t>(Metric(ma, "rtls_db_fixes_written_total") - stored0);
+  const auto server_accepted = static_cast<std::int64_t>(
+      Metric(ma, "rtls_reports_accepted_total") - Metric(*m_before, "rtls_reports_accepted_total"));
   const std::int64_t not_solved = std::max<std::int64_t>(0, accepted - fixes_delta);
   const std::int64_t not_stored = std::max<std::int64_t>(0, accepted - stored_delta);
   std::int64_t live_missing = 0;
@@ -1108,8 +1177,9 @@ int Run(const Options& o) {
       if (l < a) live_missing += a - l;
     }
   }
-  const std::int64_t errors = s.c.error_bodies.load() + s.c.rejected.load() + s.c.query_errors.load() +
-                              (s.c.live_closed.load() ? 1 : 0) + s.c.live_repeated.load() + api_extra;
+  const std::int64_t errors = s.c.error_bodies.load() + s.c.rejected.load() +
+                              s.c.query_errors.load() + (s.c.live_closed.load() ? 1 : 0) +
+                              s.c.live_repeated.load() + api_extra;
   const bool lost = not_solved > 0 || not_stored > 0 || live_missing > 0 || api_missing > 0;
   // Still queued in the server when the drain timed out: late (the contract's flush interval is
   // missed), not known lost; run-load.sh counts the db after the server's clean stop.
@@ -1146,14 +1216,17 @@ int Run(const Options& o) {
   }
   const double growth_per_tag = (rss_end - rss_warm) / o.tags;
   const double anon_growth_per_tag = (anon_end - anon_warm) / o.tags;
-  const std::int64_t db_bytes = o.db_path.empty() ? 0 : FileSize(o.db_path) + FileSize(o.db_path + "-wal");
+  const std::int64_t db_bytes =
+      o.db_path.empty() ? 0 : FileSize(o.db_path) + FileSize(o.db_path + "-wal");
   const double db_rows_total = Metric(ma, "rtls_db_fixes_written_total");
-  const double db_per_million = db_rows_total > 0 ? static_cast<double>(db_bytes) / (db_rows_total / 1e6) : 0;
+  const double db_per_million =
+      db_rows_total > 0 ? static_cast<double>(db_bytes) / (db_rows_total / 1e6) : 0;
   const double client_cpu =
-      (static_cast<double>(self_end.ru_utime.tv_sec + self_end.ru_stime.tv_sec - self_start.ru_utime.tv_sec -
-                           self_start.ru_stime.tv_sec) +
-       1e-6 * static_cast<double>(self_end.ru_utime.tv_usec + self_end.ru_stime.tv_usec - self_start.ru_utime.tv_usec -
-                                  self_start.ru_stime.tv_usec)) / send_end;
+      (static_cast<double>(self_end.ru_utime.tv_sec + self_end.ru_stime.tv_sec -
+                           self_start.ru_utime.tv_sec - self_start.ru_stime.tv_sec) +
+       1e-6 * static_cast<double>(self_end.ru_utime.tv_usec + self_end.ru_stime.tv_usec -
+                                  self_start.ru_utime.tv_usec - self_start.ru_stime.tv_usec)) /
+      send_end;
 
   // Server threads by CPU over the sending window.
   std::vector<ThreadCpu> thread_use;
@@ -1166,18 +1239,23 @@ int Run(const Options& o) {
   }
   // Unnamed threads (comm = the program's name) are labelled by creation order, #0 the main thread
   // (rtls-server starts the db threads, then the engine worker, the WebSocket io, then HTTP).
-  std::sort(thread_use.begin(), thread_use.end(), [](const ThreadCpu& a, const ThreadCpu& b) { return a.tid < b.tid; });
+  std::sort(thread_use.begin(), thread_use.end(),
+            [](const ThreadCpu& a, const ThreadCpu& b) { return a.tid < b.tid; });
   const std::string program = thread_use.empty() ? "" : thread_use[0].name;
   for (std::size_t i = 0; i < thread_use.size(); ++i) {
     if (thread_use[i].name == program) thread_use[i].name = "#" + std::to_string(i);
   }
-  std::sort(thread_use.begin(), thread_use.end(), [](const ThreadCpu& a, const ThreadCpu& b) { return a.cpu_s > b.cpu_s; });
+  std::sort(thread_use.begin(), thread_use.end(),
+            [](const ThreadCpu& a, const ThreadCpu& b) { return a.cpu_s > b.cpu_s; });
 
   // ---- table ----
   const double offered = static_cast<double>(scheduled) / o.duration;
-  std::printf("\nrtls-load: %d tags x %g Hz over %s (batch %d, %d connections), %g s, live %s\n", o.tags, o.rate,
-              o.ws ? "WebSocket /ws/ingest" : "HTTP NDJSON", o.batch, o.connections, o.duration, o.live ? "on" : "off");
-  auto row = [](const char* name, const std::string& value) { std::printf("  %-34s %s\n", name, value.c_str()); };
+  std::printf("\nrtls-load: %d tags x %g Hz over %s (batch %d, %d connections), %g s, live %s\n",
+              o.tags, o.rate, o.ws ? "WebSocket /ws/ingest" : "HTTP NDJSON", o.batch, o.connections,
+              o.duration, o.live ? "on" : "off");
+  auto row = [](const char* name, const std::string& value) {
+    std::printf("  %-34s %s\n", name, value.c_str());
+  };
   auto I = [](std::int64_t v) { return std::to_string(v); };
   row("offered reports/s (schedule)", Fmt("%.0f", offered));
   row("sent reports/s", Fmt("%.0f", static_cast<double>(generated) / o.duration));
@@ -1185,43 +1263,51 @@ int Run(const Options& o) {
   row("fixes stored/s (during sending)",
       Fmt("%.0f", (Metric(me, "rtls_db_fixes_written_total") - stored0) / send_end));
   row("requests (bodies/frames)", I(s.c.requests.load()));
-  row("503 answers (reports, retried)", I(s.c.overload_bodies.load()) + " (" + I(s.c.overload_reports.load()) + ")");
+  row("503 answers (reports, retried)",
+      I(s.c.overload_bodies.load()) + " (" + I(s.c.overload_reports.load()) + ")");
   row("unsent (behind schedule)", I(scheduled - generated));
   row("given up after 503s", I(s.c.given_up.load()));
   row("errors", I(errors) + "  (transport/status " + I(s.c.error_bodies.load()) + ", rejected " +
                     I(s.c.rejected.load()) + ", queries " + I(s.c.query_errors.load()) + ")");
   row("accepted reports", I(accepted) + " (server counted " + I(server_accepted) + ")");
   row("lost: not solved", I(not_solved) + " (fixes made " + I(fixes_delta) + ")");
-  row("lost: not stored", I(not_stored) + " (stored " + I(stored_delta) + ", drain " + Fmt("%.1f s", drain_seconds) +
-                              " " + drain_end + ")");
-  row("lost: not on /ws/live", o.live ? I(live_missing) + " (seen " + I(s.c.live_fixes.load()) + ", repeated " +
-                                           I(s.c.live_repeated.load()) + ")"
+  row("lost: not stored", I(not_stored) + " (stored " + I(stored_delta) + ", drain " +
+                              Fmt("%.1f s", drain_seconds) + " " + drain_end + ")");
+  row("lost: not on /ws/live", o.live ? I(live_missing) + " (seen " + I(s.c.live_fixes.load()) +
+                                            ", repeated " + I(s.c.live_repeated.load()) + ")"
                                       : "-");
-  row("lost: not in /track", I(api_missing) + " of " + I(api_points) + " points, " + I(api_checked) + " tags");
+  row("lost: not in /track",
+      I(api_missing) + " of " + I(api_points) + " points, " + I(api_checked) + " tags");
   if (o.live) {
     row("report->live latency p50/p90/p99", Fmt("%.1f", lat.Quantile(0.5) * 1e3) + " / " +
                                                 Fmt("%.1f", lat.Quantile(0.9) * 1e3) + " / " +
                                                 Fmt("%.1f ms", lat.Quantile(0.99) * 1e3));
-    row("report->live latency max", Fmt("%.1f ms", lat.max * 1e3) + " (" + I(static_cast<std::int64_t>(lat.total)) +
-                                        " samples, " + I(s.c.live_unmatched.load()) + " older than the send-time ring: lower bounds)");
+    row("report->live latency max", Fmt("%.1f ms", lat.max * 1e3) + " (" +
+                                        I(static_cast<std::int64_t>(lat.total)) + " samples, " +
+                                        I(s.c.live_unmatched.load()) +
+                                        " older than the send-time ring: lower bounds)");
   }
   if (pid) {
     row("server pid", I(pid));
     row("server CPU (cores, while sending)", Fmt("%.2f", cpu_cores));
-    row("server RSS start / warm / end", Fmt("%.1f", static_cast<double>(proc_start.rss_bytes) / 1048576.0) + " / " +
-                                             Fmt("%.1f", rss_warm / 1048576.0) + " / " + Fmt("%.1f MB", rss_end / 1048576.0));
-    row("server peak RSS (VmHWM)", Fmt("%.1f MB", static_cast<double>(proc_final.hwm_bytes) / 1048576.0));
-    row("  of which RssAnon (heap)", Fmt("%.1f", static_cast<double>(proc_start.anon_bytes) / 1048576.0) + " / " +
-                                       Fmt("%.1f", anon_warm / 1048576.0) + " / " + Fmt("%.1f MB", anon_end / 1048576.0));
+    row("server RSS start / warm / end",
+        Fmt("%.1f", static_cast<double>(proc_start.rss_bytes) / 1048576.0) + " / " +
+            Fmt("%.1f", rss_warm / 1048576.0) + " / " + Fmt("%.1f MB", rss_end / 1048576.0));
+    row("server peak RSS (VmHWM)",
+        Fmt("%.1f MB", static_cast<double>(proc_final.hwm_bytes) / 1048576.0));
+    row("  of which RssAnon (heap)",
+        Fmt("%.1f", static_cast<double>(proc_start.anon_bytes) / 1048576.0) + " / " +
+            Fmt("%.1f", anon_warm / 1048576.0) + " / " + Fmt("%.1f MB", anon_end / 1048576.0));
     row("RSS growth after warm-up per tag", Fmt("%.0f bytes", growth_per_tag) + " (RssAnon " +
                                                 Fmt("%.0f bytes", anon_growth_per_tag) + ")");
   }
   row("load tool CPU (cores)", Fmt("%.2f", client_cpu));
   if (!o.db_path.empty()) {
-    row("db file + wal", Fmt("%.1f", static_cast<double>(FileSize(o.db_path)) / 1048576.0) + " + " +
-                             Fmt("%.1f", static_cast<double>(FileSize(o.db_path + "-wal")) / 1048576.0) + " = " +
-                             Fmt("%.1f MB", static_cast<double>(db_bytes) / 1048576.0) + " for " +
-                             I(static_cast<std::int64_t>(db_rows_total)) + " fixes");
+    row("db file + wal",
+        Fmt("%.1f", static_cast<double>(FileSize(o.db_path)) / 1048576.0) + " + " +
+            Fmt("%.1f", static_cast<double>(FileSize(o.db_path + "-wal")) / 1048576.0) + " = " +
+            Fmt("%.1f MB", static_cast<double>(db_bytes) / 1048576.0) + " for " +
+            I(static_cast<std::int64_t>(db_rows_total)) + " fixes");
     row("db size per million fixes", Fmt("%.1f MB", db_per_million / 1048576.0));
   }
   if (!thread_use.empty()) {
@@ -1231,7 +1317,9 @@ int Run(const Options& o) {
       top += thread_use[i].name + " " + Fmt("%.2f", thread_use[i].cpu_s);
     }
     row("busiest server threads (cores)", top);
-    row("", "(#n: the n-th thread started, #0 main; which is which: gdb -p PID -batch -ex 'thread apply all bt')");
+    row("",
+        "(#n: the n-th thread started, #0 main; which is which: gdb -p PID -batch -ex 'thread "
+        "apply all bt')");
   }
   if (!rows.empty()) {
     std::printf("\n  %7s %9s %9s %9s %9s %6s %6s %8s %8s %8s %8s %8s %9s %5s %8s\n", "t (s)",
@@ -1246,10 +1334,11 @@ int Run(const Options& o) {
     }
   }
   if (!query_stats.empty()) {
-    std::printf("\n  %-10s %6s %7s %9s %9s %10s\n", "query", "n", "errors", "mean ms", "max ms", "bytes/query");
+    std::printf("\n  %-10s %6s %7s %9s %9s %10s\n", "query", "n", "errors", "mean ms", "max ms",
+                "bytes/query");
     for (const auto& [name, q] : query_stats) {
-      std::printf("  %-10s %6" PRId64 " %7" PRId64 " %9.1f %9.1f %10.0f\n", name.c_str(), q.n, q.errors,
-                  q.n ? q.sum_ms / static_cast<double>(q.n) : 0.0, q.max_ms,
+      std::printf("  %-10s %6" PRId64 " %7" PRId64 " %9.1f %9.1f %10.0f\n", name.c_str(), q.n,
+                  q.errors, q.n ? q.sum_ms / static_cast<double>(q.n) : 0.0, q.max_ms,
                   q.n ? static_cast<double>(q.bytes) / static_cast<double>(q.n) : 0.0);
     }
   }
@@ -1277,8 +1366,8 @@ int Run(const Options& o) {
         p99_min = std::min(p99_min, r.p99_ms);
         p99_max = std::max(p99_max, r.p99_ms);
       }
-      // The heap (RssAnon) must stay flat; RSS also counts the db's pages that SQLite maps (mmap_size),
-      // which the kernel can drop, so it is shown but not judged.
+      // The heap (RssAnon) must stay flat; RSS also counts the db's pages that SQLite maps
+      // (mmap_size), which the kernel can drop, so it is shown but not judged.
       const bool flat = anon_growth <= 1024.0;
       const bool stable = !o.live || last.p99_ms <= 2.0 * first.p99_ms + 20.0;
       std::printf(
@@ -1302,42 +1391,79 @@ int Run(const Options& o) {
       if ((!flat || !stable) && exit_code != 1) exit_code = 6;
     }
   }
-  std::printf("  verdict: %s\n", exit_code == 0   ? "ok: nothing lost, no errors, no 503"
-                                 : exit_code == 3 ? "nothing lost, no errors, but the server answered 503 (overload)"
-                                 : exit_code == 6 ? "nothing lost, no errors, but memory grows or latency drifts"
-                                 : behind ? "BEHIND: accepted reports not stored/solved within the drain timeout "
-                                            "(the server's queues still held work)"
-                                 : lost   ? "REPORTS LOST"
-                                          : "ERRORS");
+  std::printf("  verdict: %s\n",
+              exit_code == 0   ? "ok: nothing lost, no errors, no 503"
+              : exit_code == 3 ? "nothing lost, no errors, but the server answered 503 (overload)"
+              : exit_code == 6 ? "nothing lost, no errors, but memory grows or latency drifts"
+              : behind ? "BEHIND: accepted reports not stored/solved within the drain timeout "
+                         "(the server's queues still held work)"
+              : lost   ? "REPORTS LOST"
+                       : "ERRORS");
   std::fflush(stdout);
 
   if (!o.json_path.empty()) {
-    json out = {
-        {"tags", o.tags}, {"rate_hz", o.rate}, {"duration_s", o.duration}, {"transport", o.ws ? "ws" : "http"},
-        {"batch", o.batch}, {"connections", o.connections}, {"live", o.live}, {"seed", o.seed},
-        {"offered_per_s", offered}, {"sent_per_s", static_cast<double>(generated) / o.duration},
-        {"accepted_per_s", static_cast<double>(accepted) / o.duration},
-        {"stored_per_s", (Metric(me, "rtls_db_fixes_written_total") - stored0) / send_end},
-        {"requests", s.c.requests.load()}, {"overload_503", s.c.overload_bodies.load()},
-        {"overload_reports", s.c.overload_reports.load()}, {"unsent", scheduled - generated},
-        {"given_up", s.c.given_up.load()}, {"errors", errors}, {"error_bodies", s.c.error_bodies.load()},
-        {"rejected", s.c.rejected.load()}, {"query_errors", s.c.query_errors.load()},
-        {"accepted", accepted}, {"server_accepted", server_accepted}, {"fixes", fixes_delta},
-        {"stored", stored_delta}, {"drain_s", drain_seconds}, {"drain_end", drain_end}, {"behind", behind},
-        {"lost", {{"not_solved", not_solved}, {"not_stored", not_stored}, {"not_live", live_missing},
-                  {"not_in_api", api_missing}, {"api_tags", api_checked}}},
-        {"latency_ms", {{"p50", lat.Quantile(0.5) * 1e3}, {"p90", lat.Quantile(0.9) * 1e3},
-                        {"p99", lat.Quantile(0.99) * 1e3}, {"max", lat.max * 1e3}, {"samples", lat.total}}},
-        {"server", {{"pid", pid}, {"cpu_cores", cpu_cores}, {"rss_start_bytes", proc_start.rss_bytes},
-                    {"rss_warm_bytes", rss_warm}, {"rss_end_bytes", rss_end}, {"hwm_bytes", proc_final.hwm_bytes},
-                    {"rss_growth_per_tag_bytes", growth_per_tag}, {"anon_warm_bytes", anon_warm},
-                    {"anon_end_bytes", anon_end}, {"anon_growth_per_tag_bytes", anon_growth_per_tag}}},
-        {"client_cpu_cores", client_cpu},
-        {"db", {{"bytes", db_bytes}, {"fixes", db_rows_total}, {"bytes_per_million_fixes", db_per_million}}},
-        {"exit_code", exit_code}};
+    json out = {{"tags", o.tags},
+                {"rate_hz", o.rate},
+                {"duration_s", o.duration},
+                {"transport", o.ws ? "ws" : "http"},
+                {"batch", o.batch},
+                {"connections", o.connections},
+                {"live", o.live},
+                {"seed", o.seed},
+                {"offered_per_s", offered},
+                {"sent_per_s", static_cast<double>(generated) / o.duration},
+                {"accepted_per_s", static_cast<double>(accepted) / o.duration},
+                {"stored_per_s", (Metric(me, "rtls_db_fixes_written_total") - stored0) / send_end},
+                {"requests", s.c.requests.load()},
+                {"overload_503", s.c.overload_bodies.load()},
+                {"overload_reports", s.c.overload_reports.load()},
+                {"unsent", scheduled - generated},
+                {"given_up", s.c.given_up.load()},
+                {"errors", errors},
+                {"error_bodies", s.c.error_bodies.load()},
+                {"rejected", s.c.rejected.load()},
+                {"query_errors", s.c.query_errors.load()},
+                {"accepted", accepted},
+                {"server_accepted", server_accepted},
+                {"fixes", fixes_delta},
+                {"stored", stored_delta},
+                {"drain_s", drain_seconds},
+                {"drain_end", drain_end},
+                {"behind", behind},
+                {"lost",
+                 {{"not_solved", not_solved},
+                  {"not_stored", not_stored},
+                  {"not_live", live_missing},
+                  {"not_in_api", api_missing},
+                  {"api_tags", api_checked}}},
+                {"latency_ms",
+                 {{"p50", lat.Quantile(0.5) * 1e3},
+                  {"p90", lat.Quantile(0.9) * 1e3},
+                  {"p99", lat.Quantile(0.99) * 1e3},
+                  {"max", lat.max * 1e3},
+                  {"samples", lat.total}}},
+                {"server",
+                 {{"pid", pid},
+                  {"cpu_cores", cpu_cores},
+                  {"rss_start_bytes", proc_start.rss_bytes},
+                  {"rss_warm_bytes", rss_warm},
+                  {"rss_end_bytes", rss_end},
+                  {"hwm_bytes", proc_final.hwm_bytes},
+                  {"rss_growth_per_tag_bytes", growth_per_tag},
+                  {"anon_warm_bytes", anon_warm},
+                  {"anon_end_bytes", anon_end},
+                  {"anon_growth_per_tag_bytes", anon_growth_per_tag}}},
+                {"client_cpu_cores", client_cpu},
+                {"db",
+                 {{"bytes", db_bytes},
+                  {"fixes", db_rows_total},
+                  {"bytes_per_million_fixes", db_per_million}}},
+                {"exit_code", exit_code}};
     json threads = json::array();
     for (std::size_t i = 0; i < thread_use.size() && i < 12; ++i) {
-      threads.push_back({{"tid", thread_use[i].tid}, {"name", thread_use[i].name}, {"cores", thread_use[i].cpu_s}});
+      threads.push_back({{"tid", thread_use[i].tid},
+                         {"name", thread_use[i].name},
+                         {"cores", thread_use[i].cpu_s}});
     }
     out["server"]["threads"] = threads;
     json j_rows = json::array();
@@ -1362,7 +1488,9 @@ int Run(const Options& o) {
     out["intervals"] = j_rows;
     json j_q = json::object();
     for (const auto& [name, q] : query_stats) {
-      j_q[name] = {{"n", q.n}, {"errors", q.errors}, {"mean_ms", q.n ? q.sum_ms / static_cast<double>(q.n) : 0.0},
+      j_q[name] = {{"n", q.n},
+                   {"errors", q.errors},
+                   {"mean_ms", q.n ? q.sum_ms / static_cast<double>(q.n) : 0.0},
                    {"max_ms", q.max_ms}};
     }
     out["queries"] = j_q;

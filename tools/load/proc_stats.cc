@@ -56,7 +56,9 @@ void ListeningInodes(const std::string& table, int port, std::vector<std::string
   while (std::getline(in, line)) {
     std::istringstream f(line);
     std::string sl, local, remote, state, queues, timer, retr, uid, timeout, inode;
-    if (!(f >> sl >> local >> remote >> state >> queues >> timer >> retr >> uid >> timeout >> inode)) continue;
+    if (!(f >> sl >> local >> remote >> state >> queues >> timer >> retr >> uid >> timeout >>
+          inode))
+      continue;
     if (state != "0A") continue;  // TCP_LISTEN
     const std::size_t colon = local.rfind(':');
     if (colon == std::string::npos || local.substr(colon) != want) continue;

@@ -7,7 +7,6 @@
 #include <boost/asio/post.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
-
 #include <chrono>
 #include <optional>
 #include <string>
@@ -17,8 +16,8 @@ namespace rtls::load {
 class BlockingWs {
  public:
   // Connects to host:port and handshakes on `target`; on failure `error` says why.
-  bool Connect(const std::string& host, int port, const std::string& target, const std::string& bearer,
-               std::string* error) {
+  bool Connect(const std::string& host, int port, const std::string& target,
+               const std::string& bearer, std::string* error) {
     namespace beast = boost::beast;
     namespace websocket = beast::websocket;
     boost::asio::ip::tcp::resolver resolver(ioc_);
@@ -27,7 +26,8 @@ class BlockingWs {
     if (ec) return Fail("resolve " + host + ": " + ec.message(), error);
     Lowest().expires_after(std::chrono::seconds(5));
     Lowest().connect(endpoints, ec);
-    if (ec) return Fail("connect " + host + ":" + std::to_string(port) + ": " + ec.message(), error);
+    if (ec)
+      return Fail("connect " + host + ":" + std::to_string(port) + ": " + ec.message(), error);
     Lowest().socket().set_option(boost::asio::ip::tcp::no_delay(true), ec);
     if (!bearer.empty()) {
       ws_.set_option(websocket::stream_base::decorator([bearer](websocket::request_type& req) {

@@ -14,10 +14,11 @@
 namespace {
 
 int Usage(const char* why) {
-  std::fprintf(stderr,
-               "rtls-plan: %s\nusage: rtls-plan --site FILE --add N [--target-cep95 M] [--height H] "
-               "[--max-links K] [--out FILE]\n",
-               why);
+  std::fprintf(
+      stderr,
+      "rtls-plan: %s\nusage: rtls-plan --site FILE --add N [--target-cep95 M] [--height H] "
+      "[--max-links K] [--out FILE]\n",
+      why);
   return 2;
 }
 
@@ -42,7 +43,8 @@ int main(int argc, char** argv) {
     } else if (arg == "--out" && has_value) {
       out_path = argv[++i];
     } else if (arg == "--add" && has_value) {
-      if (!Number(argv[++i], &v) || v < 0 || v != static_cast<int>(v)) return Usage("--add: expected a count >= 0");
+      if (!Number(argv[++i], &v) || v < 0 || v != static_cast<int>(v))
+        return Usage("--add: expected a count >= 0");
       options.add = static_cast<int>(v);
       have_add = true;
     } else if (arg == "--target-cep95" && has_value) {
@@ -76,19 +78,21 @@ int main(int argc, char** argv) {
     return 1;
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("site %s: %zu anchors, %zu candidate mounting points; proposed %zu anchors in %.1f s\n",
-              site.name.c_str(), site.anchors.size(), result.candidates.size(), result.added.size(), secs);
+  std::printf(
+      "site %s: %zu anchors, %zu candidate mounting points; proposed %zu anchors in %.1f s\n",
+      site.name.c_str(), site.anchors.size(), result.candidates.size(), result.added.size(), secs);
   for (std::size_t i = 0; i < result.added.size(); ++i) {
     const auto& a = result.added[i];
     std::printf("  + %s at (%.1f, %.1f, %.1f)  %s\n", a.id.c_str(), a.pos.x(), a.pos.y(), a.pos.z(),
                 result.added_where[i].c_str());
   }
-  std::printf("%-8s %12s %10s %12s %10s\n", "zone", "cep95 before", "covered", "cep95 after", "covered");
+  std::printf("%-8s %12s %10s %12s %10s\n", "zone", "cep95 before", "covered", "cep95 after",
+              "covered");
   for (std::size_t z = 0; z < result.before.size(); ++z) {
     const auto& b = result.before[z];
     const auto& a = result.after[z];
-    std::printf("%-8s %10.3f m %9.0f %% %10.3f m %9.0f %%\n", b.id.c_str(), b.cep95, 100.0 * b.coverage,
-                a.cep95, 100.0 * a.coverage);
+    std::printf("%-8s %10.3f m %9.0f %% %10.3f m %9.0f %%\n", b.id.c_str(), b.cep95,
+                100.0 * b.coverage, a.cep95, 100.0 * a.coverage);
   }
   std::ofstream out(out_path);
   out << rtls::core::SiteToJson(result.site, 2) << "\n";

@@ -117,8 +117,9 @@ class Objective {
 
   static void Insert(Cell* cell, const Vec3& a) {
     const double d = (a - cell->p).norm();
-    auto it = std::lower_bound(cell->usable.begin(), cell->usable.end(), d,
-                               [](const std::pair<double, Vec3>& e, double v) { return e.first < v; });
+    auto it =
+        std::lower_bound(cell->usable.begin(), cell->usable.end(), d,
+                         [](const std::pair<double, Vec3>& e, double v) { return e.first < v; });
     cell->usable.insert(it, {d, a});
   }
 
@@ -206,7 +207,8 @@ std::vector<Candidate> CandidateMounts(const core::Site& site, const PlanOptions
   return out;
 }
 
-std::vector<ZoneAccuracy> PredictZones(const core::Site& site, const core::PredictionOptions& prediction) {
+std::vector<ZoneAccuracy> PredictZones(const core::Site& site,
+                                       const core::PredictionOptions& prediction) {
   // As core/engine.cc's zone prediction: 1 m grid at the tag height, racks left out.
   std::vector<Vec3> anchor_pos;
   for (const core::Anchor& a : site.anchors) anchor_pos.push_back(a.pos);
@@ -283,7 +285,8 @@ core::Status PlanAnchors(const core::Site& site, const PlanOptions& options, Pla
       if (taken[i]) continue;
       const Vec3& a = out->candidates[i].pos;
       bool near = false;
-      for (const core::Anchor& added : out->added) near = near || (added.pos - a).norm() < options.min_separation;
+      for (const core::Anchor& added : out->added)
+        near = near || (added.pos - a).norm() < options.min_separation;
       if (near) continue;
       const double gain = objective.Gain(a, visible[i]);
       if (gain < best_gain - 1e-12) {

@@ -28,7 +28,7 @@ struct PlanOptions {
   double step = 1.0;               // m, the objective's grid (the Engine predicts at 1 m)
   double uncovered_penalty = 2.0;  // m of CEP95 a cell without a fix counts as
   core::PredictionOptions prediction;
-  std::string id_prefix = "P";     // ids of the proposed anchors: P01, P02, ...
+  std::string id_prefix = "P";  // ids of the proposed anchors: P01, P02, ...
 };
 
 struct Candidate {
@@ -38,24 +38,25 @@ struct Candidate {
 
 struct ZoneAccuracy {
   std::string id;
-  double cep95 = 0.0;   // m, mean over the covered cells (as ZoneStats::predicted)
+  double cep95 = 0.0;  // m, mean over the covered cells (as ZoneStats::predicted)
   double rmse = 0.0;
   double coverage = 0.0;  // share of the zone's cells with a bound
 };
 
 struct PlanResult {
-  std::vector<Candidate> candidates;    // every mounting point considered
-  std::vector<core::Anchor> added;      // in the order chosen
+  std::vector<Candidate> candidates;  // every mounting point considered
+  std::vector<core::Anchor> added;    // in the order chosen
   std::vector<std::string> added_where;
   std::vector<ZoneAccuracy> before, after;
   double objective_before = 0.0, objective_after = 0.0;
-  core::Site site;                      // the site with the proposed anchors
+  core::Site site;  // the site with the proposed anchors
 };
 
 std::vector<Candidate> CandidateMounts(const core::Site& site, const PlanOptions& options);
 
 // Each zone's predicted accuracy, exactly as the Engine computes ZoneStats::predicted.
-std::vector<ZoneAccuracy> PredictZones(const core::Site& site, const core::PredictionOptions& prediction);
+std::vector<ZoneAccuracy> PredictZones(const core::Site& site,
+                                       const core::PredictionOptions& prediction);
 
 // Fails (message naming the option) on bad options or a site without zones.
 core::Status PlanAnchors(const core::Site& site, const PlanOptions& options, PlanResult* out);

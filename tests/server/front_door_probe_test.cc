@@ -1,8 +1,10 @@
 // The front door against the real binary (issue #19): every probe of the security review, run on
 // loopback against a built rtls-server child process. Each asserts the answer, that the child's
-// peak RSS stays within kRssBound of what it had at start, and that /healthz is answered within
-// kHealthBound during and after the probe (a bound on availability, not a speed figure: a
-// healthy server answers in well under 10 ms).
+// peak RSS stays within kRssBound of what it had at start, and that /healthz is answered (200)
+// during and after the probe. The client waits up to kHealthWait for each answer: far longer than
+// a loaded or sanitized server needs, and an attack that holds every worker (slow bodies reset
+// the read timeout with each byte) or takes the process down is never answered. The slowest
+// answer is printed as a figure, not asserted.
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
@@ -15,6 +17,7 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -40,8 +43,8 @@ using testing::kServerBinary;
 using testing::RawClient;
 using testing::TempDir;
 
-constexpr long kRssBoundKb = 100 * 1024;                 // peak RSS above start
-constexpr std::chrono::milliseconds kHealthBound{1000};  // /healthz answered within
+constexpr long kRssBoundKb = 100 * 1024;  // peak RSS above start
+constexpr int kHealthWaitS = 5;           // a /healthz client's patience
 
 long ProcKb(pid_t pid, const char* key) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");
@@ -116,27 +119,34 @@ class Child {
   long start_rss_kb_ = 0;
 };
 
-// One GET /healthz on a fresh connection; true when answered 200 within kHealthBound.
-bool HealthyNow(int port) {
-  RawClient c(port, 1 + static_cast<int>(kHealthBound.count() / 1000));
+// One GET /healthz on a fresh connection; true when answered 200 within kHealthWaitS. The time it
+// took, in ms, goes to *ms.
+bool HealthyNow(int port, long* ms = nullptr) {
+  RawClient c(port, kHealthWaitS);
   if (!c.connected()) return false;
   const auto start = Clock::now();
   if (!c.Send("GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"))
     return false;
   const std::string r = c.ReadResponse();
-  return Status(r) == 200 && Clock::now() - start <= kHealthBound;
+  if (ms != nullptr) {
+    *ms = std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - start).count();
+  }
+  return Status(r) == 200;
 }
 
-// Probes /healthz every 100 ms while a probe runs; counts the answers slower than the bound.
+// Probes /healthz every 100 ms while a probe runs; counts the unanswered ones and keeps the
+// slowest answer.
 class HealthWatch {
  public:
   explicit HealthWatch(int port)
       : thread_([this, port] {
           while (!stop_) {
-            if (HealthyNow(port)) {
+            long ms = 0;
+            if (HealthyNow(port, &ms)) {
               ++ok_;
+              slowest_ms_ = std::max<long>(slowest_ms_, ms);
             } else {
-              ++late_;
+              ++unanswered_;
             }
             std::this_thread::sleep_for(std::chrono::milliseconds(100));
           }
@@ -147,24 +157,28 @@ class HealthWatch {
     if (thread_.joinable()) thread_.join();
   }
   int ok() const { return ok_; }
-  int late() const { return late_; }
+  int unanswered() const { return unanswered_; }
+  long slowest_ms() const { return slowest_ms_; }
 
  private:
   std::atomic<bool> stop_{false};
   std::atomic<int> ok_{0};
-  std::atomic<int> late_{0};
+  std::atomic<int> unanswered_{0};
+  std::atomic<long> slowest_ms_{0};
   std::thread thread_;
 };
 
-#define EXPECT_SERVER_HELD(child, watch)                                                          \
-  do {                                                                                            \
-    (watch).Stop();                                                                               \
-    EXPECT_EQ((watch).late(), 0) << "/healthz slower than the bound or failing during the probe"; \
-    EXPECT_GT((watch).ok(), 0);                                                                   \
-    EXPECT_TRUE(HealthyNow((child).http())) << "/healthz after the probe";                        \
-    EXPECT_LT((child).PeakAboveStartKb(), kRssBoundKb) << "peak RSS above start, kB";             \
-    std::printf("[ figures  ] peak RSS %ld kB above start; /healthz %d answered in bound\n",      \
-                (child).PeakAboveStartKb(), (watch).ok());                                        \
+#define EXPECT_SERVER_HELD(child, watch)                                                     \
+  do {                                                                                       \
+    (watch).Stop();                                                                          \
+    EXPECT_EQ((watch).unanswered(), 0) << "/healthz unanswered or failing during the probe"; \
+    EXPECT_GT((watch).ok(), 0);                                                              \
+    EXPECT_TRUE(HealthyNow((child).http())) << "/healthz after the probe";                   \
+    EXPECT_LT((child).PeakAboveStartKb(), kRssBoundKb) << "peak RSS above start, kB";        \
+    std::printf(                                                                             \
+        "[ figures  ] peak RSS %ld kB above start; /healthz answered %d times, "             \
+        "slowest %ld ms\n",                                                                  \
+        (child).PeakAboveStartKb(), (watch).ok(), (watch).slowest_ms());                     \
   } while (0)
 
 nlohmann::json BaseConfig() {

@@ -35,7 +35,7 @@ RTLS_SETUP_NO_BUILD=1 bash tools/setup.sh
 
 t0=$(date +%s)
 cmake -S . -B "$DIR" -G Ninja -DCMAKE_CXX_COMPILER="$CXX_FUZZ" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g" -DRTLS_FUZZ=ON -DRTLS_BUILD_BENCH=OFF >/dev/null
+  "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1" -DRTLS_FUZZ=ON -DRTLS_BUILD_BENCH=OFF >/dev/null
 if [ $# -gt 0 ]; then
   TARGETS=("$@")
 else

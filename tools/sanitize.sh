@@ -2,7 +2,7 @@
 # The sanitizer pass (CI runs it after the test command):
 #   asan: every gtest program and fuzz corpus replay (target rtls_test_programs) built with
 #         AddressSanitizer + UndefinedBehaviorSanitizer (with float-cast-overflow, which gcc leaves
-#         out of "undefined") + LeakSanitizer (gcc, -O1 -g), and their
+#         out of "undefined") + LeakSanitizer (gcc, -O1 -g1), and their
 #         tests run (ctest labels gtest and fuzz: not the browser, soak or tool tests);
 #   tsan: the tests that run threads (target rtls_threaded_test_programs, ctest label "threads":
 #         ingest pipeline, HTTP and WebSocket servers, track writer) built with ThreadSanitizer.
@@ -31,9 +31,11 @@ RTLS_SETUP_NO_BUILD=1 bash tools/setup.sh
 TIMES=()
 now() { date +%s; }
 
-# configure DIR SANITIZERS: a lean build folder (no benchmarks, -O1 -g: fast to build, exact stacks).
+# configure DIR SANITIZERS: a lean build folder (no benchmarks; -O1 -g1: line tables only, so
+# reports have exact file:line stacks; tests/core/engine_test.cc compiles in 16.9 s of CPU
+# against 23.6 s with -g, its object 3.6 MB against 9.4 MB).
 configure() {
-  cmake -S . -B "$1" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g" \
+  cmake -S . -B "$1" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1" \
     "-DRTLS_SANITIZERS=$2" -DRTLS_BUILD_BENCH=OFF -DRTLS_FUZZ=OFF >/dev/null
 }
 

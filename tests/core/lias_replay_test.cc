@@ -12,15 +12,15 @@
 #include <vector>
 
 #include "core/batch/anchor_calibration.h"
-#include "core/lias_data.h"
 #include "core/toa_solver.h"
 #include "core/tracker.h"
 #include "test_util.h"
+#include "tools/eval/lias_data.h"
 
 namespace rtls::core {
 namespace {
 
-namespace lias = ::rtls::testing::lias;
+namespace lias = ::rtls::eval::lias;
 
 constexpr int kTag = 0;
 constexpr double kSigma = 0.1;  // m: the recording's range scatter (MAD 0.086 m)

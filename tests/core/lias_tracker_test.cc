@@ -5,23 +5,23 @@
 // range). Truth: motion capture, quaternion read as (qw, qx, qy, qz) with the body frame turned
 // 180 deg about x (see lias_data.h), tag 0's lever arm; the clock offset between the two files is
 // found here on the per-epoch fixes and shared by all pipelines.
-// Loader: tests/core/lias_data.h (the batch/calibration helper's).
+// Loader: tools/eval/lias_data.h (the evaluation tool's).
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdio>
 #include <vector>
 
-#include "core/lias_data.h"
 #include "core/smoother.h"
 #include "core/toa_solver.h"
 #include "core/tracker.h"
 #include "test_util.h"
+#include "tools/eval/lias_data.h"
 
 namespace rtls::core {
 namespace {
 
-namespace lias = ::rtls::testing::lias;
+namespace lias = ::rtls::eval::lias;
 
 constexpr int kTag = 0;
 constexpr double kRangeSigma = 0.1;  // m: the recording's range scatter (MAD 0.086 m)

@@ -17,7 +17,7 @@
 #include "core/stats.h"
 #include "core/toa_solver.h"
 // The LIAS recording's loader is the tests' (header only, no test framework in it).
-#include "tests/core/lias_data.h"
+#include "tools/eval/lias_data.h"
 
 namespace rtls::eval {
 namespace {
@@ -122,7 +122,7 @@ core::RangeEpoch OneRange(const std::string& tag, double t, const std::string& a
 
 // --- LIAS-CUHKSZ planar (tag 0 of the dynamic fast run) ---
 bool LoadLias(const std::string& dir, RealRecording* rec) {
-  namespace lias = ::rtls::testing::lias;
+  namespace lias = ::rtls::eval::lias;
   const std::string uwb = dir + "/" + lias::kDynamicFastUwb;
   const std::string mocap = dir + "/" + lias::kDynamicFastMocap;
   if (!Exists(uwb) || !Exists(mocap)) return false;

@@ -1,6 +1,6 @@
 // Loader for the LIAS-CUHKSZ planar TWR recording (../shared/data/lias-planar-twr, see its README):
 // the UWB rows, the motion-capture rows, and the truth of each tag interpolated to a given time.
-// Tests only (reads files); a tracker replay test reuses it.
+// The evaluation tool (tools/eval/real.cc) and the LIAS replay tests read it.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -17,7 +17,7 @@
 
 #include "core/types.h"
 
-namespace rtls::testing::lias {
+namespace rtls::eval::lias {
 
 using core::Vec3;
 
@@ -194,4 +194,4 @@ class Truth {
   std::vector<Eigen::Quaterniond> quats_;
 };
 
-}  // namespace rtls::testing::lias
+}  // namespace rtls::eval::lias

@@ -2,7 +2,8 @@
 # clang-tidy (.clang-tidy, each exclusion with its reason) on the C++ files changed since BASE
 # (default origin/main, else the previous commit), with the build's compile_commands.json.
 #   bash tools/tidy.sh [BASE] [BUILD_DIR]
-# Prints the findings; exits 1 when there are any (CI runs it as advice, not as a gate).
+# Prints the findings; exits 1 when there are any. Advice for a developer before a push, not a CI
+# step: a fresh clone has no changes to look at.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 base=${1:-$(git rev-parse -q --verify origin/main || git rev-parse HEAD~1)}

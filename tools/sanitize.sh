@@ -29,6 +29,7 @@ done
 RTLS_SETUP_NO_BUILD=1 bash tools/setup.sh
 
 TIMES=()
+SUMMARY=()
 now() { date +%s; }
 
 # configure DIR SANITIZERS: a lean build folder (no benchmarks; -O1 -g1: line tables only, so
@@ -67,8 +68,20 @@ run_pass() {
   t1=$(now)
   echo "sanitize: $name: ctest $*"
   # shellcheck disable=SC2086
-  ctest --test-dir "$dir" --output-on-failure --no-tests=error -j"$JOBS" "$@" ${RTLS_SANITIZE_CTEST_ARGS:-} || rc=1
+  ctest --test-dir "$dir" --output-on-failure --no-tests=error -j"$JOBS" "$@" ${RTLS_SANITIZE_CTEST_ARGS:-} \
+    2>&1 | tee "$dir/ctest.log"
+  [ "${PIPESTATUS[0]}" -eq 0 ] || rc=1
   check_logs "$dir" "$name" || rc=1
+  # What failed, again at the end (CI shows the last lines of its log): the failed tests and the
+  # first lines of each sanitizer report, with the process it came from.
+  if [ $rc -ne 0 ]; then
+    SUMMARY+=("$name: $(sed -n '/The following tests FAILED/,/^$/p' "$dir/ctest.log" | tr -s ' \t\n' ' ')")
+    local f
+    for f in $(find "$dir/sanitizer-logs" -type f -size +0 2>/dev/null | sort); do
+      SUMMARY+=("$name: report $(basename "$f"): $(grep -m1 -E 'ERROR|runtime error|WARNING' "$f")")
+      SUMMARY+=("    $(grep -m6 -E '^ +#[0-9]+ .* in (rtls|main|TestBody)' "$f" | sed -E 's/^ +#[0-9]+ 0x[0-9a-f]+ in //' | cut -c1-160 | tr '\n' '|')")
+    done
+  fi
   t2=$(now)
   TIMES+=("$name: build $((t1 - t0)) s, tests $((t2 - t1)) s")
   echo "sanitize: $name: build $((t1 - t0)) s, tests $((t2 - t1)) s wall"
@@ -99,6 +112,7 @@ done
 echo "sanitize: wall times (machine: $(nproc) cores, -j$JOBS):"
 for t in "${TIMES[@]}"; do echo "  $t"; done
 if [ ${#failed[@]} -gt 0 ]; then
+  for l in "${SUMMARY[@]}"; do echo "sanitize: $l" >&2; done
   echo "sanitize: FAILED: ${failed[*]}" >&2
   exit 1
 fi

@@ -19,7 +19,6 @@
 //   feed closed); 2 bad options or no server; 3 nothing lost and no error, but 503s (overload);
 //   4 the run did not finish in time; 6 (--soak) memory grew or latency drifted.
 // core (Eigen) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen.
-#include <httplib.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -47,6 +46,12 @@
 #include "tools/load/histogram.h"
 #include "tools/load/proc_stats.h"
 #include "tools/load/ws_client.h"
+
+// After Eigen (core/site.h): httplib's <resolv.h> defines a `_res` macro that breaks Eigen's
+// headers included after it (clang-format off: it would sort httplib first).
+// clang-format off
+#include <httplib.h>
+// clang-format on
 
 #ifndef RTLS_CONFIG_DIR
 #define RTLS_CONFIG_DIR "config"

@@ -1,5 +1,9 @@
 // Eigen (through codec.h's core headers) before httplib: <resolv.h>'s `_res` macro breaks Eigen.
+// (clang-format off: it would sort http_connections.h, which includes httplib, first.)
+// clang-format off
+#include "server/codec.h"
 #include "server/http_connections.h"
+// clang-format on
 
 #include <arpa/inet.h>
 #include <netdb.h>
@@ -14,8 +18,6 @@
 #include <cstring>
 #include <string>
 #include <utility>
-
-#include "server/codec.h"
 
 namespace rtls::server {
 namespace {

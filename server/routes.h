@@ -10,8 +10,14 @@
 #pragma once
 
 // Project headers (Eigen, through core/) before httplib, whose <resolv.h> defines a `_res` macro
-// that breaks Eigen's headers included after it.
+// that breaks Eigen's headers included after it (clang-format off: it would sort httplib first).
+// clang-format off
+#include "server/http_server.h"
+#include "server/query_params.h"
+#include "server/wire.h"
+
 #include <httplib.h>
+// clang-format on
 
 #include <chrono>
 #include <functional>
@@ -19,9 +25,6 @@
 #include <string_view>
 
 #include "server/http_connections.h"
-#include "server/http_server.h"
-#include "server/query_params.h"
-#include "server/wire.h"
 
 namespace rtls::server {
 

@@ -3,6 +3,10 @@
 // front door's probes with the process's own RSS and file limits (front_door_probe_test.cc).
 #pragma once
 
+// clang-format off
+#include "test_harness.h"  // first: it orders Eigen before httplib
+// clang-format on
+
 #include <grp.h>
 #include <httplib.h>
 #include <signal.h>
@@ -18,8 +22,6 @@
 #include <thread>
 #include <utility>
 #include <vector>
-
-#include "test_harness.h"  // first: it orders Eigen before httplib
 
 namespace rtls::server::testing {
 

@@ -5,8 +5,15 @@
 
 // Eigen (through core/) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks
 // Eigen's headers when they come after it.
-#include <gtest/gtest.h>
+// clang-format off
+#include "core/ranging.h"
+#include "core/site.h"
+#include "server/server.h"
+
 #include <httplib.h>
+// clang-format on
+
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -26,10 +33,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include "core/ranging.h"
-#include "core/site.h"
-#include "server/server.h"
 
 namespace rtls::server::testing {
 

@@ -86,6 +86,7 @@ Connection::~Connection() {
 
 void Connection::Connect() {
   if (conn_ != nullptr) PQfinish(conn_);
+  prepared_.clear();  // a new session has none
   conn_ = PQconnectdb(conninfo_.c_str());
   if (conn_ == nullptr || PQstatus(conn_) != CONNECTION_OK) {
     std::string message = conn_ != nullptr ? Trim(PQerrorMessage(conn_)) : "out of memory";
@@ -114,6 +115,22 @@ Result Connection::Exec(const std::string& sql, const std::vector<const char*>& 
                         std::string_view context) {
   Result r(PQexecParams(conn_, sql.c_str(), static_cast<int>(params.size()), nullptr, params.data(),
                         nullptr, nullptr, 0));
+  const ExecStatusType st = PQresultStatus(r.get());
+  if (st != PGRES_COMMAND_OK && st != PGRES_TUPLES_OK) throw PgError(conn_, r.get(), context);
+  return r;
+}
+
+Result Connection::ExecPrepared(const std::string& sql, const std::vector<const char*>& params,
+                                std::string_view context) {
+  auto it = prepared_.find(sql);
+  if (it == prepared_.end()) {
+    const std::string name = "rtls_" + std::to_string(prepared_.size());
+    Result p(PQprepare(conn_, name.c_str(), sql.c_str(), static_cast<int>(params.size()), nullptr));
+    if (PQresultStatus(p.get()) != PGRES_COMMAND_OK) throw PgError(conn_, p.get(), context);
+    it = prepared_.emplace(sql, name).first;
+  }
+  Result r(PQexecPrepared(conn_, it->second.c_str(), static_cast<int>(params.size()), params.data(),
+                          nullptr, nullptr, 0));
   const ExecStatusType st = PQresultStatus(r.get());
   if (st != PGRES_COMMAND_OK && st != PGRES_TUPLES_OK) throw PgError(conn_, r.get(), context);
   return r;

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <unordered_map>
 #include <vector>
 
 #include "db/error.h"
@@ -57,6 +58,10 @@ class Connection {
   // Runs one statement with text parameters (nullptr: NULL); throws unless it succeeded.
   Result Exec(const std::string& sql, const std::vector<const char*>& params,
               std::string_view context);
+  // The same, as a statement prepared on this connection at its first use (keyed by its text;
+  // prepared again after a reconnect): a statement run at every write or read is planned once.
+  Result ExecPrepared(const std::string& sql, const std::vector<const char*>& params,
+                      std::string_view context);
   // COPY ... FROM STDIN (text format) with `data` as its rows (each ending in a newline).
   void CopyIn(const std::string& copy_sql, std::string_view data, std::string_view context);
   pg_conn* get() const { return conn_; }
@@ -65,6 +70,7 @@ class Connection {
   void Connect();
   std::string conninfo_;
   pg_conn* conn_ = nullptr;
+  std::unordered_map<std::string, std::string> prepared_;  // statement text -> its name
 };
 
 // BEGIN; ROLLBACK in the destructor unless Commit() succeeded.

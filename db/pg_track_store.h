@@ -1,11 +1,12 @@
 // PgTrackStore: the TrackStore over PostgreSQL (15+), the shared store of a multi-node site.
-// Fixes are a plain SQL table users can query (docs/postgresql.md has the schema): one row a fix,
-// a column a contract Fix field plus the fix's JSON text (a track answer or an NDJSON export copies
-// it; a Fix is read back from it, as SqliteTrackStore reads its texts), primary key (tag, t),
+// Fixes are stored as chunks (docs/postgresql.md has the schema): a row holds one tag's
+// consecutive fixes (at most 60 s of them, within one UTC day) as their Fix JSON texts, so that a
+// track answer or an NDJSON export copies stored text and a tag's hour is a few hundred rows read
+// by the (tag, t1) key; a view, `fixes`, gives SQL users a row a fix. The chunk table is
 // partitioned by range of t with one partition a UTC day (created ahead as fixes need them;
-// retention drops whole partitions). A Write COPYs its fixes into a
-// staging table and upserts them on (tag, t) in one transaction: a redelivered fix is stored once,
-// a later fix of the same (tag, t) replaces it (as in SqliteTrackStore).
+// retention drops whole partitions). A Write COPYs its chunks in one transaction; stored chunks it
+// overlaps (a redelivery, late fixes) are merged with it on (tag, t): a redelivered fix is stored
+// once, a later fix of the same (tag, t) replaces it (as in SqliteTrackStore).
 // libpq stays private to db/: this header only forward-declares.
 #pragma once
 
@@ -23,9 +24,11 @@ struct PgOptions {
   int read_connections = 4;   // pool size; more concurrent readers wait for a free one
   int partitions_ahead = 1;   // days after the newest fix's day created in advance
   int scan_page_rows = 4096;  // rows a scan reads at a time (no connection held while visiting)
-  // A Write COPYs straight into the table and takes the staging upsert only when a row is stored
-  // already; false: always the staging upsert (for comparison).
-  bool direct_copy = true;
+  int chunk_fixes = 256;      // fixes a chunk holds at most
+  // A Write merges a tag's fixes into the tag's last chunk when that has fewer fixes than this
+  // (and the merge stays within 60 s): a writer that gets a few fixes of a tag at a time still
+  // makes chunks of about this many. 0: never (a chunk per tag and Write).
+  int merge_below = 32;
 };
 
 // Thread safety as TrackStore's: one writer (its own connection), readers from a pool. A lost

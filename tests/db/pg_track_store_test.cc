@@ -8,6 +8,7 @@
 #include <cmath>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/fix_json.h"
@@ -183,6 +184,151 @@ TEST(PgTrackStore, ARedeliveredFixIsStoredOnceAndALaterFixOfTheSameTimeReplacesI
   EXPECT_NE(json.find("\"x\":98,"), std::string::npos) << json;
 }
 
+// Counts over the SQL view users read: every fix and every distinct (tag, t).
+std::pair<std::int64_t, std::int64_t> ViewCounts(const std::string& uri) {
+  pg::Connection c(uri);
+  const pg::Result r = c.Exec("SELECT count(*), count(DISTINCT (tag, t)) FROM fixes", "count");
+  return {r.Int(0, 0), r.Int(0, 1)};
+}
+
+// Every fix of every tag as stored text, in order (the whole range, one page).
+std::string AllTexts(TrackStore& store) {
+  std::string out;
+  for (const TagRecord& tag : store.Tags()) {
+    out += tag.id + ":";
+    store.AppendTrackPoints(tag.id, 0, 1e12, 1000000, &out);
+    out += "\n";
+  }
+  return out;
+}
+
+// A bus redelivers whole batches, or the same fixes grouped otherwise (another node's consumer
+// after a failover): each fix stays stored once, and the tracks are those of one delivery.
+TEST(PgTrackStore, ARedeliveredBatchLeavesEachFixStoredExactlyOnce) {
+  RTLS_PG_URI(uri_once);
+  const std::string uri_again = pg_server.NewDatabase();
+  ASSERT_FALSE(uri_again.empty()) << pg_server.why();
+  PgTrackStore once(uri_once), again(uri_again);
+  const std::vector<WriteBatch> batches = Batches(11);
+  for (const WriteBatch& b : batches) once.Write(b);
+  std::vector<core::Fix> all;
+  for (const WriteBatch& b : batches) {
+    again.Write(b);
+    again.Write(b);  // redelivered at once
+    all.insert(all.end(), b.fixes.begin(), b.fixes.end());
+  }
+  // Everything again, in batches of 333 from the end (each overlaps several stored chunks).
+  for (std::size_t end = all.size(); end > 0;) {
+    const std::size_t begin = end > 333 ? end - 333 : 0;
+    WriteBatch b;
+    b.fixes.assign(all.begin() + static_cast<long>(begin), all.begin() + static_cast<long>(end));
+    again.Write(b);
+    end = begin;
+  }
+  EXPECT_EQ(once.CountFixes(), 3000);
+  EXPECT_EQ(again.CountFixes(), 3000);
+  EXPECT_EQ(ViewCounts(uri_again), std::make_pair(std::int64_t{3000}, std::int64_t{3000}));
+  const std::string a = AllTexts(once), b = AllTexts(again);
+  EXPECT_GT(a.size(), 3000u * 100u);
+  EXPECT_EQ(a, b);
+}
+
+// Two nodes writing the same tag at once (both consumers of a shard for a moment): the tag's
+// bucket lock orders them, and each fix is stored once.
+TEST(PgTrackStore, TwoWritersOfTheSameFixesAtOnceStoreEachOnce) {
+  RTLS_PG_URI(uri);
+  PgTrackStore a(uri), b(uri);
+  std::vector<WriteBatch> batches;
+  for (int k = 0; k < 40; ++k) {
+    WriteBatch batch;
+    for (int i = 0; i < 50; ++i) {
+      for (const char* tag : {"x", "y"})
+        batch.fixes.push_back(SampleFix(tag, kT0 + 0.1 * (k * 50 + i), i));
+    }
+    batches.push_back(std::move(batch));
+  }
+  std::string other_error;  // a throw on the thread is reported, not a terminate
+  std::thread other([&] {
+    try {
+      for (auto it = batches.rbegin(); it != batches.rend(); ++it) b.Write(*it);
+    } catch (const std::exception& e) {
+      other_error = e.what();
+    }
+  });
+  for (const WriteBatch& batch : batches) a.Write(batch);
+  other.join();
+  EXPECT_EQ(other_error, "");
+  EXPECT_EQ(a.CountFixes(), 4000);
+  EXPECT_EQ(ViewCounts(uri), std::make_pair(std::int64_t{4000}, std::int64_t{4000}));
+  const TrackPage page = a.Track("x", 0, 1e12, 5000);
+  ASSERT_EQ(page.points.size(), 2000u);
+  for (std::size_t i = 1; i < page.points.size(); ++i) {
+    ASSERT_LT(page.points[i - 1].t, page.points[i].t);
+  }
+}
+
+// A writer that gets a fix of a tag at a time grows the tag's last chunk (PgOptions::merge_below)
+// instead of storing a row a fix; the SQL view gives a row a fix with the contract's fields.
+TEST(PgTrackStore, FixesWrittenOneAtATimeShareChunksAndTheViewGivesARowAFix) {
+  RTLS_PG_URI(uri);
+  PgOptions options;
+  options.merge_below = 32;
+  PgTrackStore pg(uri, options);
+  std::vector<core::Fix> written;
+  for (int i = 0; i < 100; ++i) {
+    WriteBatch b;
+    b.fixes.push_back(SampleFix("a", kT0 + 0.1 * i, i));
+    written.push_back(b.fixes.back());
+    pg.Write(b);
+  }
+  pg::Connection c(uri);
+  const pg::Result chunks = c.Exec("SELECT count(*), max(n) FROM fix_chunks", "count chunks");
+  EXPECT_LE(chunks.Int(0, 0), 100 / 32 + 1);
+  EXPECT_LE(chunks.Int(0, 1), 32);
+  const TrackPage page = pg.Track("a", 0, 1e12, 1000);
+  ASSERT_EQ(page.points.size(), written.size());
+  for (std::size_t i = 0; i < written.size(); ++i) ExpectSameFix(page.points[i], written[i]);
+  const pg::Result rows = c.Exec(
+      "SELECT tag, t, x, y, z, sigma_z, cov_xx, cov_xy, cov_yy, zone, anchors, rejected, source, "
+      "filtered, json FROM fixes WHERE tag = 'a' ORDER BY t",
+      "read the view");
+  ASSERT_EQ(rows.rows(), 100);
+  for (int i = 0; i < rows.rows(); ++i) {
+    const core::Fix& f = written[static_cast<std::size_t>(i)];
+    EXPECT_EQ(rows.Text(i, 0), "a");
+    EXPECT_EQ(rows.Double(i, 1), f.t);
+    EXPECT_EQ(rows.Double(i, 2), f.pos.x());
+    EXPECT_EQ(rows.Double(i, 5), std::sqrt(f.cov(2, 2)));
+    EXPECT_EQ(rows.Double(i, 7), f.cov(0, 1));
+    EXPECT_EQ(rows.Text(i, 9), f.zone);  // "" for NULL
+    EXPECT_EQ(rows.Int(i, 10), f.anchors);
+    std::string rejected = "{";  // text[]'s output; these ids need no quotes
+    for (const std::string& id : f.rejected) rejected += (rejected.size() > 1 ? "," : "") + id;
+    EXPECT_EQ(rows.Text(i, 11), rejected + "}");
+    EXPECT_EQ(rows.Text(i, 12), core::FixSourceName(f.source));
+    EXPECT_EQ(rows.Bool(i, 13), f.filtered);
+    EXPECT_EQ(rows.Text(i, 14), core::FixToJson(f));
+  }
+}
+
+// A stored chunk whose columns disagree (edited by hand) is an error naming the tag, not a crash.
+TEST(PgTrackStore, AMalformedStoredChunkIsAnErrorNamingItsTag) {
+  RTLS_PG_URI(uri);
+  PgTrackStore pg(uri);
+  WriteBatch b;
+  for (int i = 0; i < 5; ++i) b.fixes.push_back(SampleFix("bad-tag", kT0 + i * 0.1, i));
+  pg.Write(b);
+  pg::Connection c(uri);
+  c.Exec("UPDATE fix_chunks SET ends = '{1,2}'", "break the chunk");
+  try {
+    pg.Track("bad-tag", 0, 1e12, 10);
+    ADD_FAILURE() << "no throw";
+  } catch (const DbError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad-tag"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(pg.LatestFixes(), DbError);
+}
+
 TEST(PgTrackStore, RetentionDropsWholeDayPartitionsAndTrimsTheDayOfTheCutoff) {
   RTLS_PG_URI(uri);
   PgTrackStore pg(uri);
@@ -193,12 +339,14 @@ TEST(PgTrackStore, RetentionDropsWholeDayPartitionsAndTrimsTheDayOfTheCutoff) {
   }
   pg.Write(b);
   // The three days, and one created ahead of the newest.
-  EXPECT_EQ(pg.Partitions(), (std::vector<std::string>{"fixes_20251213", "fixes_20251214",
-                                                       "fixes_20251215", "fixes_20251216"}));
+  EXPECT_EQ(pg.Partitions(),
+            (std::vector<std::string>{"fix_chunks_20251213", "fix_chunks_20251214",
+                                      "fix_chunks_20251215", "fix_chunks_20251216"}));
   // Cutoff at day 2, 05:30: days 0 and 1 dropped whole (48 fixes), day 2's 00:00..05:00 (6).
   const double cutoff = day0 + 2 * kDay + 5.5 * 3600.0;
   EXPECT_EQ(pg.DeleteOlderThan(cutoff, 1000), 48 + 6);
-  EXPECT_EQ(pg.Partitions(), (std::vector<std::string>{"fixes_20251215", "fixes_20251216"}));
+  EXPECT_EQ(pg.Partitions(),
+            (std::vector<std::string>{"fix_chunks_20251215", "fix_chunks_20251216"}));
   EXPECT_EQ(pg.CountFixes(), 18);
   const TrackPage page = pg.Track("a", 0, 1e12, 100);
   ASSERT_EQ(page.points.size(), 18u);

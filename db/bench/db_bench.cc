@@ -105,6 +105,14 @@ struct Median {
     std::sort(v.begin(), v.end());
     return v.empty() ? 0.0 : v.front();
   }
+  // The nearest-rank percentile `p` (0..100).
+  double Percentile(double p) {
+    std::sort(v.begin(), v.end());
+    if (v.empty()) return 0.0;
+    const std::size_t rank =
+        static_cast<std::size_t>(std::ceil(p / 100.0 * static_cast<double>(v.size())));
+    return v[std::min(v.size() - 1, rank > 0 ? rank - 1 : 0)];
+  }
 };
 
 struct Args {
@@ -349,10 +357,9 @@ void BenchQuery(const Args& args, rtls::db::TrackStore& store, int tags) {
   std::printf(
       "query, one tag's hour (%zu points): store read as Fix values median %.2f ms (CPU %.2f ms); "
       "Fix JSON encoding alone CPU %.2f ms; REST body (server::AppendTrackJson, %.1f MB) median "
-      "%.2f ms "
-      "(CPU %.2f ms, min %.2f)\n",
+      "%.2f ms, p99 %.2f ms (CPU median %.2f ms, min %.2f)\n",
       points, ms.Get(), cpu_ms.Get(), enc_ms.Get(), static_cast<double>(bytes) / 1e6, json_ms.Get(),
-      json_cpu.Get(), json_cpu.Min());
+      json_ms.Percentile(99), json_cpu.Get(), json_cpu.Min());
   const Clock::time_point start = Clock::now();
   const std::vector<rtls::core::Fix> latest = store.LatestFixes();
   std::printf("query, latest fix of %zu tags: %.2f ms\n", latest.size(),
@@ -426,10 +433,10 @@ void BenchRest(const Args& args, const std::string& path, int tags) {
   const double server_cpu_ms = (server.CpuSeconds() - server_cpu0) * 1e3 / args.reps;
   std::printf(
       "rest, GET /api/v1/tags/{id}/track of one hour (%.1f MB, status %d): median %.2f ms, "
-      "min %.2f ms after %d cold requests (median %.2f ms); server CPU %.1f ms a warm "
-      "request (client and server on this machine)\n",
-      static_cast<double>(bytes) / 1e6, status, ms.Get(), ms.Min(), kCold, cold_ms.Get(),
-      server_cpu_ms);
+      "p99 %.2f ms, min %.2f ms over %zu requests after %d cold ones (median %.2f ms); server "
+      "CPU %.1f ms a warm request (client and server on this machine)\n",
+      static_cast<double>(bytes) / 1e6, status, ms.Get(), ms.Percentile(99), ms.Min(), ms.v.size(),
+      kCold, cold_ms.Get(), server_cpu_ms);
   std::string tag_list;  // the bench's tags only (the insert section adds others)
   for (int tag = 0; tag < tags; ++tag)
     tag_list += (tag > 0 ? ",agv-" : "agv-") + std::to_string(tag);

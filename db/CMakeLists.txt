@@ -12,6 +12,7 @@ add_library(rtls_db STATIC
   export.cc
   open_track_store.cc
   pg.cc
+  pg_chunk.cc
   pg_track_store.cc
   schema.cc
   sqlite.cc

@@ -30,6 +30,7 @@
 #include "core/fix_json.h"
 #include "db/connection_pool.h"
 #include "db/pg.h"
+#include "db/pg_chunk.h"
 #include "db/track_chunk.h"
 
 namespace rtls::db {
@@ -213,65 +214,14 @@ void SortKeepingTheLast(std::vector<Entry>* e) {
   *e = std::move(kept);
 }
 
-// A stored chunk's columns (views into a pg::Result that outlives it), split on demand.
-class StoredChunk {
- public:
-  // Columns ts, ends, json of row `r` from column `c`; throws DbError when they disagree.
-  void Parse(const pg::Result& res, int r, int c, const std::string& tag) {
-    json_ = res.Text(r, c + 2);
-    ts_.clear();
-    ends_.clear();
-    if (!ParseArray(res.Text(r, c),
-                    [this](std::string_view v) {
-                      double t = 0.0;
-                      const auto [p, ec] = std::from_chars(v.data(), v.data() + v.size(), t);
-                      ts_.push_back(t);
-                      return ec == std::errc() && p == v.data() + v.size();
-                    }) ||
-        !ParseArray(res.Text(r, c + 1),
-                    [this](std::string_view v) {
-                      std::uint32_t e = 0;
-                      const auto [p, ec] = std::from_chars(v.data(), v.data() + v.size(), e);
-                      ends_.push_back(e);
-                      return ec == std::errc() && p == v.data() + v.size();
-                    }) ||
-        ts_.empty() || ts_.size() != ends_.size() || ends_.back() != json_.size() || !Ordered()) {
-      throw DbError(0, "postgresql store: a stored chunk of tag '" + tag + "' is malformed");
-    }
+// Row `r`'s ts, ends and json columns, from column `c`, into *chunk (views into `res`, which must
+// outlive it); throws DbError naming the tag when they disagree.
+void ParseChunk(const pg::Result& res, int r, int c, const std::string& tag,
+                pg::StoredChunk* chunk) {
+  if (!chunk->Parse(res.Text(r, c), res.Text(r, c + 1), res.Text(r, c + 2))) {
+    throw DbError(0, "postgresql store: a stored chunk of tag '" + tag + "' is malformed");
   }
-  std::size_t size() const { return ts_.size(); }
-  double t(std::size_t i) const { return ts_[i]; }
-  std::string_view text(std::size_t i) const {
-    const std::size_t begin = i == 0 ? 0 : ends_[i - 1] + 1;
-    return json_.substr(begin, ends_[i] - begin);
-  }
-  std::string_view json() const { return json_; }
-
- private:
-  // "{a,b,c}" -> each element (numbers only: no quotes, no NULL).
-  template <typename Element>
-  static bool ParseArray(std::string_view s, const Element& element) {
-    if (s.size() < 2 || s.front() != '{' || s.back() != '}') return false;
-    s = s.substr(1, s.size() - 2);
-    while (!s.empty()) {
-      const std::size_t comma = s.find(',');
-      if (!element(s.substr(0, comma))) return false;
-      if (comma == std::string_view::npos) break;
-      s.remove_prefix(comma + 1);
-    }
-    return true;
-  }
-  bool Ordered() const {
-    for (std::size_t i = 1; i < ts_.size(); ++i) {
-      if (!(ts_[i] > ts_[i - 1]) || ends_[i] <= ends_[i - 1]) return false;
-    }
-    return true;
-  }
-
-  std::string_view json_;
-  std::vector<double> ts_;
-  std::vector<std::uint32_t> ends_;
-};
+}
 
 // Appends the COPY rows of `tag`'s entries (sorted by t, no repeats) cut into chunks: a new one
 // when the day changes, the span would pass kChunkSpan or the chunk has `max_fixes`.
@@ -424,7 +374,7 @@ struct PgTrackStore::Impl {
     const int rows = std::clamp(limit / 16 + 2, 2, 4096);
     const std::string t = Num(to), n = std::to_string(rows);
     double start = from;  // the t1 the next query starts at
-    StoredChunk chunk;
+    pg::StoredChunk chunk;
     Lease lease(this);
     for (;;) {
       const std::string f = Num(start);
@@ -440,7 +390,7 @@ struct PgTrackStore::Impl {
           page.points += count;
           continue;
         }
-        chunk.Parse(r, i, 3, tag);
+        ParseChunk(r, i, 3, tag, &chunk);
         for (std::size_t k = 0; k < chunk.size(); ++k) {
           const double tk = chunk.t(k);
           if (tk < from) continue;
@@ -620,12 +570,12 @@ void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
                        "read overlapping chunks");
     if (overlaps.rows() > 0) {
       std::string del_tags = "{", del_t1 = "{";
-      std::vector<StoredChunk> stored(static_cast<std::size_t>(overlaps.rows()));
+      std::vector<pg::StoredChunk> stored(static_cast<std::size_t>(overlaps.rows()));
       for (int r = 0; r < overlaps.rows(); ++r) {
         const std::size_t g = static_cast<std::size_t>(overlaps.Int(r, 0)) - 1;
         if (g >= tags.size()) throw DbError(0, "postgresql store: bad overlap row");
-        StoredChunk& c = stored[static_cast<std::size_t>(r)];
-        c.Parse(overlaps, r, 2, tags[g]);
+        pg::StoredChunk& c = stored[static_cast<std::size_t>(r)];
+        ParseChunk(overlaps, r, 2, tags[g], &c);
         for (std::size_t k = 0; k < c.size(); ++k)
           entries[g].push_back(Entry{c.t(k), c.text(k), 0});
         if (del_tags.size() > 1) {
@@ -726,8 +676,8 @@ std::int64_t PgTrackStore::DeleteOlderThan(double cutoff, std::int64_t max_rows)
           "SELECT ts, ends, json FROM " + name + " WHERE tag = $1 AND t1 = $2::float8 FOR UPDATE",
           {tag.c_str(), t1.c_str()}, "read a chunk across the cutoff");
       if (one.rows() != 1) continue;
-      StoredChunk chunk;
-      chunk.Parse(one, 0, 0, tag);
+      pg::StoredChunk chunk;
+      ParseChunk(one, 0, 0, tag, &chunk);
       std::size_t k = 0;  // fixes dropped from the front
       while (k < chunk.size() && chunk.t(k) < cutoff &&
              static_cast<std::int64_t>(k) < max_rows - deleted) {
@@ -823,10 +773,10 @@ std::vector<core::Fix> PgTrackStore::LatestFixes() {
       "FROM fix_chunks WHERE tag = g.id ORDER BY t1 DESC LIMIT 1) c ORDER BY g.id",
       "read latest fixes");
   std::vector<core::Fix> out(static_cast<std::size_t>(r.rows()));
-  StoredChunk chunk;
+  pg::StoredChunk chunk;
   for (int i = 0; i < r.rows(); ++i) {
     const std::string tag(r.Text(i, 0));
-    chunk.Parse(r, i, 1, tag);
+    ParseChunk(r, i, 1, tag, &chunk);
     ParseStoredFix(chunk.text(chunk.size() - 1), tag, &out[static_cast<std::size_t>(i)]);
   }
   return out;

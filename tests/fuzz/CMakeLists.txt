@@ -23,6 +23,8 @@ rtls_fuzz_target(site rtls_core ${CMAKE_SOURCE_DIR}/tests/data/sites)
 rtls_fuzz_target(chunk rtls_db)
 # The --store URI check and its redaction (db/open_track_store.h).
 rtls_fuzz_target(store_text rtls_db)
+# The PostgreSQL store's chunk columns as it reads them back (db/pg_chunk.h).
+rtls_fuzz_target(pg_chunk rtls_db)
 if(TARGET rtls_server_lib)
   rtls_fuzz_target(report rtls_server_lib)
   # Query parameters of track and export (server/query_params.h); checks its error JSON with nlohmann.

@@ -61,6 +61,8 @@ struct TagState {
   std::unique_ptr<Tracker> tracker;
   std::unique_ptr<Tracker3D> tracker3d;
   std::vector<RecentRange> recent;  // one entry per anchor heard, newest range each
+  // The tag's common range offset (EngineOptions::range_offset), subtracted from its TOA ranges.
+  std::unique_ptr<RangeOffset> offset;
   std::unique_ptr<LaneConstraint> lane;
   std::unique_ptr<ItemEstimator> item;
   PendingTwr twr;
@@ -199,6 +201,7 @@ struct Engine::Impl {
       } else {
         s.tracker = std::make_unique<Tracker>(to);
       }
+      if (options.range_offset) s.offset = std::make_unique<RangeOffset>(options.offset);
       if (s.tracker && s.kind == TagKind::kAgv && !site.aisles.empty() && options.lane_constraint) {
         s.lane = std::make_unique<LaneConstraint>(&site, options.lane);
       }
@@ -301,6 +304,7 @@ struct Engine::Impl {
     TagState* tag = nullptr;
     if (Status st = FindTag(e.tag, &tag); !st) return st;
     (void)now;
+    CorrectOffset(*tag);
     SolveRanges(*tag, e.t, FixSource::kRanges, out);
     return Status::Ok();
   }
@@ -352,6 +356,7 @@ struct Engine::Impl {
       range_obs.push_back(o);
       obs_anchor.push_back(p.anchors[i]);
     }
+    CorrectOffset(tag);
     SolveRanges(tag, p.t, FixSource::kTwr, out);
   }
 
@@ -496,10 +501,21 @@ struct Engine::Impl {
     return SolveEpoch(tag, t, recent_obs.data(), static_cast<int>(recent_obs.size()));
   }
 
+  // The tag's learned common range offset off this epoch's ranges (range_obs).
+  void CorrectOffset(const TagState& tag) {
+    if (!tag.offset) return;
+    for (RangeObservation& o : range_obs) o.range -= tag.offset->value();
+  }
+
   void SolveRanges(TagState& tag, double t, FixSource source, EngineOutput* out) {
     const int n = static_cast<int>(range_obs.size());
     const Solution sol = SolveEpoch(tag, t, range_obs.data(), n);
     RememberRanges(tag, t);
+    // The epoch's own fit teaches the offset (for the next epochs; this one is solved already).
+    if (tag.offset && sol.ok()) {
+      tag.offset->ObserveFit(range_obs.data(), n, sol.rejected, sol.pos,
+                             sol.cov(2, 2) > 0.0 ? 3 : 2);
+    }
     if (tag.item) {
       // Items: the estimator first, so that the fix (live feed, store, zone events) carries the
       // dwell's estimate at once while the item stands, and the single-epoch fix while it moves.

@@ -19,6 +19,7 @@
 #include "core/item_estimator.h"
 #include "core/lane_constraint.h"
 #include "core/measurement.h"
+#include "core/range_offset.h"
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
@@ -70,6 +71,10 @@ struct EngineOptions {
   SolverOptions solver = DefaultEngineSolverOptions();
   bool tracking = true;  // run a tracker for agv / person / unknown tags
   TrackerOptions tracker = DefaultEngineTrackerOptions();  // its height is set per tag
+  // Tracked tags: learn each tag's common range offset (its antenna delay; core/range_offset.h)
+  // from its fits and range updates, and subtract it from its TOA ranges.
+  bool range_offset = true;
+  RangeOffsetOptions offset;
   // m: sigma of the prior on a tag's height (the site's tag_height) when the anchors all hang at
   // about one height and the height is solved from the ranges; 0: no prior.
   double height_prior_sigma = 1.5;

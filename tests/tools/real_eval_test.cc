@@ -55,8 +55,8 @@ TEST(RealEval, GroupingKeepsTheNewestRangeOfEachAnchorPerWindow) {
   EXPECT_EQ(GroupEpochs(reports, 0.0).size(), reports.size());
 }
 
-// The tracker beats (or, on the 100 Hz planar recording where both sit on the anchors' biases,
-// matches within 1 %) the naive per-epoch solve at the same instants, in 2D.
+// The tracker beats the naive per-epoch solve at the same instants, in 2D (within `slack`: see
+// Labyrinth).
 void ExpectTrackerBeatsNaive(const char* name, double slack) {
   const RealRow* naive = Result(nullptr)->Find(name, "naive");
   ASSERT_NE(naive, nullptr);
@@ -73,9 +73,13 @@ void ExpectTrackerBeatsNaive(const char* name, double slack) {
 
 TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnLias) {
   REQUIRE_RECORDING("lias-planar-twr/dynamic_fast");
-  // Measured: naive 0.172 m, tracker 0.172 m, smoother 0.169 m: ranges biased +0.12-0.30 m by
-  // anchor, uncorrected, bound both.
-  ExpectTrackerBeatsNaive("lias-planar-twr/dynamic_fast", 1.01);
+  // Ranges biased +0.12-0.30 m by anchor, +0.21 m in common: the tracked tag's common offset is
+  // learned from its epochs (core/range_offset.h). Measured: naive 0.172 m, tracker 0.093 m
+  // (0.172 m before the offset was learned), smoother (over the per-epoch fixes) 0.169 m.
+  ExpectTrackerBeatsNaive("lias-planar-twr/dynamic_fast", 1.0);
+  const RealRow* at = Result(nullptr)->Find("lias-planar-twr/dynamic_fast", "ours-tracker@epochs");
+  EXPECT_LT(at->rmse_2d, 0.7 * naive->rmse_2d);
+  EXPECT_LT(at->cep95_2d, 0.7 * naive->cep95_2d);
 }
 
 TEST(RealEval, TheTrackerBeatsTheNaiveSolveOnInrol) {

@@ -72,7 +72,7 @@ struct EngineOptions {
   bool tracking = true;  // run a tracker for agv / person / unknown tags
   TrackerOptions tracker = DefaultEngineTrackerOptions();  // its height is set per tag
   // Tracked tags: learn each tag's common range offset (its antenna delay; core/range_offset.h)
-  // from its fits and range updates, and subtract it from its TOA ranges.
+  // from its epoch fits, and subtract it from its TOA ranges (not learned from one range a report).
   bool range_offset = true;
   RangeOffsetOptions offset;
   // m: sigma of the prior on a tag's height (the site's tag_height) when the anchors all hang at

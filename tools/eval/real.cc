@@ -165,7 +165,8 @@ bool LoadLias(const std::string& dir, RealRecording* rec) {
       "tag 0, 8 anchors per epoch at 100 Hz, sigma 0.2 m (scatter and the anchors' bias spread), "
       "2D at the trolley's median "
       "height " +
-      Fmt(height) + " m; no bias correction";
+      Fmt(height) +
+      " m; no per-anchor bias correction (the tracker learns the tag's common offset)";
   return true;
 }
 

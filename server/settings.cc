@@ -191,6 +191,7 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     t.Number("accel_sigma_mps2", 0.001, 100.0, &s->engine.tracker.accel_sigma);
     t.Number("max_speed_mps", 0.01, 1000.0, &s->engine.tracker.max_speed);
     t.Number("max_gap_s", 0.01, 3600.0, &s->engine.tracker.max_gap);
+    t.Bool("range_offset", &s->engine.range_offset);
     t.RefuseUnknown();
   }
   r.Bool("lane_constraint", &s->engine.lane_constraint);

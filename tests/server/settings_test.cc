@@ -26,6 +26,7 @@ TEST(Settings, TheDocumentedFileParsesAndMatchesTheDefaults) {
   EXPECT_EQ(s.chunk_fixes, defaults.chunk_fixes);
   EXPECT_EQ(s.checkpoint_pages, defaults.checkpoint_pages);
   EXPECT_TRUE(s.cors_origins.empty());
+  EXPECT_EQ(s.engine.range_offset, defaults.engine.range_offset);
   // The front door's (issue #19).
   EXPECT_EQ(s.http.max_head_bytes, defaults.http.max_head_bytes);
   EXPECT_EQ(s.http.max_header_lines, defaults.http.max_header_lines);
@@ -47,7 +48,7 @@ TEST(Settings, KeysOverrideTheDefaults) {
       R"({"tokens":{"ingest":"i","read":"r"},"twr_formula":"sds","twr_window_ms":80,
           "solver":{"loss":"huber","rejection":"ransac"},"strict_tags":true,
           "http":{"threads":4},"limits":{"max_reports_per_body":5},"cors_origins":["*"],
-          "checkpoint_pages":0,"_comment":"ignored"})",
+          "checkpoint_pages":0,"tracker":{"range_offset":false},"_comment":"ignored"})",
       &s);
   ASSERT_TRUE(status.ok()) << status.message();
   EXPECT_EQ(s.tokens.ingest, "i");
@@ -61,6 +62,8 @@ TEST(Settings, KeysOverrideTheDefaults) {
   EXPECT_EQ(s.limits.max_reports, 5u);
   EXPECT_EQ(s.cors_origins.size(), 1u);
   EXPECT_EQ(s.checkpoint_pages, 0);  // SQLite's own auto-checkpoint
+  EXPECT_TRUE(Settings().engine.range_offset);
+  EXPECT_FALSE(s.engine.range_offset);
 }
 
 TEST(Settings, AnUnknownKeyIsRefusedNamingItsPath) {
@@ -78,6 +81,8 @@ TEST(Settings, ABadValueIsRefusedNamingItsKeyAndLeavesTheSettingsUnchanged) {
   EXPECT_EQ(s.batch_rows, Settings().batch_rows);
   status = ParseSettings(R"({"http":{"threads":0}})", &s);
   EXPECT_EQ(status.message(), "settings: http.threads: expected an integer in [1, 1024]");
+  status = ParseSettings(R"({"tracker":{"range_offset":1}})", &s);
+  EXPECT_EQ(status.message(), "settings: tracker.range_offset: expected true or false");
   status = ParseSettings(R"({"tokens":{"read":5}})", &s);
   EXPECT_EQ(status.message(), "settings: tokens.read: expected a string");
   EXPECT_FALSE(ParseSettings("{", &s).ok());

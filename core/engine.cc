@@ -141,7 +141,10 @@ struct Engine::Impl {
   std::vector<PairObservation> pair_obs;
   LosIndex item_los;  // items' line-of-sight check per link (the racks in the way)
 
-  Impl(Site s, EngineOptions o) : site(std::move(s)), options(std::move(o)) {
+  ProximityMonitor proximity;
+
+  Impl(Site s, EngineOptions o)
+      : site(std::move(s)), options(std::move(o)), proximity(options.proximity) {
     for (size_t i = 0; i < site.anchors.size(); ++i) {
       anchor_index.emplace(site.anchors[i].id, static_cast<int>(i));
     }
@@ -551,6 +554,7 @@ struct Engine::Impl {
     if (const Zone* z = ZoneAt(site, xy)) fix.zone = z->id;
     UpdateZoneMembership(tag, fix, out);
     RecordStats(tag, fix, sol);
+    UpdateProximity(tag, fix, out);
     tag.last = fix;
     tag.has_fix = true;
     out->fixes.push_back(std::move(fix));
@@ -611,6 +615,51 @@ struct Engine::Impl {
     return true;
   }
 
+  // The tag's velocity for the proximity's time to contact: its track's, else from its last fix
+  // (a pushed position), else none.
+  Vec2 VelocityOf(const TagState& tag, const Fix& fix) const {
+    if (tag.tracker && tag.tracker->valid()) return tag.tracker->velocity().head<2>();
+    if (tag.tracker3d && tag.tracker3d->valid()) return tag.tracker3d->velocity().head<2>();
+    const double dt = fix.t - tag.last.t;
+    if (tag.has_fix && dt > 1e-3 && dt <= proximity.options().timeout) {
+      return (fix.pos - tag.last.pos).head<2>() / dt;
+    }
+    return Vec2::Zero();
+  }
+
+  void UpdateProximity(const TagState& tag, const Fix& fix, EngineOutput* out) {
+    if (!proximity.enabled()) return;
+    proximity.Update(tag.id, tag.kind, fix.t, fix.pos.head<2>(), VelocityOf(tag, fix),
+                     &out->proximity);
+  }
+
+  // A position computed elsewhere: a fix as it is (no solver, no tracker), with the zones and the
+  // proximity of every other fix.
+  Status PushPosition(const PositionReport& p, EngineOutput* out) {
+    if (!Finite(p.t)) return Status::Error("t: expected a finite number");
+    if (!Finite(p.x) || !Finite(p.y) || !Finite(p.z))
+      return Status::Error("position: expected finite coordinates");
+    if (p.accuracy && (!Finite(*p.accuracy) || *p.accuracy < 0.0))
+      return Status::Error("accuracy: expected a finite number >= 0");
+    TagState* tag = nullptr;
+    if (Status st = FindTag(p.tag, &tag); !st) return st;
+    Fix fix;
+    fix.tag = tag->id;
+    fix.t = p.t;
+    fix.pos = Vec3(p.x, p.y, p.z);
+    const double var = p.accuracy ? *p.accuracy * *p.accuracy : 0.0;
+    fix.cov(0, 0) = var;
+    fix.cov(1, 1) = var;
+    fix.source = FixSource::kPosition;
+    if (const Zone* z = ZoneAt(site, fix.pos.head<2>())) fix.zone = z->id;
+    UpdateZoneMembership(*tag, fix, out);
+    UpdateProximity(*tag, fix, out);
+    tag->last = fix;
+    tag->has_fix = true;
+    out->fixes.push_back(std::move(fix));
+    return Status::Ok();
+  }
+
   void UpdateZoneMembership(TagState& tag, const Fix& fix, EngineOutput* out) {
     const Vec2 xy = fix.pos.head<2>();
     const double margin = options.zone_margin;
@@ -664,7 +713,8 @@ Engine::~Engine() = default;
 Status Engine::Push(const Measurement& m, double now, EngineOutput* out) {
   if (const auto* r = std::get_if<RangeEpoch>(&m)) return impl_->PushRanges(*r, now, out);
   if (const auto* x = std::get_if<TwrExchange>(&m)) return impl_->PushTwr(*x, now, out);
-  return impl_->PushTdoa(std::get<TdoaBlink>(m), out);
+  if (const auto* b = std::get_if<TdoaBlink>(&m)) return impl_->PushTdoa(*b, out);
+  return impl_->PushPosition(std::get<PositionReport>(m), out);
 }
 
 void Engine::Tick(double now, EngineOutput* out) {

@@ -19,6 +19,7 @@
 #include "core/item_estimator.h"
 #include "core/lane_constraint.h"
 #include "core/measurement.h"
+#include "core/proximity.h"
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
@@ -83,6 +84,7 @@ struct EngineOptions {
   double live_window = 60.0;  // s of measurement time for the zones' live statistics
   bool strict_tags = false;   // reject reports of tags the site does not list
   PredictionOptions prediction;  // the zones' predicted accuracy
+  ProximityOptions proximity;    // AGV-person proximity events (core/proximity.h); off by default
 };
 
 struct ZoneEvent {
@@ -105,6 +107,7 @@ struct ZoneStats {
 struct EngineOutput {
   std::vector<Fix> fixes;
   std::vector<ZoneEvent> events;
+  std::vector<ProximityEvent> proximity;
 };
 
 class Engine {

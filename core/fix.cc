@@ -10,6 +10,8 @@ const char* FixSourceName(FixSource source) {
       return "twr";
     case FixSource::kTdoa:
       return "tdoa";
+    case FixSource::kPosition:
+      return "position";
   }
   return "ranges";
 }

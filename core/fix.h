@@ -9,9 +9,10 @@
 
 namespace rtls::core {
 
-enum class FixSource { kRanges, kTwr, kTdoa };
+enum class FixSource { kRanges, kTwr, kTdoa, kPosition };
 
-// "ranges", "twr", "tdoa": the names the contract uses for `source`.
+// "ranges", "twr", "tdoa", "position" (a pushed position, PositionReport): the names the contract
+// uses for `source`.
 const char* FixSourceName(FixSource source);
 
 struct Fix {

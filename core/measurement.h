@@ -63,7 +63,18 @@ struct TdoaBlink {
   std::vector<TdoaPair> pairs;
 };
 
-using Measurement = std::variant<RangeEpoch, TwrExchange, TdoaBlink>;
+// A position computed elsewhere (an omlox provider's pushed Location, CONTRACT.md section 8): the
+// engine takes it as a fix of `tag` (zone membership, zone events, proximity), with no solver.
+struct PositionReport {
+  std::string tag;
+  double t = 0.0;
+  double x = 0.0;  // site frame, metres
+  double y = 0.0;
+  double z = 0.0;
+  std::optional<double> accuracy;  // m, horizontal 1-sigma; none: unknown
+};
+
+using Measurement = std::variant<RangeEpoch, TwrExchange, TdoaBlink, PositionReport>;
 
 // `anchor_ranges` (v1.1): distances one anchor measured to other anchors, for the anchors'
 // self-survey (core/batch/anchor_survey.h). Not a Measurement: they never reach the Engine and

@@ -150,9 +150,10 @@ void ConvertV3Tracks(sqlite::Connection& conn) {
       }
       fix.residual = read.ColumnDouble(11);
       const std::string_view source = read.ColumnText(12);
-      fix.source = source == "twr"    ? core::FixSource::kTwr
-                   : source == "tdoa" ? core::FixSource::kTdoa
-                                      : core::FixSource::kRanges;
+      fix.source = source == "twr"        ? core::FixSource::kTwr
+                   : source == "tdoa"     ? core::FixSource::kTdoa
+                   : source == "position" ? core::FixSource::kPosition
+                                          : core::FixSource::kRanges;
       fix.filtered = read.ColumnInt(13) != 0;
       core::AppendFixJson(fix, &json);
     }

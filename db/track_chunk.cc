@@ -207,7 +207,7 @@ bool ReadRecord(std::string_view* in, core::Fix* f) {
   }
   std::uint8_t source = 0, filtered = 0;
   if (!Take(in, &f->residual) || !Take(in, &source) || !Take(in, &filtered)) return false;
-  if (source > static_cast<std::uint8_t>(core::FixSource::kTdoa) || filtered > 3) return false;
+  if (source > static_cast<std::uint8_t>(core::FixSource::kPosition) || filtered > 3) return false;
   f->source = static_cast<core::FixSource>(source);
   f->filtered = (filtered & 1) != 0;
   if (filtered & 2) {
@@ -352,6 +352,8 @@ bool ParseFixJson(std::string_view json, core::Fix* f) {
     f->source = core::FixSource::kTwr;
   } else if (r.Lit("tdoa\"")) {
     f->source = core::FixSource::kTdoa;
+  } else if (r.Lit("position\"")) {
+    f->source = core::FixSource::kPosition;
   } else {
     return false;
   }

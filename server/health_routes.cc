@@ -66,6 +66,16 @@ std::string MetricsText(const HttpContext& ctx) {
           m.engine_refused);
   counter("rtls_fixes_total", "Fixes produced by the engine.", m.fixes);
   counter("rtls_zone_events_total", "Zone enter/exit events.", m.zone_events);
+  counter("rtls_proximity_starts_total",
+          "AGV-person pairs closer than proximity.distance_m (proximity events started).",
+          m.proximity_starts);
+  counter("rtls_proximity_ends_total", "Proximity events ended (apart, or a tag silent).",
+          m.proximity_ends);
+  counter("rtls_omlox_published_total", "Locations published by clients on /v2/ws/socket.",
+          m.omlox_published);
+  counter("rtls_omlox_publish_refused_total",
+          "Payloads published on /v2/ws/socket and refused (invalid, or the engine busy).",
+          m.omlox_publish_refused);
   counter("rtls_writer_waits_total", "Times the engine worker waited for room in the db queue.",
           m.writer_retries);
   counter("rtls_auth_failures_total", "Answers 401 or 403.", m.auth_failures);

@@ -202,9 +202,22 @@ class Connection final : public httplib::Stream {
   Connection(int fd, ConnectionServer* owner) : fd_(fd), owner_(owner) {}
   ~Connection() override {
     Release();
-    ::shutdown(fd_, SHUT_RDWR);
-    ::close(fd_);
+    if (fd_ >= 0) {
+      ::shutdown(fd_, SHUT_RDWR);
+      ::close(fd_);
+    }
     owner_->Closed(counted_);
+  }
+
+  // The current request's head (complete: called once Advance said kReady).
+  std::string_view head() const { return std::string_view(buf_).substr(off_, head_len_); }
+
+  // Gives the socket up (the caller owns it from here) with every unread byte.
+  int Detach(std::string* unread) {
+    *unread = buf_.substr(off_);
+    const int fd = fd_;
+    fd_ = -1;
+    return fd;
   }
   Connection(const Connection&) = delete;
   Connection& operator=(const Connection&) = delete;
@@ -431,7 +444,7 @@ class Connection final : public httplib::Stream {
     scan_ = 0;
   }
 
-  const int fd_;
+  int fd_;  // -1 once detached
   ConnectionServer* const owner_;
   std::string buf_;
   std::size_t off_ = 0;
@@ -800,9 +813,23 @@ void ConnectionServer::Dispatch(std::shared_ptr<Connection> conn) {
   pool->enqueue([this, conn]() mutable { Serve(std::move(conn)); });
 }
 
+static bool IsRequestFor(std::string_view head, const std::string& path) {
+  if (path.empty() || head.substr(0, 4) != "GET ") return false;
+  head.remove_prefix(4);
+  if (head.substr(0, path.size()) != path || head.size() == path.size()) return false;
+  const char next = head[path.size()];
+  return next == ' ' || next == '?';
+}
+
 void ConnectionServer::Serve(std::shared_ptr<Connection> conn) {
   for (;;) {
     if (svr_sock_ == INVALID_SOCKET) return;  // stopping: the connection closes
+    if (options_.upgrade && IsRequestFor(conn->head(), options_.upgrade_path)) {
+      std::string unread;
+      const int fd = conn->Detach(&unread);
+      options_.upgrade(fd, std::move(unread));
+      return;
+    }
     conn->BeginRequest();
     const bool last = conn->served() + 1 >= keep_alive_max_;
     bool closed = false;

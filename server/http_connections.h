@@ -33,6 +33,8 @@
 #pragma once
 
 #include <httplib.h>
+// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
+#undef _res
 
 #include <atomic>
 #include <chrono>
@@ -101,6 +103,12 @@ struct ConnectionOptions {
   int listen_backlog = 1024;                        // httplib's compiled-in backlog is 5
   // Called on the worker after each request with its processing time (handler and answer), s.
   std::function<void(double)> on_request_seconds;
+  // A request for `upgrade_path` (GET, any query; "": none) leaves this server once its head has
+  // passed the front door: `upgrade` gets the socket (its owner from then on) and every byte read
+  // from it so far (the head, and whatever followed). The omlox WebSocket (/v2/ws/socket) shares
+  // the HTTP port this way (WsServer::Adopt).
+  std::string upgrade_path;
+  std::function<void(int fd, std::string buffered)> upgrade;
 };
 
 struct ConnectionStats {

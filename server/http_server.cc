@@ -79,9 +79,15 @@ struct HttpServer::Impl {
   Impl(HttpContext c, std::string b, int p)
       : ctx(std::move(c)), bind(std::move(b)), requested_port(p) {}
 
-  static ConnectionOptions Connections(const Settings& settings, Metrics* metrics) {
+  static ConnectionOptions Connections(const HttpContext& ctx) {
+    const Settings& settings = *ctx.settings;
+    Metrics* metrics = ctx.metrics;
     const HttpSettings& http = settings.http;
     ConnectionOptions o;
+    if (ctx.omlox_socket) {
+      o.upgrade_path = "/v2/ws/socket";
+      o.upgrade = ctx.omlox_socket;
+    }
     if (metrics != nullptr) {
       o.on_request_seconds = [metrics](double v) { metrics->http_request.Observe(v); };
     }
@@ -102,7 +108,7 @@ struct HttpServer::Impl {
   const std::string bind;
   const int requested_port;
   // Idle keep-alive connections and slow heads hold no worker: see http_connections.h.
-  ConnectionServer svr{Connections(*ctx.settings, ctx.metrics)};
+  ConnectionServer svr{Connections(ctx)};
   std::thread thread;
   std::atomic<bool> listen_returned{false};  // set by `thread` when listen_after_bind returns
   int port = 0;

@@ -38,6 +38,9 @@ struct HttpContext {
   std::function<int()> ws_port;      // the WebSocket port, for GET /api/v1/config
   std::string web_root;              // static files at "/"; "" or missing folder: none
   AnchorService* anchors = nullptr;  // /api/v1/anchors routes and metrics; null: none
+  // Takes the connections of GET /v2/ws/socket (the omlox socket on this port: WsServer::Adopt);
+  // null: that path is an ordinary route (404).
+  std::function<void(int fd, std::string buffered)> omlox_socket;
 };
 
 class HttpServer {

@@ -38,6 +38,10 @@ struct Metrics {
   std::atomic<std::int64_t> engine_refused{0};     // accepted by the codec, refused by Engine::Push
   std::atomic<std::int64_t> fixes{0};              // fixes the engine produced
   std::atomic<std::int64_t> zone_events{0};
+  std::atomic<std::int64_t> proximity_starts{0};       // AGV-person pairs that came close
+  std::atomic<std::int64_t> proximity_ends{0};         // ... and were released
+  std::atomic<std::int64_t> omlox_published{0};        // Locations published on /v2/ws/socket
+  std::atomic<std::int64_t> omlox_publish_refused{0};  // published payloads refused
   std::atomic<std::int64_t> writer_retries{0};   // times the worker waited for room in the db queue
   std::atomic<std::int64_t> ws_clients{0};       // connected /ws/live + /ws/ingest clients
   std::atomic<std::int64_t> ws_connections{0};   // accepted WebSocket connections in total

@@ -1,5 +1,6 @@
 #include "server/omlox_hub.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -22,7 +23,7 @@ bool IsTrackableKind(core::TagKind kind) {
 
 }  // namespace
 
-Hub::Hub(const core::Site& site, const Pipeline* pipeline, std::string state_path)
+Hub::Hub(const core::Site& site, Pipeline* pipeline, std::string state_path)
     : site_(site), pipeline_(pipeline), state_path_(std::move(state_path)) {
   zone_.id = NameUuid("rtls-zone:" + site.name);
   zone_.foreign_id = site.name;
@@ -301,26 +302,42 @@ std::vector<std::string> Hub::TrackablesOf(const std::string& provider_id) const
 }
 
 Location Hub::LocationOfFix(const core::Fix& fix) const {
+  return LocationOfFix(fix, TrackablesOf(fix.tag));
+}
+
+Location Hub::LocationOfFix(const core::Fix& fix, std::vector<std::string> trackables) const {
   Location l;
   l.position = fix.pos;
   l.source = zone_.id;
   l.provider_type = "uwb";
+  if (fix.source == core::FixSource::kPosition) {
+    // A pushed position: its provider's own type.
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = providers_.find(fix.tag);
+    if (it != providers_.end()) l.provider_type = it->second.type;
+  }
   l.provider_id = fix.tag;
-  l.trackables = TrackablesOf(fix.tag);
+  l.trackables = std::move(trackables);
   l.timestamp_generated = fix.t;
   l.crs = "local";
   const double var = 0.5 * (fix.cov(0, 0) + fix.cov(1, 1));
-  if (std::isfinite(var) && var >= 0.0) l.accuracy = std::sqrt(var);
+  if (std::isfinite(var) && var > 0.0) l.accuracy = std::sqrt(var);
   l.floor = zone_.floor;
   return l;
 }
 
 std::optional<Location> Hub::LocationOf(const std::string& provider_id) const {
-  if (std::optional<core::Fix> fix = pipeline_->LatestFix(provider_id)) return LocationOfFix(*fix);
-  std::lock_guard<std::mutex> lock(mu_);
-  auto it = pushed_.find(provider_id);
-  if (it == pushed_.end()) return std::nullopt;
-  return it->second;
+  std::optional<core::Fix> fix = pipeline_->LatestFix(provider_id);
+  {
+    // The pushed location as it was given (its properties, source, accuracy) unless a newer fix.
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = pushed_.find(provider_id);
+    if (it != pushed_.end() && (!fix || it->second.timestamp_generated.value_or(0.0) >= fix->t)) {
+      return it->second;
+    }
+  }
+  if (fix) return LocationOfFix(*fix);
+  return std::nullopt;
 }
 
 std::vector<Location> Hub::Locations() const {
@@ -337,13 +354,32 @@ std::vector<Location> Hub::Locations() const {
   return out;
 }
 
-void Hub::Push(const std::vector<Location>& locations, double now) {
+Hub::PushResult Hub::Push(const std::vector<Location>& locations, double now, std::string* error) {
   std::vector<Location> with_trackables;
-  for (const Location& in : locations) {
-    Location l = in;
+  std::vector<core::Measurement> reports;
+  for (std::size_t i = 0; i < locations.size(); ++i) {
+    Location l = locations[i];
+    if (!core::IsValidId(l.provider_id)) {
+      *error = "[" + std::to_string(i) + "].provider_id: not a valid id (letters, digits, - _ . :)";
+      return PushResult::kBadRequest;
+    }
     l.trackables = TrackablesOf(l.provider_id);
     if (!l.timestamp_generated) l.timestamp_generated = now;
+    if (l.crs == "local" && (l.source == zone_.id || l.source == zone_.foreign_id)) {
+      core::PositionReport p;
+      p.tag = l.provider_id;
+      p.t = *l.timestamp_generated;
+      p.x = l.position.x();
+      p.y = l.position.y();
+      p.z = l.position.z();
+      p.accuracy = l.accuracy;
+      reports.emplace_back(std::move(p));
+    }
     with_trackables.push_back(std::move(l));
+  }
+  if (!reports.empty() && pipeline_->Submit(std::move(reports), now) != SubmitResult::kQueued) {
+    *error = "locations: the engine is busy, retry";
+    return PushResult::kBusy;
   }
   std::lock_guard<std::mutex> lock(mu_);
   bool created = false;
@@ -358,6 +394,7 @@ void Hub::Push(const std::vector<Location>& locations, double now) {
     pushed_[l.provider_id] = std::move(l);
   }
   if (created) SaveLocked();
+  return PushResult::kOk;
 }
 
 void Hub::DeletePushedLocation(const std::string& provider_id) {
@@ -368,6 +405,41 @@ void Hub::DeletePushedLocation(const std::string& provider_id) {
 void Hub::DeletePushedLocations() {
   std::lock_guard<std::mutex> lock(mu_);
   pushed_.clear();
+}
+
+std::vector<FenceEvent> Hub::TrackFences(const std::vector<core::Fix>& fixes, double now) {
+  std::vector<FenceEvent> out;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (fences_.empty()) {
+    if (fence_tracker_.inside() > 0) fence_tracker_.Keep({});
+    return out;
+  }
+  std::vector<std::string> ids;
+  for (const auto& [id, f] : fences_) ids.push_back(id);
+  fence_tracker_.Keep(ids);
+  for (const core::Fix& fix : fixes) {
+    auto p = providers_.find(fix.tag);
+    const Provider* provider = p == providers_.end() ? nullptr : &p->second;
+    const Trackable* trackable = nullptr;
+    std::vector<std::string> trackables;
+    auto note = [&](const Trackable& t) {
+      if (std::find(t.location_providers.begin(), t.location_providers.end(), fix.tag) ==
+          t.location_providers.end()) {
+        return;
+      }
+      if (trackable == nullptr) trackable = &t;
+      trackables.push_back(t.id);
+    };
+    for (const Trackable& t : site_trackables_) note(t);
+    for (const auto& [id, t] : trackables_) note(t);
+    for (const auto& [id, f] : fences_) {
+      if (f.crs != "local") continue;  // no projection yet
+      fence_tracker_.Update(f, ResolveRules(f, trackable, provider), fix.tag, trackables,
+                            fix.pos.head<2>(), fix.t, now, &out);
+    }
+  }
+  fence_tracker_.Expire(now, &out);
+  return out;
 }
 
 std::vector<std::string> Hub::ProvidersIn(const Fence& fence) const {

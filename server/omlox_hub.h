@@ -14,6 +14,7 @@
 
 #include "core/fix.h"
 #include "core/site.h"
+#include "server/omlox_fences.h"
 #include "server/omlox_model.h"
 #include "server/pipeline.h"
 
@@ -22,7 +23,7 @@ namespace rtls::server::omlox {
 class Hub {
  public:
   // `pipeline` must outlive the hub. `state_path` "": nothing persisted.
-  Hub(const core::Site& site, const Pipeline* pipeline, std::string state_path);
+  Hub(const core::Site& site, Pipeline* pipeline, std::string state_path);
 
   // Reads the state file, if any; an error names the file and the field.
   core::Status Load();
@@ -58,16 +59,27 @@ class Hub {
   // Last location of a provider: our tag's latest fix, else the last pushed one.
   std::optional<Location> LocationOf(const std::string& provider_id) const;
   std::vector<Location> Locations() const;
-  // Keeps pushed locations (the provider is created, with its type, if it is new).
-  void Push(const std::vector<Location>& locations, double now);
+  // Pushed locations (REST or the socket's location_updates): those in our frame (crs local,
+  // source our Zone's id or foreign_id) enter the engine as core::PositionReport, all or none;
+  // then every one is kept as its provider's last pushed location (the provider is created, with
+  // its type, if it is new). Refused: kBadRequest naming the field ("[1].provider_id: ..."), or
+  // kBusy when the pipeline refused the batch (503: nothing was kept).
+  enum class PushResult { kOk, kBadRequest, kBusy };
+  PushResult Push(const std::vector<Location>& locations, double now, std::string* error);
   void DeletePushedLocation(const std::string& provider_id);
   void DeletePushedLocations();
 
   // The Location of one of our fixes (source = the Zone, crs local, accuracy the horizontal
   // 1-sigma from the covariance, trackables filled in).
   Location LocationOfFix(const core::Fix& fix) const;
+  // The same with the provider's trackables given (a batch reads them once).
+  Location LocationOfFix(const core::Fix& fix, std::vector<std::string> trackables) const;
   // Trackables a provider belongs to (ids).
   std::vector<std::string> TrackablesOf(const std::string& provider_id) const;
+  // Entry and exit of our fixes' tags in the fences created through the API, with their
+  // tolerances and delays (server/omlox_fences.h), and the exits due by `now` (receive clock, s).
+  // Called with every batch of fixes, and at least every few tens of ms without (the deadlines).
+  std::vector<FenceEvent> TrackFences(const std::vector<core::Fix>& fixes, double now);
   // Providers inside a fence: for a site zone, the tags whose latest fix is in it; for a created
   // fence, those whose last location lies in its region.
   std::vector<std::string> ProvidersIn(const Fence& fence) const;
@@ -78,7 +90,7 @@ class Hub {
   bool IsSiteTag(const std::string& id) const;
 
   const core::Site& site_;
-  const Pipeline* pipeline_;
+  Pipeline* pipeline_;
   const std::string state_path_;
   Zone zone_;
   std::vector<Fence> zone_fences_;          // our site zones, fixed
@@ -89,6 +101,7 @@ class Hub {
   std::map<std::string, Trackable> trackables_;
   std::map<std::string, Fence> fences_;
   std::map<std::string, Location> pushed_;  // by provider id
+  FenceTracker fence_tracker_;
 };
 
 }  // namespace rtls::server::omlox

@@ -104,6 +104,31 @@ struct FenceEvent {
   std::optional<double> exit_time;
 };
 
+struct TrackableMotion {
+  std::string id;  // the trackable's UUID
+  std::string name;
+  Location location;
+  JsonText properties;  // the trackable's
+};
+
+// One of the two objects of a CollisionEvent: a trackable at a position.
+struct Collision {
+  std::string id;  // trackable UUID
+  core::Vec3 position = core::Vec3::Zero();
+  std::optional<double> floor;
+};
+
+struct CollisionEvent {
+  std::string id;              // UUID
+  std::string collision_type;  // collision_start | colliding | collision_end
+  Collision first;             // the object that triggered the event
+  Collision second;
+  std::optional<double> start_time;
+  std::optional<double> end_time;
+  std::optional<double> collision_time;
+  double center_distance = 0.0;  // m
+};
+
 // An omlox Error body (CONTRACT.md section 8): {"type", "code" (= the HTTP status), "message"}.
 struct Error {
   int code = 400;

@@ -25,6 +25,14 @@ double WallNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
+// 204, or the push's refusal: 400 naming the field, 503 with Retry-After when the engine is busy
+// (nothing was kept).
+void SendPushResult(httplib::Response& res, Hub::PushResult result, const std::string& error) {
+  if (result == Hub::PushResult::kOk) return NoContent(res);
+  if (result == Hub::PushResult::kBusy) res.set_header("Retry-After", "1");
+  SendOmloxError(res, result == Hub::PushResult::kBusy ? 503 : 400, error);
+}
+
 template <typename T, typename Write>
 void SendArray(httplib::Response& res, const std::vector<T>& values, Write write) {
   SendJson(res, 200, omlox::ArrayJson(values, write));
@@ -75,8 +83,7 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
     std::string error;
     if (!omlox::ParseLocations(req.body, true, &locations, &error))
       return SendOmloxError(res, 400, error);
-    hub->Push(locations, WallNow());
-    NoContent(res);
+    SendPushResult(res, hub->Push(locations, WallNow(), &error), error);
   });
   svr.Delete("/v2/providers/locations", [hub](const httplib::Request&, httplib::Response& res) {
     hub->DeletePushedLocations();
@@ -121,8 +128,9 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
             if (locations.front().provider_id != req.matches[1]) {
               return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
             }
-            hub->Push(locations, WallNow());
-            NoContent(res);
+            const omlox::Hub::PushResult pushed = hub->Push(locations, WallNow(), &error);
+            if (error.rfind("[0].", 0) == 0) error.erase(0, 4);  // one Location, not an array
+            SendPushResult(res, pushed, error);
           });
   svr.Delete(R"(/v2/providers/([^/]+)/location)",
              [hub](const httplib::Request& req, httplib::Response& res) {

@@ -418,6 +418,34 @@ void WriteFenceEvent(JsonWriter& w, const FenceEvent& e) {
   w.EndObject();
 }
 
+void WriteTrackableMotion(JsonWriter& w, const TrackableMotion& m) {
+  w.BeginObject().Key("id").String(m.id);
+  OptString(w, "name", m.name);
+  w.Key("location");
+  WriteLocation(w, m.location);
+  WriteProperties(w, m.properties);
+  w.EndObject();
+}
+
+void WriteCollisionEvent(JsonWriter& w, const CollisionEvent& e) {
+  w.BeginObject().Key("id").String(e.id).Key("collision_type").String(e.collision_type);
+  w.Key("collisions").BeginArray();
+  for (const Collision* c : {&e.first, &e.second}) {
+    w.BeginObject().Key("id").String(c->id).Key("object_type").String("trackable");
+    w.Key("position").BeginObject().Key("type").String("Point");
+    w.Key("coordinates").BeginArray().Number(c->position.x()).Number(c->position.y());
+    w.Number(c->position.z()).EndArray().EndObject();
+    OptNumber(w, "floor", c->floor);
+    w.EndObject();
+  }
+  w.EndArray();
+  OptTime(w, "start_time", e.start_time);
+  OptTime(w, "end_time", e.end_time);
+  OptTime(w, "collision_time", e.collision_time);
+  w.Key("center_distance").Number(e.center_distance);
+  w.EndObject();
+}
+
 std::string IdsJson(const std::vector<std::string>& ids) {
   std::string out;
   JsonWriter w(&out);

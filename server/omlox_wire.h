@@ -35,6 +35,8 @@ void WriteTrackable(JsonWriter& w, const Trackable& trackable);
 void WriteFence(JsonWriter& w, const Fence& fence);
 void WriteLocation(JsonWriter& w, const Location& location);
 void WriteFenceEvent(JsonWriter& w, const FenceEvent& event);
+void WriteTrackableMotion(JsonWriter& w, const TrackableMotion& motion);
+void WriteCollisionEvent(JsonWriter& w, const CollisionEvent& event);
 
 // One object, or a JSON array of them, as a string.
 template <typename T, typename Write>

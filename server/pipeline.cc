@@ -40,8 +40,10 @@ const char* TypeOf(const core::Measurement& m) {
       return "ranges";
     case 1:
       return "twr";
-    default:
+    case 2:
       return "tdoa";
+    default:
+      return "position";
   }
 }
 
@@ -188,6 +190,13 @@ struct Pipeline::Impl {
                              std::memory_order_relaxed);
     metrics->zone_events.fetch_add(static_cast<std::int64_t>(out->events.size()),
                                    std::memory_order_relaxed);
+    for (const core::ProximityEvent& p : out->proximity) {
+      if (p.phase == core::ProximityPhase::kStart) {
+        metrics->proximity_starts.fetch_add(1, std::memory_order_relaxed);
+      } else if (p.phase == core::ProximityPhase::kEnd) {
+        metrics->proximity_ends.fetch_add(1, std::memory_order_relaxed);
+      }
+    }
     {
       std::lock_guard<std::mutex> lock(snap_mu);
       for (const core::Fix& f : out->fixes) {

@@ -9,9 +9,9 @@
 // shape go into docs/api/openapi.json.
 #pragma once
 
-// Project headers (Eigen, through core/) before httplib, whose <resolv.h> defines a `_res` macro
-// that breaks Eigen's headers included after it.
 #include <httplib.h>
+// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
+#undef _res
 
 #include <chrono>
 #include <functional>

@@ -237,6 +237,7 @@ core::Status Server::Start(const ServerOptions& options) {
   s.ws = std::make_unique<WsServer>(ws_options, s.auth.get(), s.ingestor.get(), s.pipeline.get(),
                                     &s.metrics);
   WsServer* ws = s.ws.get();
+  ws->SetOmlox(s.omlox.get(), s.settings.omlox.omit_subscription_id);
   s.pipeline->SetOutputSink([ws](const core::EngineOutput& out) { ws->Publish(out); });
 
   HttpContext http;
@@ -251,6 +252,7 @@ core::Status Server::Start(const ServerOptions& options) {
   http.ws_port = [ws] { return ws->port(); };
   http.web_root = s.settings.web_root.empty() ? DefaultWebRoot() : s.settings.web_root;
   http.anchors = anchors;
+  http.omlox_socket = [ws](int fd, std::string buffered) { ws->Adopt(fd, std::move(buffered)); };
   s.http = std::make_unique<HttpServer>(http, s.settings.http.bind, options.http_port);
 
   s.pipeline->Start();
@@ -270,8 +272,10 @@ core::Status Server::Start(const ServerOptions& options) {
     std::printf("rtls-server: site \"%s\" (%zu anchors, %zu tags, %zu zones), db %s\n",
                 site.name.c_str(), site.anchors.size(), site.tags.size(), site.zones.size(),
                 db::RedactStoreUri(store_uri).c_str());
-    std::printf("rtls-server: HTTP on port %d, WebSocket on port %d (/ws/live, /ws/ingest)%s\n",
-                s.http->port(), s.ws->port(), options.simulate ? ", simulating" : "");
+    std::printf(
+        "rtls-server: HTTP on port %d (/api/v1, /v2 and /v2/ws/socket), WebSocket on port %d "
+        "(/ws/live, /ws/ingest)%s\n",
+        s.http->port(), s.ws->port(), options.simulate ? ", simulating" : "");
     std::printf("rtls-server: open http://localhost:%d/\n", s.http->port());
     std::fflush(stdout);
   }

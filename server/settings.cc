@@ -204,6 +204,20 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     p.Bool("line_of_sight", &s->engine.prediction.line_of_sight);
     p.RefuseUnknown();
   }
+  if (const json* proximity = r.Object("proximity")) {
+    ObjectReader p(*proximity, "proximity", error);
+    core::ProximityOptions& o = s->engine.proximity;
+    p.Number("distance_m", 0.0, 1000.0, &o.distance);
+    p.Number("hysteresis_m", 0.0, 1000.0, &o.hysteresis);
+    p.Number("contact_distance_m", 0.0, 1000.0, &o.contact_distance);
+    p.Number("timeout_s", 0.01, 3600.0, &o.timeout);
+    p.RefuseUnknown();
+  }
+  if (const json* omlox = r.Object("omlox")) {
+    ObjectReader o(*omlox, "omlox", error);
+    o.Bool("omit_subscription_id", &s->omlox.omit_subscription_id);
+    o.RefuseUnknown();
+  }
   r.Number("retention_days", 0.0, 36500.0, &s->retention_days);
   r.Bool("store_raw_reports", &s->store_raw_reports);
   r.Integer("chunk_fixes", 1, 4096, &s->chunk_fixes);

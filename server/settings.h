@@ -93,6 +93,14 @@ struct AnchorSettings {
   double survey_gate_m = 1.0;              // samples this far from their pair's median are dropped
 };
 
+// The omlox hub API (/v2, docs/omlox.md).
+struct OmloxSettings {
+  // Clients that route every message by subscription id 0 (omlox-client-go, OMLOX.md section 8
+  // rule 1): leave subscription_id out of "message" events, and answer no error to a bad published
+  // payload (rule 2: such a client blocks on an error it did not ask for); it is counted instead.
+  bool omit_subscription_id = false;
+};
+
 struct Settings {
   Tokens tokens;
   // Each default is the component's own (one place): the settings file only overrides it.
@@ -116,6 +124,7 @@ struct Settings {
   std::string web_root;                   // "" = the built-in default (see server.h)
   SimulateSettings simulate;
   AnchorSettings anchors;
+  OmloxSettings omlox;
 };
 
 // Parses the settings file's text; on error `settings` is unchanged and the message names the key

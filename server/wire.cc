@@ -275,6 +275,20 @@ std::string LiveZoneMessage(const core::ZoneEvent& e) {
   return out;
 }
 
+std::string LiveProximityMessage(const core::ProximityEvent& e) {
+  std::string out;
+  JsonWriter w(&out);
+  w.BeginObject().Key("type").String("proximity");
+  w.Key("phase").String(core::ProximityPhaseName(e.phase));
+  w.Key("agv").String(e.agv).Key("person").String(e.person);
+  w.Key("t").Number(e.t).Key("start_t").Number(e.start_time).Key("distance").Number(e.distance);
+  w.Key("agv_pos").BeginArray().Number(e.agv_pos.x()).Number(e.agv_pos.y()).EndArray();
+  w.Key("person_pos").BeginArray().Number(e.person_pos.x()).Number(e.person_pos.y()).EndArray();
+  if (e.time_to_contact) w.Key("time_to_contact_s").Number(*e.time_to_contact);
+  w.EndObject();
+  return out;
+}
+
 std::string LivePingMessage() {
   std::string out;
   JsonWriter(&out).BeginObject().Key("type").String("ping").EndObject();

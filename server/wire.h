@@ -113,6 +113,9 @@ std::string ConfigJson(const ConfigView& config);
 // {"type": "zone", "tag", "zone", "event": "enter"|"exit", "t"}, {"type": "ping"}.
 std::string LiveFixesMessage(std::string_view type, const std::vector<const core::Fix*>& fixes);
 std::string LiveZoneMessage(const core::ZoneEvent& event);
+// {"type": "proximity", "phase", "agv", "person", "t", "start_t", "distance", "agv_pos",
+// "person_pos", "time_to_contact_s" (when approaching)}: docs/api-extensions.md.
+std::string LiveProximityMessage(const core::ProximityEvent& event);
 std::string LivePingMessage();
 
 }  // namespace rtls::server

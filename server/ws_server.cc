@@ -1,5 +1,8 @@
 #include "server/ws_server.h"
 
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
 #include <boost/asio/ip/tcp.hpp>
@@ -11,6 +14,7 @@
 #include <boost/beast/websocket.hpp>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <deque>
 #include <future>
 #include <map>
@@ -24,6 +28,9 @@
 
 #include "server/codec.h"
 #include "server/front_door.h"
+#include "server/omlox_hub.h"
+#include "server/omlox_socket.h"
+#include "server/omlox_wire.h"
 #include "server/wire.h"
 
 namespace rtls::server {
@@ -78,13 +85,19 @@ std::string QueryValue(std::string_view query, std::string_view key) {
   return {};
 }
 
+double WallNow() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
 // One live batch, shared by every session's strand.
 struct LiveBatch {
   std::vector<core::Fix> fixes;
   std::vector<core::ZoneEvent> events;
-  Message all_fixes;                // the batch for unsubscribed clients; null when no fixes
-  std::vector<Message> all_events;  // one message per event
-  std::vector<Message> notices;     // for every client (PublishMessage)
+  std::vector<core::ProximityEvent> proximity;
+  Message all_fixes;                   // the batch for unsubscribed clients; null when no fixes
+  std::vector<Message> all_events;     // one message per event
+  std::vector<Message> all_proximity;  // one message per proximity event
+  std::vector<Message> notices;        // for every client (PublishMessage)
 };
 
 }  // namespace
@@ -121,15 +134,18 @@ struct ConnectionCaps {
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  enum class Kind { kUnknown, kLive, kIngest };
+  enum class Kind { kUnknown, kLive, kIngest, kOmlox };
 
-  Session(tcp::socket socket, WsServer::Impl* server, std::string address);
+  // `buffered`: bytes read from the socket already (an adopted connection's request head).
+  Session(tcp::socket socket, WsServer::Impl* server, std::string address,
+          std::string_view buffered = {});
   ~Session();
 
   void Run();
   // Thread safe: hop onto the session's strand.
   void DeliverBatch(std::shared_ptr<const LiveBatch> batch);
   void DeliverMessage(Message message);
+  void DeliverOmlox(std::shared_ptr<const omlox::Outbound> batch);
   void Close();
   Kind kind() const { return kind_.load(); }
 
@@ -165,6 +181,7 @@ class Session : public std::enable_shared_from_this<Session> {
   Message snapshot_;             // the snapshot queued and not yet sent (one at a time)
   bool snapshot_again_ = false;  // a subscribe came meanwhile: one more snapshot after it
   std::optional<std::set<std::string>> filter_;  // subscribe: only these tags
+  std::unique_ptr<omlox::Socket> omlox_;         // kOmlox: the subscriptions
 };
 
 }  // namespace
@@ -205,9 +222,13 @@ struct WsServer::Impl {
   // io_context is destroyed).
   std::shared_ptr<ConnectionCaps> caps = std::make_shared<ConnectionCaps>();
 
+  omlox::Hub* hub = nullptr;  // /v2/ws/socket served when set
+  bool omit_subscription_id = false;
+
   std::mutex pending_mu;
   std::vector<core::Fix> pending_fixes;
   std::vector<core::ZoneEvent> pending_events;
+  std::vector<core::ProximityEvent> pending_proximity;
   std::vector<std::string> pending_notices;
 
   void Register(const std::shared_ptr<Session>& s) {
@@ -281,11 +302,36 @@ struct WsServer::Impl {
       std::lock_guard<std::mutex> lock(pending_mu);
       batch->fixes.swap(pending_fixes);
       batch->events.swap(pending_events);
+      batch->proximity.swap(pending_proximity);
       for (std::string& n : pending_notices)
         batch->notices.push_back(std::make_shared<const std::string>(std::move(n)));
       pending_notices.clear();
     }
-    if (batch->fixes.empty() && batch->events.empty() && batch->notices.empty()) return;
+    // The created fences' entries and exits (their deadlines pass without fixes too).
+    const std::vector<omlox::FenceEvent> fence_events =
+        hub != nullptr ? hub->TrackFences(batch->fixes, WallNow())
+                       : std::vector<omlox::FenceEvent>{};
+    if (batch->fixes.empty() && batch->events.empty() && batch->proximity.empty() &&
+        batch->notices.empty() && fence_events.empty()) {
+      return;
+    }
+    const std::vector<std::shared_ptr<Session>> clients = Live();
+    bool live = false, omlox_clients = false;
+    for (const auto& s : clients) {
+      live = live || s->kind() == Session::Kind::kLive;
+      omlox_clients = omlox_clients || s->kind() == Session::Kind::kOmlox;
+    }
+    if (omlox_clients && hub != nullptr) {
+      // Encoded once for every omlox connection.
+      std::shared_ptr<const omlox::Outbound> out =
+          omlox::BuildOutbound(*hub, batch->fixes, batch->events, fence_events, batch->proximity);
+      if (!out->empty()) {
+        for (const auto& s : clients) {
+          if (s->kind() == Session::Kind::kOmlox) s->DeliverOmlox(out);
+        }
+      }
+    }
+    if (!live) return;
     if (!batch->fixes.empty()) {
       std::vector<const core::Fix*> all;
       all.reserve(batch->fixes.size());
@@ -295,8 +341,11 @@ struct WsServer::Impl {
     for (const core::ZoneEvent& e : batch->events) {
       batch->all_events.push_back(std::make_shared<const std::string>(LiveZoneMessage(e)));
     }
+    for (const core::ProximityEvent& e : batch->proximity) {
+      batch->all_proximity.push_back(std::make_shared<const std::string>(LiveProximityMessage(e)));
+    }
     std::shared_ptr<const LiveBatch> shared = batch;
-    for (auto& s : Live()) {
+    for (auto& s : clients) {
       if (s->kind() == Session::Kind::kLive) s->DeliverBatch(shared);
     }
   }
@@ -304,8 +353,15 @@ struct WsServer::Impl {
 
 namespace {
 
-Session::Session(tcp::socket socket, WsServer::Impl* server, std::string address)
-    : ws_(std::move(socket)), server_(server), caps_(server->caps), address_(std::move(address)) {}
+Session::Session(tcp::socket socket, WsServer::Impl* server, std::string address,
+                 std::string_view buffered)
+    : ws_(std::move(socket)), server_(server), caps_(server->caps), address_(std::move(address)) {
+  if (!buffered.empty()) {
+    const auto space = buffer_.prepare(buffered.size());
+    std::memcpy(space.data(), buffered.data(), buffered.size());
+    buffer_.commit(buffered.size());
+  }
+}
 
 Session::~Session() {
   if (counted_) server_->metrics->ws_clients.fetch_sub(1, std::memory_order_relaxed);
@@ -378,10 +434,15 @@ void Session::OnRequest(beast::error_code ec) {
   } else if (path == "/ws/ingest") {
     kind_ = Kind::kIngest;
     access = Access::kIngest;
+  } else if (path == "/v2/ws/socket" && server_->hub != nullptr) {
+    // Reads and publishing (a client's location_updates are pushes, as PUT .../location with
+    // the ingest token would be) under the read token: omlox clients open one socket for both.
+    kind_ = Kind::kOmlox;
   } else {
-    return Reject(
-        http::status::not_found,
-        ErrorJson("path: " + path + " is not served here (/ws/live, /ws/ingest)", "not_found"));
+    return Reject(http::status::not_found,
+                  ErrorJson("path: " + path + " is not served here (/ws/live, /ws/ingest" +
+                                (server_->hub != nullptr ? ", /v2/ws/socket)" : ")"),
+                            "not_found"));
   }
   if (!websocket::is_upgrade(req_)) {
     return Reject(http::status::upgrade_required,
@@ -399,6 +460,8 @@ void Session::OnRequest(beast::error_code ec) {
   ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
   ws_.read_message_max(kind_ == Kind::kLive ? server_->options.ws.max_live_message_bytes
                                             : server_->options.max_frame_bytes);
+  // omlox clients must get each message in one frame (OMLOX.md section 8 rule 3).
+  if (kind_ == Kind::kOmlox) ws_.auto_fragment(false);
   ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
     res.set(http::field::server, "rtls-server");  // not Beast's name and version
   }));
@@ -413,6 +476,22 @@ void Session::OnAccept(beast::error_code ec) {
   server_->metrics->ws_connections.fetch_add(1, std::memory_order_relaxed);
   server_->Register(shared_from_this());
   if (kind_ == Kind::kLive) SendSnapshot();
+  if (kind_ == Kind::kOmlox) {
+    omlox::SocketOptions o;
+    o.omit_subscription_id = server_->omit_subscription_id;
+    o.zone_id = server_->hub->zone().id;
+    WsServer::Impl* server = server_;
+    omlox_ = std::make_unique<omlox::Socket>(
+        o, [server](std::vector<omlox::Location> locations) -> std::string {
+          std::string error;
+          const auto n = static_cast<std::int64_t>(locations.size());
+          if (server->hub->Push(locations, WallNow(), &error) != omlox::Hub::PushResult::kOk) {
+            return "payload" + error;
+          }
+          server->metrics->omlox_published.fetch_add(n, std::memory_order_relaxed);
+          return {};
+        });
+  }
   DoRead();
 }
 
@@ -452,6 +531,15 @@ void Session::OnRead(beast::error_code ec) {
       IngestReply reply = server_->ingestor->Handle(message, false);
       Enqueue(std::make_shared<const std::string>(std::move(reply.body)));
     }
+  } else if (kind_ == Kind::kOmlox) {
+    std::int64_t refused = 0;
+    const std::vector<std::string> replies =
+        text ? omlox_->Handle(message, &refused)
+             : std::vector<std::string>{
+                   omlox::WsErrorJson(omlox::kInvalidPayload, "frame: expected a text frame")};
+    if (refused > 0)
+      server_->metrics->omlox_publish_refused.fetch_add(refused, std::memory_order_relaxed);
+    for (const std::string& r : replies) Enqueue(std::make_shared<const std::string>(r));
   } else if (text) {
     HandleLiveText(message);
   }
@@ -515,7 +603,20 @@ void Session::DeliverBatch(std::shared_ptr<const LiveBatch> batch) {
     for (std::size_t i = 0; i < batch->events.size(); ++i) {
       if (self->Wants(batch->events[i].tag)) self->Enqueue(batch->all_events[i]);
     }
+    for (std::size_t i = 0; i < batch->proximity.size(); ++i) {
+      const core::ProximityEvent& e = batch->proximity[i];
+      if (self->Wants(e.agv) || self->Wants(e.person)) self->Enqueue(batch->all_proximity[i]);
+    }
     for (const auto& n : batch->notices) self->Enqueue(n);
+  });
+}
+
+void Session::DeliverOmlox(std::shared_ptr<const omlox::Outbound> batch) {
+  net::post(ws_.get_executor(), [self = shared_from_this(), batch = std::move(batch)] {
+    if (self->closed_ || !self->omlox_) return;
+    for (std::string& m : self->omlox_->Deliver(*batch)) {
+      self->Enqueue(std::make_shared<const std::string>(std::move(m)));
+    }
   });
 }
 
@@ -636,8 +737,40 @@ void WsServer::Stop() {
 
 int WsServer::port() const { return impl_->port; }
 
+void WsServer::SetOmlox(omlox::Hub* hub, bool omit_subscription_id) {
+  impl_->hub = hub;
+  impl_->omit_subscription_id = omit_subscription_id;
+}
+
+void WsServer::Adopt(int fd, std::string buffered) {
+  Impl& s = *impl_;
+  if (!s.started || s.stopping) {
+    ::close(fd);
+    return;
+  }
+  sockaddr_storage addr{};
+  socklen_t len = sizeof(addr);
+  const bool v6 = ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len) == 0 &&
+                  addr.ss_family == AF_INET6;
+  tcp::socket socket(net::make_strand(s.ioc));
+  beast::error_code ec;
+  socket.assign(v6 ? tcp::v6() : tcp::v4(), fd, ec);
+  if (ec) {
+    ::close(fd);
+    return;
+  }
+  const std::string address = socket.remote_endpoint(ec).address().to_string();
+  if (!s.caps->Admit(address, s.options.ws.max_connections,
+                     s.options.ws.max_handshakes_per_address)) {
+    socket.close(ec);  // beyond a cap, as on the WebSocket port
+    return;
+  }
+  socket.set_option(tcp::no_delay(true), ec);
+  std::make_shared<Session>(std::move(socket), &s, address, buffered)->Run();
+}
+
 void WsServer::Publish(const core::EngineOutput& output) {
-  if (output.fixes.empty() && output.events.empty()) return;
+  if (output.fixes.empty() && output.events.empty() && output.proximity.empty()) return;
   std::lock_guard<std::mutex> lock(impl_->pending_mu);
   auto& pending = impl_->pending_fixes;
   pending.insert(pending.end(), output.fixes.begin(), output.fixes.end());
@@ -647,6 +780,8 @@ void WsServer::Publish(const core::EngineOutput& output) {
   }
   impl_->pending_events.insert(impl_->pending_events.end(), output.events.begin(),
                                output.events.end());
+  impl_->pending_proximity.insert(impl_->pending_proximity.end(), output.proximity.begin(),
+                                  output.proximity.end());
 }
 
 void WsServer::PublishMessage(std::string message) {

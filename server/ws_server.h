@@ -1,6 +1,8 @@
 // The WebSocket port (CONTRACT.md section 4): /ws/live (snapshot, batched fixes, zone events,
-// pings, subscribe) and /ws/ingest (each text frame an ingest body, answered with the same JSON as
-// POST). Boost.Beast on its own io_context thread(s); Beast's headers stay in ws_server.cc.
+// proximity events, pings, subscribe) and /ws/ingest (each text frame an ingest body, answered
+// with the same JSON as POST); and the omlox socket /v2/ws/socket (omlox_socket.h), here and on
+// the HTTP port (Adopt), its messages sent unfragmented. Boost.Beast on its own io_context
+// thread(s); Beast's headers stay in ws_server.cc.
 //
 // A live client that does not read cannot hold up the others: each has a bounded send queue and is
 // dropped when it overflows (counted in metrics).
@@ -31,6 +33,10 @@
 
 namespace rtls::server {
 
+namespace omlox {
+class Hub;
+}
+
 struct WsServerOptions {
   std::string bind = "0.0.0.0";
   int port = 0;  // 0: a free port (read it back with port())
@@ -49,8 +55,15 @@ class WsServer {
   WsServer(const WsServer&) = delete;
   WsServer& operator=(const WsServer&) = delete;
 
+  // Serves the omlox socket /v2/ws/socket (server/omlox_socket.h) from `hub` (must outlive the
+  // server); `omit_subscription_id`: settings omlox.omit_subscription_id. Before Start.
+  void SetOmlox(omlox::Hub* hub, bool omit_subscription_id);
   // Binds and starts the io threads; an error names the address and the reason.
   core::Status Start();
+  // Takes a connection accepted elsewhere (the HTTP port's /v2/ws/socket, ConnectionOptions::
+  // upgrade): `fd` is the socket, `buffered` what was read from it already (at least the request
+  // head). The front door's caps apply as to a connection accepted here. Thread safe.
+  void Adopt(int fd, std::string buffered);
   // Closes every connection and joins the threads. Idempotent.
   void Stop();
   int port() const;

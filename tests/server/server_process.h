@@ -5,6 +5,8 @@
 
 #include <grp.h>
 #include <httplib.h>
+// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
+#undef _res
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>

@@ -7,6 +7,8 @@
 // Eigen's headers when they come after it.
 #include <gtest/gtest.h>
 #include <httplib.h>
+// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
+#undef _res
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -19,6 +21,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -250,7 +253,10 @@ class ApiClient : public httplib::Client {
 // A real server on free ports with a db in its own temp folder.
 class TestServer {
  public:
-  explicit TestServer(Settings settings = {}, std::string db_path = "") {
+  // `site`: TestSite() when not given.
+  explicit TestServer(Settings settings = {}, std::string db_path = "",
+                      std::optional<core::Site> site = std::nullopt)
+      : site_(site ? std::move(*site) : TestSite()) {
     db_path_ = db_path.empty() ? dir_.path() + "/rtls.db" : std::move(db_path);
     settings.http.bind = "127.0.0.1";
     settings.web_root = settings.web_root.empty() ? dir_.path() + "/no-web" : settings.web_root;
@@ -260,7 +266,7 @@ class TestServer {
   void Start(const Settings& settings) {
     server_ = std::make_unique<Server>();
     ServerOptions options;
-    options.site = TestSite();
+    options.site = site_;
     options.db_path = db_path_;
     options.http_port = 0;
     options.ws_port = 0;
@@ -296,6 +302,7 @@ class TestServer {
 
  private:
   TempDir dir_;
+  core::Site site_;
   std::string db_path_;
   std::unique_ptr<Server> server_;
 };
@@ -354,7 +361,7 @@ class WsClient {
       schema_ = "LiveMessage";
       prefix_.clear();
     } else if (target.rfind("/v2/ws/socket", 0) == 0) {
-      schema_ = "WebsocketMessage";
+      omlox_ = true;
       prefix_ = "/v2";
     }
     return done && !ec;
@@ -375,7 +382,11 @@ class WsClient {
     if (!done || ec) return std::nullopt;
     std::string text = beast::buffers_to_string(buffer_.data());
     buffer_.consume(buffer_.size());
-    if (!schema_.empty()) AnswerLog::Get().Message(schema_, prefix_, text);
+    if (omlox_) {
+      LogOmlox(text);
+    } else if (!schema_.empty()) {
+      AnswerLog::Get().Message(schema_, prefix_, text);
+    }
     return text;
   }
 
@@ -417,6 +428,30 @@ class WsClient {
     ioc_.run();
   }
 
+  // An omlox socket message, checked against the omlox file's schema of its event, and each
+  // payload item against its topic's object (the file types the items as strings: a defect).
+  void LogOmlox(const std::string& text) {
+    const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+    const std::string event = j.is_object() ? j.value("event", "") : "";
+    if (event == "message") {
+      AnswerLog::Get().Message("WebsocketMessage", prefix_, text);
+      static const std::map<std::string, std::string> kItem = {
+          {"location_updates", "Location"},
+          {"fence_events", "FenceEvent"},
+          {"trackable_motions", "TrackableMotion"},
+          {"collision_events", "CollisionEvent"}};
+      auto item = kItem.find(j.value("topic", ""));
+      if (item == kItem.end() || !j.contains("payload") || !j["payload"].is_array()) return;
+      for (const auto& p : j["payload"]) AnswerLog::Get().Message(item->second, prefix_, p.dump());
+    } else if (event == "subscribed") {
+      AnswerLog::Get().Message("WebsocketSubscriptionResponse", prefix_, text);
+    } else if (event == "error") {
+      AnswerLog::Get().Message("WebsocketError", prefix_, text);
+    }
+    // "unsubscribed" has no schema in the file.
+  }
+
+  bool omlox_ = false;
   boost::asio::io_context ioc_;
   boost::beast::websocket::stream<boost::beast::tcp_stream> ws_{ioc_};
   boost::beast::flat_buffer buffer_;

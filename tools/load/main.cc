@@ -20,6 +20,8 @@
 //   4 the run did not finish in time; 6 (--soak) memory grew or latency drifted.
 // core (Eigen) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen.
 #include <httplib.h>
+// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
+#undef _res
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -32,6 +34,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <map>
 #include <memory>
@@ -74,6 +77,8 @@ constexpr const char* kUsage =
     "10)\n"
     "  --anchors N         ranges per report, the nearest anchors (default 8)\n"
     "  --no-live           do not watch /ws/live (no latency, no live check)\n"
+    "  --omlox-subscribers N  also N omlox clients on the HTTP port's /v2/ws/socket, each\n"
+    "                      subscribed to location_updates: report->omlox latency and counts\n"
     "  --verify-tags N     tags whose /track is counted at the end (default 20; 0: none)\n"
     "  --query-every S     every S s: GET /positions, a /track of the last minute, /zones, "
     "/metrics\n"
@@ -115,6 +120,7 @@ struct Options {
   double linger_s = 0.010;
   int anchors = 8;
   bool live = true;
+  int omlox_subscribers = 0;
   int verify_tags = 20;
   double query_every = 0.0;
   double interval = 10.0;
@@ -190,7 +196,7 @@ Options ParseOptions(int argc, char** argv) {
         "--rate",          "--duration",   "--transport",   "--batch",       "--connections",
         "--linger-ms",     "--anchors",    "--verify-tags", "--query-every", "--interval",
         "--drain-timeout", "--server-pid", "--db",          "--token",       "--tag-prefix",
-        "--seed",          "--json",       "--kind",        "--moving"};
+        "--seed",          "--json",       "--kind",        "--moving",      "--omlox-subscribers"};
     bool known = false;
     for (const char* k : kValued) known = known || arg == k;
     if (!known) UsageError("unknown argument \"" + arg + "\"");
@@ -203,6 +209,8 @@ Options ParseOptions(int argc, char** argv) {
     }
     if (arg == "--port")
       o.port = ParseInt(arg, v, 1, 65535);
+    else if (arg == "--omlox-subscribers")
+      o.omlox_subscribers = ParseInt(arg, v, 0, 10000);
     else if (arg == "--ws-port")
       o.ws_port = ParseInt(arg, v, 1, 65535);
     else if (arg == "--host")
@@ -408,6 +416,8 @@ struct Counters {
   std::atomic<std::int64_t> live_repeated{0};   // ... not newer than the tag's previous one
   std::atomic<std::int64_t> query_errors{0};
   std::atomic<bool> live_closed{false};
+  std::atomic<std::int64_t> omlox_locations{0};  // our tags' Locations the omlox clients got
+  std::atomic<std::int64_t> omlox_closed{0};     // omlox clients whose socket failed
 };
 
 struct Shared {
@@ -423,6 +433,7 @@ struct Shared {
   std::vector<std::int64_t> tag_live_last_k;
   Counters c;
   LatencyHistogram latency;
+  LatencyHistogram omlox_latency;  // recorded by every omlox client (atomic counts)
   std::mutex error_mu;
   std::vector<std::string> error_samples;  // the first few error messages
   std::atomic<bool> stop_live{false};
@@ -704,6 +715,32 @@ std::int64_t Scheduled(const Options& o) {
 
 // ---- live feed ----
 
+// The epoch k of tag j's report at time t: t = t0 + (k + j/N) / R  =>  k = (t - t0) R - j/N,
+// rounded (a time to the millisecond is enough: R <= 100 Hz).
+std::int64_t EpochOf(const Shared& s, std::size_t tag, double t) {
+  const double period_us = 1e6 / s.o.rate;
+  const double t_us = t * 1e6 - static_cast<double>(s.t0_wall_us);
+  return std::llround(t_us / period_us - static_cast<double>(tag) / s.o.tags);
+}
+
+// Records the send->receive latency of tag's epoch k in `h`; false when the send slot was reused
+// already: epoch slot_k > k was sent before this fix came, and epochs go out one period apart, so
+// the latency was at least that much, recorded as that lower bound (the caller counts it).
+bool RecordLatency(Shared& s, std::size_t tag, std::int64_t k, std::int64_t recv_ns,
+                   LatencyHistogram* h) {
+  const SendSlot& slot =
+      s.slots[tag * kRing + static_cast<std::size_t>(((k % kRing) + kRing) % kRing)];
+  const std::int64_t slot_k = slot.k.load(std::memory_order_acquire);
+  const double latency =
+      static_cast<double>(recv_ns - slot.sent_ns.load(std::memory_order_relaxed)) * 1e-9;
+  if (slot_k != k) {
+    if (slot_k > k) h->Record(latency + static_cast<double>(slot_k - k) / s.o.rate);
+    return false;
+  }
+  h->Record(latency);
+  return true;
+}
+
 // Scans a {"type":"fixes","fixes":[...]} message for our tags' (tag, t) without a JSON parser: each
 // Fix opens with {"tag":"...","t":... (core's AppendFixJson).
 void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
@@ -712,7 +749,6 @@ void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
   const std::string key = "\"tag\":\"" + s.o.tag_prefix;
   const char* p = text.c_str();
   const char* end = p + text.size();
-  const double period_us = 1e6 / s.o.rate;
   for (;;) {
     const void* hit = memmem(p, static_cast<std::size_t>(end - p), key.data(), key.size());
     if (hit == nullptr) break;
@@ -731,28 +767,68 @@ void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
     char* after = nullptr;
     const double t = std::strtod(p, &after);
     p = after;
-    // t = t0 + (k + j/N) / R  =>  k = (t - t0) R - j/N, rounded.
-    const double t_us = t * 1e6 - static_cast<double>(s.t0_wall_us);
-    const std::int64_t k = std::llround(t_us / period_us - static_cast<double>(j) / s.o.tags);
     const auto tag = static_cast<std::size_t>(j);
+    const std::int64_t k = EpochOf(s, tag, t);
     s.c.live_fixes.fetch_add(1, std::memory_order_relaxed);
     ++s.tag_live[tag];
     if (k <= s.tag_live_last_k[tag]) s.c.live_repeated.fetch_add(1, std::memory_order_relaxed);
     s.tag_live_last_k[tag] = std::max(s.tag_live_last_k[tag], k);
-    const SendSlot& slot =
-        s.slots[tag * kRing + static_cast<std::size_t>(((k % kRing) + kRing) % kRing)];
-    const std::int64_t slot_k = slot.k.load(std::memory_order_acquire);
-    const double latency =
-        static_cast<double>(recv_ns - slot.sent_ns.load(std::memory_order_relaxed)) * 1e-9;
-    if (slot_k != k) {
-      // The slot was reused: epoch slot_k > k was sent before this fix came, and epochs go out one
-      // period apart, so the latency was at least that much. Recorded as that lower bound
-      // (counted).
+    if (!RecordLatency(s, tag, k, recv_ns, &s.latency)) {
       s.c.live_unmatched.fetch_add(1, std::memory_order_relaxed);
-      if (slot_k > k) s.latency.Record(latency + static_cast<double>(slot_k - k) / s.o.rate);
+    }
+  }
+}
+
+// An omlox location_updates message: each Location of our tags ({"position":..., "provider_id":
+// "<prefix>N", "trackables": [...], "timestamp_generated": "2026-...Z", ...}, omlox_wire.cc's
+// order) gives a report->omlox latency.
+void HandleOmlox(Shared& s, const std::string& text, std::int64_t recv_ns) {
+  const std::string key = "\"provider_id\":\"" + s.o.tag_prefix;
+  static constexpr char kTime[] = "\"timestamp_generated\":\"";
+  const char* p = text.c_str();
+  const char* end = p + text.size();
+  for (;;) {
+    const void* hit = memmem(p, static_cast<std::size_t>(end - p), key.data(), key.size());
+    if (hit == nullptr) break;
+    p = static_cast<const char*>(hit) + key.size();
+    long j = 0;
+    int digits = 0;
+    while (p < end && *p >= '0' && *p <= '9') {
+      j = j * 10 + (*p++ - '0');
+      ++digits;
+    }
+    if (digits == 0 || p >= end || *p != '"' || j >= s.o.tags) continue;
+    const void* at = memmem(p, static_cast<std::size_t>(end - p), kTime, sizeof kTime - 1);
+    if (at == nullptr) break;
+    p = static_cast<const char*>(at) + sizeof kTime - 1;
+    // "YYYY-MM-DDTHH:MM:SS.mmmZ" (always UTC with milliseconds, omlox_wire.cc's Rfc3339).
+    std::tm tm{};
+    int ms = 0;
+    if (end - p < 24 || std::sscanf(p, "%4d-%2d-%2dT%2d:%2d:%2d.%3dZ", &tm.tm_year, &tm.tm_mon,
+                                    &tm.tm_mday, &tm.tm_hour, &tm.tm_min, &tm.tm_sec, &ms) != 7) {
       continue;
     }
-    s.latency.Record(latency);
+    tm.tm_year -= 1900;
+    tm.tm_mon -= 1;
+    const double t = static_cast<double>(timegm(&tm)) + ms * 1e-3;
+    const auto tag = static_cast<std::size_t>(j);
+    s.c.omlox_locations.fetch_add(1, std::memory_order_relaxed);
+    RecordLatency(s, tag, EpochOf(s, tag, t), recv_ns, &s.omlox_latency);
+  }
+}
+
+void OmloxLoop(Shared& s, BlockingWs* ws) {
+  while (!s.stop_live.load()) {
+    std::string error;
+    std::optional<std::string> text = ws->Read(std::chrono::milliseconds(60000), &error);
+    if (!text) {
+      if (!s.stop_live.load()) {
+        s.c.omlox_closed.fetch_add(1);
+        s.NoteError("/v2/ws/socket: " + error);
+      }
+      return;
+    }
+    HandleOmlox(s, *text, s.NowNs());
   }
 }
 
@@ -981,11 +1057,34 @@ int Run(const Options& o) {
     }
   }
 
+  // omlox clients, on the HTTP port (the REST base's host:port, as omlox clients build it).
+  std::vector<std::unique_ptr<BlockingWs>> omlox_ws;
+  std::vector<std::thread> omlox_threads;
+  for (int i = 0; i < o.omlox_subscribers; ++i) {
+    auto ws = std::make_unique<BlockingWs>();
+    std::string error;
+    const std::string target =
+        "/v2/ws/socket" + (o.token.empty() ? std::string() : "?token=" + o.token);
+    if (!ws->Connect(o.host, o.port, target, "", &error) ||
+        !ws->Write(R"({"event":"subscribe","topic":"location_updates"})", &error)) {
+      std::fprintf(stderr, "rtls-load: omlox client %d: %s\n", i, error.c_str());
+      return 2;
+    }
+    const std::optional<std::string> ack = ws->Read(std::chrono::milliseconds(5000), &error);
+    if (!ack || ack->find("\"subscribed\"") == std::string::npos) {
+      std::fprintf(stderr, "rtls-load: omlox client %d: no subscribed answer (%s)\n", i,
+                   ack ? ack->c_str() : error.c_str());
+      return 2;
+    }
+    omlox_ws.push_back(std::move(ws));
+  }
+
   s.t0 = Clock::now();
   s.t0_wall_us = std::chrono::duration_cast<std::chrono::microseconds>(
                      std::chrono::system_clock::now().time_since_epoch())
                      .count();
   if (o.live) live_thread = std::thread([&] { LiveLoop(s, &live_ws); });
+  for (auto& ws : omlox_ws) omlox_threads.emplace_back([&s, w = ws.get()] { OmloxLoop(s, w); });
   rusage self_start{};
   getrusage(RUSAGE_SELF, &self_start);
   const std::vector<ThreadCpu> threads_start = pid ? SampleThreads(pid) : std::vector<ThreadCpu>{};
@@ -1137,6 +1236,8 @@ int Run(const Options& o) {
     live_ws.CloseFromAnyThread();
     live_thread.join();
   }
+  for (auto& ws : omlox_ws) ws->CloseFromAnyThread();
+  for (std::thread& t : omlox_threads) t.join();
   const ProcSample proc_final = pid ? SampleProcess(pid) : ProcSample{};
 
   // Verify through the API for a spread of tags.
@@ -1179,7 +1280,7 @@ int Run(const Options& o) {
   }
   const std::int64_t errors = s.c.error_bodies.load() + s.c.rejected.load() +
                               s.c.query_errors.load() + (s.c.live_closed.load() ? 1 : 0) +
-                              s.c.live_repeated.load() + api_extra;
+                              s.c.omlox_closed.load() + s.c.live_repeated.load() + api_extra;
   const bool lost = not_solved > 0 || not_stored > 0 || live_missing > 0 || api_missing > 0;
   // Still queued in the server when the drain timed out: late (the contract's flush interval is
   // missed), not known lost; run-load.sh counts the db after the server's clean stop.
@@ -1286,6 +1387,18 @@ int Run(const Options& o) {
                                         I(static_cast<std::int64_t>(lat.total)) + " samples, " +
                                         I(s.c.live_unmatched.load()) +
                                         " older than the send-time ring: lower bounds)");
+  }
+  if (o.omlox_subscribers > 0) {
+    const LatencyHistogram::Snapshot ol = s.omlox_latency.Take();
+    row("omlox location_updates",
+        I(o.omlox_subscribers) + " subscribers, " + I(s.c.omlox_locations.load()) +
+            " Locations of ours received (" + I(accepted * o.omlox_subscribers) + " = accepted x " +
+            I(o.omlox_subscribers) + "), " + I(s.c.omlox_closed.load()) + " sockets failed");
+    row("report->omlox latency p50/p90/p99", Fmt("%.1f", ol.Quantile(0.5) * 1e3) + " / " +
+                                                 Fmt("%.1f", ol.Quantile(0.9) * 1e3) + " / " +
+                                                 Fmt("%.1f ms", ol.Quantile(0.99) * 1e3));
+    row("report->omlox latency max",
+        Fmt("%.1f ms", ol.max * 1e3) + " (" + I(static_cast<std::int64_t>(ol.total)) + " samples)");
   }
   if (pid) {
     row("server pid", I(pid));
@@ -1436,6 +1549,13 @@ int Run(const Options& o) {
                   {"not_live", live_missing},
                   {"not_in_api", api_missing},
                   {"api_tags", api_checked}}},
+                {"omlox",
+                 {{"subscribers", o.omlox_subscribers},
+                  {"locations", s.c.omlox_locations.load()},
+                  {"sockets_failed", s.c.omlox_closed.load()},
+                  {"p50_ms", s.omlox_latency.Take().Quantile(0.5) * 1e3},
+                  {"p99_ms", s.omlox_latency.Take().Quantile(0.99) * 1e3},
+                  {"max_ms", s.omlox_latency.Take().max * 1e3}}},
                 {"latency_ms",
                  {{"p50", lat.Quantile(0.5) * 1e3},
                   {"p90", lat.Quantile(0.9) * 1e3},

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "server/omlox_socket.h"
+#include "server/omlox_wire.h"
 
 namespace {
 

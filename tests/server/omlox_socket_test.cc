@@ -6,8 +6,10 @@
 // against its topic's object) by the AnswerLog (test_harness.h).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <string>
 
+#include "raw_client.h"
 #include "server/omlox_wire.h"
 #include "test_harness.h"
 
@@ -91,6 +93,89 @@ TEST(OmloxSocket, LocationUpdatesReachASubscriberOnTheHttpPortFilteredByProvider
   EXPECT_NEAR(loc.at("position").at("coordinates").at(0).get<double>(), 4.0, 0.05);
   EXPECT_EQ(loc.at("timestamp_generated"), omlox::Rfc3339(kT0));
   ASSERT_EQ(loc.at("trackables").size(), 1u);  // agv-1 is a trackable of the site
+}
+
+// One WebSocket frame's head as the server sent it (servers do not mask).
+struct FrameHead {
+  bool fin = false;
+  int opcode = 0;
+  std::uint64_t length = 0;
+};
+
+// The next whole frame in `client`'s buffer (reading as needed), its payload in `payload`.
+std::optional<FrameHead> ReadFrame(testing::RawClient& client, std::string* payload) {
+  std::string& b = client.buffer();
+  for (;;) {
+    if (b.size() >= 2) {
+      FrameHead h;
+      h.fin = (static_cast<unsigned char>(b[0]) & 0x80) != 0;
+      h.opcode = static_cast<unsigned char>(b[0]) & 0x0f;
+      std::size_t head = 2;
+      h.length = static_cast<unsigned char>(b[1]) & 0x7f;
+      if (h.length == 126) head = 4;
+      if (h.length == 127) head = 10;
+      if (b.size() >= head) {
+        if (head > 2) {
+          h.length = 0;
+          for (std::size_t i = 2; i < head; ++i)
+            h.length = h.length << 8 | static_cast<unsigned char>(b[i]);
+        }
+        if (b.size() >= head + h.length) {
+          *payload = b.substr(head, static_cast<std::size_t>(h.length));
+          b.erase(0, head + static_cast<std::size_t>(h.length));
+          return h;
+        }
+      }
+    }
+    if (!client.Read()) return std::nullopt;
+  }
+}
+
+// A client's text frame (masked, as clients must; the mask 0 keeps the bytes as they are).
+std::string ClientTextFrame(const std::string& text) {
+  std::string f;
+  f.push_back(static_cast<char>(0x81));
+  EXPECT_LT(text.size(), 126u);
+  f.push_back(static_cast<char>(0x80 | text.size()));
+  f.append(4, '\0');
+  return f + text;
+}
+
+TEST(OmloxSocket, ALargeMessageIsOneFrame) {
+  TestServer server;
+  testing::RawClient client(server.http_port());
+  ASSERT_TRUE(client.connected());
+  ASSERT_TRUE(
+      client.Send("GET /v2/ws/socket HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
+                  "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                  "Sec-WebSocket-Version: 13\r\n\r\n"));
+  const std::string head = client.ReadResponse();
+  ASSERT_EQ(head.rfind("HTTP/1.1 101", 0), 0u) << head;
+  ASSERT_TRUE(client.Send(ClientTextFrame(R"({"event":"subscribe","topic":"location_updates"})")));
+  std::string payload;
+  std::optional<FrameHead> frame = ReadFrame(client, &payload);
+  ASSERT_TRUE(frame);
+  EXPECT_NE(payload.find("subscribed"), std::string::npos);
+  // 100 tags in one body: one batch, one message of some 40 kB, far beyond Beast's 4 kB write
+  // buffer (which would split it into frames with auto_fragment on).
+  json body = json::array();
+  for (int i = 0; i < 100; ++i) body.push_back(RangesReport("w" + std::to_string(i), kT0, 5, 5));
+  ASSERT_EQ(PostReports(server, body), 202);
+  // Every message a single final text frame, holding a whole JSON message; the 100 Locations may
+  // come in one batch or a few.
+  std::size_t locations = 0;
+  std::uint64_t largest = 0;
+  while (locations < 100) {
+    frame = ReadFrame(client, &payload);
+    ASSERT_TRUE(frame);
+    EXPECT_EQ(frame->opcode, 1) << "a text frame";
+    EXPECT_TRUE(frame->fin) << "the whole message in its first frame";
+    const json msg = json::parse(payload);
+    ASSERT_EQ(msg.at("event"), "message");
+    locations += msg.at("payload").size();
+    largest = std::max(largest, frame->length);
+  }
+  EXPECT_GT(largest, 4096u) << "a message longer than Beast's write buffer was tested";
 }
 
 TEST(OmloxSocket, AnswersEveryEventAndItsErrors) {

@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <utility>
 #include <vector>
@@ -50,8 +51,10 @@ struct Truth {
 struct PairState {
   bool truth_close = false;  // truth under kDistance - kMargin since, and not yet beyond release
   double deep_since = 0.0;   // when the truth came under kDistance - kMargin
-  bool satisfied = false;    // reported close for this approach
-  bool reported = false;     // the engine's start..end
+  std::optional<double> under_since;  // when the truth last came under kDistance itself
+  bool satisfied = false;             // reported close for this approach
+  bool reported = false;              // the engine's start..end
+  double start_t = 0.0;               // of the reported start
 };
 
 TEST(ProximitySimulation, EveryClearApproachIsReportedQuicklyAndNoneWhileApart) {
@@ -81,6 +84,7 @@ TEST(ProximitySimulation, EveryClearApproachIsReportedQuicklyAndNoneWhileApart) 
   int approaches = 0, starts = 0, ends = 0, missed = 0, false_close = 0;
   std::vector<double> latencies;
   double worst_latency = 0.0;
+  std::vector<double> after_crossing;  // reported start - the truth's crossing of kDistance
   std::vector<SimReport> reports;
   const double duration = 900.0;
   for (double t = o.start_time; t < o.start_time + duration; t += 0.05) {
@@ -98,6 +102,7 @@ TEST(ProximitySimulation, EveryClearApproachIsReportedQuicklyAndNoneWhileApart) 
         if (e.phase == core::ProximityPhase::kStart) {
           ++starts;
           p.reported = true;
+          p.start_t = e.t;
           if (d > kDistance + kMargin) ++false_close;
         } else if (e.phase == core::ProximityPhase::kOngoing) {
           if (d > kDistance + kHysteresis + kMargin) ++false_close;
@@ -115,6 +120,8 @@ TEST(ProximitySimulation, EveryClearApproachIsReportedQuicklyAndNoneWhileApart) 
         const std::string& person = is_agv ? other : r.tag;
         PairState& p = pairs[{agv, person}];
         const double d = (truth[agv].At(r.t) - truth[person].At(r.t)).norm();
+        if (d < kDistance && !p.under_since && !p.truth_close) p.under_since = r.t;
+        if (d > kDistance && !p.truth_close) p.under_since.reset();
         if (!p.truth_close && d < kDistance - kMargin) {
           p.truth_close = true;
           p.deep_since = r.t;
@@ -126,6 +133,7 @@ TEST(ProximitySimulation, EveryClearApproachIsReportedQuicklyAndNoneWhileApart) 
           const double latency = std::max(0.0, r.t - p.deep_since);
           latencies.push_back(latency);
           worst_latency = std::max(worst_latency, latency);
+          if (p.under_since) after_crossing.push_back(p.start_t - *p.under_since);
         }
         if (p.truth_close && d > kDistance + kHysteresis) {
           if (!p.satisfied) ++missed;
@@ -135,6 +143,16 @@ TEST(ProximitySimulation, EveryClearApproachIsReportedQuicklyAndNoneWhileApart) 
     }
   }
   std::sort(latencies.begin(), latencies.end());
+  std::sort(after_crossing.begin(), after_crossing.end());
+  auto at = [&after_crossing](double q) {
+    return after_crossing.empty() ? 0.0
+                                  : after_crossing[static_cast<std::size_t>(
+                                        q * static_cast<double>(after_crossing.size() - 1))];
+  };
+  std::printf(
+      "  reported start - the truth's crossing of %.1f m, over %zu approaches: min %.3f s, median "
+      "%.3f s, p90 %.3f s, max %.3f s (negative: reported before the truth crossed)\n",
+      kDistance, after_crossing.size(), at(0.0), at(0.5), at(0.9), at(1.0));
   std::printf(
       "proximity simulation (demo-warehouse, seed %llu, %.0f s, %zu AGVs, %zu people, 10 Hz "
       "ranges, distance %.1f m, hysteresis %.1f m): %d clear approaches, %d starts, %d ends, %d "

@@ -84,6 +84,23 @@ TEST(Settings, ABadValueIsRefusedNamingItsKeyAndLeavesTheSettingsUnchanged) {
   EXPECT_FALSE(ParseSettings("[]", &s).ok());
 }
 
+TEST(Settings, ProximityAndOmloxKeysAreReadAndCheckedByName) {
+  Settings s;
+  ASSERT_TRUE(ParseSettings(R"({"proximity":{"distance_m":2.5,"hysteresis_m":0.75,"timeout_s":1},
+                                "omlox":{"omit_subscription_id":true}})",
+                            &s)
+                  .ok());
+  EXPECT_EQ(s.engine.proximity.distance, 2.5);
+  EXPECT_EQ(s.engine.proximity.hysteresis, 0.75);
+  EXPECT_EQ(s.engine.proximity.timeout, 1.0);
+  EXPECT_TRUE(s.omlox.omit_subscription_id);
+  EXPECT_EQ(ParseSettings(R"({"proximity":{"distance_m":-1}})", &s).message(),
+            "settings: proximity.distance_m: expected a number in [0, 1000]");
+  EXPECT_EQ(ParseSettings(R"({"omlox":{"omit_sid":true}})", &s).message(),
+            "settings: omlox.omit_sid: unknown key (see config/server.md)");
+  EXPECT_EQ(s.engine.proximity.distance, 2.5);  // unchanged by the refused ones
+}
+
 TEST(Settings, AMissingFileIsNamed) {
   Settings s;
   const core::Status status = LoadSettingsFile("/nonexistent/server.json", &s);

@@ -10,6 +10,8 @@ PACKAGES=(
   libeigen3-dev libceres-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   libsqlite3-dev sqlite3 liblz4-dev libcpp-httplib-dev libboost-dev libboost-system-dev
   libpq-dev postgresql-15
+  nats-server libnats-dev  # --bus nats://... (bus/); the bus tests start a nats-server on loopback
+  mosquitto-clients  # tests/bus: MQTT ingest through the nats-server MQTT listener (mosquitto_pub)
   python3-prometheus-client  # tests/server/metrics_prometheus_test.py parses /metrics with it
   python3 python3-jsonschema
   curl  # tests/server/readme_examples_test.sh runs the README's curl examples (it skips without)

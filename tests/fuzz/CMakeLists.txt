@@ -23,6 +23,10 @@ rtls_fuzz_target(site rtls_core ${CMAKE_SOURCE_DIR}/tests/data/sites)
 rtls_fuzz_target(chunk rtls_db)
 # The --store URI check and its redaction (db/open_track_store.h).
 rtls_fuzz_target(store_text rtls_db)
+# The --bus URI and subject tokens (bus/bus.h).
+if(TARGET rtls_bus)
+  rtls_fuzz_target(bus_uri rtls_bus)
+endif()
 if(TARGET rtls_server_lib)
   rtls_fuzz_target(report rtls_server_lib)
   # Query parameters of track and export (server/query_params.h); checks its error JSON with nlohmann.

@@ -65,6 +65,11 @@ struct TdoaBlink {
 
 using Measurement = std::variant<RangeEpoch, TwrExchange, TdoaBlink>;
 
+// The tag a measurement is of.
+inline const std::string& TagOf(const Measurement& m) {
+  return std::visit([](const auto& v) -> const std::string& { return v.tag; }, m);
+}
+
 // `anchor_ranges` (v1.1): distances one anchor measured to other anchors, for the anchors'
 // self-survey (core/batch/anchor_survey.h). Not a Measurement: they never reach the Engine and
 // never move an anchor by themselves; the server stores them.

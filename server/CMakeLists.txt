@@ -18,8 +18,12 @@ configure_file(openapi_doc.cc.in ${CMAKE_CURRENT_BINARY_DIR}/openapi_doc.cc @ONL
 add_library(rtls_server_lib STATIC ${RTLS_SERVER_SOURCES} ${CMAKE_CURRENT_BINARY_DIR}/openapi_doc.cc)
 target_include_directories(rtls_server_lib PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rtls_server_lib
-  PUBLIC rtls_core rtls_db rtls_sim Threads::Threads
+  PUBLIC rtls_core rtls_db rtls_sim rtls_bus Threads::Threads
   PRIVATE nlohmann_json::nlohmann_json PkgConfig::HTTPLIB Boost::headers rtls_warnings)
+# httplib's <resolv.h> defines a `_res` macro that breaks Eigen's headers included after it, and
+# clang-format (tools/format.sh) sorts <httplib.h> before the project's headers: every file of the
+# library sees Eigen first.
+target_compile_options(rtls_server_lib PRIVATE -include Eigen/Core)
 # The web page's folder in the source tree: the default web_root when the settings name none and no
 # web/ folder sits next to the binary.
 target_compile_definitions(rtls_server_lib PRIVATE

@@ -3,6 +3,7 @@
 #include <string>
 
 #include "server/anchor_routes.h"
+#include "server/bus_node.h"
 #include "server/routes.h"
 #include "server/wire.h"
 
@@ -169,6 +170,12 @@ void RegisterHealthRoutes(const RouteContext& rc) {
       if (!health.ok)
         return SendJson(res, 503, DbUnhealthyJson("db: " + health.message, health.code));
     }
+    if (ctx->bus != nullptr) {
+      // --bus: the node's role, its bus connection, the shards it runs and what it has lost.
+      bool ok = true;
+      const std::string bus = ctx->bus->HealthJson(&ok);
+      return SendJson(res, ok ? 200 : 503, NodeHealthJson(ok, ctx->pipeline->queue_depth(), bus));
+    }
     SendJson(res, 200, HealthJson(ctx->pipeline->queue_depth()));
   });
 
@@ -178,6 +185,7 @@ void RegisterHealthRoutes(const RouteContext& rc) {
     std::string text = MetricsText(*ctx);
     if (connections != nullptr) text += ConnectionMetricsText(*connections);
     if (ctx->anchors != nullptr) text += ctx->anchors->MetricsText();
+    if (ctx->bus != nullptr) text += ctx->bus->MetricsText();
     res.set_content(std::move(text), "text/plain; version=0.0.4");
   });
 }

@@ -20,6 +20,7 @@
 namespace rtls::server {
 
 class AnchorService;
+class BusNode;
 namespace omlox {
 class Hub;
 }
@@ -38,6 +39,7 @@ struct HttpContext {
   std::function<int()> ws_port;      // the WebSocket port, for GET /api/v1/config
   std::string web_root;              // static files at "/"; "" or missing folder: none
   AnchorService* anchors = nullptr;  // /api/v1/anchors routes and metrics; null: none
+  const BusNode* bus = nullptr;      // --bus: the node's role and what it lost, on /healthz
 };
 
 class HttpServer {

@@ -47,7 +47,20 @@ IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
     decoded.anchor_ranges.clear();
   }
   const std::size_t accepted = decoded.measurements.size() + decoded.anchor_ranges.size();
-  if (!decoded.measurements.empty()) {
+  if (!decoded.measurements.empty() && forward_) {
+    const core::Status sent = forward_(decoded.measurements, decoded.raw, recv);
+    if (!sent.ok()) {
+      metrics_->ingest_overloaded.fetch_add(1, std::memory_order_relaxed);
+      metrics_->reports_refused_overload.fetch_add(static_cast<std::int64_t>(decoded.total),
+                                                   std::memory_order_relaxed);
+      constexpr int kRetryAfterS = 1;
+      // Reports of the body already on the bus are de-duplicated when the body comes again.
+      return {503,
+              OverloadedJson("bus: not acknowledged (" + sent.message() + "); retry this body",
+                             kRetryAfterS),
+              kRetryAfterS};
+    }
+  } else if (!decoded.measurements.empty()) {
     const SubmitResult result =
         pipeline_->Submit(std::move(decoded.measurements), recv, std::move(decoded.raw));
     if (result != SubmitResult::kQueued) {

@@ -36,6 +36,12 @@ class Ingestor {
   using AnchorRangeSink =
       std::function<core::Status(const std::vector<core::AnchorRangeReport>&, double recv)>;
   void SetAnchorRangeSink(AnchorRangeSink sink) { anchor_sink_ = std::move(sink); }
+  // With a bus (--bus): accepted measurements go to `forward` (with each report's JSON text, so
+  // DecodeContext::keep_raw must be set) instead of the pipeline, and the reply waits for it; an
+  // error answers 503 with its reason. Set before the ingest doors open.
+  using Forwarder = std::function<core::Status(const std::vector<core::Measurement>&,
+                                               const std::vector<std::string>& raw, double recv)>;
+  void SetForwarder(Forwarder forward) { forward_ = std::move(forward); }
   const DecodeContext& context() const { return context_; }
   // Bodies answered 503 for `why` (a SubmitResult other than kQueued), for /metrics.
   std::int64_t refused(SubmitResult why) const {
@@ -47,6 +53,7 @@ class Ingestor {
   Metrics* metrics_;
   DecodeContext context_;
   AnchorRangeSink anchor_sink_;
+  Forwarder forward_;
   mutable std::array<std::atomic<std::int64_t>, 5> refused_{};  // by SubmitResult
 };
 

@@ -11,7 +11,9 @@
 #include <cstring>
 #include <optional>
 #include <string>
+#include <vector>
 
+#include "bus/bus.h"
 #include "db/open_track_store.h"
 #include "server/server.h"
 
@@ -19,14 +21,16 @@ namespace {
 
 constexpr const char* kUsage =
     "usage: rtls-server --site FILE [--db FILE | --store URI] [--port N] [--ws-port N] "
-    "[--config FILE] [--simulate]\n"
+    "[--config FILE] [--simulate] [--bus nats://host:port[,...]] [--role all|ingest|engine|api]\n"
     "  --site FILE     the site file (anchors, shelves, zones, tags; required)\n"
     "  --db FILE       the SQLite track store (default rtls.db): --store sqlite:FILE\n"
     "  --store URI     sqlite:FILE or postgresql://[user[:password]@]host[:port]/dbname\n"
     "  --port N        HTTP port (default 8080; 0 takes a free port)\n"
     "  --ws-port N     WebSocket port (default HTTP port + 1; 0 takes a free port)\n"
     "  --config FILE   server settings (see config/server.md)\n"
-    "  --simulate      feed the server from the built-in simulator of the site's tags\n";
+    "  --simulate      feed the server from the built-in simulator of the site's tags\n"
+    "  --bus URIS      NATS JetStream servers (several nodes share reports and fixes)\n"
+    "  --role ROLE     all (default), ingest, engine or api (needs --bus; docs/cluster.md)\n";
 
 int UsageError(const std::string& message) {
   std::fprintf(stderr, "rtls-server: %s\n%s", message.c_str(), kUsage);
@@ -52,6 +56,7 @@ int main(int argc, char** argv) {
   bool have_db = false;
   bool have_port = false;
   bool have_config = false;
+  bool have_role = false;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
     std::optional<std::string> inline_value;
@@ -70,7 +75,8 @@ int main(int argc, char** argv) {
       continue;
     }
     const bool takes_value = arg == "--site" || arg == "--db" || arg == "--store" ||
-                             arg == "--port" || arg == "--ws-port" || arg == "--config";
+                             arg == "--port" || arg == "--ws-port" || arg == "--config" ||
+                             arg == "--bus" || arg == "--role";
     if (!takes_value) return UsageError("unknown argument \"" + arg + "\"");
     std::string value;
     if (inline_value) {
@@ -93,6 +99,18 @@ int main(int argc, char** argv) {
       // ServerOptions::db_path holds a store URI (sqlite:, postgresql://) or a file.
       options.db_path = arg == "--db" ? "sqlite:" + value : value;
       have_db = true;
+    } else if (arg == "--bus") {
+      if (!options.bus_uri.empty()) return UsageError("--bus given twice");
+      std::vector<std::string> servers;
+      std::string why;
+      if (!rtls::bus::ParseBusUri(value, &servers, &why)) return UsageError("--bus: " + why);
+      options.bus_uri = value;
+    } else if (arg == "--role") {
+      if (have_role) return UsageError("--role given twice");
+      if (!rtls::server::ParseRole(value, &options.role)) {
+        return UsageError("--role: expected all, ingest, engine or api, got \"" + value + "\"");
+      }
+      have_role = true;
     } else if (arg == "--config") {
       if (have_config) return UsageError("--config given twice");
       options.config_path = value;
@@ -112,6 +130,10 @@ int main(int argc, char** argv) {
     }
   }
   if (!have_site) return UsageError("--site FILE is required");
+  if (have_role && options.role != rtls::server::Role::kAll && options.bus_uri.empty()) {
+    return UsageError("--role " + std::string(rtls::server::RoleName(options.role)) +
+                      ": needs --bus nats://...");
+  }
   if (options.ws_port && *options.ws_port != 0 && *options.ws_port == options.http_port) {
     return UsageError("--ws-port: must differ from --port (WebSocket is served on its own port)");
   }

@@ -26,9 +26,7 @@ double WallNow() {
 
 constexpr Clock::time_point kNever = Clock::time_point::max();
 
-const std::string& TagOf(const core::Measurement& m) {
-  return std::visit([](const auto& v) -> const std::string& { return v.tag; }, m);
-}
+using core::TagOf;
 
 double TimeOf(const core::Measurement& m) {
   return std::visit([](const auto& v) { return v.t; }, m);
@@ -273,6 +271,26 @@ void Pipeline::Restore(const std::vector<core::Fix>& latest,
 }
 
 void Pipeline::SetOutputSink(OutputSink sink) { impl_->sink = std::move(sink); }
+
+void Pipeline::Observe(const core::EngineOutput& output) {
+  {
+    std::lock_guard<std::mutex> lock(impl_->snap_mu);
+    for (const core::Fix& f : output.fixes) {
+      const auto [it, inserted] = impl_->latest.try_emplace(f.tag);
+      if (inserted || it->second.t <= f.t) it->second = f;
+      impl_->latest_t = std::max(impl_->latest_t, f.t);
+      if (inserted) {
+        // The site's kind (the engine that knows an item's state is on another node).
+        core::TagKind kind = core::TagKind::kUnknown;
+        for (const core::TagInfo& t : impl_->site.tags) {
+          if (t.id == f.tag) kind = t.kind;
+        }
+        impl_->kinds.try_emplace(f.tag, kind);
+      }
+    }
+  }
+  if (impl_->sink) impl_->sink(output);
+}
 void Pipeline::SetMeasurementObserver(MeasurementObserver observer) {
   impl_->observer = std::move(observer);
 }

@@ -74,6 +74,10 @@ class Pipeline {
   void Restore(const std::vector<core::Fix>& latest, const std::vector<db::TagRecord>& tags);
   // Set before Start.
   void SetOutputSink(OutputSink sink);
+  // Fixes and zone events another node's engine produced (--bus, the api role's live feed): into
+  // the latest-fix snapshot and the output sink as the engine's own would go; never to the engine
+  // or the writer. From one thread at a time (the bus subscription's), after Start.
+  void Observe(const core::EngineOutput& output);
   // Called on the worker thread after each Engine::Push with the measurement, the fixes that push
   // produced and the batch's receive time (the anchors' health). Set before Start; keep it short.
   using MeasurementObserver = std::function<void(const core::Measurement& m, const core::Fix* fixes,

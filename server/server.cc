@@ -19,6 +19,7 @@
 #include "db/track_writer.h"
 #include "server/anchor_routes.h"
 #include "server/auth.h"
+#include "server/bus_node.h"
 #include "server/http_server.h"
 #include "server/ingest.h"
 #include "server/omlox_hub.h"
@@ -77,6 +78,7 @@ struct Server::Impl {
   std::unique_ptr<WsServer> ws;
   std::unique_ptr<omlox::Hub> omlox;
   std::unique_ptr<HttpServer> http;
+  std::unique_ptr<BusNode> bus;  // --bus only
 
   std::thread sim_thread;
   std::mutex sim_mu;
@@ -129,6 +131,14 @@ Server::~Server() { Stop(); }
 core::Status Server::Start(const ServerOptions& options) {
   if (impl_->running) return core::Status::Error("server: already running");
   Impl& s = *impl_;
+  const bool with_bus = !options.bus_uri.empty();
+  if (!with_bus && options.role != Role::kAll) {
+    return core::Status::Error(std::string("--role ") + RoleName(options.role) +
+                               ": needs --bus nats://...");
+  }
+  if (with_bus && options.simulate) {
+    return core::Status::Error("--simulate: not with --bus (post the simulator's reports instead)");
+  }
 
   // Settings.
   s.settings = options.settings.value_or(Settings{});
@@ -208,7 +218,36 @@ core::Status Server::Start(const ServerOptions& options) {
   decode.keep_raw = s.settings.store_raw_reports;
   decode.twr_formula = s.settings.engine.twr_formula;
   decode.limits = s.settings.limits;
-  s.ingestor = std::make_unique<Ingestor>(s.pipeline.get(), &s.metrics, decode);
+  DecodeContext ingest_decode = decode;
+  if (with_bus) {
+    // The bus carries each accepted report's text; an engine node decodes it again.
+    ingest_decode.keep_raw = true;
+    BusNodeOptions bus_options;
+    bus_options.uri = options.bus_uri;
+    bus_options.role = options.role;
+    bus_options.settings = s.settings.bus;
+    const core::Status started = BusNode::Create(bus_options, s.pipeline->site(), s.pipeline.get(),
+                                                 s.writer.get(), decode, &s.metrics, &s.bus);
+    if (!started.ok()) {
+      s.pipeline.reset();
+      s.writer.reset();
+      s.store.reset();
+      return started;
+    }
+  }
+  s.ingestor = std::make_unique<Ingestor>(s.pipeline.get(), &s.metrics, ingest_decode);
+  if (s.bus) {
+    BusNode* node = s.bus.get();
+    s.ingestor->SetForwarder([node](const std::vector<core::Measurement>& m,
+                                    const std::vector<std::string>& raw,
+                                    double recv) { return node->Publish(m, raw, recv); });
+    const Ingestor* ingestor = s.ingestor.get();
+    node->SetMqttHandler([ingestor](std::string_view body, std::string* reply) {
+      IngestReply answer = ingestor->Handle(body, false);
+      *reply = std::move(answer.body);
+      return answer.status;
+    });
+  }
   try {
     // Anchor ranges go beside an SQLite track file; a PostgreSQL store keeps none yet.
     s.anchors = std::make_unique<AnchorService>(site, s.settings.anchors,
@@ -237,7 +276,12 @@ core::Status Server::Start(const ServerOptions& options) {
   s.ws = std::make_unique<WsServer>(ws_options, s.auth.get(), s.ingestor.get(), s.pipeline.get(),
                                     &s.metrics);
   WsServer* ws = s.ws.get();
-  s.pipeline->SetOutputSink([ws](const core::EngineOutput& out) { ws->Publish(out); });
+  BusNode* node = s.bus.get();
+  const bool publish_fixes = node != nullptr && options.role != Role::kApi;
+  s.pipeline->SetOutputSink([ws, node, publish_fixes](const core::EngineOutput& out) {
+    ws->Publish(out);
+    if (publish_fixes) node->PublishFixes(out);
+  });
 
   HttpContext http;
   http.settings = &s.settings;
@@ -251,6 +295,7 @@ core::Status Server::Start(const ServerOptions& options) {
   http.ws_port = [ws] { return ws->port(); };
   http.web_root = s.settings.web_root.empty() ? DefaultWebRoot() : s.settings.web_root;
   http.anchors = anchors;
+  http.bus = s.bus.get();
   s.http = std::make_unique<HttpServer>(http, s.settings.http.bind, options.http_port);
 
   s.pipeline->Start();
@@ -258,6 +303,7 @@ core::Status Server::Start(const ServerOptions& options) {
   s.running = true;  // from here on Stop() unwinds whatever started
   core::Status status = s.ws->Start();
   if (status.ok()) status = s.http->Start();
+  if (status.ok() && s.bus) status = s.bus->Run();
   if (!status.ok()) {
     Stop();
     return status;
@@ -270,6 +316,10 @@ core::Status Server::Start(const ServerOptions& options) {
     std::printf("rtls-server: site \"%s\" (%zu anchors, %zu tags, %zu zones), db %s\n",
                 site.name.c_str(), site.anchors.size(), site.tags.size(), site.zones.size(),
                 db::RedactStoreUri(store_uri).c_str());
+    if (s.bus) {
+      std::printf("rtls-server: role %s on bus %s (%d shards)\n", RoleName(options.role),
+                  options.bus_uri.c_str(), s.settings.bus.shards);
+    }
     std::printf("rtls-server: HTTP on port %d, WebSocket on port %d (/ws/live, /ws/ingest)%s\n",
                 s.http->port(), s.ws->port(), options.simulate ? ", simulating" : "");
     std::printf("rtls-server: open http://localhost:%d/\n", s.http->port());
@@ -292,11 +342,14 @@ void Server::Stop() {
   if (s.http) s.http->Stop();
   if (s.ws) s.ws->Stop();
   if (s.anchors) s.anchors->Stop();
+  // The bus before the pipeline: an engine's shards finish (committed, acked) what they fetched.
+  if (s.bus) s.bus->Stop();
   if (s.pipeline) s.pipeline->Stop();
   if (s.writer) s.writer->Stop();
   s.http.reset();
   s.ws.reset();
   s.ingestor.reset();
+  s.bus.reset();
   s.pipeline.reset();
   s.anchors.reset();
   s.writer.reset();

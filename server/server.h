@@ -9,6 +9,7 @@
 
 #include "core/site.h"
 #include "core/types.h"
+#include "server/bus_node.h"
 #include "server/metrics.h"
 #include "server/settings.h"
 
@@ -24,6 +25,8 @@ struct ServerOptions {
   std::optional<Settings> settings;  // tests: settings themselves, instead of a file
   bool simulate = false;             // --simulate
   bool quiet = false;                // no start-up banner on stdout
+  std::string bus_uri;               // --bus nats://...; "" = one process, no bus (v1)
+  Role role = Role::kAll;            // --role (needs --bus unless `all`)
 };
 
 class Server {

@@ -266,6 +266,15 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     m.Integer("seed", 0, std::numeric_limits<std::int64_t>::max(), &s->simulate.seed);
     m.RefuseUnknown();
   }
+  if (const json* b = r.Object("bus")) {
+    ObjectReader m(*b, "bus", error);
+    m.Integer("shards", 1, 1024, &s->bus.shards);
+    m.Integer("replicas", 1, 5, &s->bus.replicas);
+    m.Number("ack_wait_s", 1.0, 3600.0, &s->bus.ack_wait_s);
+    m.Number("max_age_s", 60.0, 1e8, &s->bus.max_age_s);
+    m.Integer("fetch_batch", 1, 10000, &s->bus.fetch_batch);
+    m.RefuseUnknown();
+  }
   if (const json* an = r.Object("anchors")) {
     ObjectReader a(*an, "anchors", error);
     core::AnchorHealthOptions& h = s->anchors.health;

@@ -93,6 +93,15 @@ struct AnchorSettings {
   double survey_gate_m = 1.0;              // samples this far from their pair's median are dropped
 };
 
+// --bus (server/bus_node.h, docs/cluster.md).
+struct BusSettings {
+  int shards = 8;              // report subjects per site; fixed for a site's lifetime
+  int replicas = 1;            // JetStream replicas of the report stream (3 on a 3-node cluster)
+  double ack_wait_s = 30.0;    // a report message not acked (its fixes committed) by then: again
+  double max_age_s = 86400.0;  // report messages are kept this long at most
+  int fetch_batch = 256;       // messages an engine takes from a shard at once
+};
+
 struct Settings {
   Tokens tokens;
   // Each default is the component's own (one place): the settings file only overrides it.
@@ -116,6 +125,7 @@ struct Settings {
   std::string web_root;                   // "" = the built-in default (see server.h)
   SimulateSettings simulate;
   AnchorSettings anchors;
+  BusSettings bus;  // --bus only (docs/cluster.md)
 };
 
 // Parses the settings file's text; on error `settings` is unchanged and the message names the key

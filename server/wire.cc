@@ -83,6 +83,15 @@ std::string HealthJson(std::size_t queue_depth) {
   return out;
 }
 
+std::string NodeHealthJson(bool ok, std::size_t queue_depth, std::string_view node_json) {
+  std::string out;
+  JsonWriter w(&out);
+  w.BeginObject().Key("status").String(ok ? "ok" : "degraded").Key("db").String("ok");
+  w.Key("queue_depth").Int(static_cast<std::int64_t>(queue_depth));
+  w.Key("node").Raw(node_json).EndObject();
+  return out;
+}
+
 std::string IngestReplyJson(std::size_t accepted, const std::vector<RejectedReport>& rejected) {
   std::string out;
   JsonWriter w(&out);

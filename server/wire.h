@@ -34,6 +34,9 @@ std::string OverloadedJson(std::string_view message, int retry_after_s);
 std::string DbUnhealthyJson(std::string_view message, int db_code);
 // {"status": "ok", "db": "ok", "queue_depth"}: /healthz.
 std::string HealthJson(std::size_t queue_depth);
+// /healthz of a --bus node: HealthJson's fields with "status" "ok" or "degraded" and "node", the
+// node's own JSON object (BusNode::HealthJson).
+std::string NodeHealthJson(bool ok, std::size_t queue_depth, std::string_view node_json);
 
 // {"accepted": N, "rejected": [{"index": I, "error": "..."}]}
 std::string IngestReplyJson(std::size_t accepted, const std::vector<RejectedReport>& rejected);

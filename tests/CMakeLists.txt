@@ -3,6 +3,9 @@ include(GoogleTest)
 
 add_library(rtls_test_util INTERFACE)
 target_include_directories(rtls_test_util INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+# httplib's <resolv.h> defines a `_res` macro that breaks Eigen's headers included after it, and
+# clang-format sorts <httplib.h> before the project's headers: every test sees Eigen first.
+target_compile_options(rtls_test_util INTERFACE -include Eigen/Core)
 target_compile_definitions(rtls_test_util INTERFACE
   RTLS_SHARED_DIR="${RTLS_SHARED_DIR}" RTLS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
@@ -105,6 +108,16 @@ if(TARGET server_front_door_probe_test AND TARGET rtls-server)
   target_link_libraries(server_front_door_probe_test PRIVATE ZLIB::ZLIB)
   add_dependencies(server_front_door_probe_test rtls-server)
 endif()
+
+# tests/server/cluster_test.cc runs the built rtls-server as ingest, engine and api processes on a
+# nats-server and a PostgreSQL the test starts, mqtt_ingest_test.cc one node with mosquitto_pub
+# (each skips without them).
+foreach(_t server_cluster_test server_mqtt_ingest_test)
+  if(TARGET ${_t} AND TARGET rtls-server)
+    target_compile_definitions(${_t} PRIVATE RTLS_SERVER_BINARY="$<TARGET_FILE:rtls-server>")
+    add_dependencies(${_t} rtls-server)
+  endif()
+endforeach()
 
 # tests/server/fault_test.cc runs the built rtls-server as a child process (kill -9 during ingest,
 # disk full, a write lock held by another connection) and opens the file with SQLite afterwards.

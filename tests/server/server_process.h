@@ -48,7 +48,9 @@ class ServerProcess {
  public:
   ServerProcess(const std::string& site, const std::string& db, const ChildOptions& options = {}) {
     if (kServerBinary == nullptr) return;
-    std::vector<std::string> args = {kServerBinary, "--site", site, "--db", db};
+    // `db`: a file (--db), or a store URI (--store sqlite:FILE | postgresql://...).
+    const bool uri = db.rfind("postgresql://", 0) == 0 || db.rfind("sqlite:", 0) == 0;
+    std::vector<std::string> args = {kServerBinary, "--site", site, uri ? "--store" : "--db", db};
     args.insert(args.end(), options.args.begin(), options.args.end());
     for (const char* a : {"--port", "0", "--ws-port", "0"}) args.emplace_back(a);
     std::vector<char*> argv;

@@ -5,6 +5,7 @@
 #include <atomic>
 #include <charconv>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
@@ -92,7 +93,7 @@ bool DecodeReportMessage(std::string_view message, double* recv, std::string_vie
   const std::string text(number);
   char* end = nullptr;
   *recv = std::strtod(text.c_str(), &end);
-  if (text.empty() || end != text.c_str() + text.size()) return false;
+  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(*recv)) return false;
   *body = eol == std::string_view::npos ? std::string_view() : message.substr(eol + 1);
   return true;
 }
@@ -136,7 +137,7 @@ bool DecodeFixMessage(std::string_view message, core::EngineOutput* output) {
       const std::string t(parts[4]);
       char* end = nullptr;
       e.t = std::strtod(t.c_str(), &end);
-      if (t.empty() || end != t.c_str() + t.size()) return false;
+      if (t.empty() || end != t.c_str() + t.size() || !std::isfinite(e.t)) return false;
       output->events.push_back(std::move(e));
       continue;
     }

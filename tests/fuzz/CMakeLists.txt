@@ -29,6 +29,8 @@ if(TARGET rtls_bus)
 endif()
 if(TARGET rtls_server_lib)
   rtls_fuzz_target(report rtls_server_lib)
+  # The bus messages between nodes (server/bus_node.h): report and fix messages.
+  rtls_fuzz_target(bus_message rtls_server_lib)
   # Query parameters of track and export (server/query_params.h); checks its error JSON with nlohmann.
   rtls_fuzz_target(query rtls_server_lib)
   # The front door's request head checks (server/front_door.h).

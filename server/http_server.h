@@ -20,6 +20,7 @@
 namespace rtls::server {
 
 class AnchorService;
+class BusNode;
 namespace omlox {
 class Hub;
 }
@@ -41,6 +42,7 @@ struct HttpContext {
   // Takes the connections of GET /v2/ws/socket (the omlox socket on this port: WsServer::Adopt);
   // null: that path is an ordinary route (404).
   std::function<void(int fd, std::string buffered)> omlox_socket;
+  const BusNode* bus = nullptr;      // --bus: the node's role and what it lost, on /healthz
 };
 
 class HttpServer {

@@ -295,7 +295,7 @@ void StagePipeline(const core::Site& site, const std::vector<std::string>& bodie
     server::Pipeline pipeline(site, core::EngineOptions{}, po, with_db ? &writer : nullptr,
                               &metrics);
     server::Authorizer auth(server::Tokens{});
-    server::Ingestor ingestor(&pipeline, &metrics, Context(pipeline.site()));
+    server::Ingestor ingestor(&pipeline, &metrics, Context(*pipeline.site()));
     server::WsServerOptions wso;
     wso.bind = "127.0.0.1";
     server::WsServer ws(wso, &auth, &ingestor, &pipeline, &metrics);

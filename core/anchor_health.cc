@@ -74,6 +74,32 @@ AnchorHealth::AnchorHealth(const Site& site, AnchorHealthOptions options)
   }
 }
 
+void AnchorHealth::Rebase(const Site& site) {
+  std::vector<PerAnchor> next(site.anchors.size());
+  for (std::size_t j = 0; j < site.anchors.size(); ++j) {
+    const Anchor& a = site.anchors[j];
+    const int old = site_.AnchorIndex(a.id);
+    if (old < 0) continue;
+    PerAnchor& carried = anchors_[static_cast<std::size_t>(old)];
+    const Anchor& was = site_.anchors[static_cast<std::size_t>(old)];
+    if (was.pos == a.pos && was.bias == a.bias) {
+      next[j] = std::move(carried);
+    } else {
+      next[j].last_heard = carried.last_heard;  // its residuals and biases were of the old place
+    }
+  }
+  anchors_ = std::move(next);
+  site_ = site;
+  index_.clear();
+  for (std::size_t j = 0; j < site.anchors.size(); ++j) {
+    index_[site.anchors[j].id] = static_cast<int>(j);
+  }
+  references_.clear();
+  for (const TagInfo& t : site.tags) {
+    if (t.kind == TagKind::kReference && t.pos) references_[t.id] = *t.pos;
+  }
+}
+
 AnchorHealth::Bucket& AnchorHealth::At(std::deque<Bucket>* buckets, double width, double now) {
   const auto slot = static_cast<std::int64_t>(std::floor(now / width));
   if (buckets->empty() || buckets->back().slot < slot) {

@@ -83,6 +83,10 @@ class AnchorHealth {
   // call go to `events` (may be null).
   std::vector<AnchorHealthReport> Evaluate(double now, std::vector<AnchorHealthEvent>* events);
 
+  // A new site (PUT /api/v1/site): an anchor kept with the same position and bias keeps its
+  // figures and state; a moved one only when it was last heard; a new one starts unheard.
+  void Rebase(const Site& site);
+
   const AnchorHealthOptions& options() const { return options_; }
 
  private:

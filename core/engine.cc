@@ -140,6 +140,7 @@ struct Engine::Impl {
   std::vector<RangeObservation> recent_obs;
   std::vector<PairObservation> pair_obs;
   LosIndex item_los;  // items' line-of-sight check per link (the racks in the way)
+  OnlineCalibration calibration{site.anchors.size(), options.calibration};
 
   Impl(Site s, EngineOptions o) : site(std::move(s)), options(std::move(o)) {
     for (size_t i = 0; i < site.anchors.size(); ++i) {
@@ -496,7 +497,23 @@ struct Engine::Impl {
     return SolveEpoch(tag, t, recent_obs.data(), static_cast<int>(recent_obs.size()));
   }
 
+  // Reference tags teach the online calibration their ranges' errors (range_obs is site-bias
+  // corrected already); with calibration.apply every tag's ranges lose the learnt biases.
+  void Calibrate(const TagState& tag, double t) {
+    if (tag.kind == TagKind::kReference && tag.info != nullptr && tag.info->pos) {
+      for (size_t i = 0; i < range_obs.size(); ++i) {
+        const double truth = (range_obs[i].anchor - *tag.info->pos).norm();
+        calibration.Observe(obs_anchor[i], range_obs[i].range - truth, t);
+      }
+    }
+    if (!options.calibration.apply) return;
+    for (size_t i = 0; i < range_obs.size(); ++i) {
+      range_obs[i].range -= calibration.Correction(obs_anchor[i]);
+    }
+  }
+
   void SolveRanges(TagState& tag, double t, FixSource source, EngineOutput* out) {
+    Calibrate(tag, t);
     const int n = static_cast<int>(range_obs.size());
     const Solution sol = SolveEpoch(tag, t, range_obs.data(), n);
     RememberRanges(tag, t);
@@ -692,6 +709,27 @@ void Engine::Flush(EngineOutput* out) {
 }
 
 const Site& Engine::site() const { return impl_->site; }
+
+std::vector<AnchorBiasEstimate> Engine::Calibration() const {
+  std::vector<AnchorBiasEstimate> out;
+  for (size_t j = 0; j < impl_->site.anchors.size(); ++j) {
+    out.push_back(impl_->calibration.Estimate(static_cast<int>(j)));
+  }
+  return out;
+}
+
+void Engine::CarryOver(const Engine& previous) {
+  const Site& before = previous.impl_->site;
+  for (size_t j = 0; j < impl_->site.anchors.size(); ++j) {
+    const Anchor& a = impl_->site.anchors[j];
+    const int old = before.AnchorIndex(a.id);
+    if (old < 0) continue;
+    const Anchor& was = before.anchors[static_cast<size_t>(old)];
+    if (was.pos == a.pos && was.bias == a.bias) {
+      impl_->calibration.CarryFrom(previous.impl_->calibration, old, static_cast<int>(j));
+    }
+  }
+}
 const EngineOptions& Engine::options() const { return impl_->options; }
 
 std::vector<Fix> Engine::Latest() const {

@@ -19,6 +19,7 @@
 #include "core/item_estimator.h"
 #include "core/lane_constraint.h"
 #include "core/measurement.h"
+#include "core/online_calibration.h"
 #include "core/ranging.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
@@ -83,6 +84,10 @@ struct EngineOptions {
   double live_window = 60.0;  // s of measurement time for the zones' live statistics
   bool strict_tags = false;   // reject reports of tags the site does not list
   PredictionOptions prediction;  // the zones' predicted accuracy
+  // Per-anchor range biases learnt from reference tags; applied to every tag's ranges only with
+  // calibration.apply (off by default: a reference tag that sees an anchor through a rack would
+  // teach every tag its NLOS excess).
+  OnlineCalibrationOptions calibration;
 };
 
 struct ZoneEvent {
@@ -133,6 +138,11 @@ class Engine {
   std::optional<ItemEstimate> Item(const std::string& tag) const;
   // Statistics of zone `zone_id` at measurement time `t_now`.
   ZoneStats Stats(const std::string& zone_id, double t_now) const;
+  // What the online calibration learnt per anchor, in the site's order.
+  std::vector<AnchorBiasEstimate> Calibration() const;
+  // Takes over what `previous` (an engine on an earlier site) learnt of the anchors this site keeps
+  // with the same id, position and bias; the others start again.
+  void CarryOver(const Engine& previous);
 
  private:
   struct Impl;

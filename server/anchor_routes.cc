@@ -39,6 +39,24 @@ OrderedJson PointMm(const core::Vec3& p) {
   return OrderedJson::array({Mm(p.x()), Mm(p.y()), Mm(p.z())});
 }
 
+// An anchor's online calibration (core/online_calibration.h): the learnt bias, its history.
+OrderedJson CalibrationJson(const core::AnchorBiasEstimate& e) {
+  OrderedJson c;
+  c["bias"] = Mm(e.bias);
+  c["sigma"] = Mm(e.sigma);
+  c["samples"] = e.samples;
+  c["gated"] = e.gated;
+  c["applied"] = e.applied;
+  c["last_t"] = e.last_t >= 0.0 ? OrderedJson(e.last_t) : OrderedJson(nullptr);
+  OrderedJson history = OrderedJson::array();
+  for (const core::CalibrationPoint& p : e.history) {
+    history.push_back(
+        {{"t", p.t}, {"bias", Mm(p.bias)}, {"sigma", Mm(p.sigma)}, {"samples", p.samples}});
+  }
+  c["history"] = std::move(history);
+  return c;
+}
+
 std::string EventJson(const core::AnchorHealthEvent& e) {
   OrderedJson j;
   j["type"] = "anchor";
@@ -74,17 +92,17 @@ bool SplitUrl(const std::string& url, std::string* host, int* port, std::string*
 
 struct AnchorService::Impl {
   Impl(core::Site s, AnchorSettings a, const std::string& db_path)
-      : site(std::move(s)),
-        settings(std::move(a)),
+      : settings(std::move(a)),
         store(db_path.empty() ? nullptr : std::make_unique<db::AnchorRangeStore>(db_path)),
-        health(site, settings.health) {}
+        health(s, settings.health),
+        site(std::make_shared<const core::Site>(std::move(s))) {}
 
-  const core::Site site;
   const AnchorSettings settings;
   std::unique_ptr<db::AnchorRangeStore> store;  // null: the track store keeps none (PostgreSQL)
 
-  std::mutex mu;  // health and last
+  std::mutex mu;  // health, site and last
   core::AnchorHealth health;
+  std::shared_ptr<const core::Site> site;  // replaced whole by SetSite
   std::vector<core::AnchorHealthReport> last;
   double last_t = 0.0;
 
@@ -196,7 +214,10 @@ core::Status AnchorService::AddRanges(const std::vector<core::AnchorRangeReport>
   }
   // An anchor that measured others is heard too.
   std::lock_guard<std::mutex> lock(impl_->mu);
-  for (const auto& r : reports) impl_->health.Heard(impl_->site.AnchorIndex(r.anchor), recv);
+  for (const auto& r : reports) {
+    const int index = impl_->site->AnchorIndex(r.anchor);
+    if (index >= 0) impl_->health.Heard(index, recv);
+  }
   return core::Status::Ok();
 }
 
@@ -208,9 +229,17 @@ void AnchorService::Observe(const core::Measurement& m, const core::Fix* fixes, 
 
 void AnchorService::EvaluateNow(double now) { impl_->Evaluate(now); }
 
-AnchorAnswer AnchorService::AnchorsJson() {
+void AnchorService::SetSite(const core::Site& site) {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  impl_->health.Rebase(site);
+  impl_->site = std::make_shared<const core::Site>(site);
+  impl_->last.clear();  // the next answer evaluates the new anchors
+}
+
+AnchorAnswer AnchorService::AnchorsJson(const Calibration* calibration) {
   Impl& s = *impl_;
   std::vector<core::AnchorHealthReport> reports;
+  std::shared_ptr<const core::Site> site;
   bool none = false;
   {
     std::lock_guard<std::mutex> lock(s.mu);
@@ -220,10 +249,11 @@ AnchorAnswer AnchorService::AnchorsJson() {
   {
     std::lock_guard<std::mutex> lock(s.mu);
     reports = s.last;
+    site = s.site;
   }
   OrderedJson out = OrderedJson::array();
-  for (std::size_t j = 0; j < s.site.anchors.size() && j < reports.size(); ++j) {
-    const core::Anchor& a = s.site.anchors[j];
+  for (std::size_t j = 0; j < site->anchors.size() && j < reports.size(); ++j) {
+    const core::Anchor& a = site->anchors[j];
     const core::AnchorHealthReport& r = reports[j];
     OrderedJson h;
     h["state"] = core::AnchorStateName(r.state);
@@ -242,6 +272,11 @@ AnchorAnswer AnchorService::AnchorsJson() {
     o["pos"] = Point(a.pos);
     if (a.surveyed) o["surveyed"] = true;
     o["health"] = std::move(h);
+    if (calibration != nullptr) {
+      const auto it = std::find_if(calibration->begin(), calibration->end(),
+                                   [&a](const auto& entry) { return entry.first == a.id; });
+      if (it != calibration->end()) o["calibration"] = CalibrationJson(it->second);
+    }
     out.push_back(std::move(o));
   }
   return {200, out.dump()};
@@ -249,6 +284,11 @@ AnchorAnswer AnchorService::AnchorsJson() {
 
 AnchorAnswer AnchorService::Survey(std::string_view body) {
   Impl& s = *impl_;
+  std::shared_ptr<const core::Site> site;
+  {
+    std::lock_guard<std::mutex> lock(s.mu);
+    site = s.site;
+  }
   core::SurveyOptions options;
   options.range_sigma = s.settings.survey_range_sigma;
   options.height_prior_sigma = s.settings.survey_height_prior_sigma;
@@ -273,7 +313,7 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
           return {400, ErrorJson("delays: expected true or false", "invalid_body")};
         options.estimate_delays = it->get<bool>();
       } else if (key == "origin" || key == "axis" || key == "plane") {
-        const int index = it->is_string() ? s.site.AnchorIndex(it->get<std::string>()) : -1;
+        const int index = it->is_string() ? site->AnchorIndex(it->get<std::string>()) : -1;
         if (index < 0)
           return {400, ErrorJson(key + ": expected an anchor id of the site", "invalid_body")};
         (key == "origin" ? options.gauge.origin
@@ -296,7 +336,7 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
   std::vector<core::AnchorRangeSample> samples;
   samples.reserve(stored.size());
   for (const auto& r : stored) {
-    const int from = s.site.AnchorIndex(r.from), to = s.site.AnchorIndex(r.to);
+    const int from = site->AnchorIndex(r.from), to = site->AnchorIndex(r.to);
     if (from >= 0 && to >= 0) samples.push_back({from, to, r.d});
   }
   if (samples.empty()) {
@@ -308,7 +348,7 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
   }
   std::vector<core::Vec3> initial;
   std::vector<bool> fixed;
-  for (const core::Anchor& a : s.site.anchors) {
+  for (const core::Anchor& a : site->anchors) {
     initial.push_back(a.pos);
     fixed.push_back(a.surveyed);
   }
@@ -326,12 +366,12 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
   answer["rms_after"] = out.rms_after;
   answer["gauge"] = options.gauge.origin >= 0 ? "origin_axis_plane" : "surveyed";
   OrderedJson anchors = OrderedJson::array();
-  core::Site proposed = s.site;
+  core::Site proposed = *site;
   double max_change = 0.0;
   for (std::size_t j = 0; j < initial.size(); ++j) {
     const core::Vec3 change = out.pos[j] - initial[j];
     OrderedJson o;
-    o["id"] = s.site.anchors[j].id;
+    o["id"] = site->anchors[j].id;
     o["pos"] = PointMm(out.pos[j]);
     o["site_pos"] = Point(initial[j]);
     o["change"] = PointMm(change);
@@ -351,8 +391,8 @@ AnchorAnswer AnchorService::Survey(std::string_view body) {
   OrderedJson pairs = OrderedJson::array();
   for (const auto& p : out.pairs) {
     OrderedJson o;
-    o["a"] = s.site.anchors[static_cast<std::size_t>(p.a)].id;
-    o["b"] = s.site.anchors[static_cast<std::size_t>(p.b)].id;
+    o["a"] = site->anchors[static_cast<std::size_t>(p.a)].id;
+    o["b"] = site->anchors[static_cast<std::size_t>(p.b)].id;
     o["n"] = p.n;
     o["before"] = p.before;
     o["after"] = p.after;
@@ -414,10 +454,22 @@ std::string AnchorService::MetricsText() {
 void RegisterAnchorRoutes(const RouteContext& rc) {
   AnchorService* service = rc.ctx->anchors;
   if (service == nullptr) return;
-  rc.svr->Get("/api/v1/anchors", [service](const httplib::Request&, httplib::Response& res) {
-    AnchorAnswer a = service->AnchorsJson();
-    SendJson(res, a.status, std::move(a.body));
-  });
+  Pipeline* pipeline = rc.ctx->pipeline;
+  rc.svr->Get("/api/v1/anchors",
+              [service, pipeline](const httplib::Request&, httplib::Response& res) {
+                const auto calibration = pipeline->Query<AnchorService::Calibration>(
+                    [](const core::Engine& engine) {
+                      AnchorService::Calibration out;
+                      const std::vector<core::AnchorBiasEstimate> all = engine.Calibration();
+                      for (std::size_t j = 0; j < all.size(); ++j) {
+                        out.emplace_back(engine.site().anchors[j].id, all[j]);
+                      }
+                      return out;
+                    },
+                    kQueryTimeout);
+                AnchorAnswer a = service->AnchorsJson(calibration ? &*calibration : nullptr);
+                SendJson(res, a.status, std::move(a.body));
+              });
   rc.svr->Post("/api/v1/anchors/survey",
                [service](const httplib::Request& req, httplib::Response& res) {
                  AnchorAnswer a = service->Survey(req.body);

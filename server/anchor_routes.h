@@ -16,10 +16,12 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "core/fix.h"
 #include "core/measurement.h"
+#include "core/online_calibration.h"
 #include "core/site.h"
 #include "server/settings.h"
 
@@ -49,7 +51,10 @@ class AnchorService {
   // The pipeline worker, after each Engine::Push: the measurement and the fixes it produced.
   void Observe(const core::Measurement& m, const core::Fix* fixes, std::size_t n, double recv);
 
-  AnchorAnswer AnchorsJson();
+  // `calibration`: the engine's online calibration per anchor id (core::Engine::Calibration), shown
+  // as each anchor's `calibration`; null: not shown (the engine was busy).
+  using Calibration = std::vector<std::pair<std::string, core::AnchorBiasEstimate>>;
+  AnchorAnswer AnchorsJson(const Calibration* calibration = nullptr);
   // `body`: "" or {"since": t, "origin": id, "axis": id, "plane": id, "delays": bool,
   // "height_prior_sigma": m}.
   AnchorAnswer Survey(std::string_view body);
@@ -57,6 +62,9 @@ class AnchorService {
   // Evaluates health at `now` and publishes the state changes (the evaluation thread's step;
   // tests call it with their own clock).
   void EvaluateNow(double now);
+  // The site replaced (PUT /api/v1/site): anchors kept with the same position and bias keep their
+  // figures, moved ones keep only when they were last heard (core::AnchorHealth::Rebase).
+  void SetSite(const core::Site& site);
 
  private:
   struct Impl;

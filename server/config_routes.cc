@@ -30,7 +30,7 @@ void RegisterConfigRoutes(const RouteContext& rc) {
     view.auth_ingest = !s.tokens.ingest.empty();
     view.max_body_bytes = s.limits.max_body_bytes;
     view.max_reports_per_body = s.limits.max_reports;
-    view.site = ctx->pipeline->site().name;
+    view.site = ctx->pipeline->site()->name;
     SendJson(res, 200, ConfigJson(view));
   });
 }

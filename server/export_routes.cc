@@ -2,6 +2,7 @@
 // chunk by chunk (db/export.h writes the formats), optionally smoothed.
 #include <cstdio>
 #include <exception>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -14,12 +15,12 @@ namespace rtls::server {
 namespace {
 
 // Replaces each track's fixes with the fixed-interval smoother's (core/smoother.h).
-db::TrackTransform SmoothTransform(const core::Site& site) {
-  return [&site](std::vector<core::Fix>* track) {
+db::TrackTransform SmoothTransform(std::shared_ptr<const core::Site> site) {
+  return [site](std::vector<core::Fix>* track) {
     if (track->size() < 2) return;
     core::SmootherOptions options;
-    const core::TagInfo* info = site.FindTag(track->front().tag);
-    options.tracker.height = info && info->height ? *info->height : site.tag_height;
+    const core::TagInfo* info = site->FindTag(track->front().tag);
+    options.tracker.height = info && info->height ? *info->height : site->tag_height;
     std::vector<core::TrackPoint> points;
     points.reserve(track->size());
     for (const core::Fix& f : *track) points.push_back({f.t, f.pos, f.cov});

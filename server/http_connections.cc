@@ -1,6 +1,8 @@
 // Eigen (through codec.h's core headers) before httplib: <resolv.h>'s `_res` macro breaks Eigen.
-#include "server/http_connections.h"
-
+// codec.h stays first (this comment keeps clang-format from moving it); this unit's own header,
+// which includes httplib, comes below.
+#include "server/codec.h"
+// System headers, then the unit's own.
 #include <arpa/inet.h>
 #include <netdb.h>
 #include <netinet/in.h>
@@ -15,7 +17,7 @@
 #include <string>
 #include <utility>
 
-#include "server/codec.h"
+#include "server/http_connections.h"
 
 namespace rtls::server {
 namespace {

@@ -112,6 +112,8 @@ struct HttpServer::Impl {
   static std::optional<Access> AccessFor(const httplib::Request& req) {
     if (req.method == "OPTIONS") return std::nullopt;
     if (req.path == "/api/v1/reports") return Access::kIngest;
+    // A candidate site's predicted accuracy changes nothing: a read.
+    if (req.path == "/api/v1/accuracy/grid") return Access::kRead;
     if (req.path.rfind("/v2/", 0) == 0) {
       // omlox: providers pushing locations need the ingest token, reads the read token, the rest
       // (creating, changing, deleting) the admin token.

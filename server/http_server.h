@@ -7,7 +7,9 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <string_view>
 
+#include "core/site.h"
 #include "core/types.h"
 #include "db/track_store.h"
 #include "db/track_writer.h"
@@ -24,6 +26,15 @@ namespace omlox {
 class Hub;
 }
 
+// What replacing the running site came to (HttpContext::replace_site): 200, or the status, message
+// and code of the error (nothing changed then, unless `status` is 503: saved, applied later).
+struct SiteChangeResult {
+  int status = 200;
+  std::string error;
+  std::string code;
+  bool persisted = false;  // the site file was replaced
+};
+
 // What the handlers use; every pointer must outlive the HTTP server. `store`/`writer` may be null
 // (no storage: track and export answer 503).
 struct HttpContext {
@@ -38,6 +49,9 @@ struct HttpContext {
   std::function<int()> ws_port;      // the WebSocket port, for GET /api/v1/config
   std::string web_root;              // static files at "/"; "" or missing folder: none
   AnchorService* anchors = nullptr;  // /api/v1/anchors routes and metrics; null: none
+  // PUT /api/v1/site: replaces the running site with `site` (validated), `text` its file's text.
+  // Null: the site cannot be replaced (405).
+  std::function<SiteChangeResult(core::Site site, std::string_view text)> replace_site;
 };
 
 class HttpServer {

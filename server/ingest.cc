@@ -1,6 +1,7 @@
 #include "server/ingest.h"
 
 #include <chrono>
+#include <memory>
 #include <utility>
 
 #include "server/wire.h"
@@ -17,7 +18,11 @@ double WallNow() {
 IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
   const double recv = WallNow();
   metrics_->ingest_bodies.fetch_add(1, std::memory_order_relaxed);
-  DecodeResult decoded = DecodeReports(body, ndjson, context_, recv);
+  // Checked against the site the engine runs on now (PUT /api/v1/site may replace it).
+  const std::shared_ptr<const core::Site> site = context_.site ? pipeline_->site() : nullptr;
+  DecodeContext context = context_;
+  context.site = site.get();
+  DecodeResult decoded = DecodeReports(body, ndjson, context, recv);
   IngestReply reply;
   switch (decoded.error) {
     case DecodeError::kNone:

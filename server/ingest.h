@@ -26,7 +26,9 @@ struct IngestReply {
 
 class Ingestor {
  public:
-  // `pipeline` and `metrics` must outlive the ingestor; `context.site` too.
+  // `pipeline` and `metrics` must outlive the ingestor. `context.site` non-null: each body is
+  // checked against the pipeline's site at the time (Pipeline::site, which PUT /api/v1/site may
+  // replace), not against the one given; null: shape only.
   Ingestor(Pipeline* pipeline, Metrics* metrics, DecodeContext context)
       : pipeline_(pipeline), metrics_(metrics), context_(context) {}
 

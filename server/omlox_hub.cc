@@ -23,13 +23,21 @@ bool IsTrackableKind(core::TagKind kind) {
 }  // namespace
 
 Hub::Hub(const core::Site& site, const Pipeline* pipeline, std::string state_path)
-    : site_(site), pipeline_(pipeline), state_path_(std::move(state_path)) {
+    : pipeline_(pipeline), state_path_(std::move(state_path)) {
   zone_.id = NameUuid("rtls-zone:" + site.name);
   zone_.foreign_id = site.name;
   zone_.name = site.name;
+  SetSite(site);
+}
+
+void Hub::SetSite(const core::Site& site) {
+  // Ids from the name the hub started with: a renamed site keeps its omlox Zone and fences.
+  const std::string& name = zone_.foreign_id;
+  std::vector<Fence> zone_fences;
+  std::vector<Trackable> site_trackables;
   for (const core::Zone& z : site.zones) {
     Fence f;
-    f.id = NameUuid("rtls-fence:" + site.name + "/" + z.id);
+    f.id = NameUuid("rtls-fence:" + name + "/" + z.id);
     f.polygon = Polygon{z.polygon};
     f.crs = "local";
     f.zone_id = zone_.id;
@@ -41,18 +49,22 @@ Hub::Hub(const core::Site& site, const Pipeline* pipeline, std::string state_pat
     f.exit_tolerance = 0.0;
     f.tolerance_timeout = 0;
     f.exit_delay = 0;
-    zone_fences_.push_back(std::move(f));
+    zone_fences.push_back(std::move(f));
   }
   for (const core::TagInfo& tag : site.tags) {
     if (!IsTrackableKind(tag.kind)) continue;
     Trackable t;
-    t.id = NameUuid("rtls-trackable:" + site.name + "/" + tag.id);
+    t.id = NameUuid("rtls-trackable:" + name + "/" + tag.id);
     t.type = "omlox";
     t.name = tag.id;
     t.location_providers = {tag.id};
     t.properties = json{{"kind", core::TagKindName(tag.kind)}}.dump();
-    site_trackables_.push_back(std::move(t));
+    site_trackables.push_back(std::move(t));
   }
+  std::lock_guard<std::mutex> lock(mu_);
+  site_ = site;
+  zone_fences_ = std::move(zone_fences);
+  site_trackables_ = std::move(site_trackables);
 }
 
 core::Status Hub::Load() {
@@ -185,17 +197,17 @@ void Hub::DeleteCreatedProviders() {
 }
 
 std::vector<Trackable> Hub::Trackables() const {
-  std::vector<Trackable> out = site_trackables_;
   std::lock_guard<std::mutex> lock(mu_);
+  std::vector<Trackable> out = site_trackables_;
   for (const auto& [id, t] : trackables_) out.push_back(t);
   return out;
 }
 
 std::optional<Trackable> Hub::FindTrackable(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mu_);
   for (const Trackable& t : site_trackables_) {
     if (t.id == id) return t;
   }
-  std::lock_guard<std::mutex> lock(mu_);
   auto it = trackables_.find(id);
   if (it == trackables_.end()) return std::nullopt;
   return it->second;
@@ -233,23 +245,24 @@ void Hub::DeleteCreatedTrackables() {
 }
 
 std::vector<Fence> Hub::Fences() const {
-  std::vector<Fence> out = zone_fences_;
   std::lock_guard<std::mutex> lock(mu_);
+  std::vector<Fence> out = zone_fences_;
   for (const auto& [id, f] : fences_) out.push_back(f);
   return out;
 }
 
 std::optional<Fence> Hub::FindFence(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mu_);
   for (const Fence& f : zone_fences_) {
     if (f.id == id) return f;
   }
-  std::lock_guard<std::mutex> lock(mu_);
   auto it = fences_.find(id);
   if (it == fences_.end()) return std::nullopt;
   return it->second;
 }
 
 std::optional<Fence> Hub::FenceOfZone(const std::string& zone_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
   for (const Fence& f : zone_fences_) {
     if (f.foreign_id == zone_id) return f;
   }

@@ -24,6 +24,10 @@ class Hub {
   // `pipeline` must outlive the hub. `state_path` "": nothing persisted.
   Hub(const core::Site& site, const Pipeline* pipeline, std::string state_path);
 
+  // The site replaced (PUT /api/v1/site): the site zones' fences and the site's trackables follow
+  // (their ids, like the Zone's, from the name the hub started with).
+  void SetSite(const core::Site& site);
+
   // Reads the state file, if any; an error names the file and the field.
   core::Status Load();
 
@@ -77,14 +81,14 @@ class Hub {
   std::vector<Location> LocationsLocked() const;
   bool IsSiteTag(const std::string& id) const;
 
-  const core::Site& site_;
   const Pipeline* pipeline_;
   const std::string state_path_;
-  Zone zone_;
-  std::vector<Fence> zone_fences_;          // our site zones, fixed
-  std::vector<Trackable> site_trackables_;  // AGVs, items, people of the site
+  Zone zone_;  // fixed at start
 
   mutable std::mutex mu_;
+  core::Site site_;                            // replaced by SetSite, like the two below
+  std::vector<Fence> zone_fences_;             // our site zones
+  std::vector<Trackable> site_trackables_;     // AGVs, items, people of the site
   std::map<std::string, Provider> providers_;  // created or replaced through the API
   std::map<std::string, Trackable> trackables_;
   std::map<std::string, Fence> fences_;

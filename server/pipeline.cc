@@ -58,8 +58,9 @@ struct Pipeline::Impl {
 
   Impl(core::Site s, core::EngineOptions engine_options, PipelineOptions o, db::TrackWriter* w,
        Metrics* mt)
-      : site(s),
-        engine(std::move(s), engine_options),
+      : site(std::make_shared<const core::Site>(s)),
+        engine_options(engine_options),
+        engine(std::make_unique<core::Engine>(std::move(s), engine_options)),
         options(o),
         writer(w),
         metrics(mt),
@@ -67,8 +68,12 @@ struct Pipeline::Impl {
                       : w != nullptr  ? w->options().flush_interval / 2
                                       : std::chrono::milliseconds{0}) {}
 
-  const core::Site site;  // a copy for readers: the engine's own is only touched by the worker
-  core::Engine engine;    // worker thread only
+  // A copy for readers, replaced whole by ReplaceSite (guarded by `site_mu`): the engine's own is
+  // only touched by the worker.
+  mutable std::mutex site_mu;
+  std::shared_ptr<const core::Site> site;
+  const core::EngineOptions engine_options;
+  std::unique_ptr<core::Engine> engine;  // worker thread only (and ReplaceSite before Start)
   const PipelineOptions options;
   db::TrackWriter* const writer;
   Metrics* const metrics;
@@ -84,6 +89,8 @@ struct Pipeline::Impl {
   // The oldest origin of the slice the worker took and has not handed on yet; kNever: none.
   Clock::time_point busy_origin = kNever;
   std::vector<std::function<void(const core::Engine&)>> queries;
+  // Sites waiting to replace the engine's (ReplaceSite), each with the promise its caller waits on.
+  std::vector<std::pair<core::Site, std::shared_ptr<std::promise<void>>>> site_changes;
   bool stopping = false;
   bool started = false;
   std::uint64_t submitted = 0;  // measurements queued so far
@@ -100,21 +107,47 @@ struct Pipeline::Impl {
   // Worker state.
   std::unordered_set<std::string> kinds_written;  // tags whose kind the db has been given
   // Only the site lists items (unlisted tags are `unknown`): without any, no fix needs its kind.
-  const bool site_has_items =
-      std::any_of(site.tags.begin(), site.tags.end(),
-                  [](const core::TagInfo& t) { return t.kind == core::TagKind::kItem; });
+  bool site_has_items = HasItems(*site);
+
+  static bool HasItems(const core::Site& s) {
+    return std::any_of(s.tags.begin(), s.tags.end(),
+                       [](const core::TagInfo& t) { return t.kind == core::TagKind::kItem; });
+  }
+
+  std::shared_ptr<const core::Site> Site() const {
+    std::lock_guard<std::mutex> lock(site_mu);
+    return site;
+  }
+
+  // Worker (or before Start): the open epochs of the old engine close and their fixes go out, then
+  // a new engine on `next` takes over, with the calibration of the anchors that stay (Engine::
+  // CarryOver). Tracks, items' estimates and zone statistics start again: they were made with the
+  // old anchors.
+  void SwapEngine(core::Site next) {
+    core::EngineOutput out;
+    engine->Flush(&out);
+    Emit(&out, {}, 0.0, false);
+    auto fresh = std::make_unique<core::Engine>(next, engine_options);
+    fresh->CarryOver(*engine);  // the calibration of anchors that did not move
+    engine = std::move(fresh);
+    site_has_items = HasItems(next);
+    std::lock_guard<std::mutex> lock(site_mu);
+    site = std::make_shared<const core::Site>(std::move(next));
+  }
 
   void Run() {
     std::vector<Batch> batches;
     std::vector<std::function<void(const core::Engine&)>> pending_queries;
+    std::vector<std::pair<core::Site, std::shared_ptr<std::promise<void>>>> pending_sites;
     auto last_tick = std::chrono::steady_clock::now();
     while (true) {
       bool stop_now = false;
       std::size_t taken = 0;
       {
         std::unique_lock<std::mutex> lock(mu);
-        cv.wait_for(lock, options.tick_interval,
-                    [&] { return !queue.empty() || !queries.empty() || stopping; });
+        cv.wait_for(lock, options.tick_interval, [&] {
+          return !queue.empty() || !queries.empty() || !site_changes.empty() || stopping;
+        });
         // Take a bounded slice (whole batches, about 512 measurements: a few ms of engine work)
         // so that queries and ticks are not starved by a flood.
         batches.clear();
@@ -126,6 +159,7 @@ struct Pipeline::Impl {
         }
         queued -= taken;
         pending_queries.swap(queries);
+        pending_sites.swap(site_changes);
         stop_now = stopping && queue.empty();
       }
       core::EngineOutput out;
@@ -142,7 +176,7 @@ struct Pipeline::Impl {
         for (std::size_t i = 0; i < b.measurements.size(); ++i) {
           const core::Measurement& m = b.measurements[i];
           const std::size_t before = out.fixes.size();
-          const core::Status status = engine.Push(m, b.recv, &out);
+          const core::Status status = engine->Push(m, b.recv, &out);
           if (!status.ok()) metrics->engine_refused.fetch_add(1, std::memory_order_relaxed);
           if (observer) observer(m, out.fixes.data() + before, out.fixes.size() - before, b.recv);
           if (i < b.raw.size() && !b.raw[i].empty()) {
@@ -153,8 +187,8 @@ struct Pipeline::Impl {
       const auto now_steady = std::chrono::steady_clock::now();
       if (now_steady - last_tick >= options.tick_interval || stop_now) {
         // On stop, close every open TWR epoch: a time beyond any window.
-        const double now = stop_now ? WallNow() + engine.options().twr_window + 3600.0 : WallNow();
-        engine.Tick(now, &out);
+        const double now = stop_now ? WallNow() + engine->options().twr_window + 3600.0 : WallNow();
+        engine->Tick(now, &out);
         last_tick = now_steady;
       }
       const bool produced = !out.fixes.empty();
@@ -171,13 +205,28 @@ struct Pipeline::Impl {
         busy_origin = kNever;
       }
       processed_cv.notify_all();
-      for (auto& q : pending_queries) q(engine);
+      // A site change falls between two slices: every measurement before it met the old site,
+      // every one after it the new one.
+      for (auto& [next, done] : pending_sites) {
+        SwapEngine(std::move(next));
+        done->set_value();
+      }
+      pending_sites.clear();
+      for (auto& q : pending_queries) q(*engine);
       pending_queries.clear();
       if (stop_now) break;
     }
-    // Queries that arrived during the last pass still get an answer.
-    std::lock_guard<std::mutex> lock(mu);
-    for (auto& q : queries) q(engine);
+    // Site changes and queries that arrived during the last pass still get done (the changes
+    // outside `mu`: the flush they start may wait on the writer, which takes it).
+    std::unique_lock<std::mutex> lock(mu);
+    pending_sites.swap(site_changes);
+    lock.unlock();
+    for (auto& [next, done] : pending_sites) {
+      SwapEngine(std::move(next));
+      done->set_value();
+    }
+    lock.lock();
+    for (auto& q : queries) q(*engine);
     queries.clear();
   }
 
@@ -194,7 +243,7 @@ struct Pipeline::Impl {
         const auto [it, inserted] = latest.try_emplace(f.tag);
         if (inserted || it->second.t <= f.t) it->second = f;
         latest_t = std::max(latest_t, f.t);
-        if (inserted) kinds.try_emplace(f.tag, engine.KindOf(f.tag));
+        if (inserted) kinds.try_emplace(f.tag, engine->KindOf(f.tag));
       }
     }
     // The live sink first, then the fixes move (not copy) into the writer's batch.
@@ -203,7 +252,7 @@ struct Pipeline::Impl {
       for (const core::Fix& f : out->fixes) {
         const bool new_tag = kinds_written.insert(f.tag).second;
         const core::TagKind kind =
-            new_tag || site_has_items ? engine.KindOf(f.tag) : core::TagKind::kUnknown;
+            new_tag || site_has_items ? engine->KindOf(f.tag) : core::TagKind::kUnknown;
         if (new_tag) {
           db::TagRecord rec;
           rec.id = f.tag;
@@ -211,7 +260,7 @@ struct Pipeline::Impl {
           batch.tags.push_back(std::move(rec));
         }
         if (kind == core::TagKind::kItem) {
-          if (const auto item = engine.Item(f.tag)) {
+          if (const auto item = engine->Item(f.tag)) {
             batch.items.push_back(ItemRecordOf(f.tag, *item, f.t));
           }
         }
@@ -364,7 +413,8 @@ std::optional<core::Fix> Pipeline::LatestFix(const std::string& tag) const {
 
 std::vector<TagSummary> Pipeline::Tags() const {
   std::map<std::string, TagSummary> by_id;
-  for (const core::TagInfo& t : impl_->site.tags) by_id[t.id] = TagSummary{t.id, t.kind, {}};
+  const std::shared_ptr<const core::Site> site = impl_->Site();
+  for (const core::TagInfo& t : site->tags) by_id[t.id] = TagSummary{t.id, t.kind, {}};
   std::lock_guard<std::mutex> lock(impl_->snap_mu);
   for (const auto& [id, kind] : impl_->kinds) {
     auto it = by_id.find(id);
@@ -384,7 +434,8 @@ std::optional<TagSummary> Pipeline::Tag(const std::string& id) const {
   TagSummary summary;
   summary.id = id;
   bool known = false;
-  if (const core::TagInfo* info = impl_->site.FindTag(id)) {
+  const std::shared_ptr<const core::Site> site = impl_->Site();
+  if (const core::TagInfo* info = site->FindTag(id)) {
     summary.kind = info->kind;
     known = true;
   }
@@ -433,6 +484,23 @@ double Pipeline::queue_age_seconds() const {
 
 std::chrono::milliseconds Pipeline::max_queue_age() const { return impl_->max_queue_age; }
 
-const core::Site& Pipeline::site() const { return impl_->site; }
+std::shared_ptr<const core::Site> Pipeline::site() const { return impl_->Site(); }
+
+bool Pipeline::ReplaceSite(core::Site site, std::chrono::milliseconds timeout) {
+  auto done = std::make_shared<std::promise<void>>();
+  std::future<void> applied = done->get_future();
+  {
+    std::unique_lock<std::mutex> lock(impl_->mu);
+    if (impl_->stopping) return false;
+    if (!impl_->started) {
+      lock.unlock();
+      impl_->SwapEngine(std::move(site));
+      return true;
+    }
+    impl_->site_changes.emplace_back(std::move(site), std::move(done));
+  }
+  impl_->cv.notify_one();
+  return applied.wait_for(timeout) == std::future_status::ready;
+}
 
 }  // namespace rtls::server

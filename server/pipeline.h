@@ -120,7 +120,14 @@ class Pipeline {
   // slice), by its receive time, in seconds; 0 when none. What max_queue_age limits.
   double queue_age_seconds() const;
   std::chrono::milliseconds max_queue_age() const;  // as resolved; 0: no limit
-  const core::Site& site() const;                   // immutable after construction
+  // The site the engine runs on now: a snapshot, replaced whole by ReplaceSite (hold the pointer
+  // for as long as its contents are used).
+  std::shared_ptr<const core::Site> site() const;
+  // Replaces the engine's site between two slices of measurements: the old engine's open epochs
+  // close and their fixes go out, then a new engine on `site` (validated by the caller) takes over;
+  // tracks, items' estimates and zone statistics start again. Blocks until done; false when the
+  // pipeline is stopping or the worker did not get to it within `timeout` (it still will).
+  bool ReplaceSite(core::Site site, std::chrono::milliseconds timeout);
 
  private:
   bool Post(std::function<void(const core::Engine&)> query);

@@ -10,7 +10,11 @@
 #pragma once
 
 // Project headers (Eigen, through core/) before httplib, whose <resolv.h> defines a `_res` macro
-// that breaks Eigen's headers included after it.
+// that breaks Eigen's headers included after it. This line keeps clang-format from regrouping them.
+#include "server/http_server.h"
+#include "server/query_params.h"
+#include "server/wire.h"
+// httplib (also through http_connections.h) after them.
 #include <httplib.h>
 
 #include <chrono>
@@ -19,9 +23,6 @@
 #include <string_view>
 
 #include "server/http_connections.h"
-#include "server/http_server.h"
-#include "server/query_params.h"
-#include "server/wire.h"
 
 namespace rtls::server {
 

@@ -1,12 +1,15 @@
 #include "server/server.h"
 
+#include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <mutex>
 #include <sstream>
@@ -51,6 +54,43 @@ core::Status ReadFile(const std::string& path, std::string* out) {
   return core::Status::Ok();
 }
 
+// Replaces `path` with `text` so that a crash leaves the old file or the new one, whole: a temp
+// file beside it, written and fsynced, renamed over it, the folder fsynced.
+core::Status WriteFileAtomically(const std::string& path, std::string_view text) {
+  const std::string tmp = path + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return core::Status::Error(tmp + ": cannot create: " + std::strerror(errno));
+  std::string body(text);
+  if (body.empty() || body.back() != '\n') body += '\n';
+  std::size_t done = 0;
+  while (done < body.size()) {
+    const ssize_t n = ::write(fd, body.data() + done, body.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    done += static_cast<std::size_t>(n);
+  }
+  const int write_errno = errno;
+  const bool ok = done == body.size() && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!ok) {
+    ::unlink(tmp.c_str());
+    return core::Status::Error(tmp + ": cannot write: " + std::strerror(write_errno));
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int rename_errno = errno;
+    ::unlink(tmp.c_str());
+    return core::Status::Error(path + ": cannot replace: " + std::strerror(rename_errno));
+  }
+  const std::size_t slash = path.find_last_of('/');
+  const std::string dir = slash == std::string::npos ? "." : path.substr(0, slash + 1);
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
+  return core::Status::Ok();
+}
+
 }  // namespace
 
 std::string DefaultWebRoot() {
@@ -83,6 +123,30 @@ struct Server::Impl {
   std::condition_variable sim_cv;
   bool sim_stop = false;
   bool running = false;
+  std::string site_path;      // the site file PUT /api/v1/site replaces; "": none (in memory)
+  std::mutex site_change_mu;  // one site change at a time
+
+  // PUT /api/v1/site: the file first (nothing changes when it cannot be written), then the
+  // engine, the anchors' health and the omlox hub's zones. The simulator keeps the site it
+  // started with (a demo feed).
+  SiteChangeResult ReplaceSite(core::Site site, std::string_view text) {
+    std::lock_guard<std::mutex> lock(site_change_mu);
+    SiteChangeResult result;
+    if (!site_path.empty()) {
+      const core::Status written = WriteFileAtomically(site_path, text);
+      if (!written.ok()) return {500, "site file: " + written.message(), "site_not_saved", false};
+      result.persisted = true;
+    }
+    anchors->SetSite(site);
+    omlox->SetSite(site);
+    if (!pipeline->ReplaceSite(std::move(site), std::chrono::seconds(10))) {
+      return {503,
+              result.persisted ? "site: saved; the engine is busy and applies it when it gets to it"
+                               : "site: the engine is busy or stopping",
+              "busy", result.persisted};
+    }
+    return result;
+  }
 
   // Steps the simulator in real time and submits its reports as if ingested. While the engine is
   // behind (queue deeper than simulate.max_queue_depth) the step's reports are skipped and counted:
@@ -191,7 +255,7 @@ core::Status Server::Start(const ServerOptions& options) {
     return core::Status::Error(store_name + ": " + e.what());
   }
   // The omlox hub API (/v2): what its clients create is kept beside the track store.
-  s.omlox = std::make_unique<omlox::Hub>(s.pipeline->site(), s.pipeline.get(),
+  s.omlox = std::make_unique<omlox::Hub>(*s.pipeline->site(), s.pipeline.get(),
                                          is_file ? store_uri.substr(7) + ".omlox.json" : "");
   if (core::Status loaded = s.omlox->Load(); !loaded.ok()) {
     s.omlox.reset();
@@ -203,7 +267,8 @@ core::Status Server::Start(const ServerOptions& options) {
 
   s.auth = std::make_unique<Authorizer>(s.settings.tokens);
   DecodeContext decode;
-  decode.site = &s.pipeline->site();
+  // Non-null: each body is checked against the pipeline's site of the moment (Ingestor::Handle).
+  decode.site = s.pipeline->site().get();
   decode.strict_tags = s.settings.engine.strict_tags;
   decode.keep_raw = s.settings.store_raw_reports;
   decode.twr_formula = s.settings.engine.twr_formula;
@@ -251,6 +316,10 @@ core::Status Server::Start(const ServerOptions& options) {
   http.ws_port = [ws] { return ws->port(); };
   http.web_root = s.settings.web_root.empty() ? DefaultWebRoot() : s.settings.web_root;
   http.anchors = anchors;
+  s.site_path = options.site ? std::string() : options.site_path;
+  http.replace_site = [&s](core::Site next, std::string_view text) {
+    return s.ReplaceSite(std::move(next), text);
+  };
   s.http = std::make_unique<HttpServer>(http, s.settings.http.bind, options.http_port);
 
   s.pipeline->Start();
@@ -263,8 +332,7 @@ core::Status Server::Start(const ServerOptions& options) {
     return status;
   }
   if (options.simulate) {
-    const core::Site& sim_site = s.pipeline->site();
-    s.sim_thread = std::thread([&s, &sim_site] { s.RunSimulator(sim_site); });
+    s.sim_thread = std::thread([&s, sim_site = s.pipeline->site()] { s.RunSimulator(*sim_site); });
   }
   if (!options.quiet) {
     std::printf("rtls-server: site \"%s\" (%zu anchors, %zu tags, %zu zones), db %s\n",

@@ -204,6 +204,17 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     p.Bool("line_of_sight", &s->engine.prediction.line_of_sight);
     p.RefuseUnknown();
   }
+  if (const json* calibration = r.Object("calibration")) {
+    ObjectReader c(*calibration, "calibration", error);
+    core::OnlineCalibrationOptions& o = s->engine.calibration;
+    c.Bool("apply", &o.apply);
+    c.Number("time_constant_s", 1.0, 1e7, &o.time_constant_s);
+    c.Integer("min_samples", 1, 100000000, &o.min_samples);
+    c.Number("gate_m", 0.001, 100.0, &o.gate_m);
+    c.Number("history_interval_s", 1.0, 1e6, &o.history_interval_s);
+    c.Integer("history_len", 0, 100000, &o.history_len);
+    c.RefuseUnknown();
+  }
   r.Number("retention_days", 0.0, 36500.0, &s->retention_days);
   r.Bool("store_raw_reports", &s->store_raw_reports);
   r.Integer("chunk_fixes", 1, 4096, &s->chunk_fixes);

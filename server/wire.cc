@@ -236,6 +236,42 @@ std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zo
   return out;
 }
 
+std::string SiteChangeJson(const core::Site& before, const core::Site& after, bool persisted) {
+  std::string out;
+  JsonWriter w(&out);
+  w.BeginObject().Key("status").String("applied").Key("persisted").Bool(persisted);
+  w.Key("anchors").BeginObject().Key("moved").BeginArray();
+  for (const core::Anchor& a : after.anchors) {
+    const int old = before.AnchorIndex(a.id);
+    if (old < 0) continue;
+    const double moved = (a.pos - before.anchors[static_cast<std::size_t>(old)].pos).norm();
+    if (moved > 0.0) w.BeginObject().Key("id").String(a.id).Key("moved").Number(moved).EndObject();
+  }
+  w.EndArray().Key("added").BeginArray();
+  for (const core::Anchor& a : after.anchors) {
+    if (before.AnchorIndex(a.id) < 0) w.String(a.id);
+  }
+  w.EndArray().Key("removed").BeginArray();
+  for (const core::Anchor& a : before.anchors) {
+    if (after.AnchorIndex(a.id) < 0) w.String(a.id);
+  }
+  w.EndArray().EndObject();
+  w.Key("site").Raw(core::SiteToJson(after));
+  w.EndObject();
+  return out;
+}
+
+std::string InvalidSiteJson(std::string_view message) {
+  const std::size_t colon = message.find(": ");
+  const std::string_view field =
+      colon == std::string_view::npos ? "site" : message.substr(0, colon);
+  std::string out;
+  JsonWriter w(&out);
+  w.BeginObject().Key("error").String(message).Key("code").String("invalid_site");
+  w.Key("field").String(field).EndObject();
+  return out;
+}
+
 std::string ConfigJson(const ConfigView& c) {
   std::string out;
   JsonWriter w(&out);

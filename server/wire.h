@@ -91,6 +91,14 @@ std::string AccuracyGridJson(const core::AccuracyGrid& grid, std::string_view zo
                              const core::Site& site, const core::PredictionOptions& prediction);
 
 // GET /api/v1/config.
+// PUT /api/v1/site's answer: {"status": "applied", "persisted", "anchors": {"moved": [{"id",
+// "moved"}], "added": [ids], "removed": [ids]}, "site": the site now running}. `moved`: anchors of
+// both sites whose position changed, by how far (m).
+std::string SiteChangeJson(const core::Site& before, const core::Site& after, bool persisted);
+// {"error": "anchors[2].pos: ...", "code": "invalid_site", "field": "anchors[2].pos"}: a site that
+// does not validate; `field` is the message's leading JSON path ("site" for the body as a whole).
+std::string InvalidSiteJson(std::string_view message);
+
 struct ConfigView {
   int http_port = 0;
   int ws_port = 0;

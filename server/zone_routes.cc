@@ -1,6 +1,7 @@
 // GET /api/v1/zones: the site's zones with their live and predicted statistics.
 #include <algorithm>
 #include <chrono>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -12,7 +13,8 @@ namespace rtls::server {
 void RegisterZoneRoutes(const RouteContext& rc) {
   const HttpContext* ctx = rc.ctx;
   rc.svr->Get("/api/v1/zones", [ctx](const httplib::Request&, httplib::Response& res) {
-    const core::Site& site = ctx->pipeline->site();
+    const std::shared_ptr<const core::Site> current = ctx->pipeline->site();
+    const core::Site& site = *current;
     std::vector<std::string> ids;
     for (const core::Zone& z : site.zones) ids.push_back(z.id);
     // Live against the receive clock: a latest t ahead of it (a store written before

@@ -10,12 +10,15 @@ export class ApiError extends Error {
 // The read token as request headers, for the few reads that are not JSON (exports) and go past api().
 export const authHeaders = () => (token ? { Authorization: `Bearer ${token}` } : {});
 
-export async function api(path, { timeoutMs = 0 } = {}) {
+// `body` (a string of JSON): POSTed instead of a GET (reads that take a document, e.g. a candidate site).
+export async function api(path, { timeoutMs = 0, body = null } = {}) {
   const headers = authHeaders();
+  if (body != null) headers['Content-Type'] = 'application/json';
   const ctl = timeoutMs ? new AbortController() : null;
   const timer = ctl ? setTimeout(() => ctl.abort(), timeoutMs) : null;
   let r;
-  try { r = await fetch(path, { headers, cache: 'no-store', signal: ctl?.signal }); } finally { clearTimeout(timer); }
+  const init = { headers, cache: 'no-store', signal: ctl?.signal, ...(body != null ? { method: 'POST', body } : {}) };
+  try { r = await fetch(path, init); } finally { clearTimeout(timer); }
   if (!r.ok) {
     let why = `${r.status} ${r.statusText}`;
     try { const j = await r.json(); if (j.error) why = `${r.status}: ${j.error}`; } catch { /* not JSON */ }

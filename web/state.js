@@ -17,6 +17,7 @@ export const state = {
   lastMsgMs: null, lastFixRx: null, lastProbeMs: null, counts: { live: 0, silent: 0 },
   hiddenKinds: new Set(), follow: false,
   zoneSeen: new Map(), anchorRejects: [], anchorFixes: [], anchorHealth: null, anchorMarkers: new Map(),
+  heat: null, proposal: null,  // heatmap.js: the current prediction and a planner proposal's
 };
 window.rtls = state;
 

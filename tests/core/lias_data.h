@@ -28,6 +28,14 @@ inline constexpr const char* kDynamicFastUwb =
 inline constexpr const char* kDynamicFastMocap =
     "lias-planar-twr/dynamic_fast/motion_capture_dynamic_exp_fast_every2nd.csv";
 
+// The first 1500 rows of one static file: the trolley at static pose 1 of the recording's own table
+// (centroid x, y in m; yaw in degrees, the plain yaw of lias::Truth's flipped reading).
+inline constexpr const char* kStaticPose1Uwb =
+    "lias-planar-twr/static_8_14/UWB_static_exp_8_14_pos1_deg_0_first1500.csv";
+inline constexpr double kStaticPose1X = -1.9298;
+inline constexpr double kStaticPose1Y = -1.2368;
+inline constexpr double kStaticPose1YawDeg = -0.019;
+
 // Surveyed anchors (m), from the recording's README.
 inline const std::array<Vec3, kAnchors>& Anchors() {
   static const std::array<Vec3, kAnchors> anchors = {

@@ -1,8 +1,10 @@
 // Replay of the LIAS-CUHKSZ planar TWR recording (dynamic "fast" run, tag 0): the motion capture's
 // quaternion reading and clock offset (both chosen on the first 20 % of the run), the naive
 // per-epoch 2D solve, and the per-anchor calibration learnt on the first 20 % (truth known) applied
-// to the other 80 %, per epoch and through the causal tracker. Figures in the data's README: range
-// error median +0.21 m (0.12-0.30 m per anchor), a naive 2D Gauss-Newton RMSE 0.20 m.
+// to the other 80 %, per epoch and through the causal tracker; and the Engine's online calibration
+// learnt from the static recording's tags as reference tags, applied to the dynamic run. Figures in
+// the data's README: range error median +0.21 m (0.12-0.30 m per anchor), a naive 2D Gauss-Newton
+// RMSE 0.20 m.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -12,6 +14,7 @@
 #include <vector>
 
 #include "core/batch/anchor_calibration.h"
+#include "core/engine.h"
 #include "core/lias_data.h"
 #include "core/toa_solver.h"
 #include "core/tracker.h"
@@ -474,6 +477,112 @@ TEST(LiasReplay, TheSamePipelineHoldsForTheOtherTwoTags) {
     EXPECT_LT(corrected.rmse, 0.08) << "tag " << tag;
     EXPECT_LT(corrected.rmse, 0.5 * naive.rmse) << "tag " << tag;
   }
+}
+
+// Online calibration the way a site runs it (core/online_calibration.h through the Engine): the
+// static recording's three tags stand at the surveyed pose of the recording's static-pose table and
+// are the site's reference tags; the engine learns each anchor's bias from their 15 s of ranges,
+// then solves the dynamic run's tag 0 epoch by epoch (no tracker), with calibration.apply or
+// without. The dynamic run's truth is used only to score: nothing is learnt from it. Beside the
+// naive per-epoch Gauss-Newton 2D solve at the true height.
+TEST(LiasReplay, OnlineCalibrationFromStaticReferenceTagsCutsTheDynamicErrorByMoreThanHalf) {
+  RTLS_LOAD_LIAS(rec);
+  RTLS_REQUIRE_DATA(static_path, lias::kStaticPose1Uwb);
+  const std::vector<lias::UwbRow> still = lias::LoadUwb(static_path);
+  ASSERT_GT(still.size(), 1000u);
+  const Alignment& a = Align(rec);
+  const std::vector<Epoch> epochs = TagEpochs(rec, a);
+  ASSERT_GT(epochs.size(), 13000u);
+
+  // The trolley's centroid height from the motion capture; the tags at the static pose are the
+  // centroid plus the yawed lever arms (lias::Truth: world = centroid + Rz(yaw) * arm).
+  std::vector<double> zc, zt;
+  for (const auto& m : rec.mocap) zc.push_back(m.centroid.z());
+  for (const Epoch& e : epochs) zt.push_back(e.truth.z());
+  const double yaw = lias::kStaticPose1YawDeg * M_PI / 180.0;
+  const Eigen::Matrix3d rz = Eigen::AngleAxisd(yaw, Vec3::UnitZ()).toRotationMatrix();
+  const Vec3 centroid(lias::kStaticPose1X, lias::kStaticPose1Y, Median(zc));
+
+  Site site;
+  site.name = "lias";
+  site.bounds_min = Vec2(-5, -4);
+  site.bounds_max = Vec2(5, 4);
+  site.tag_height = Median(zt);
+  site.radio.range_sigma = kSigma;
+  for (int j = 0; j < lias::kAnchors; ++j) {
+    site.anchors.push_back({"A" + std::to_string(j), lias::Anchors()[j], 0.0});
+  }
+  for (int k = 0; k < lias::kTags; ++k) {
+    const Vec3 p = centroid + rz * lias::TagLeverArms()[static_cast<std::size_t>(k)];
+    site.tags.push_back({"ref-" + std::to_string(k), TagKind::kReference, p.z(), p});
+  }
+  site.tags.push_back({"tag-0", TagKind::kUnknown, site.tag_height, std::nullopt});
+  ASSERT_TRUE(ValidateSite(site).ok());
+
+  const auto epoch_of = [](const std::string& tag, double t, const auto& range_of) {
+    RangeEpoch e;
+    e.tag = tag;
+    e.t = t;
+    for (int j = 0; j < lias::kAnchors; ++j) {
+      const double d = range_of(j);
+      if (std::isfinite(d)) e.ranges.push_back({"A" + std::to_string(j), d});
+    }
+    return e;
+  };
+  const auto run = [&](bool apply, std::vector<AnchorBiasEstimate>* learnt) {
+    EngineOptions options;
+    options.tracking = false;
+    options.calibration.apply = apply;
+    Engine engine(site, options);
+    EngineOutput out;
+    for (const lias::UwbRow& row : still) {
+      if (row.shifted) continue;
+      for (int k = 0; k < lias::kTags; ++k) {
+        const RangeEpoch e =
+            epoch_of("ref-" + std::to_string(k), row.t, [&](int j) { return row.Range(j, k); });
+        EXPECT_TRUE(engine.Push(e, row.t, &out).ok());
+      }
+    }
+    *learnt = engine.Calibration();
+    std::vector<double> err;
+    int failed = 0;
+    for (const Epoch& ep : epochs) {
+      out = {};
+      const RangeEpoch e = epoch_of("tag-0", ep.t, [&](int j) { return ep.d[j]; });
+      EXPECT_TRUE(engine.Push(e, ep.t, &out).ok());
+      if (out.fixes.empty()) {
+        ++failed;
+        continue;
+      }
+      err.push_back((out.fixes.back().pos - ep.truth).head<2>().norm());
+    }
+    return Summarise(err, failed);
+  };
+  std::vector<AnchorBiasEstimate> learnt, unused;
+  const Errors naive = Replay(epochs, 0, epochs.size(), nullptr, SolverOptions());
+  const Errors engine_off = run(false, &unused);
+  const Errors engine_on = run(true, &learnt);
+  std::printf("online calibration from the static pose's 3 reference tags (%zu rows), tag 0:\n",
+              still.size());
+  Print("naive per-epoch 2D Gauss-Newton, whole run", naive);
+  Print("Engine per epoch, calibration off", engine_off);
+  Print("Engine per epoch, calibration.apply", engine_on);
+  // For comparison: the batch calibration from the dynamic run's own first 20 % (truth known).
+  CalibrationOptions bias_only;
+  bias_only.range_sigma = kSigma;
+  const AnchorCalibration batch = Calibrate(epochs, 0, epochs.size() / 5, bias_only);
+  std::printf("  learnt online (m):");
+  for (const AnchorBiasEstimate& b : learnt) std::printf(" %.3f+-%.3f", b.bias, b.sigma);
+  std::printf("\n  batch, dynamic first 20 %%:");
+  for (int j = 0; j < lias::kAnchors; ++j) std::printf(" %.3f", batch.bias[j]);
+  std::printf("\n");
+  for (const AnchorBiasEstimate& b : learnt) {
+    EXPECT_TRUE(b.applied);
+    EXPECT_GE(b.samples, 1000);  // 3 tags x ~1500 rows, a few gated
+  }
+  EXPECT_EQ(engine_on.failed, 0);
+  EXPECT_LT(engine_on.rmse, 0.5 * naive.rmse);
+  EXPECT_LT(engine_on.rmse, 0.5 * engine_off.rmse);
 }
 
 }  // namespace

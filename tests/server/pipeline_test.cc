@@ -232,7 +232,7 @@ TEST(PipelineAdmission, AnIngestRefusedByAgeSays503WhyAndWhenToRetryInTheBodyToo
   Pipeline pipeline(testing::TestSite(), {}, options, nullptr, &metrics);
   pipeline.Start();
   DecodeContext context;
-  context.site = &pipeline.site();
+  context.site = pipeline.site().get();
   const Ingestor ingestor(&pipeline, &metrics, context);
   const nlohmann::json first = {testing::RangesReport("d", kT0, 5, 5)};
   const nlohmann::json second = {testing::RangesReport("d", kT0 + 1, 5, 5)};

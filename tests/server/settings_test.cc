@@ -63,6 +63,30 @@ TEST(Settings, KeysOverrideTheDefaults) {
   EXPECT_EQ(s.checkpoint_pages, 0);  // SQLite's own auto-checkpoint
 }
 
+TEST(Settings, TheOnlineCalibrationIsOffByDefaultAndItsKeysAreRead) {
+  Settings s;
+  ASSERT_TRUE(LoadSettingsFile(testing::SourceFile("config/server.json"), &s).ok());
+  EXPECT_FALSE(s.engine.calibration.apply);
+  EXPECT_DOUBLE_EQ(s.engine.calibration.time_constant_s,
+                   core::OnlineCalibrationOptions().time_constant_s);
+  const core::Status ok = ParseSettings(
+      R"({"calibration": {"apply": true, "time_constant_s": 60, "min_samples": 10, "gate_m": 0.3,
+          "history_interval_s": 5, "history_len": 10}})",
+      &s);
+  ASSERT_TRUE(ok.ok()) << ok.message();
+  EXPECT_TRUE(s.engine.calibration.apply);
+  EXPECT_DOUBLE_EQ(s.engine.calibration.time_constant_s, 60.0);
+  EXPECT_EQ(s.engine.calibration.min_samples, 10);
+  EXPECT_DOUBLE_EQ(s.engine.calibration.gate_m, 0.3);
+  EXPECT_EQ(s.engine.calibration.history_len, 10);
+  Settings t;
+  const core::Status bad = ParseSettings(R"({"calibration": {"gate_m": -1}})", &t);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("calibration.gate_m"), std::string::npos) << bad.message();
+  const core::Status typo = ParseSettings(R"({"calibration": {"aply": true}})", &t);
+  EXPECT_EQ(typo.message(), "settings: calibration.aply: unknown key (see config/server.md)");
+}
+
 TEST(Settings, AnUnknownKeyIsRefusedNamingItsPath) {
   Settings s;
   core::Status status = ParseSettings(R"({"flush_interval":100})", &s);

@@ -5,6 +5,10 @@
 
 // Eigen (through core/) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks
 // Eigen's headers when they come after it.
+#include "core/ranging.h"
+#include "core/site.h"
+#include "server/server.h"
+// The rest after them (this comment keeps clang-format from regrouping the two blocks).
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <sys/wait.h>
@@ -26,10 +30,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include "core/ranging.h"
-#include "core/site.h"
-#include "server/server.h"
 
 namespace rtls::server::testing {
 
@@ -250,8 +250,19 @@ class ApiClient : public httplib::Client {
 // A real server on free ports with a db in its own temp folder.
 class TestServer {
  public:
-  explicit TestServer(Settings settings = {}, std::string db_path = "") {
+  // `site_file`: the site is read from a file in the test's folder (site_path()), as --site does,
+  // so that PUT /api/v1/site has a file to replace; else it is given in memory.
+  explicit TestServer(Settings settings = {}, std::string db_path = "", bool site_file = false) {
     db_path_ = db_path.empty() ? dir_.path() + "/rtls.db" : std::move(db_path);
+    if (site_file) {
+      site_path_ = dir_.path() + "/site.json";
+      FILE* f = std::fopen(site_path_.c_str(), "w");
+      EXPECT_NE(f, nullptr);
+      if (f != nullptr) {
+        std::fputs(kSiteJson, f);
+        std::fclose(f);
+      }
+    }
     settings.http.bind = "127.0.0.1";
     settings.web_root = settings.web_root.empty() ? dir_.path() + "/no-web" : settings.web_root;
     Start(settings);
@@ -260,7 +271,11 @@ class TestServer {
   void Start(const Settings& settings) {
     server_ = std::make_unique<Server>();
     ServerOptions options;
-    options.site = TestSite();
+    if (site_path_.empty()) {
+      options.site = TestSite();
+    } else {
+      options.site_path = site_path_;
+    }
     options.db_path = db_path_;
     options.http_port = 0;
     options.ws_port = 0;
@@ -274,6 +289,7 @@ class TestServer {
   int http_port() const { return server_->http_port(); }
   int ws_port() const { return server_->ws_port(); }
   const std::string& db_path() const { return db_path_; }
+  const std::string& site_path() const { return site_path_; }  // "": the site is in memory
   const std::string& dir() const { return dir_.path(); }
 
   ~TestServer() {
@@ -297,6 +313,7 @@ class TestServer {
  private:
   TempDir dir_;
   std::string db_path_;
+  std::string site_path_;
   std::unique_ptr<Server> server_;
 };
 

@@ -171,6 +171,19 @@ const rangeOf = (q, id) => {
 };
 let wsDropUntil = 0;
 
+function accuracyGrid(s) {
+  const step = 0.5, [x0, y0] = s.bounds.min, [x1, y1] = s.bounds.max;
+  const nx = Math.floor((x1 - x0) / step) + 1, ny = Math.floor((y1 - y0) / step) + 1, rmse = [], cep95 = [];
+  let covered = 0, sum = 0;
+  for (let j = 0; j < ny; j++) for (let i = 0; i < nx; i++) {
+    const v = crbRmse(s, x0 + i * step, y0 + j * step);
+    rmse.push(Number.isFinite(v) ? Math.round(v * 1e4) / 1e4 : null); cep95.push(Number.isFinite(v) ? Math.round(v * 1.73 * 1e4) / 1e4 : null);
+    if (Number.isFinite(v)) { covered++; sum += v * 1.73; }
+  }
+  return { zone: null, origin: [x0, y0], step, nx, ny, height: s.tag_height ?? 1, model: 'toa', max_range: 50, max_links: 0,
+    line_of_sight: false, cells: nx * ny, covered, mean_rmse: covered ? sum / 1.73 / covered : 0, mean_cep95: covered ? sum / covered : 0, rmse, cep95 };
+}
+
 const server = http.createServer((req, res) => {
   const u = new URL(req.url, 'http://x');
   const p = u.pathname, q = u.searchParams;
@@ -190,16 +203,19 @@ const server = http.createServer((req, res) => {
   if (p === '/api/v1/zones') return send(res, 200, site.zones.map((z, k) => ({ ...z, stats: zoneStats(z, k) })));
   // The predicted-accuracy grid (docs/api-extensions.md); the fixture's bound is the plain CRB of every
   // anchor within 50 m (no racks), which is all the page needs to draw and read out.
-  if (p === '/api/v1/accuracy/grid') {
-    const step = 0.5, [x0, y0] = site.bounds.min, [x1, y1] = site.bounds.max;
-    const nx = Math.floor((x1 - x0) / step) + 1, ny = Math.floor((y1 - y0) / step) + 1, rmse = [], cep95 = [];
-    for (let j = 0; j < ny; j++) for (let i = 0; i < nx; i++) {
-      const v = crbRmse(site, x0 + i * step, y0 + j * step);
-      rmse.push(Number.isFinite(v) ? Math.round(v * 1e4) / 1e4 : null); cep95.push(Number.isFinite(v) ? Math.round(v * 1.73 * 1e4) / 1e4 : null);
-    }
-    return send(res, 200, { zone: null, origin: [x0, y0], step, nx, ny, height: site.tag_height ?? 1, model: 'toa', max_range: 50, max_links: 0,
-      line_of_sight: false, rmse, cep95 });
+  // POST: the same for a candidate site in the body (a planner's proposal).
+  if (p === '/api/v1/accuracy/grid' && req.method === 'POST') {
+    let body = '';
+    req.on('data', (d) => { body += d; });
+    req.on('end', () => {
+      let candidate;
+      try { candidate = JSON.parse(body); } catch { return err(res, 400, 'site: invalid JSON', 'invalid_site'); }
+      if (!candidate || !Array.isArray(candidate.anchors) || !candidate.bounds) return err(res, 400, 'anchors: missing', 'invalid_site');
+      return send(res, 200, accuracyGrid(candidate));
+    });
+    return;
   }
+  if (p === '/api/v1/accuracy/grid') return send(res, 200, accuracyGrid(site));
   if (p === '/api/v1/positions') return send(res, 200, [...latest.values()]);
   if (p === '/api/v1/tags') return send(res, 200, site.tags.map((t) => ({ id: t.id, kind: t.kind, last: latest.get(t.id) || null })));
   let m = p.match(/^\/api\/v1\/tags\/([A-Za-z0-9._:-]+)$/);

@@ -558,6 +558,56 @@ try {
     return `${read.join('; ')}; ${cov.length} covered cells, ${(cov[0][0] * 100).toFixed(1)}-${(cov[cov.length - 1][0] * 100).toFixed(1)} cm`;
   });
   if (docsDir) await page.screenshot({ path: path.join(docsDir, 'map-heatmap.png') });
+
+  await check('planner overlay: a proposal file turns the heatmap into the server\'s prediction for it, with its anchors and both means', async () => {
+    const site = await getJson(base, '/api/v1/site');
+    const before = await getJson(base, '/api/v1/accuracy/grid');
+    // The proposal: the site with four anchors more, at the worst covered cells at least 12 m apart.
+    const worst = [];
+    before.rmse.map((v, k) => [v, k]).filter(([v]) => v != null).sort((p, q) => q[0] - p[0]).forEach(([, k]) => {
+      const x = before.origin[0] + (k % before.nx) * before.step, y = before.origin[1] + Math.floor(k / before.nx) * before.step;
+      if (worst.length < 4 && worst.every((w) => Math.hypot(w[0] - x, w[1] - y) >= 12)) worst.push([x, y]);
+    });
+    const z = site.anchors.map((a) => a.pos[2]).sort((p, q) => p - q)[Math.floor(site.anchors.length / 2)];
+    const proposal = { ...site, anchors: [...site.anchors, ...worst.map(([x, y], k) => ({ id: `P0${k + 1}`, pos: [x, y, z] }))] };
+    const file = path.join(outDir, 'proposal.json');
+    fs.writeFileSync(file, JSON.stringify(proposal, null, 1));
+    const r = await fetch(`${base}/api/v1/accuracy/grid`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(proposal) });
+    assert(r.ok, `POST /api/v1/accuracy/grid: ${r.status} ${await r.text()}`);
+    const after = await r.json();
+    assert(after.mean_cep95 < before.mean_cep95, `four more anchors do not help: ${before.mean_cep95} -> ${after.mean_cep95}`);
+    const srcBefore = await page.getAttribute('img.heatmap', 'src');
+    await page.setInputFiles('#proposal-file', file);
+    await poll('the proposal\'s figures', async () => /→/.test(await page.textContent('#proposal-note')), 30000);
+    const shown = await page.evaluate(() => ({ ...document.querySelector('#proposal-note').dataset }));
+    assert(Math.abs(Number(shown.before) - before.mean_cep95) < 1e-9 && Math.abs(Number(shown.after) - after.mean_cep95) < 1e-9,
+      `the note says ${shown.before} -> ${shown.after}, the server ${before.mean_cep95} -> ${after.mean_cep95}`);
+    assert(await page.getAttribute('img.heatmap', 'src') !== srcBefore, 'the heatmap did not change to the proposal');
+    const markers = await page.$$('path.proposed-anchor');
+    assert(markers.length === worst.length, `${markers.length} proposed anchors drawn, ${worst.length} proposed`);
+    // The readout at the first new anchor is the proposal's prediction there, not the current one.
+    const [ax, ay] = worst[0];
+    const cellOf = (g) => { const i = Math.round((ax - g.origin[0]) / g.step), j = Math.round((ay - g.origin[1]) / g.step); return g.rmse[j * g.nx + i]; };
+    await page.evaluate(([x, y]) => window.rtls.map.panTo([y, x], { animate: false }), [ax, ay]);
+    const rect = await page.evaluate(() => { const b = document.querySelector('#map').getBoundingClientRect(); return { x: b.x, y: b.y }; });
+    const q = await page.evaluate(([x, y]) => { const p = window.rtls.map.latLngToContainerPoint([y, x]); return { x: p.x, y: p.y }; }, [ax, ay]);
+    const text = await poll('the readout', async () => {
+      await page.mouse.move(rect.x + q.x + 2, rect.y + q.y + 2);
+      await page.mouse.move(rect.x + q.x, rect.y + q.y);
+      const t = await page.textContent('#heat-readout');
+      return /RMSE/.test(t) ? t : null;
+    }, 5000, 100);
+    const read = Number(text.match(/RMSE ([\d.]+) cm/)[1]);
+    assert(Math.abs(read - cellOf(after) * 100) <= 0.051, `at the new anchor the page reads ${read} cm, the proposal ${(cellOf(after) * 100).toFixed(2)} cm (current ${(cellOf(before) * 100).toFixed(2)} cm)`);
+    if (docsDir) {
+      await page.evaluate(() => window.rtls.map.fitBounds(window.rtls.map.getBounds().pad(0.6), { animate: false }));
+      await page.screenshot({ path: path.join(docsDir, 'map-planner.png') });
+    }
+    await page.check('input[name="heat-view"][value="current"]');
+    await poll('the current heatmap back', async () => (await page.getAttribute('img.heatmap', 'src')) === srcBefore, 5000);
+    assert((await page.$$('path.proposed-anchor')).length === 0, 'the proposed anchors stay drawn on the current heatmap');
+    return `mean CEP95 ${(before.mean_cep95 * 100).toFixed(1)} -> ${(after.mean_cep95 * 100).toFixed(1)} cm with ${worst.length} anchors more; at (${ax}, ${ay}) ${(cellOf(before) * 100).toFixed(1)} -> ${read} cm`;
+  });
   await page.uncheck('#heatmap-toggle');
 
   await check('zones are ranked worst first against their requirement, with a reason for every bad zone', async () => {

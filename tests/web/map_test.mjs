@@ -573,7 +573,7 @@ try {
     const file = path.join(outDir, 'proposal.json');
     fs.writeFileSync(file, JSON.stringify(proposal, null, 1));
     const r = await fetch(`${base}/api/v1/accuracy/grid`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(proposal) });
-    assert(r.ok, `POST /api/v1/accuracy/grid: ${r.status} ${await r.text()}`);
+    if (!r.ok) throw new Error(`POST /api/v1/accuracy/grid: ${r.status} ${await r.text()}`);
     const after = await r.json();
     assert(after.mean_cep95 < before.mean_cep95, `four more anchors do not help: ${before.mean_cep95} -> ${after.mean_cep95}`);
     const srcBefore = await page.getAttribute('img.heatmap', 'src');

@@ -6,7 +6,8 @@
 //   node tests/web/map_test.mjs --server build/server/rtls-server --site config/demo-warehouse.json [--out DIR]
 //   node tests/web/map_test.mjs --fixture [--out DIR]
 //   options: --screenshot FILE (also save the final view there, e.g. docs/screenshot.png), --docs DIR (the
-//   map-*.png screenshots of docs/map.md), --headed
+//   map-*.png screenshots of docs/map.md), --proposal FILE (the planner overlay's site file, e.g. from
+//   rtls-plan --out; by default the test writes one), --headed
 //   env: RTLS_CHROMIUM (default /usr/bin/chromium)
 // Exit codes: 0 all checks passed, 1 a check failed, 77 skipped (no chromium, no node_modules, no server
 // binary or site file): ctest's SKIP_RETURN_CODE.
@@ -29,6 +30,7 @@ const serverBin = opt('--server');
 const siteFile = opt('--site', path.join(repo, 'config/demo-warehouse.json'));
 const outDir = path.resolve(opt('--out', path.join(os.tmpdir(), `rtls-web-test-${process.pid}`)));
 const screenshotFile = opt('--screenshot');
+const proposalFile = opt('--proposal') ? path.resolve(opt('--proposal')) : null;
 const docsDir = opt('--docs') ? path.resolve(opt('--docs')) : null;  // README-grade screenshots go there (e.g. docs/)
 const chromiumPath = process.env.RTLS_CHROMIUM || '/usr/bin/chromium';
 const pwEntry = path.join(repo, 'web/node_modules/playwright-core/index.mjs');
@@ -562,20 +564,30 @@ try {
   await check('planner overlay: a proposal file turns the heatmap into the server\'s prediction for it, with its anchors and both means', async () => {
     const site = await getJson(base, '/api/v1/site');
     const before = await getJson(base, '/api/v1/accuracy/grid');
-    // The proposal: the site with four anchors more, at the worst covered cells at least 12 m apart.
-    const worst = [];
-    before.rmse.map((v, k) => [v, k]).filter(([v]) => v != null).sort((p, q) => q[0] - p[0]).forEach(([, k]) => {
-      const x = before.origin[0] + (k % before.nx) * before.step, y = before.origin[1] + Math.floor(k / before.nx) * before.step;
-      if (worst.length < 4 && worst.every((w) => Math.hypot(w[0] - x, w[1] - y) >= 12)) worst.push([x, y]);
-    });
-    const z = site.anchors.map((a) => a.pos[2]).sort((p, q) => p - q)[Math.floor(site.anchors.length / 2)];
-    const proposal = { ...site, anchors: [...site.anchors, ...worst.map(([x, y], k) => ({ id: `P0${k + 1}`, pos: [x, y, z] }))] };
-    const file = path.join(outDir, 'proposal.json');
-    fs.writeFileSync(file, JSON.stringify(proposal, null, 1));
+    // The proposal: --proposal's file, else the site with four anchors more at the worst covered cells
+    // at least 12 m apart (not a good plan: with 6 links a fix a new anchor can displace a better one;
+    // what is checked is that the page shows the server's prediction for it, whatever it is).
+    let proposal, file = proposalFile;
+    if (file) {
+      proposal = JSON.parse(fs.readFileSync(file, 'utf8'));
+    } else {
+      const picked = [];
+      before.rmse.map((v, k) => [v, k]).filter(([v]) => v != null).sort((p, q) => q[0] - p[0]).forEach(([, k]) => {
+        const x = before.origin[0] + (k % before.nx) * before.step, y = before.origin[1] + Math.floor(k / before.nx) * before.step;
+        if (picked.length < 4 && picked.every((w) => Math.hypot(w[0] - x, w[1] - y) >= 12)) picked.push([x, y]);
+      });
+      const z = site.anchors.map((a) => a.pos[2]).sort((p, q) => p - q)[Math.floor(site.anchors.length / 2)];
+      proposal = { ...site, anchors: [...site.anchors, ...picked.map(([x, y], k) => ({ id: `P0${k + 1}`, pos: [x, y, z] }))] };
+      file = path.join(outDir, 'proposal.json');
+      fs.writeFileSync(file, JSON.stringify(proposal, null, 1));
+    }
+    const known = new Set(site.anchors.map((a) => a.id));
+    const worst = proposal.anchors.filter((a) => !known.has(a.id)).map((a) => [a.pos[0], a.pos[1]]);
+    assert(worst.length > 0, 'the proposal adds no anchor');
     const r = await fetch(`${base}/api/v1/accuracy/grid`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(proposal) });
     if (!r.ok) throw new Error(`POST /api/v1/accuracy/grid: ${r.status} ${await r.text()}`);
     const after = await r.json();
-    assert(after.mean_cep95 < before.mean_cep95, `four more anchors do not help: ${before.mean_cep95} -> ${after.mean_cep95}`);
+    assert(after.mean_cep95 !== before.mean_cep95, `the proposal's grid is the site's (${after.mean_cep95}): nothing to tell apart`);
     const srcBefore = await page.getAttribute('img.heatmap', 'src');
     await page.setInputFiles('#proposal-file', file);
     await poll('the proposal\'s figures', async () => /→/.test(await page.textContent('#proposal-note')), 30000);
@@ -584,10 +596,13 @@ try {
       `the note says ${shown.before} -> ${shown.after}, the server ${before.mean_cep95} -> ${after.mean_cep95}`);
     assert(await page.getAttribute('img.heatmap', 'src') !== srcBefore, 'the heatmap did not change to the proposal');
     const markers = await page.$$('path.proposed-anchor');
-    assert(markers.length === worst.length, `${markers.length} proposed anchors drawn, ${worst.length} proposed`);
-    // The readout at the first new anchor is the proposal's prediction there, not the current one.
-    const [ax, ay] = worst[0];
-    const cellOf = (g) => { const i = Math.round((ax - g.origin[0]) / g.step), j = Math.round((ay - g.origin[1]) / g.step); return g.rmse[j * g.nx + i]; };
+    assert(markers.length === worst.length, `${markers.length} proposed anchors drawn, ${worst.length} added`);
+    // The readout at a new anchor where the two predictions differ is the proposal's, not the current one.
+    const cellAt = (g, x, y) => { const i = Math.round((x - g.origin[0]) / g.step), j = Math.round((y - g.origin[1]) / g.step); return g.rmse[j * g.nx + i]; };
+    const spot = worst.find(([x, y]) => cellAt(after, x, y) != null && cellAt(before, x, y) != null && Math.abs(cellAt(after, x, y) - cellAt(before, x, y)) > 0.002);
+    assert(spot, 'the prediction is the same at every new anchor');
+    const [ax, ay] = spot;
+    const cellOf = (g) => cellAt(g, ax, ay);
     await page.evaluate(([x, y]) => window.rtls.map.panTo([y, x], { animate: false }), [ax, ay]);
     const rect = await page.evaluate(() => { const b = document.querySelector('#map').getBoundingClientRect(); return { x: b.x, y: b.y }; });
     const q = await page.evaluate(([x, y]) => { const p = window.rtls.map.latLngToContainerPoint([y, x]); return { x: p.x, y: p.y }; }, [ax, ay]);
@@ -600,13 +615,13 @@ try {
     const read = Number(text.match(/RMSE ([\d.]+) cm/)[1]);
     assert(Math.abs(read - cellOf(after) * 100) <= 0.051, `at the new anchor the page reads ${read} cm, the proposal ${(cellOf(after) * 100).toFixed(2)} cm (current ${(cellOf(before) * 100).toFixed(2)} cm)`);
     if (docsDir) {
-      await page.evaluate(() => window.rtls.map.fitBounds(window.rtls.map.getBounds().pad(0.6), { animate: false }));
+      await page.evaluate(() => { const b = window.rtls.site.bounds; window.rtls.map.fitBounds([[b.min[1], b.min[0]], [b.max[1], b.max[0]]], { animate: false }); });
       await page.screenshot({ path: path.join(docsDir, 'map-planner.png') });
     }
     await page.check('input[name="heat-view"][value="current"]');
     await poll('the current heatmap back', async () => (await page.getAttribute('img.heatmap', 'src')) === srcBefore, 5000);
     assert((await page.$$('path.proposed-anchor')).length === 0, 'the proposed anchors stay drawn on the current heatmap');
-    return `mean CEP95 ${(before.mean_cep95 * 100).toFixed(1)} -> ${(after.mean_cep95 * 100).toFixed(1)} cm with ${worst.length} anchors more; at (${ax}, ${ay}) ${(cellOf(before) * 100).toFixed(1)} -> ${read} cm`;
+    return `${proposalFile ? path.basename(proposalFile) : 'the test\'s proposal'}: mean CEP95 ${(before.mean_cep95 * 100).toFixed(1)} -> ${(after.mean_cep95 * 100).toFixed(1)} cm with ${worst.length} anchors more; at (${ax}, ${ay}) ${(cellOf(before) * 100).toFixed(1)} -> ${read} cm`;
   });
   await page.uncheck('#heatmap-toggle');
 

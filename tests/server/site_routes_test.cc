@@ -107,8 +107,8 @@ TEST(SiteRoutes, PutReplacesTheRunningSiteAndItsFile) {
   ASSERT_TRUE(tag);
   ASSERT_EQ(tag->status, 200) << tag->body;
   const json last = json::parse(tag->body)["last"];
-  EXPECT_NEAR(last["pos"][0].get<double>(), 6.0, 0.02) << tag->body;
-  EXPECT_NEAR(last["pos"][1].get<double>(), 7.0, 0.02) << tag->body;
+  EXPECT_NEAR(last["x"].get<double>(), 6.0, 0.02) << tag->body;
+  EXPECT_NEAR(last["y"].get<double>(), 7.0, 0.02) << tag->body;
 
   // Zones, their predicted accuracy and the accuracy grid are of the new site: a fifth anchor in
   // the middle lowers the mean predicted CEP95.
@@ -127,7 +127,7 @@ TEST(SiteRoutes, PutReplacesTheRunningSiteAndItsFile) {
   const json a = json::parse(anchors->body);
   ASSERT_EQ(a.size(), 5u);
   EXPECT_EQ(a[4]["id"], "BS5");
-  auto fences = admin->Get("/v2/fences");
+  auto fences = admin->Get("/v2/fences/summary");
   ASSERT_TRUE(fences);
   ASSERT_EQ(fences->status, 200) << fences->body;
   bool z3 = false;

@@ -7,7 +7,9 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <string_view>
 
+#include "core/site.h"
 #include "core/types.h"
 #include "db/track_store.h"
 #include "db/track_writer.h"
@@ -24,6 +26,15 @@ class BusNode;
 namespace omlox {
 class Hub;
 }
+
+// What replacing the running site came to (HttpContext::replace_site): 200, or the status, message
+// and code of the error (nothing changed then, unless `status` is 503: saved, applied later).
+struct SiteChangeResult {
+  int status = 200;
+  std::string error;
+  std::string code;
+  bool persisted = false;  // the site file was replaced
+};
 
 // What the handlers use; every pointer must outlive the HTTP server. `store`/`writer` may be null
 // (no storage: track and export answer 503).
@@ -42,7 +53,10 @@ struct HttpContext {
   // Takes the connections of GET /v2/ws/socket (the omlox socket on this port: WsServer::Adopt);
   // null: that path is an ordinary route (404).
   std::function<void(int fd, std::string buffered)> omlox_socket;
-  const BusNode* bus = nullptr;      // --bus: the node's role and what it lost, on /healthz
+  const BusNode* bus = nullptr;  // --bus: the node's role and what it lost, on /healthz
+  // PUT /api/v1/site: replaces the running site with `site` (validated), `text` its file's text.
+  // Null: the site cannot be replaced (405).
+  std::function<SiteChangeResult(core::Site site, std::string_view text)> replace_site;
 };
 
 class HttpServer {

@@ -254,11 +254,22 @@ class ApiClient : public httplib::Client {
 // A real server on free ports with a db in its own temp folder.
 class TestServer {
  public:
-  // `site`: TestSite() when not given.
+  // `site`: TestSite() when not given. `site_file`: the site is written to a file in the test's
+  // folder (site_path()) and read from it, as --site does, so that PUT /api/v1/site has a file to
+  // replace; else it is given in memory.
   explicit TestServer(Settings settings = {}, std::string db_path = "",
-                      std::optional<core::Site> site = std::nullopt)
+                      std::optional<core::Site> site = std::nullopt, bool site_file = false)
       : site_(site ? std::move(*site) : TestSite()) {
     db_path_ = db_path.empty() ? dir_.path() + "/rtls.db" : std::move(db_path);
+    if (site_file) {
+      site_path_ = dir_.path() + "/site.json";
+      FILE* f = std::fopen(site_path_.c_str(), "w");
+      EXPECT_NE(f, nullptr);
+      if (f != nullptr) {
+        std::fputs(kSiteJson, f);
+        std::fclose(f);
+      }
+    }
     settings.http.bind = "127.0.0.1";
     settings.web_root = settings.web_root.empty() ? dir_.path() + "/no-web" : settings.web_root;
     Start(settings);
@@ -267,7 +278,11 @@ class TestServer {
   void Start(const Settings& settings) {
     server_ = std::make_unique<Server>();
     ServerOptions options;
-    options.site = site_;
+    if (site_path_.empty()) {
+      options.site = site_;
+    } else {
+      options.site_path = site_path_;
+    }
     options.db_path = db_path_;
     options.http_port = 0;
     options.ws_port = 0;
@@ -281,6 +296,7 @@ class TestServer {
   int http_port() const { return server_->http_port(); }
   int ws_port() const { return server_->ws_port(); }
   const std::string& db_path() const { return db_path_; }
+  const std::string& site_path() const { return site_path_; }  // "": the site is in memory
   const std::string& dir() const { return dir_.path(); }
 
   ~TestServer() {
@@ -305,6 +321,7 @@ class TestServer {
   TempDir dir_;
   core::Site site_;
   std::string db_path_;
+  std::string site_path_;
   std::unique_ptr<Server> server_;
 };
 

@@ -70,7 +70,7 @@ if(TARGET rtls-compare)
 endif()
 # The C++ sources as .clang-format says (tools/format.sh fixes them); skips without clang-format.
 add_test(NAME repo_format COMMAND bash ${CMAKE_SOURCE_DIR}/tools/format.sh --check)
-set_tests_properties(repo_format PROPERTIES SKIP_RETURN_CODE 77 LABELS tools TIMEOUT 120)
+set_tests_properties(repo_format PROPERTIES SKIP_RETURN_CODE 77 LABELS tools TIMEOUT 600)
 if(TARGET rtls-server)
   # Every curl example of README.md (its ```sh blocks) against the demo server.
   add_test(NAME server_readme_examples

@@ -10,10 +10,9 @@ command -v clang-format >/dev/null || { echo "format: clang-format is not instal
 git rev-parse --is-inside-work-tree >/dev/null 2>&1 || { echo "format: not a git checkout: skipped" >&2; exit 77; }
 mapfile -t files < <(git ls-files '*.cc' '*.h')
 if [ "${1:-}" = --check ]; then
-  bad=()
-  for f in "${files[@]}"; do
-    clang-format --dry-run --Werror "$f" >/dev/null 2>&1 || bad+=("$f")
-  done
+  # One clang-format per file, on every core: the files that differ are the ones it fails on.
+  mapfile -t bad < <(printf '%s\0' "${files[@]}" | xargs -0 -P"$(nproc)" -I{} \
+    sh -c 'clang-format --dry-run --Werror "$1" >/dev/null 2>&1 || echo "$1"' _ {} | sort)
   if [ ${#bad[@]} -gt 0 ]; then
     echo "format: ${#bad[@]} of ${#files[@]} files differ from .clang-format (bash tools/format.sh fixes them):" >&2
     printf '  %s\n' "${bad[@]}" >&2

@@ -32,8 +32,6 @@
 //    that is wholly in memory, of a length it was told.
 #pragma once
 
-#include <httplib.h>
-
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -48,6 +46,7 @@
 #include <vector>
 
 #include "server/front_door.h"
+#include "server/httplib_include.h"
 
 namespace rtls::server {
 

@@ -1,7 +1,5 @@
 #include "server/http_server.h"
 
-#include <httplib.h>
-
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -14,6 +12,7 @@
 #include "db/error.h"
 #include "server/anchor_routes.h"
 #include "server/http_connections.h"
+#include "server/httplib_include.h"
 #include "server/omlox_wire.h"
 #include "server/routes.h"
 #include "server/wire.h"

@@ -9,10 +9,6 @@
 // shape go into docs/api/openapi.json.
 #pragma once
 
-// Project headers (Eigen, through core/) before httplib, whose <resolv.h> defines a `_res` macro
-// that breaks Eigen's headers included after it.
-#include <httplib.h>
-
 #include <chrono>
 #include <functional>
 #include <string>
@@ -20,6 +16,7 @@
 
 #include "server/http_connections.h"
 #include "server/http_server.h"
+#include "server/httplib_include.h"
 #include "server/query_params.h"
 #include "server/wire.h"
 

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <grp.h>
-#include <httplib.h>
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -19,7 +18,8 @@
 #include <utility>
 #include <vector>
 
-#include "test_harness.h"  // first: it orders Eigen before httplib
+#include "server/httplib_include.h"
+#include "test_harness.h"
 
 namespace rtls::server::testing {
 

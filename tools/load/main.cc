@@ -19,7 +19,6 @@
 //   feed closed); 2 bad options or no server; 3 nothing lost and no error, but 503s (overload);
 //   4 the run did not finish in time; 6 (--soak) memory grew or latency drifted.
 // core (Eigen) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen.
-#include <httplib.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -44,6 +43,7 @@
 #include <vector>
 
 #include "core/site.h"
+#include "server/httplib_include.h"
 #include "tools/load/histogram.h"
 #include "tools/load/proc_stats.h"
 #include "tools/load/ws_client.h"

@@ -546,6 +546,10 @@ struct Engine::Impl {
       have = true;
     }
     if (!have) return;
+    if (tag.item) {
+      fix.item_state = ItemStateName(tag.item->state());
+      fix.item_level = tag.item->level();
+    }
 
     const Vec2 xy = fix.pos.head<2>();
     if (const Zone* z = ZoneAt(site, xy)) fix.zone = z->id;

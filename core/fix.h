@@ -2,6 +2,7 @@
 // (CONTRACT.md section 3, "A Fix"). db/ stores it, server/ encodes it, tools/ evaluate it.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,11 @@ struct Fix {
   double residual = 0.0;              // RMS of the used measurements' residuals, metres
   FixSource source = FixSource::kRanges;
   bool filtered = false;  // true when the tracker (not the single-epoch solver) produced it
+  // Items only (v1.1 extension, docs/items.md): the item's state when the fix was made,
+  // "settling" | "at_rest" | "moving" ("" on any other tag's fix: no `item` in its JSON), and the
+  // shelf level it stood on (nullopt: none). Stored with the fix, so every read of it carries them.
+  std::string item_state;
+  std::optional<int> item_level;
 };
 
 }  // namespace rtls::core

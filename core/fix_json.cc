@@ -103,7 +103,24 @@ void AppendFixJson(const Fix& fix, std::string* out) {
   AppendJsonNumber(fix.residual, out);
   out->append(",\"source\":\"");
   out->append(FixSourceName(fix.source));
-  out->append(fix.filtered ? "\",\"filtered\":true}" : "\",\"filtered\":false}");
+  out->append(fix.filtered ? "\",\"filtered\":true" : "\",\"filtered\":false");
+  AppendFixItemJson(fix, out);
+  out->push_back('}');
+}
+
+void AppendFixItemJson(const Fix& fix, std::string* out) {
+  if (fix.item_state.empty()) return;
+  out->append(",\"item\":{\"state\":");
+  AppendJsonString(fix.item_state, out);
+  out->append(",\"level\":");
+  if (fix.item_level) {
+    char buf[16];
+    const auto res = std::to_chars(buf, buf + sizeof buf, *fix.item_level);
+    out->append(buf, res.ptr);
+  } else {
+    out->append("null");
+  }
+  out->push_back('}');
 }
 
 std::string FixToJson(const Fix& fix) {

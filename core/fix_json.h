@@ -2,6 +2,8 @@
 // answers and db/'s NDJSON export:
 //   {"tag":"agv-1","t":1765600000.125,"x":12.31,"y":7.02,"z":0.6,"cov":[0.0009,0.0001,0.0011],
 //    "zone":"Z1","anchors":5,"rejected":["BS4"],"residual":0.021,"source":"ranges","filtered":true}
+// An item's fix (Fix::item_state set) ends with "item":{"state":"at_rest","level":2} (level null
+// when none; docs/items.md).
 // v1.1: a fix solved in 3D (its covariance has a z variance, cov(2, 2) > 0) carries
 // "sigma_z" = sqrt(cov(2, 2)) right after "z"; a fix at a known height (z variance 0) has none.
 // Numbers are the shortest text that reads back to the same double (std::to_chars), so t keeps its
@@ -23,6 +25,9 @@ bool HasSigmaZ(const Fix& fix);
 // Appends the Fix's JSON object (no newline) to `out`.
 void AppendFixJson(const Fix& fix, std::string* out);
 std::string FixToJson(const Fix& fix);
+// The `,"item":{...}` member of an item's fix (nothing for another tag's), as AppendFixJson writes
+// it: for the other encoders of a Fix (the GeoJSON export's properties).
+void AppendFixItemJson(const Fix& fix, std::string* out);
 
 // Building blocks the encoders share: a JSON string with escapes, a number as described above.
 void AppendJsonString(std::string_view s, std::string* out);

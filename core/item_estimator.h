@@ -104,6 +104,7 @@ class ItemEstimator {
   double SolveHeight() const {
     return options_.height ? *options_.height : (have_z_ ? pos_.z() : options_.start_height);
   }
+  const std::optional<int>& level() const { return level_; }  // as Estimate()'s level
   const Mat3& covariance() const { return cov_; }  // of pos, m^2 (the dwell's: the kept links' CRB)
   int moves() const { return moves_; }
   int kept_links() const { return kept_; }  // links the last dwell solve used (clean ones)

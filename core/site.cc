@@ -431,6 +431,8 @@ Status ValidateSite(const Site& site) {
     if (!(std::isfinite(sh.height) && sh.height > 0.0)) {
       return Err(path + ".height", "expected a positive finite number");
     }
+    // The store keeps an item's level in 16 bits (db/track_chunk.h); no rack has a hundred.
+    if (sh.levels.size() > 256) return Err(path + ".levels", "expected at most 256 levels");
     for (size_t k = 0; k < sh.levels.size(); ++k) {
       const double h = sh.levels[k];
       if (!(std::isfinite(h) && h >= 0.0 && h < sh.height)) {

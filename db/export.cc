@@ -204,7 +204,9 @@ void AppendGeoJsonFeature(const core::Fix& fix, bool first, std::string* out) {
   core::AppendJsonNumber(fix.residual, out);
   out->append(",\"source\":\"");
   out->append(core::FixSourceName(fix.source));
-  out->append(fix.filtered ? "\",\"filtered\":true}}" : "\",\"filtered\":false}}");
+  out->append(fix.filtered ? "\",\"filtered\":true" : "\",\"filtered\":false");
+  core::AppendFixItemJson(fix, out);
+  out->append("}}");
 }
 
 void AppendGeoJsonEpilogue(std::string* out) { out->append("\n]}\n"); }

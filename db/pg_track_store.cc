@@ -63,6 +63,8 @@ CREATE TABLE IF NOT EXISTS items (
   x double precision NOT NULL, y double precision NOT NULL, z double precision NOT NULL,
   sigma double precision NOT NULL, since double precision NOT NULL,
   shelf text, zone text, updated double precision NOT NULL);
+ALTER TABLE items ADD COLUMN IF NOT EXISTS state text;
+ALTER TABLE items ADD COLUMN IF NOT EXISTS level integer;
 CREATE TABLE IF NOT EXISTS raw_reports (
   id bigserial PRIMARY KEY,
   recv_t double precision NOT NULL,
@@ -117,10 +119,11 @@ constexpr const char* kUpsertTagKind =
     "INSERT INTO tags (id, kind) VALUES ($1, $2) ON CONFLICT (id) DO UPDATE SET kind = "
     "excluded.kind";
 constexpr const char* kUpsertItem =
-    "INSERT INTO items (tag, x, y, z, sigma, since, shelf, zone, updated) VALUES ($1, $2, $3, $4, "
-    "$5, $6, $7, $8, $9) ON CONFLICT (tag) DO UPDATE SET x = excluded.x, y = excluded.y, z = "
-    "excluded.z, sigma = excluded.sigma, since = excluded.since, shelf = excluded.shelf, zone = "
-    "excluded.zone, updated = excluded.updated";
+    "INSERT INTO items (tag, x, y, z, sigma, since, shelf, zone, updated, state, level) VALUES "
+    "($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) ON CONFLICT (tag) DO UPDATE SET x = "
+    "excluded.x, y = excluded.y, z = excluded.z, sigma = excluded.sigma, since = excluded.since, "
+    "shelf = excluded.shelf, zone = excluded.zone, updated = excluded.updated, state = "
+    "excluded.state, level = excluded.level";
 constexpr const char* kCopyRaw = "COPY raw_reports (recv_t, tag, t, type, body) FROM STDIN";
 double WallClockNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -204,6 +207,8 @@ ItemRecord ReadItem(const pg::Result& res, int r) {
   item.shelf = std::string(res.Text(r, 6));
   item.zone = std::string(res.Text(r, 7));
   item.updated = res.Double(r, 8);
+  if (!res.IsNull(r, 9)) item.state = std::string(res.Text(r, 9));
+  if (!res.IsNull(r, 10)) item.level = static_cast<int>(res.Int(r, 10));
   return item;
 }
 
@@ -446,10 +451,12 @@ void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
       const std::string x = Num(item.pos.x()), y = Num(item.pos.y()), z = Num(item.pos.z()),
                         sigma = Num(item.sigma), since = Num(item.since),
                         updated = Num(item.updated);
+      const std::string level = item.level ? std::to_string(*item.level) : std::string();
       w.Exec(kUpsertItem,
              {item.tag.c_str(), x.c_str(), y.c_str(), z.c_str(), sigma.c_str(), since.c_str(),
               item.shelf.empty() ? nullptr : item.shelf.c_str(),
-              item.zone.empty() ? nullptr : item.zone.c_str(), updated.c_str()},
+              item.zone.empty() ? nullptr : item.zone.c_str(), updated.c_str(), item.state.c_str(),
+              item.level ? level.c_str() : nullptr},
              "upsert item");
     }
     const double recv_t = batch.recv_t != 0.0 ? batch.recv_t : wall;
@@ -559,9 +566,10 @@ std::optional<TagRecord> PgTrackStore::Tag(const std::string& id) {
 
 std::vector<ItemRecord> PgTrackStore::Items() {
   Impl::Lease lease(impl_.get());
-  pg::Result r =
-      lease->Exec("SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items ORDER BY tag",
-                  "list items");
+  pg::Result r = lease->Exec(
+      "SELECT tag, x, y, z, sigma, since, shelf, zone, updated, state, level FROM items ORDER BY "
+      "tag",
+      "list items");
   std::vector<ItemRecord> out;
   for (int i = 0; i < r.rows(); ++i) out.push_back(ReadItem(r, i));
   return out;
@@ -570,7 +578,8 @@ std::vector<ItemRecord> PgTrackStore::Items() {
 std::optional<ItemRecord> PgTrackStore::Item(const std::string& tag) {
   Impl::Lease lease(impl_.get());
   pg::Result r = lease->Exec(
-      "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items WHERE tag = $1",
+      "SELECT tag, x, y, z, sigma, since, shelf, zone, updated, state, level FROM items WHERE tag "
+      "= $1",
       {tag.c_str()}, "read item");
   if (r.rows() == 0) return std::nullopt;
   return ReadItem(r, 0);

@@ -27,6 +27,8 @@ namespace {
 //     machine, the writer thread saturated); a chunk per tag per few seconds makes writes nearly
 //     sequential, and a track answer is a copy of stored text. The v3 rows are converted by
 //     ConvertV3Tracks and the tracks table dropped (raw_reports, tags, items stay as they were).
+// v5: an item's state and level (contract v1.1) in its items row; rows written before read as
+//     at_rest with no level (what the server showed for them before).
 // Value columns are nullable: SQLite stores a bound NaN as NULL, and a NaN must not fail a batch.
 constexpr const char* kSteps[] = {
     nullptr,
@@ -95,6 +97,10 @@ CREATE TABLE track_log (
   id INTEGER PRIMARY KEY,
   data BLOB NOT NULL
 );
+)sql",
+    R"sql(
+ALTER TABLE items ADD COLUMN state TEXT;
+ALTER TABLE items ADD COLUMN level INTEGER;
 )sql",
 };
 static_assert(sizeof(kSteps) / sizeof(kSteps[0]) == kCurrentVersion + 1, "one step per version");
@@ -168,7 +174,8 @@ void ConvertV3Tracks(sqlite::Connection& conn) {
 
 // C++ work of a step, run after its SQL in the same transaction (nullptr: none).
 using StepFunction = void (*)(sqlite::Connection&);
-constexpr StepFunction kStepFunctions[] = {nullptr, nullptr, nullptr, nullptr, ConvertV3Tracks};
+constexpr StepFunction kStepFunctions[] = {nullptr, nullptr,         nullptr,
+                                           nullptr, ConvertV3Tracks, nullptr};
 static_assert(sizeof(kStepFunctions) / sizeof(kStepFunctions[0]) == kCurrentVersion + 1,
               "one entry per version");
 

@@ -7,7 +7,7 @@
 
 namespace rtls::db::schema {
 
-inline constexpr int kCurrentVersion = 4;
+inline constexpr int kCurrentVersion = 5;
 
 // 0 for a file without the schema_version table (new or not ours).
 int ReadVersion(sqlite::Connection& conn);

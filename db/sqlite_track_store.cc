@@ -71,9 +71,10 @@ constexpr const char* kTagIds = "SELECT id FROM tags ORDER BY id";
 constexpr const char* kTags = "SELECT id, kind, first_seen, last_seen FROM tags ORDER BY id";
 constexpr const char* kTag = "SELECT id, kind, first_seen, last_seen FROM tags WHERE id = ?1";
 constexpr const char* kItems =
-    "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items ORDER BY tag";
+    "SELECT tag, x, y, z, sigma, since, shelf, zone, updated, state, level FROM items ORDER BY tag";
 constexpr const char* kItem =
-    "SELECT tag, x, y, z, sigma, since, shelf, zone, updated FROM items WHERE tag = ?1";
+    "SELECT tag, x, y, z, sigma, since, shelf, zone, updated, state, level FROM items WHERE tag = "
+    "?1";
 
 TagRecord ReadTag(const Statement& s) {
   TagRecord tag;
@@ -93,6 +94,8 @@ ItemRecord ReadItem(const Statement& s) {
   item.shelf = std::string(s.ColumnText(6));
   item.zone = std::string(s.ColumnText(7));
   item.updated = s.ColumnDouble(8);
+  if (!s.ColumnIsNull(9)) item.state = std::string(s.ColumnText(9));
+  if (!s.ColumnIsNull(10)) item.level = static_cast<int>(s.ColumnInt(10));
   return item;
 }
 

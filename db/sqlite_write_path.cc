@@ -31,8 +31,8 @@ constexpr const char* kUpsertTagKind =
     "INSERT INTO tags (id, kind) VALUES (?1, ?2) ON CONFLICT (id) DO UPDATE SET kind = "
     "excluded.kind";
 constexpr const char* kUpsertItem =
-    "INSERT OR REPLACE INTO items (tag, x, y, z, sigma, since, shelf, zone, updated) "
-    "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)";
+    "INSERT OR REPLACE INTO items (tag, x, y, z, sigma, since, shelf, zone, updated, state, level) "
+    "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)";
 constexpr const char* kInsertRaw =
     "INSERT INTO raw_reports (recv_t, tag, t, type, body) VALUES (?1, ?2, ?3, ?4, ?5)";
 constexpr const char* kTagIds = "SELECT id FROM tags ORDER BY id";
@@ -208,6 +208,12 @@ void WritePath::Write(const WriteBatch* batches, std::size_t count, bool seal_al
       BindOptionalText(s, 7, item.shelf);
       BindOptionalText(s, 8, item.zone);
       s.Bind(9, item.updated);
+      s.Bind(10, std::string_view(item.state));
+      if (item.level) {
+        s.Bind(11, *item.level);
+      } else {
+        s.BindNull(11);
+      }
       s.Step();
     }
     const double recv_t = batch.recv_t != 0.0 ? batch.recv_t : wall;

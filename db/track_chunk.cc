@@ -6,13 +6,26 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <iterator>
 #include <limits>
+#include <string>
 
 #include "core/fix_json.h"
 #include "db/error.h"
 
 namespace rtls::db::chunk {
 namespace {
+
+// The item states a record names by number (index 0: none, not an item's fix).
+constexpr const char* kItemStates[] = {"", "settling", "at_rest", "moving"};
+
+// The number of an item state in a record; -1 for a name that is none of them.
+int ItemStateCode(const std::string& state) {
+  for (std::size_t i = 0; i < std::size(kItemStates); ++i) {
+    if (state == kItemStates[i]) return static_cast<int>(i);
+  }
+  return -1;
+}
 
 constexpr std::size_t kHeader = 1 + 4;      // format, n
 constexpr std::size_t kIndexEntry = 8 + 4;  // t, end
@@ -178,10 +191,21 @@ void AppendRecord(const core::Fix& f, std::string* out) {
   for (const std::string& id : f.rejected) PutName(id, 0xff, "rejected anchor id", out);
   Put(f.residual, out);
   Put(static_cast<std::uint8_t>(f.source), out);
-  // Bit 0: filtered; bit 1: a z variance follows (a fix solved in 3D, contract v1.1 sigma_z).
+  // Bit 0: filtered; bit 1: a z variance follows (a fix solved in 3D, contract v1.1 sigma_z);
+  // bit 2: an item's state and level follow.
   const bool zz = core::HasSigmaZ(f);
-  Put(static_cast<std::uint8_t>((f.filtered ? 1 : 0) | (zz ? 2 : 0)), out);
+  const int state = ItemStateCode(f.item_state);
+  if (state < 0) throw DbError(0, "cannot store the item state \"" + f.item_state + "\"");
+  const bool item = !f.item_state.empty();
+  Put(static_cast<std::uint8_t>((f.filtered ? 1 : 0) | (zz ? 2 : 0) | (item ? 4 : 0)), out);
   if (zz) Put(f.cov(2, 2), out);
+  if (item) {
+    if (f.item_level && (*f.item_level < 0 || *f.item_level > 0x7fff)) {
+      throw DbError(0, "cannot store the item level " + std::to_string(*f.item_level));
+    }
+    Put(static_cast<std::uint8_t>(state), out);
+    Put(static_cast<std::int16_t>(f.item_level ? *f.item_level : -1), out);
+  }
 }
 
 bool ReadRecord(std::string_view* in, core::Fix* f) {
@@ -207,7 +231,7 @@ bool ReadRecord(std::string_view* in, core::Fix* f) {
   }
   std::uint8_t source = 0, filtered = 0;
   if (!Take(in, &f->residual) || !Take(in, &source) || !Take(in, &filtered)) return false;
-  if (source > static_cast<std::uint8_t>(core::FixSource::kTdoa) || filtered > 3) return false;
+  if (source > static_cast<std::uint8_t>(core::FixSource::kTdoa) || filtered > 7) return false;
   f->source = static_cast<core::FixSource>(source);
   f->filtered = (filtered & 1) != 0;
   if (filtered & 2) {
@@ -216,6 +240,18 @@ bool ReadRecord(std::string_view* in, core::Fix* f) {
       return false;
     }
     f->cov(2, 2) = zz;
+  }
+  f->item_state.clear();
+  f->item_level.reset();
+  if (filtered & 4) {
+    std::uint8_t state = 0;
+    std::int16_t level = 0;
+    if (!Take(in, &state) || !Take(in, &level) || state < 1 || state >= std::size(kItemStates) ||
+        level < -1) {
+      return false;
+    }
+    f->item_state = kItemStates[state];
+    if (level >= 0) f->item_level = level;
   }
   return true;
 }
@@ -355,14 +391,28 @@ bool ParseFixJson(std::string_view json, core::Fix* f) {
   } else {
     return false;
   }
-  if (r.Lit(",\"filtered\":true}")) {
+  if (r.Lit(",\"filtered\":true")) {
     f->filtered = true;
-  } else if (r.Lit(",\"filtered\":false}")) {
+  } else if (r.Lit(",\"filtered\":false")) {
     f->filtered = false;
   } else {
     return false;
   }
-  return r.AtEnd();
+  f->item_state.clear();
+  f->item_level.reset();
+  if (r.Lit(",\"item\":{\"state\":")) {
+    if (!r.String(&f->item_state) || f->item_state.empty() || ItemStateCode(f->item_state) < 0 ||
+        !r.Lit(",\"level\":")) {
+      return false;
+    }
+    if (!r.Lit("null")) {
+      int level = -1;
+      if (!r.Int(&level) || level < 0 || level > 0x7fff) return false;
+      f->item_level = level;
+    }
+    if (!r.Lit("}")) return false;
+  }
+  return r.Lit("}") && r.AtEnd();
 }
 
 }  // namespace rtls::db::chunk

@@ -12,8 +12,10 @@
 //   same the live feed sent).
 //     u16 tag length | tag | f64 t, x, y, z, cov xx, xy, yy | u8 zone length | zone | i32 anchors |
 //     u8 rejected count | (u8 length | id) ... | f64 residual | u8 source | u8 flags [| f64 cov zz]
+//     [| u8 item state | i16 item level]
 //   flags bit 0: filtered; bit 1: the fix was solved in 3D and its z variance follows (v1.1
-//   sigma_z); records written before v1.1 have flags 0 or 1 and read as before.
+//   sigma_z); records written before v1.1 have flags 0 or 1 and read as before. Bit 2: an item's
+//   fix, its state (1 settling, 2 at_rest, 3 moving) and level (-1: none) follow.
 // Integers and doubles are little-endian (the file is not portable to a big-endian machine; the
 // format byte would say so if it ever had to be).
 // Every decoder checks every length against the bytes it has and returns false (never reads past
@@ -84,8 +86,9 @@ bool ReadRecord(std::string_view* in, core::Fix* fix);
 // Parses a text AppendFixJson wrote back into a Fix: tag, t, pos, cov xx/xy/yy and zz from the
 // optional sigma_z (the rest of the covariance is 0: the contract and the store keep the
 // horizontal part and the height's sigma), zone, anchors, rejected,
-// residual, source, filtered. `null` numbers read as NaN. False on anything else (it is the reader
-// of the store's own text, strict on purpose; not a general JSON parser).
+// residual, source, filtered, and an item's state and level. `null` numbers read as NaN. False on
+// anything else (it is the reader of the store's own text, strict on purpose; not a general JSON
+// parser).
 bool ParseFixJson(std::string_view json, core::Fix* fix);
 
 }  // namespace rtls::db::chunk

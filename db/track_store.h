@@ -30,11 +30,13 @@ struct TagRecord {
 struct ItemRecord {
   std::string tag;
   core::Vec3 pos = core::Vec3::Zero();
-  double sigma = 0.0;    // m, horizontal 1-sigma
-  double since = 0.0;    // s, start of the current dwell
-  std::string shelf;     // "" when none
-  std::string zone;      // "" when none
-  double updated = 0.0;  // s, when this estimate was made
+  double sigma = 0.0;             // m, horizontal 1-sigma
+  double since = 0.0;             // s, start of the current dwell
+  std::string shelf;              // "" when none
+  std::string zone;               // "" when none
+  double updated = 0.0;           // s, when this estimate was made
+  std::string state = "at_rest";  // CONTRACT v1.1: "settling" | "at_rest" | "moving"
+  std::optional<int> level;       // shelf level index (none: no shelf, or it lists no levels)
 };
 
 // One anchor report as received (only stored when the server enables raw reports).

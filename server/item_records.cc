@@ -12,6 +12,8 @@ db::ItemRecord ItemRecordOf(const std::string& tag, const core::ItemEstimate& it
   rec.shelf = item.shelf;
   rec.zone = item.zone;
   rec.updated = updated;
+  rec.state = item.state;
+  rec.level = item.level;
   return rec;
 }
 
@@ -22,6 +24,8 @@ core::ItemEstimate ItemEstimateOf(const db::ItemRecord& record) {
   est.since = record.since;
   est.shelf = record.shelf;
   est.zone = record.zone;
+  est.state = record.state;
+  est.level = record.level;
   return est;
 }
 

@@ -47,6 +47,11 @@ inline core::Fix SampleFix(const std::string& tag, double t, int i = 0) {
   f.residual = 0.021 + 0.001 * i;
   f.source = static_cast<core::FixSource>(i % 3);
   f.filtered = i % 2 == 0;
+  // Every fourth an item's fix (v1.1 extension: state and level), with and without a level.
+  if (i % 4 == 1) {
+    f.item_state = i % 8 == 1 ? "at_rest" : "moving";
+    if (i % 8 == 1) f.item_level = i % 3;
+  }
   return f;
 }
 
@@ -70,6 +75,8 @@ inline void ExpectSameFix(const core::Fix& a, const core::Fix& b, bool full_cov 
   EXPECT_EQ(a.residual, b.residual);
   EXPECT_EQ(a.source, b.source);
   EXPECT_EQ(a.filtered, b.filtered);
+  EXPECT_EQ(a.item_state, b.item_state) << a.tag;
+  EXPECT_EQ(a.item_level, b.item_level) << a.tag;
 }
 
 // Polls `condition` until it holds or `timeout` passes; returns whether it held.

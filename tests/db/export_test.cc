@@ -76,6 +76,10 @@ core::Fix FromJson(const nlohmann::json& j) {
              : source == "tdoa" ? core::FixSource::kTdoa
                                 : core::FixSource::kRanges;
   f.filtered = j.at("filtered").get<bool>();
+  if (j.contains("item")) {
+    f.item_state = j.at("item").at("state").get<std::string>();
+    if (!j.at("item").at("level").is_null()) f.item_level = j.at("item").at("level").get<int>();
+  }
   return f;
 }
 
@@ -100,8 +104,11 @@ TEST_F(ExportTest, NdjsonIsOneContractFixALineEqualToTheStoredTrack) {
   while (std::getline(in, line)) {
     ASSERT_LT(n, expected.size());
     const nlohmann::json j = nlohmann::json::parse(line);
-    // Exactly the contract's members; v1.1 adds sigma_z to a fix solved in 3D (cov zz > 0).
-    EXPECT_EQ(j.size(), core::HasSigmaZ(expected[n]) ? 13u : 12u) << line;
+    // Exactly the contract's members; v1.1 adds sigma_z to a fix solved in 3D (cov zz > 0), and
+    // the extension `item` to an item's fix.
+    EXPECT_EQ(j.size(), 12u + (core::HasSigmaZ(expected[n]) ? 1u : 0u) +
+                            (expected[n].item_state.empty() ? 0u : 1u))
+        << line;
     EXPECT_EQ(j.contains("sigma_z"), core::HasSigmaZ(expected[n])) << line;
     ExpectSameFix(FromJson(j), expected[n], /*full_cov=*/false);
     ++n;
@@ -141,7 +148,10 @@ TEST_F(ExportTest, CsvHasTheContractsHeaderAndOneRowPerFix) {
                  : f[11] == "tdoa" ? core::FixSource::kTdoa
                                    : core::FixSource::kRanges;
     got.filtered = f[12] == "true";
-    got.rejected = expected[i].rejected;  // CSV does not carry `rejected` (the contract's columns)
+    // CSV does not carry `rejected` or an item's state and level (the contract's columns).
+    got.rejected = expected[i].rejected;
+    got.item_state = expected[i].item_state;
+    got.item_level = expected[i].item_level;
     ExpectSameFix(got, expected[i], /*full_cov=*/false);
   }
 }

@@ -53,6 +53,8 @@ TEST(Schema, AVersionThreeFileIsConvertedToChunksWithEveryRow) {
     for (int i = 0; i < 151; ++i) {
       core::Fix f = testing::SampleFix(i < 150 ? "agv-1" : "agv-2", 1765600000.0 + 0.1 * i, i);
       f.cov(0, 2) = f.cov(1, 2) = f.cov(2, 0) = f.cov(2, 1) = f.cov(2, 2) = 0.0;
+      f.item_state.clear();  // v3 files are older than the items' state in a fix
+      f.item_level.reset();
       rows.push_back(f);
       std::string rejected;
       for (const std::string& id : f.rejected) rejected += (rejected.empty() ? "" : ",") + id;
@@ -100,10 +102,18 @@ TEST(Schema, AVersionOneFileIsMigratedAndKeepsItsRows) {
         "residual, source, filtered, recv_t) VALUES ('agv-1', 1765600000.5, 1.5, 2.5, 0.6, 0.01, "
         "0.002, 0.03, 'Z1', 4, 'BS2', 0.02, 'twr', 1, 1765600000.6);"
         "INSERT INTO tags (id, kind, first_seen, last_seen) VALUES "
-        "('agv-1', 'agv', 1765600000.5, 1765600000.5);",
+        "('agv-1', 'agv', 1765600000.5, 1765600000.5);"
+        "INSERT INTO items (tag, x, y, z, sigma, since, shelf, zone, updated) VALUES "
+        "('pallet-1', 1, 2, 0.5, 0.04, 1765600000, 'R01', NULL, 1765600001);",
         "test");
   }
   SqliteTrackStore store(path);
+  // v5: an item row from before has no state or level; it reads as at_rest with none.
+  const std::optional<ItemRecord> item = store.Item("pallet-1");
+  ASSERT_TRUE(item.has_value());
+  EXPECT_EQ(item->shelf, "R01");
+  EXPECT_EQ(item->state, "at_rest");
+  EXPECT_FALSE(item->level.has_value());
   EXPECT_EQ(store.SchemaVersion(), SqliteTrackStore::CurrentSchemaVersion());
   const TrackPage page = store.Track("agv-1", 0, 2e9, 10);
   ASSERT_EQ(page.points.size(), 1u);

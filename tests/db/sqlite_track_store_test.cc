@@ -234,6 +234,8 @@ TEST(SqliteTrackStore, ItemsAreReplacedByTheirLatestEstimate) {
   WriteBatch update;
   update.items.push_back(
       ItemRecord{"pallet-1", core::Vec3(1.1, 2, 0.5), 0.03, kT0 + 9, "R02", "", kT0 + 10});
+  update.items.back().state = "moving";
+  update.items.back().level = 3;
   store.Write(update);
   const std::vector<ItemRecord> items = store.Items();
   ASSERT_EQ(items.size(), 2u);
@@ -244,7 +246,11 @@ TEST(SqliteTrackStore, ItemsAreReplacedByTheirLatestEstimate) {
   EXPECT_EQ(items[0].shelf, "R02");
   EXPECT_EQ(items[0].zone, "");
   EXPECT_EQ(items[0].updated, kT0 + 10);
+  EXPECT_EQ(items[0].state, "moving");
+  EXPECT_EQ(items[0].level, 3);
   EXPECT_EQ(items[1].shelf, "");
+  EXPECT_EQ(items[1].state, "at_rest");
+  EXPECT_FALSE(items[1].level.has_value());
   ASSERT_TRUE(store.Item("pallet-2").has_value());
   EXPECT_EQ(store.Item("pallet-2")->sigma, 0.05);
   EXPECT_FALSE(store.Item("pallet-3").has_value());

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <string>
 
 #include "core/fix_json.h"
@@ -106,6 +107,61 @@ TEST(FixRecord, AFixSolvedIn3DKeepsItsHeightSigmaThroughRecordAndText) {
                             R"("zone":null,"anchors":0,"rejected":[],"residual":0,)"
                             R"("source":"ranges","filtered":false})",
                             &parsed));
+}
+
+// An item's fix carries its state and level (docs/items.md) through the record and the text; a
+// state that is none of the three, or a negative level, is refused by both readers.
+TEST(FixRecord, AnItemsStateAndLevelRoundTripThroughRecordAndText) {
+  for (const char* state : {"settling", "at_rest", "moving"}) {
+    for (const std::optional<int> level : {std::optional<int>(), std::optional<int>(0),
+                                           std::optional<int>(3), std::optional<int>(255)}) {
+      core::Fix f = SampleFix("pallet-1", kT0, 2);
+      f.item_state = state;
+      f.item_level = level;
+      std::string bytes;
+      AppendRecord(f, &bytes);
+      std::string_view in(bytes);
+      core::Fix back;
+      ASSERT_TRUE(ReadRecord(&in, &back));
+      EXPECT_TRUE(in.empty());
+      ExpectSameFix(back, f);
+      const std::string text = core::FixToJson(back);
+      const std::string want = std::string(R"(,"item":{"state":")") + state + R"(","level":)" +
+                               (level ? std::to_string(*level) : "null") + "}}";
+      ASSERT_GE(text.size(), want.size());
+      EXPECT_EQ(text.substr(text.size() - want.size()), want) << text;
+      core::Fix parsed;
+      ASSERT_TRUE(ParseFixJson(text, &parsed)) << text;
+      ExpectSameFix(parsed, f);
+      for (std::size_t n = 0; n < bytes.size(); ++n) {
+        std::string_view cut(bytes.data(), n);
+        EXPECT_FALSE(ReadRecord(&cut, &back)) << n;
+      }
+    }
+  }
+  // A fix of a tag that is not an item has no `item` member, and a parsed one clears it.
+  core::Fix plain = SampleFix("agv-1", kT0, 2);
+  EXPECT_EQ(core::FixToJson(plain).find("item"), std::string::npos);
+  core::Fix reused = SampleFix("pallet-1", kT0, 1);
+  ASSERT_FALSE(reused.item_state.empty());
+  ASSERT_TRUE(ParseFixJson(core::FixToJson(plain), &reused));
+  EXPECT_TRUE(reused.item_state.empty());
+  EXPECT_FALSE(reused.item_level.has_value());
+  // Refused: another state, a negative or fractional level, a missing level.
+  const std::string good = core::FixToJson(SampleFix("pallet-1", kT0, 1));
+  const std::size_t at = good.find(R"("item":)");
+  ASSERT_NE(at, std::string::npos) << good;
+  core::Fix parsed;
+  for (const char* item :
+       {R"("item":{"state":"flying","level":1}})", R"("item":{"state":"","level":1}})",
+        R"("item":{"state":"moving","level":-1}})", R"("item":{"state":"moving","level":1.5}})",
+        R"("item":{"state":"moving"}})"}) {
+    EXPECT_FALSE(ParseFixJson(good.substr(0, at) + item, &parsed)) << item;
+  }
+  core::Fix bad = SampleFix("pallet-1", kT0, 1);
+  bad.item_state = "flying";
+  std::string out;
+  EXPECT_THROW(AppendRecord(bad, &out), DbError);
 }
 
 TEST(FixRecord, ANameTooLongForItsLengthFieldIsAnError) {

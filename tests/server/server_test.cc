@@ -321,6 +321,68 @@ TEST(ServerHttp, ItemsAddTheirStaticEstimate) {
   }
 }
 
+// An item's state and level (contract v1.1) are stored: with each of its fixes (track, ndjson and
+// GeoJSON export carry them) and in its item record, which answers the tag after a restart.
+TEST(ServerHttp, AnItemsStateAndLevelAreStoredWithItsFixesAndAnswerAfterARestart) {
+  // The test site plus a shelf 0.3 m north of pallet-1 (at 14, 9, height 1.0) with levels at 0,
+  // 0.6 and 1.8 m: the item stands on level 1 (0.6 <= 1.0 < 1.8).
+  core::Site site = testing::TestSite();
+  site.shelves.push_back(core::Shelf{
+      "R1", {{13.0, 9.3}, {15.0, 9.3}, {15.0, 9.8}, {13.0, 9.8}}, 2.4, {0.0, 0.6, 1.8}});
+  testing::TempDir dir;
+  const std::string db = dir.path() + "/items.db";
+  json first_item;
+  {
+    TestServer server(Settings{}, db, site);
+    auto client = server.Client();
+    json body = json::array();
+    for (int i = 0; i < 20; ++i) body.push_back(RangesReport("pallet-1", kT0 + i, 14, 9));
+    ASSERT_EQ(Post(*client, body)->status, 202);
+    server.Settle();
+    first_item = Parse(client->Get("/api/v1/tags/pallet-1")).at("item");
+    ASSERT_TRUE(first_item.is_object()) << first_item.dump();
+    // 19 s at rest (rest_time 2 s): at_rest, on R1's level 1.
+    EXPECT_EQ(first_item.at("state"), "at_rest");
+    EXPECT_EQ(first_item.at("level"), 1);
+    EXPECT_EQ(first_item.at("shelf"), "R1");
+    server.Stop();
+  }
+  TestServer server(Settings{}, db, site);
+  auto client = server.Client();
+  // The engine has not seen the item since the restart: the answer is the stored record's.
+  const json item = Parse(client->Get("/api/v1/tags/pallet-1")).at("item");
+  ASSERT_TRUE(item.is_object()) << item.dump();
+  EXPECT_EQ(item, first_item);
+  // Every stored fix carries the state it was made in: the first settling, the last at_rest.
+  const json points = Track(*client, "pallet-1").at("points");
+  ASSERT_EQ(points.size(), 20u);
+  for (const json& p : points) {
+    ASSERT_TRUE(p.contains("item")) << p.dump();
+    EXPECT_EQ(p.at("item").at("level"), 1) << p.dump();
+  }
+  EXPECT_EQ(points.front().at("item").at("state"), "settling");
+  EXPECT_EQ(points.back().at("item").at("state"), "at_rest");
+  const auto nd = client->Get("/api/v1/export?tags=pallet-1&format=ndjson");
+  ASSERT_EQ(nd->status, 200);
+  std::istringstream lines(nd->body);
+  std::string line;
+  std::vector<json> exported;
+  while (std::getline(lines, line)) exported.push_back(json::parse(line));
+  ASSERT_EQ(exported.size(), 20u);
+  EXPECT_EQ(exported.back().at("item"), points.back().at("item"));
+  const auto geo = client->Get("/api/v1/export?tags=pallet-1&format=geojson");
+  ASSERT_EQ(geo->status, 200);
+  const json features = json::parse(geo->body).at("features");
+  ASSERT_EQ(features.size(), 20u);
+  EXPECT_EQ(features.back().at("properties").at("item"), points.back().at("item"));
+  // A stored fix of a tag that is not an item has none.
+  ASSERT_EQ(Post(*client, RangesReport("agv-1", kT0 + 30, 6, 6))->status, 202);
+  server.Settle();
+  const json agv = Track(*client, "agv-1").at("points");
+  ASSERT_EQ(agv.size(), 1u);
+  EXPECT_FALSE(agv[0].contains("item"));
+}
+
 TEST(ServerHttp, ExportRoundTripsInEveryFormatAndMatchesTheTrack) {
   TestServer server;
   auto client = server.Client();

@@ -3,10 +3,7 @@
 // timeouts (so a broken server fails a test instead of hanging it).
 #pragma once
 
-// Eigen (through core/) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks
-// Eigen's headers when they come after it.
 #include <gtest/gtest.h>
-#include <httplib.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -29,6 +26,7 @@
 
 #include "core/ranging.h"
 #include "core/site.h"
+#include "server/httplib_include.h"
 #include "server/server.h"
 
 namespace rtls::server::testing {
@@ -250,7 +248,10 @@ class ApiClient : public httplib::Client {
 // A real server on free ports with a db in its own temp folder.
 class TestServer {
  public:
-  explicit TestServer(Settings settings = {}, std::string db_path = "") {
+  // `site`: the server's site (TestSite() when none).
+  explicit TestServer(Settings settings = {}, std::string db_path = "",
+                      std::optional<core::Site> site = std::nullopt)
+      : site_(site ? std::move(*site) : TestSite()) {
     db_path_ = db_path.empty() ? dir_.path() + "/rtls.db" : std::move(db_path);
     settings.http.bind = "127.0.0.1";
     settings.web_root = settings.web_root.empty() ? dir_.path() + "/no-web" : settings.web_root;
@@ -260,7 +261,7 @@ class TestServer {
   void Start(const Settings& settings) {
     server_ = std::make_unique<Server>();
     ServerOptions options;
-    options.site = TestSite();
+    options.site = site_;
     options.db_path = db_path_;
     options.http_port = 0;
     options.ws_port = 0;
@@ -296,6 +297,7 @@ class TestServer {
 
  private:
   TempDir dir_;
+  core::Site site_;
   std::string db_path_;
   std::unique_ptr<Server> server_;
 };

@@ -240,28 +240,53 @@ bool ItemEstimator::TrySettle(double t) {
 }
 
 double ItemEstimator::MoveStatistic(const RangeObservation* ranges, int n, const int* ids) const {
-  std::array<double, kMaxAnchorsPerEpoch> z2;
+  // Per tested link: its clipped z and the direction its range changes with a horizontal
+  // displacement (the unit vector from its anchor, scaled by 1 / its standard deviation).
+  std::array<Vec2, kMaxAnchorsPerEpoch> j;
+  std::array<double, kMaxAnchorsPerEpoch> z;
   int k = 0;
-  const double clip2 = options_.z_clip * options_.z_clip;
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < n && k < kMaxAnchorsPerEpoch; ++i) {
     const int id = ids ? ids[i] : -1;
     for (const Link& l : links_) {
       const bool same = ids ? l.id == id : l.anchor == ranges[i].anchor;
       if (!same) continue;
-      if (l.n >= options_.test_min_n) {
-        const double s = l.Spread(0.5 * options_.range_sigma);
-        const double z = (ranges[i].range - l.mean) / (s * std::sqrt(1.0 + 1.0 / l.n));
-        if (k < kMaxAnchorsPerEpoch) z2[static_cast<size_t>(k++)] = std::min(z * z, clip2);
+      const Vec3 d = pos_ - l.anchor;
+      const double dist = d.norm();
+      if (l.n >= options_.test_min_n && dist > 1e-6) {
+        const double s = l.Spread(0.5 * options_.range_sigma) * std::sqrt(1.0 + 1.0 / l.n);
+        z[static_cast<size_t>(k)] =
+            Clamp((ranges[i].range - l.mean) / s, -options_.z_clip, options_.z_clip);
+        j[static_cast<size_t>(k)] = d.head<2>() / (dist * s);
+        ++k;
       }
       break;
     }
   }
-  if (k < 2) return 0.0;
-  // The lower median of the links' z^2 (a move shifts most links, a reflection one or two), in
-  // units of chi^2(1)'s median (0.455): ~1 at rest.
-  const auto mid = z2.begin() + (k - 1) / 2;
-  std::nth_element(z2.begin(), mid, z2.begin() + k);
-  return *mid / 0.455 - 1.0;
+  if (k < 3) return 0.0;
+  // The displacement test: the chi^2 the best horizontal displacement explains,
+  // T = b^T A^-1 b with A = sum j j^T, b = sum j z (~ chi^2(2) at rest). A move shifts the links
+  // coherently; a reflection shifts one. So the statistic is the smallest T with one link left
+  // out: no single link can raise it.
+  Mat2 a = Mat2::Zero();
+  Vec2 b = Vec2::Zero();
+  for (int i = 0; i < k; ++i) {
+    a += j[static_cast<size_t>(i)] * j[static_cast<size_t>(i)].transpose();
+    b += j[static_cast<size_t>(i)] * z[static_cast<size_t>(i)];
+  }
+  double t_min = 1e300;
+  for (int i = 0; i < k; ++i) {
+    const Vec2& ji = j[static_cast<size_t>(i)];
+    const Mat2 ai = a - ji * ji.transpose();
+    const Vec2 bi = b - ji * z[static_cast<size_t>(i)];
+    const double det = ai.determinant();
+    // Without link i the others may not see a displacement at all (too few, in one line): that
+    // leave-one-out says nothing, and the others decide.
+    if (!(det > 1e-9 * ai.trace() * ai.trace())) continue;
+    Mat2 inv;
+    inv << ai(1, 1), -ai(0, 1), -ai(1, 0), ai(0, 0);
+    t_min = std::min(t_min, bi.dot(inv * bi) / det);
+  }
+  return t_min < 1e300 ? t_min : 0.0;
 }
 
 ItemEstimator::Link* ItemEstimator::FindOrAddLink(int id, const Vec3& anchor, double t) {
@@ -317,11 +342,17 @@ void ItemEstimator::Solve() {
   since_solve_ = 0;
   CheckLineOfSight();
   const double floor = 0.5 * options_.range_sigma;
-  // Clean: enough ranges, no rack in the way, rarely hinted, not found biased.
+  // Clean: enough ranges, rarely hinted, not found biased, and no rack in the way, or a rack whose
+  // ranges stay as tight as the radio's (its direct path gets through the goods, delayed by
+  // centimetres, not a reflection's decimetres): such a link is tested like a line-of-sight one,
+  // and the residual test below drops it if its delay shows.
   const auto usable = [](const Link& l) { return l.n >= 3; };
+  const double tight = options_.tight_spread * options_.range_sigma;
   const auto clean = [&](const Link& l) {
-    return usable(l) && !l.blocked && !l.biased &&
-           !(l.hints > options_.hint_share * static_cast<double>(l.n));
+    if (!usable(l) || l.biased || l.hints > options_.hint_share * static_cast<double>(l.n)) {
+      return false;
+    }
+    return !l.blocked || (l.n >= options_.tight_min_n && l.Spread(floor) <= tight);
   };
   int n_clean = 0, n_usable = 0;
   double zmax = 1e300;

@@ -11,15 +11,18 @@
 // `solve_every` epochs: the cost per report is O(links), whatever the dwell's length.
 //
 // NLOS per link: a link whose straight path crosses a rack (LosIndex, rechecked when the estimate
-// moves), whose receiver hints NLOS (rssi - fp_rssi) on more than `hint_share` of its ranges, or
-// whose mean stays biased against the fit of the others (> bias_z standard errors and > bias_min)
-// is dropped while enough clean links remain (3 for x, y; 4 for x, y, z), else kept with the
-// sigma of a biased link (nlos_sigma, which does not shrink with n).
+// moves) unless its ranges stay as tight as the radio's, whose receiver hints NLOS (rssi -
+// fp_rssi) on more than `hint_share` of its ranges, or whose mean stays biased against the fit of
+// the others (> bias_z standard errors and > bias_min) is dropped while enough clean links remain
+// (3 for x, y; 4 for x, y, z), else kept with the sigma of a biased link (nlos_sigma, which does
+// not shrink with n).
 //
 // Moves: a CUSUM on each epoch's ranges against their links' own dwell means (not against the
-// position fit, so a biased but steady NLOS link still testifies):
-//   g = lower median_i of min(((r_i - m_i) / s_i)^2, z_clip^2) / 0.455 - 1 (0.455: chi^2(1)'s
-//   median, so g ~ 0 at rest; a median, as a move shifts most links and a reflection one or two),
+// position fit, so a biased but steady NLOS link still testifies). With z_i = (r_i - m_i) / s_i
+// (clipped to +-z_clip) and j_i the horizontal unit vector from link i's anchor over s_i, the
+// chi^2 that the best horizontal displacement d explains, z_i ~ j_i . d, is
+//   T = b^T A^-1 b,  A = sum_i j_i j_i^T,  b = sum_i j_i z_i      (~ chi^2(2) at rest);
+//   g = min over i of T without link i (a move shifts the links coherently, a reflection one),
 //   S = max(0, S + g - drift), move: S > h.
 // A moved item is `moving` (its single-epoch fixes); it gets a new dwell once its fixes of the last
 // `settle_time` s agree with their mean. States: settling (a dwell younger than rest_time s),
@@ -50,11 +53,11 @@ struct ItemEstimatorOptions {
   double start_height = 1.0;     // m, z to start from without a declared height
   bool solve_height = true;      // without a declared height, the dwell solves z as well
   double range_sigma = 0.05;     // m, one range's sigma (the site's radio)
-  // Move test.
-  double cusum_drift = 1.0;
-  double cusum_threshold = 12.0;
+  // Move test (see the top of the file): the displacement statistic's CUSUM.
+  double cusum_drift = 6.0;
+  double cusum_threshold = 24.0;
   double z_clip = 6.0;
-  int test_min_n = 3;  // a link's ranges before it testifies
+  int test_min_n = 5;  // a link's ranges before it testifies (fewer: its spread is a guess)
   // Settling after a move.
   double settle_time = 1.0;  // s of consistent fixes that start a dwell
   int settle_min_fixes = 3;
@@ -62,11 +65,15 @@ struct ItemEstimatorOptions {
   double sigma_floor = 0.05;  // m added to a fix's covariance in that test
   double rest_time = 2.0;     // s of dwell before the item is at_rest
   // The dwell's solve.
-  int young_epochs = 20;       // solve every epoch for the dwell's first epochs
-  int solve_every = 10;        // then every this many epochs
-  int max_links = 24;          // links remembered per dwell (the least recently heard goes)
-  double nlos_sigma = 0.3;     // m, sigma of a suspect link kept for want of clean ones
-  double hint_share = 0.5;     // share of hinted ranges that makes a link suspect
+  int young_epochs = 20;    // solve every epoch for the dwell's first epochs
+  int solve_every = 10;     // then every this many epochs
+  int max_links = 24;       // links remembered per dwell (the least recently heard goes)
+  double nlos_sigma = 0.3;  // m, sigma of a suspect link kept for want of clean ones
+  double hint_share = 0.5;  // share of hinted ranges that makes a link suspect
+  // A link through a rack counts as clean once it has tight_min_n ranges whose spread is at most
+  // tight_spread x range_sigma (the direct path gets through; the residual test judges its delay).
+  double tight_spread = 1.5;
+  int tight_min_n = 10;
   double bias_z = 5.0;         // standard errors of a link's mean residual that make it biased
   double bias_min = 0.03;      // m, and at least this much
   double bias_floor = 0.01;    // m added to a mean's standard error in the bias test

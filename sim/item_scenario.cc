@@ -9,6 +9,7 @@
 #include "core/item_estimate.h"
 #include "core/item_estimator.h"
 #include "core/site_geometry.h"
+#include "core/toa_solver.h"
 #include "sim/simulator.h"
 
 namespace rtls::sim {
@@ -82,7 +83,12 @@ ItemScenarioResult RunItemScenario(const core::Site& site_in, const ItemScenario
   const double tolerance = options.engine.item.level_tolerance;
 
   std::unordered_map<std::string, ItemTrack> tracks;
-  std::vector<double> rest_err;
+  std::vector<double> rest_err, base_err;
+  std::unordered_map<std::string, core::Vec3> anchor_pos;
+  for (const core::Anchor& a : site.anchors) anchor_pos[a.id] = a.pos;
+  core::SolverOptions plain;
+  plain.rejection = core::OutlierRejection::kNone;
+  std::vector<core::RangeObservation> obs;
   std::unordered_map<std::string, double> item_worst;
   std::unordered_map<std::string, std::vector<std::pair<std::string, double>>> enters;
   double sum_z2 = 0.0;
@@ -152,6 +158,21 @@ ItemScenarioResult RunItemScenario(const core::Site& site_in, const ItemScenario
       if (truth_moving || r.t - tr.rest_since < options.settled_after) continue;
       const double err = (est->pos.head<2>() - truth).norm();
       rest_err.push_back(err);
+      if (const auto* e = std::get_if<core::RangeEpoch>(&r.m)) {
+        obs.clear();
+        for (const core::Range& g : e->ranges) {
+          const auto a = anchor_pos.find(g.anchor);
+          if (a == anchor_pos.end()) continue;
+          core::RangeObservation o;
+          o.anchor = a->second;
+          o.range = g.d;
+          o.sigma = site.radio.range_sigma;
+          obs.push_back(o);
+        }
+        const core::Solution gn =
+            core::SolveToa2D(obs.data(), static_cast<int>(obs.size()), r.true_pos.z(), plain);
+        if (gn.ok()) base_err.push_back((gn.pos.head<2>() - truth).norm());
+      }
       double& worst = item_worst[r.tag];
       worst = std::max(worst, err);
       sum_z2 += (est->pos.z() - r.true_pos.z()) * (est->pos.z() - r.true_pos.z());
@@ -179,6 +200,13 @@ ItemScenarioResult RunItemScenario(const core::Site& site_in, const ItemScenario
     res.rest_p95 = Quantile(rest_err, 0.95);
     res.rest_max = *std::max_element(rest_err.begin(), rest_err.end());
     res.shelf_right = static_cast<double>(shelf_ok) / static_cast<double>(rest_err.size());
+  }
+  res.baseline_samples = static_cast<int>(base_err.size());
+  if (!base_err.empty()) {
+    double s2 = 0.0;
+    for (double e : base_err) s2 += e * e;
+    res.baseline_rmse = std::sqrt(s2 / static_cast<double>(base_err.size()));
+    res.baseline_p95 = Quantile(base_err, 0.95);
   }
   if (res.level_samples > 0) res.level_right = static_cast<double>(level_ok) / res.level_samples;
   res.nlos_share = links > 0 ? static_cast<double>(nlos_links) / links : 0.0;

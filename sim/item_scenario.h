@@ -53,6 +53,11 @@ struct ItemScenarioResult {
   double rest_rmse_z = 0.0;  // m, height (solved z against the true z)
   double rest_p95 = 0.0;     // m, horizontal
   double rest_max = 0.0;     // m, horizontal
+  // The baseline at the same samples: each epoch's own plain Gauss-Newton fix (SolveToa2D at the
+  // true height, no outlier rejection), m horizontal; epochs it could not solve are not counted.
+  double baseline_rmse = 0.0;
+  double baseline_p95 = 0.0;
+  int baseline_samples = 0;
   double shelf_right = 0.0;  // share of samples with the truth's shelf
   double level_right = 0.0;  // share of samples (on shelves with levels >= 0.4 m apart)
   int level_samples = 0;

@@ -173,6 +173,44 @@ TEST(ItemEstimator, DropsLinksThroughARackTheSiteGeometryKnows) {
   EXPECT_EQ(item.Estimate()->shelf, "R1");
 }
 
+TEST(ItemEstimator, KeepsALinkThroughARackWhoseRangesStayAsTightAsTheRadios) {
+  // The same rack hides the three west anchors, but its goods only delay their direct path by
+  // ~1 cm (no reflection): their ranges are as tight as line of sight, so after tight_min_n ranges
+  // they count as clean (the residual test would drop them if their delay showed) and all eight
+  // links are kept.
+  Site site;
+  site.anchors.clear();
+  Shelf rack;
+  rack.id = "R1";
+  rack.polygon = {{4, -1}, {5, -1}, {5, 9}, {4, 9}};
+  rack.height = 5.5;
+  site.shelves.push_back(rack);
+  const LosIndex los(site);
+  const Vec3 truth(6.0, 4.0, kHeight);
+  std::vector<double> bias;
+  for (const Vec3& a : HallAnchors()) bias.push_back(los.Blocked(a, truth) ? 0.01 : 0.0);
+  std::mt19937_64 rng(7);
+  ItemEstimator item(Declared(), &site, &los);
+  for (int k = 0; k < 200; ++k) {
+    const auto obs = Epoch(truth, HallAnchors(), &rng, bias);
+    item.Push(0.1 * k, Fix(obs), obs.data(), static_cast<int>(obs.size()));
+  }
+  EXPECT_EQ(item.kept_links(), 8);
+  // 200 epochs of 8 links: the bound is ~1.6 mm a coordinate; the 1 cm delays move it by less.
+  EXPECT_LT((item.Estimate()->pos - truth).head<2>().norm(), 0.01);
+  // The same links with a reflection's spread (an exponential excess of 0.3 m mean) stay out.
+  std::exponential_distribution<double> udp(1.0 / 0.3);
+  ItemEstimator spread(Declared(), &site, &los);
+  for (int k = 0; k < 200; ++k) {
+    std::vector<double> excess;
+    for (double b : bias) excess.push_back(b > 0.0 ? udp(rng) : 0.0);
+    const auto obs = Epoch(truth, HallAnchors(), &rng, excess);
+    spread.Push(0.1 * k, Fix(obs), obs.data(), static_cast<int>(obs.size()));
+  }
+  EXPECT_EQ(spread.kept_links(), 5);
+  EXPECT_LT((spread.Estimate()->pos - truth).head<2>().norm(), 0.01);
+}
+
 TEST(ItemEstimator, FlagsAMoveWithinTwoSecondsAndPlacesTheItemAgainWithinFiveOfStopping) {
   // 30 s at A, carried at up to 1.2 m/s (1 m/s^2) to B 6 m away, 30 s at B; 2 Hz, with a steady
   // 0.3 m NLOS excess on one link at A and on another at B (biased but steady links still testify).

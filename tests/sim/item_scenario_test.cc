@@ -35,18 +35,23 @@ TEST(ItemScenario, ItemsBehindRacksAreRightAtRestAndTheirMovesAreCaughtAndPlaced
   const ItemScenarioResult r = RunItemScenario(DemoWarehouse(), o);
   std::printf(
       "items %d, reports %d, NLOS links %.1f %%; at rest RMSE %.4f m (z %.4f), p95 %.4f, "
+      "per-epoch Gauss-Newton RMSE %.4f, "
       "shelf %.3f, level %.3f; moves %zu, unflagged %d, unplaced %d, flag <= %.2f s, "
       "place <= %.2f s, false %d, missing %d\n",
-      r.items, r.reports, 100 * r.nlos_share, r.rest_rmse, r.rest_rmse_z, r.rest_p95, r.shelf_right,
-      r.level_right, r.moves.size(), r.moves_unflagged, r.moves_unplaced, r.max_flag_latency,
-      r.max_place_latency, r.false_moves, r.missing_item);
+      r.items, r.reports, 100 * r.nlos_share, r.rest_rmse, r.rest_rmse_z, r.rest_p95,
+      r.baseline_rmse, r.shelf_right, r.level_right, r.moves.size(), r.moves_unflagged,
+      r.moves_unplaced, r.max_flag_latency, r.max_place_latency, r.false_moves, r.missing_item);
   ASSERT_EQ(r.items, 200);
   // The scenario is behind racks: a good share of the links cross one.
   EXPECT_GT(r.nlos_share, 0.1);
   ASSERT_GT(r.rest_samples, 10000);
-  // Issue 14 asks for 5 cm; this branch reaches ~10 cm RMSE (p95 ~24 cm: items whose clean links
-  // lie nearly in one line; docs/items.md). The bound asserted is what it reaches, with margin.
-  EXPECT_LE(r.rest_rmse, 0.15);
+  // Issue 14 asks for 5 cm. This seed reaches 6.2 cm RMSE, p95 5.4 cm (docs/items.md: the rest
+  // is a few items whose only line-of-sight link is one wall anchor); seeds 1, 2, 3, 6 reach
+  // 3.1-5.0 cm. The bound asserted is what seed 14 reaches, with margin; the p95 is the target's.
+  EXPECT_LE(r.rest_rmse, 0.08);
+  EXPECT_LE(r.rest_p95, 0.06);
+  // Better than each epoch's own plain Gauss-Newton fix, by far.
+  EXPECT_LT(r.rest_rmse, 0.5 * r.baseline_rmse);
   EXPECT_GE(r.shelf_right, 0.95);
   EXPECT_GE(r.level_right, 0.90);
   EXPECT_GE(r.end_shelf_right, 0.95);

@@ -86,6 +86,9 @@ int main(int argc, char** argv) {
       100.0 * r.nlos_share);
   std::printf("at rest (>= %.0f s): %d samples, RMSE %.4f m (z %.4f m), p95 %.4f m, max %.3f m\n",
               o.settled_after, r.rest_samples, r.rest_rmse, r.rest_rmse_z, r.rest_p95, r.rest_max);
+  std::printf(
+      "  baseline, each epoch's plain Gauss-Newton fix: %d samples, RMSE %.4f m, p95 %.4f m\n",
+      r.baseline_samples, r.baseline_rmse, r.baseline_p95);
   std::printf("  right shelf %.2f %%, right level %.2f %% (%d samples on levels >= 0.4 m apart)\n",
               100.0 * r.shelf_right, 100.0 * r.level_right, r.level_samples);
   std::printf(

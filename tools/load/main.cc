@@ -18,7 +18,6 @@
 //   (transport failure, an answer other than 202/503, a rejected report, a failed query, the live
 //   feed closed); 2 bad options or no server; 3 nothing lost and no error, but 503s (overload);
 //   4 the run did not finish in time; 6 (--soak) memory grew or latency drifted.
-// core (Eigen) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen.
 #include <sys/resource.h>
 #include <unistd.h>
 

@@ -252,7 +252,8 @@ double ItemEstimator::MoveStatistic(const RangeObservation* ranges, int n, const
       if (!same) continue;
       const Vec3 d = pos_ - l.anchor;
       const double dist = d.norm();
-      if (l.n >= options_.test_min_n && dist > 1e-6) {
+      const int min_n = l.blocked ? options_.test_min_n_blocked : options_.test_min_n;
+      if (l.n >= min_n && dist > 1e-6) {
         const double s = l.Spread(0.5 * options_.range_sigma) * std::sqrt(1.0 + 1.0 / l.n);
         z[static_cast<size_t>(k)] =
             Clamp((ranges[i].range - l.mean) / s, -options_.z_clip, options_.z_clip);

@@ -57,7 +57,10 @@ struct ItemEstimatorOptions {
   double cusum_drift = 6.0;
   double cusum_threshold = 24.0;
   double z_clip = 6.0;
-  int test_min_n = 5;  // a link's ranges before it testifies (fewer: its spread is a guess)
+  int test_min_n = 3;  // a link's ranges before it testifies
+  // The same for a link through a rack: a reflection's spread shows only after a few ranges, and
+  // before that a reflected range would count as a move.
+  int test_min_n_blocked = 5;
   // Settling after a move.
   double settle_time = 1.0;  // s of consistent fixes that start a dwell
   int settle_min_fixes = 3;

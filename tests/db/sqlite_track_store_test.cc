@@ -228,14 +228,14 @@ TEST(SqliteTrackStore, ItemsAreReplacedByTheirLatestEstimate) {
   TempDir dir;
   SqliteTrackStore store(dir.File("t.db"));
   WriteBatch b;
-  b.items.push_back(ItemRecord{"pallet-1", core::Vec3(1, 2, 0.5), 0.04, kT0, "R01", "Z1", kT0});
-  b.items.push_back(ItemRecord{"pallet-2", core::Vec3(3, 4, 0.5), 0.05, kT0, "", "", kT0});
+  b.items.push_back(
+      ItemRecord{"pallet-1", core::Vec3(1, 2, 0.5), 0.04, kT0, "R01", "Z1", kT0, "settling", 0});
+  b.items.push_back(ItemRecord{"pallet-2", core::Vec3(3, 4, 0.5), 0.05, kT0, "", "", kT0, "at_rest",
+                               std::nullopt});
   store.Write(b);
   WriteBatch update;
-  update.items.push_back(
-      ItemRecord{"pallet-1", core::Vec3(1.1, 2, 0.5), 0.03, kT0 + 9, "R02", "", kT0 + 10});
-  update.items.back().state = "moving";
-  update.items.back().level = 3;
+  update.items.push_back(ItemRecord{"pallet-1", core::Vec3(1.1, 2, 0.5), 0.03, kT0 + 9, "R02", "",
+                                    kT0 + 10, "moving", 3});
   store.Write(update);
   const std::vector<ItemRecord> items = store.Items();
   ASSERT_EQ(items.size(), 2u);

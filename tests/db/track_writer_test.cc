@@ -257,7 +257,8 @@ TEST(TrackWriter, ItemsTagsAndRawReportsGoThroughTheSameQueue) {
   WriteBatch b;
   b.fixes = Fixes("pallet-1", 2);
   b.tags.push_back(TagRecord{"pallet-1", "item", 0, 0});
-  b.items.push_back(ItemRecord{"pallet-1", core::Vec3(1, 2, 0), 0.05, kT0, "R01", "Z1", kT0});
+  b.items.push_back(
+      ItemRecord{"pallet-1", core::Vec3(1, 2, 0), 0.05, kT0, "R01", "Z1", kT0, "at_rest", 1});
   b.raw.push_back(RawReport{0, "pallet-1", kT0, "ranges", R"({"type":"ranges"})"});
   ASSERT_TRUE(writer.TryEnqueue(std::move(b)));
   ASSERT_TRUE(writer.Flush(10s));

@@ -309,6 +309,8 @@ TEST(PgTrackStore, TagKindsItemsAndRawReportsRoundTrip) {
     item.since = kT0 - 5;
     item.shelf = "R1";
     item.updated = kT0;
+    item.state = "moving";
+    item.level = 2;
     b.items.push_back(item);
     b.raw.push_back(RawReport{kT0, "agv-1", kT0, "ranges", "{\"tag\":\"agv-1\",\"x\":\"a\tb\"}"});
     pg.Write(b);
@@ -328,6 +330,8 @@ TEST(PgTrackStore, TagKindsItemsAndRawReportsRoundTrip) {
   EXPECT_EQ(items[0].pos, core::Vec3(1.5, 2.25, 0.75));
   EXPECT_EQ(items[0].shelf, "R1");
   EXPECT_EQ(items[0].zone, "");
+  EXPECT_EQ(items[0].state, "moving");
+  EXPECT_EQ(items[0].level, 2);
   ASSERT_TRUE(pg.Item("shelf-item"));
   EXPECT_EQ(pg.Item("shelf-item")->sigma, 0.12);
   // The raw report is retained until its recv_t is past the cutoff.

@@ -32,10 +32,6 @@
 //    that is wholly in memory, of a length it was told.
 #pragma once
 
-#include <httplib.h>
-// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
-#undef _res
-
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -50,6 +46,7 @@
 #include <vector>
 
 #include "server/front_door.h"
+#include "server/httplib_include.h"
 
 namespace rtls::server {
 

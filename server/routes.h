@@ -9,22 +9,16 @@
 // shape go into docs/api/openapi.json.
 #pragma once
 
-// Project headers (Eigen, through core/) before httplib, whose <resolv.h> defines a `_res` macro
-// that breaks Eigen's headers included after it (clang-format off: it would sort httplib first).
-// clang-format off
-#include "server/http_server.h"
-#include "server/query_params.h"
-#include "server/wire.h"
-
-#include <httplib.h>
-// clang-format on
-
 #include <chrono>
 #include <functional>
 #include <string>
 #include <string_view>
 
 #include "server/http_connections.h"
+#include "server/http_server.h"
+#include "server/httplib_include.h"
+#include "server/query_params.h"
+#include "server/wire.h"
 
 namespace rtls::server {
 

@@ -17,18 +17,6 @@
 // Deterministic data (no random numbers): N rows over N / 36000 tags, 10 Hz, interleaved by time.
 // --tags spreads them over more tags (10000: a large warehouse's write pattern; the query section
 // then reads one tag's whole track, shorter than an hour).
-// Project headers (Eigen) before httplib, whose <resolv.h> defines a `_res` macro.
-// clang-format off
-#include "core/fix_json.h"
-#include "db/export.h"
-#include "db/track_json.h"
-#include "db/open_track_store.h"
-#include "db/sqlite_track_store.h"
-#include "db/track_writer.h"
-#include "server/wire.h"
-
-#include <httplib.h>
-// clang-format on
 #include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -48,6 +36,15 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "core/fix_json.h"
+#include "db/export.h"
+#include "db/open_track_store.h"
+#include "db/sqlite_track_store.h"
+#include "db/track_json.h"
+#include "db/track_writer.h"
+#include "server/httplib_include.h"
+#include "server/wire.h"
 
 namespace {
 

@@ -3,14 +3,7 @@
 // front door's probes with the process's own RSS and file limits (front_door_probe_test.cc).
 #pragma once
 
-// clang-format off
-#include "test_harness.h"  // first: it orders Eigen before httplib
-// clang-format on
-
 #include <grp.h>
-#include <httplib.h>
-// <resolv.h> (through httplib) defines `_res`, which breaks Eigen's headers included after it.
-#undef _res
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -24,6 +17,9 @@
 #include <thread>
 #include <utility>
 #include <vector>
+
+#include "server/httplib_include.h"
+#include "test_harness.h"
 
 namespace rtls::server::testing {
 

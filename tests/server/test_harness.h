@@ -3,16 +3,6 @@
 // timeouts (so a broken server fails a test instead of hanging it).
 #pragma once
 
-// Eigen (through core/) before httplib: httplib pulls in <resolv.h>, whose `_res` macro breaks
-// Eigen's headers when they come after it.
-// clang-format off
-#include "core/ranging.h"
-#include "core/site.h"
-#include "server/server.h"
-
-#include <httplib.h>
-// clang-format on
-
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -34,6 +24,11 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "core/ranging.h"
+#include "core/site.h"
+#include "server/httplib_include.h"
+#include "server/server.h"
 
 namespace rtls::server::testing {
 

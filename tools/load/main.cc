@@ -43,15 +43,10 @@
 #include <vector>
 
 #include "core/site.h"
+#include "server/httplib_include.h"
 #include "tools/load/histogram.h"
 #include "tools/load/proc_stats.h"
 #include "tools/load/ws_client.h"
-
-// After Eigen (core/site.h): httplib's <resolv.h> defines a `_res` macro that breaks Eigen's
-// headers included after it (clang-format off: it would sort httplib first).
-// clang-format off
-#include <httplib.h>
-// clang-format on
 
 #ifndef RTLS_CONFIG_DIR
 #define RTLS_CONFIG_DIR "config"

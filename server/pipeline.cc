@@ -340,9 +340,7 @@ void Pipeline::Observe(const core::EngineOutput& output) {
       if (inserted) {
         // The site's kind (the engine that knows an item's state is on another node).
         core::TagKind kind = core::TagKind::kUnknown;
-        for (const core::TagInfo& t : impl_->site.tags) {
-          if (t.id == f.tag) kind = t.kind;
-        }
+        if (const core::TagInfo* info = impl_->Site()->FindTag(f.tag)) kind = info->kind;
         impl_->kinds.try_emplace(f.tag, kind);
       }
     }

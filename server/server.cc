@@ -291,7 +291,7 @@ core::Status Server::Start(const ServerOptions& options) {
     bus_options.uri = options.bus_uri;
     bus_options.role = options.role;
     bus_options.settings = s.settings.bus;
-    const core::Status started = BusNode::Create(bus_options, s.pipeline->site(), s.pipeline.get(),
+    const core::Status started = BusNode::Create(bus_options, *s.pipeline->site(), s.pipeline.get(),
                                                  s.writer.get(), decode, &s.metrics, &s.bus);
     if (!started.ok()) {
       s.pipeline.reset();

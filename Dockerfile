@@ -9,7 +9,7 @@ RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       build-essential cmake ninja-build pkg-config \
       libeigen3-dev libceres-dev nlohmann-json3-dev libsqlite3-dev liblz4-dev \
-      libcpp-httplib-dev libboost-dev libboost-system-dev libpq-dev \
+      libcpp-httplib-dev libboost-dev libboost-system-dev libpq-dev libnats-dev \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
@@ -31,7 +31,7 @@ RUN rm -rf node_modules && npm ci --omit=dev --no-audit --no-fund
 FROM debian:12-slim
 RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
-      libceres3 libsqlite3-0 liblz4-1 libcpp-httplib0.11 libpq5 \
+      libceres3 libsqlite3-0 liblz4-1 libcpp-httplib0.11 libpq5 libnats3.4 \
  && rm -rf /var/lib/apt/lists/* \
  && useradd --system --home /data rtls && mkdir -p /data && chown rtls /data
 # web/ next to the binary is where the server looks for the page (server.h DefaultWebRoot).

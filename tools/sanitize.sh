@@ -97,11 +97,7 @@ for p in "${PASSES[@]}"; do
     export ASAN_OPTIONS="halt_on_error=1:abort_on_error=0:detect_leaks=1:detect_stack_use_after_return=1:check_initialization_order=1:strict_init_order=1:detect_invalid_pointer_pairs=0:strict_string_checks=1:suppressions=$SUPP/asan.supp:log_path=$logs/asan"
     export LSAN_OPTIONS="suppressions=$SUPP/lsan.supp:print_suppressions=0"
     export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1:report_error_type=1:suppressions=$SUPP/ubsan.supp:log_path=$logs/ubsan"
-    # Not yet under ASan: the multi-process NATS tests (Cluster.*, MqttIngest.*: rtls-server nodes, a
-    # nats-server and a PostgreSQL each), new this session and never run under it here; the normal
-    # test command runs them. The in-process bus tests (NatsBus.*) are in.
-    run_pass asan "$dir" "address;undefined;float-cast-overflow" rtls_test_programs -L '^(gtest|fuzz)$' \
-      -E '^(Cluster|MqttIngest)[.]' || failed+=(asan)
+    run_pass asan "$dir" "address;undefined;float-cast-overflow" rtls_test_programs -L '^(gtest|fuzz)$' || failed+=(asan)
     unset ASAN_OPTIONS LSAN_OPTIONS UBSAN_OPTIONS
   else
     dir=${RTLS_TSAN_DIR:-build-tsan}

@@ -17,16 +17,12 @@ namespace rtls::server {
 namespace {
 
 using nlohmann::json;
+using testing::PostReports;
 using testing::RangesReport;
 using testing::TestServer;
 using testing::WsClient;
 
 constexpr double kT0 = 1765600000.0;
-
-int PostReports(TestServer& server, const json& body) {
-  const auto r = server.Client()->Post("/api/v1/reports", body.dump(), "application/json");
-  return r ? r->status : 0;
-}
 
 std::string ZoneId(TestServer& server) {
   const auto r = server.Client()->Get("/v2/zones");

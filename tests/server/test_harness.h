@@ -320,6 +320,12 @@ class TestServer {
   std::unique_ptr<Server> server_;
 };
 
+// POSTs `body` to /api/v1/reports without a token; the status, 0 when nothing answered.
+inline int PostReports(TestServer& server, const nlohmann::json& body) {
+  const auto r = server.Client()->Post("/api/v1/reports", body.dump(), "application/json");
+  return r ? r->status : 0;
+}
+
 // Polls `condition` until it holds or `timeout` passes (for results that arrive on their own
 // schedule, such as a TWR epoch closed by the engine's tick). True when it held.
 inline bool Eventually(const std::function<bool()>& condition,

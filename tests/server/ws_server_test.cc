@@ -10,16 +10,12 @@ namespace rtls::server {
 namespace {
 
 using nlohmann::json;
+using testing::PostReports;
 using testing::RangesReport;
 using testing::TestServer;
 using testing::WsClient;
 
 constexpr double kT0 = 1765600000.0;
-
-int PostReports(TestServer& server, const json& body) {
-  const auto r = server.Client()->Post("/api/v1/reports", body.dump(), "application/json");
-  return r ? r->status : 0;
-}
 
 std::set<std::string> TagsOf(const json& message) {
   std::set<std::string> tags;

@@ -53,6 +53,20 @@ find_package(Threads REQUIRED)
 # Where the real recordings live (beside the checkout); tests skip when it is absent.
 set(RTLS_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "The shared/ folder with data/")
 
+# The layering (STYLE.md) as include paths: each library's only path to our headers is a folder
+# of links, build/layers/<target>/, to the source folders it may use, so an include across the
+# layers (db/ including server/, core/ including anything) fails to compile. PUBLIC, since a
+# library's headers include what they use: a consumer sees its dependencies' folders too, which
+# the layering allows it anyway.
+function(rtls_layer target)  # rtls_layer(rtls_db core db): rtls_db may include core/ and db/
+  set(_dir ${CMAKE_BINARY_DIR}/layers/${target})
+  file(MAKE_DIRECTORY ${_dir})
+  foreach(_folder ${ARGN})
+    file(CREATE_LINK ${CMAKE_SOURCE_DIR}/${_folder} ${_dir}/${_folder} SYMBOLIC)
+  endforeach()
+  target_include_directories(${target} PUBLIC ${_dir})
+endfunction()
+
 add_subdirectory(core)
 foreach(_layer sim db bus server tools)
   if(EXISTS ${CMAKE_SOURCE_DIR}/${_layer}/CMakeLists.txt)

@@ -3,5 +3,5 @@
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBNATS REQUIRED IMPORTED_TARGET libnats)
 add_library(rtls_bus STATIC nats_bus.cc)
-target_include_directories(rtls_bus PUBLIC ${CMAKE_SOURCE_DIR})
+rtls_layer(rtls_bus core bus)
 target_link_libraries(rtls_bus PUBLIC rtls_core PRIVATE PkgConfig::LIBNATS rtls_warnings)

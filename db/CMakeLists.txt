@@ -25,6 +25,7 @@ add_library(rtls_db STATIC
   track_chunk.cc
   track_json.cc
   track_writer.cc)
+rtls_layer(rtls_db core db)
 target_link_libraries(rtls_db
   PUBLIC rtls_core Threads::Threads
   PRIVATE SQLite::SQLite3 PkgConfig::LZ4 PkgConfig::LIBPQ rtls_warnings)

@@ -9,21 +9,50 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 # configuration.
 find_package(Boost REQUIRED)
 
-file(GLOB RTLS_SERVER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-list(REMOVE_ITEM RTLS_SERVER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
+set(RTLS_SERVER_SOURCES
+  accuracy_routes.cc
+  anchor_routes.cc
+  api_doc_routes.cc
+  auth.cc
+  bus_node.cc
+  codec.cc
+  config_routes.cc
+  export_routes.cc
+  front_door.cc
+  health_routes.cc
+  http_connections.cc
+  http_server.cc
+  ingest.cc
+  item_records.cc
+  json_writer.cc
+  metrics.cc
+  omlox_fences.cc
+  omlox_hub.cc
+  omlox_routes.cc
+  omlox_socket.cc
+  omlox_wire.cc
+  pipeline.cc
+  query_params.cc
+  report_routes.cc
+  routes.cc
+  server.cc
+  settings.cc
+  site_routes.cc
+  static_routes.cc
+  tag_routes.cc
+  wire.cc
+  ws_server.cc
+  zone_routes.cc
+)
 # docs/api/openapi.json built in (GET /api/v1/openapi.json); cmake re-runs when it changes.
 file(READ ${CMAKE_SOURCE_DIR}/docs/api/openapi.json RTLS_OPENAPI_JSON)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/docs/api/openapi.json)
 configure_file(openapi_doc.cc.in ${CMAKE_CURRENT_BINARY_DIR}/openapi_doc.cc @ONLY)
 add_library(rtls_server_lib STATIC ${RTLS_SERVER_SOURCES} ${CMAKE_CURRENT_BINARY_DIR}/openapi_doc.cc)
-target_include_directories(rtls_server_lib PUBLIC ${CMAKE_SOURCE_DIR})
+rtls_layer(rtls_server_lib core sim db bus server)
 target_link_libraries(rtls_server_lib
   PUBLIC rtls_core rtls_db rtls_sim rtls_bus Threads::Threads
   PRIVATE nlohmann_json::nlohmann_json PkgConfig::HTTPLIB Boost::headers rtls_warnings)
-# httplib's <resolv.h> defines a `_res` macro that breaks Eigen's headers included after it, and
-# clang-format (tools/format.sh) sorts <httplib.h> before the project's headers: every file of the
-# library sees Eigen first.
-target_compile_options(rtls_server_lib PRIVATE -include Eigen/Core)
 # The web page's folder in the source tree: the default web_root when the settings name none and no
 # web/ folder sits next to the binary.
 target_compile_definitions(rtls_server_lib PRIVATE

@@ -2,10 +2,8 @@
 include(GoogleTest)
 
 add_library(rtls_test_util INTERFACE)
-target_include_directories(rtls_test_util INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
-# httplib's <resolv.h> defines a `_res` macro that breaks Eigen's headers included after it, and
-# clang-format sorts <httplib.h> before the project's headers: every test sees Eigen first.
-target_compile_options(rtls_test_util INTERFACE -include Eigen/Core)
+# Tests are programs on top of everything: they see the whole tree (and tests/ for their helpers).
+target_include_directories(rtls_test_util INTERFACE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR})
 target_compile_definitions(rtls_test_util INTERFACE
   RTLS_SHARED_DIR="${RTLS_SHARED_DIR}" RTLS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 

@@ -1,6 +1,7 @@
 # Programs on top of the libraries: the papers' evaluation.
 if(TARGET rtls_sim)
   add_library(rtls_eval STATIC eval/experiments.cc eval/real.cc)
+  rtls_layer(rtls_eval core sim tools)
   target_link_libraries(rtls_eval PUBLIC rtls_core rtls_sim PRIVATE rtls_warnings)
   add_executable(rtls-eval eval/main.cc)
   target_link_libraries(rtls-eval PRIVATE rtls_eval rtls_warnings)
@@ -16,7 +17,7 @@ if(TARGET rtls_server_lib)
   pkg_check_modules(RTLS_LOAD_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
   find_package(Boost REQUIRED)
   add_executable(rtls-load load/main.cc load/proc_stats.cc)
-  target_include_directories(rtls-load PRIVATE ${CMAKE_SOURCE_DIR})
+  rtls_layer(rtls-load core server tools)  # server/httplib_include.h
   target_link_libraries(rtls-load PRIVATE rtls_core nlohmann_json::nlohmann_json PkgConfig::RTLS_LOAD_HTTPLIB
                         Boost::headers Threads::Threads rtls_warnings)
   target_compile_definitions(rtls-load PRIVATE RTLS_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
@@ -36,6 +37,7 @@ endif()
 
 # rtls-plan: the anchor planner (tools/plan/): candidate mounts, greedy Cramer-Rao placement.
 add_library(rtls_plan STATIC plan/planner.cc)
+rtls_layer(rtls_plan core tools)
 target_link_libraries(rtls_plan PUBLIC rtls_core PRIVATE rtls_warnings)
 add_executable(rtls-plan plan/main.cc)
 target_link_libraries(rtls-plan PRIVATE rtls_plan rtls_warnings)

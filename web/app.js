@@ -40,7 +40,7 @@ async function start() {
   fillSearchList();
   setInterval(fillSearchList, 30000);
   connectLive();
-  setInterval(tick, 500);
+  setInterval(tick, 1000);
   refreshAnchors();
   setInterval(refreshAnchors, 10000);
   refreshZones();  // the engine may take a while to answer; the map does not wait for it

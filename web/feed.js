@@ -7,7 +7,7 @@ import { token } from './api.js';
 import { age, clock } from './format.js';
 import { map } from './floorplan.js';
 import { feedState, STALE_MS } from './liveness.js';
-import { ingest, newestT } from './live.js';
+import { inFrame, ingest, newestT } from './live.js';
 import { addZoneEvent } from './panels.js';
 import { state, $, FEED_SILENCE_MS } from './state.js';
 
@@ -92,7 +92,9 @@ async function probe() {
   probing = false;
 }
 
-// Four times a second: the pill from the data's ages, with the newest fix's age beside it.
+// Four times a second: the pill from the data's ages, with the newest fix's age beside it. Computed here,
+// written only when something shown changes, and then in the next draw pass (live.js inFrame): a live feed's
+// pill costs no frame of its own.
 function updateLiveness() {
   const now = performance.now();
   if (!connected) return;  // connectLive / scheduleReconnect own the pill and banner then
@@ -101,20 +103,26 @@ function updateLiveness() {
   const silentFor = state.lastMsgMs != null ? (now - state.lastMsgMs) / 1000 : null;
   // Whole seconds while live (the text changes once a second, not four times), tenths once it lags.
   const ageText = fixAge == null ? 'no fix yet' : fixAge < 1 ? 'newest fix < 1 s ago' : `newest fix ${age(fixAge)} ago`;
-  if ($('fix-age').textContent !== ageText) $('fix-age').textContent = ageText;
   const banner = $('feed-banner');
-  if (s === 'live') {
-    if (state.feed !== 'live') setFeed('live', 'Live');
-    banner.hidden = true;
-  } else if (s === 'quiet') {
-    if (state.feed !== 'quiet') setFeed('quiet', 'Live · quiet');
-    banner.hidden = true;
-  } else {
-    if (state.feed !== 'stale') setFeed('stale', 'Stale');
-    banner.hidden = false;
-    banner.textContent = `No data from the server for ${age(silentFor)} and no answer to its health check — it may be paused or ` +
-      `overloaded. Positions on the map are ${fixAge == null ? 'old' : `${age(fixAge)}`} old.`;
-  }
+  const bannerText = s === 'stale' ? `No data from the server for ${age(silentFor)} and no answer to its health check — it may be paused or ` +
+    `overloaded. Positions on the map are ${fixAge == null ? 'old' : `${age(fixAge)}`} old.` : null;
+  if ($('fix-age').textContent === ageText && state.feed === s && banner.hidden === (bannerText == null) &&
+      (bannerText == null || banner.textContent === bannerText)) return;
+  inFrame('liveness', () => {
+    if (!connected) return;
+    if ($('fix-age').textContent !== ageText) $('fix-age').textContent = ageText;
+    if (s === 'live') {
+      if (state.feed !== 'live') setFeed('live', 'Live');
+      banner.hidden = true;
+    } else if (s === 'quiet') {
+      if (state.feed !== 'quiet') setFeed('quiet', 'Live · quiet');
+      banner.hidden = true;
+    } else {
+      if (state.feed !== 'stale') setFeed('stale', 'Stale');
+      banner.hidden = false;
+      if (banner.textContent !== bannerText) banner.textContent = bannerText;
+    }
+  });
 }
 setInterval(updateLiveness, 250);
 setInterval(probe, 1000);

@@ -18,8 +18,13 @@ state.map = map;  // for the console and the browser tests
 map.createPane('floor').style.zIndex = 200;
 map.createPane('heat').style.zIndex = 250;
 map.createPane('plan').style.zIndex = 300;
-map.createPane('live').style.zIndex = 420;
-export const liveRenderer = L.canvas({ padding: 0.3, pane: 'live' });
+// The marker canvas's pane sits above the plan's labels and anchors (Leaflet's marker and tooltip panes,
+// 600 and 650): a composited canvas under them made each label above it a composited layer of its own
+// (issue #20.11: 52 layers at the demo site, 19 now).
+map.createPane('live').style.zIndex = 660;
+map.createPane('history').style.zIndex = 420;   // a loaded track (panels.js), under anchors and labels
+map.createPane('playhead').style.zIndex = 670;  // playback's head, over the track and the live markers
+export const historyRenderer = L.canvas({ padding: 0.3, pane: 'history' });
 L.control.scale({ metric: true, imperial: false, maxWidth: 160, position: 'bottomright' }).addTo(map);
 const FitControl = L.Control.extend({
   options: { position: 'topleft' },

@@ -2,7 +2,9 @@
 // many markers (items, reference tags, and every vehicle's trail and 95 % ellipse) are drawn by one
 // canvas layer (MarkerCanvas), only when data changed them, never per animation frame; AGVs and people
 // are a few DOM markers (icon, heading, label) moved in 2D (L_DISABLE_3D: no layer per marker).
-// ingest() marks tags dirty and asks for one draw pass, at most every DRAW_MS.
+// ingest() marks tags dirty and asks for one draw pass, at most every DRAW_MS. The page's other periodic
+// DOM writes (counters, the liveness pill, the selection's figures) go through the same pass (inFrame),
+// so that a second's changes cost at most DRAW_MS's frames, not a frame per timer.
 import { api } from './api.js';
 import { ellipseXY } from './geometry.js';
 import { declutterLabels, ll, map } from './floorplan.js';
@@ -134,9 +136,10 @@ export const markerCanvas = new MarkerCanvas();
 markerCanvas.addTo(map);
 map.on('click', (ev) => { const e = markerCanvas.pick(ev.containerPoint); if (e) selectTag(e.id); });
 map.on('mousemove', (ev) => {
-  const e = markerCanvas.pick(ev.containerPoint);
-  map.getContainer().style.cursor = e ? 'pointer' : '';
-  map.getContainer().title = e ? `${e.id} (${e.kind})` : '';
+  const e = markerCanvas.pick(ev.containerPoint), c = map.getContainer();
+  const cursor = e ? 'pointer' : '', title = e ? `${e.id} (${e.kind})` : '';
+  if (c.style.cursor !== cursor) c.style.cursor = cursor;
+  if (c.title !== title) c.title = title;
 });
 
 export function kindShown(kind) { return !state.hiddenKinds.has(kind); }
@@ -252,25 +255,32 @@ function follow(pos) {
   if (p.x < 0.2 * s.x || p.x > 0.8 * s.x || p.y < 0.2 * s.y || p.y > 0.8 * s.y) map.panTo(pos, { animate: true, duration: 0.4 });
 }
 
-let drawTimer = null, lastDraw = 0;
+let drawTimer = null, lastDraw = 0, canvasDirty = false;
+const frameTasks = new Map();  // key -> function: DOM writes waiting for the next pass (the last one per key)
 export function requestDraw() {
   if (drawTimer) return;
   const wait = Math.max(0, DRAW_MS - (performance.now() - lastDraw));
   drawTimer = setTimeout(() => requestAnimationFrame(drawPass), wait);
 }
+// Runs fn in the next draw pass (within DRAW_MS), in the same frame as the canvas: a periodic DOM write
+// (a counter, the pill) then costs no frame of its own.
+export function inFrame(key, fn) { frameTasks.set(key, fn); requestDraw(); }
 export function drawPass() {
   drawTimer = null;
-  if (state.play.on) return;  // paused while playing back: the fixes stay dirty until playback stops
   lastDraw = performance.now();
-  state.draws = (state.draws || 0) + 1;
-  const any = state.dirty.size > 0;
+  const tasks = [...frameTasks.values()];
+  frameTasks.clear();
+  for (const fn of tasks) fn();
+  if (state.play.on) return;  // paused while playing back: the fixes stay dirty until playback stops
+  const any = state.dirty.size > 0 || canvasDirty;
   for (const id of state.dirty) {
     const e = state.tags.get(id);
     if (!e || !e.fix) continue;
     drawTag(e);
   }
   state.dirty.clear();
-  if (any) markerCanvas.draw();
+  canvasDirty = false;
+  if (any) { state.draws = (state.draws || 0) + 1; markerCanvas.draw(); }
 }
 // Everything again (a filter changed, playback ended).
 export function redrawAll() {
@@ -278,11 +288,15 @@ export function redrawAll() {
   requestDraw();
 }
 
-// Twice a second: the counters, faded markers, and the selection's figures.
+// Once a second (app.js): the counters, faded markers, and the selection's figures, written in the next
+// draw pass.
 export function tick() {
-  if (state.selectionDirty) { state.selectionDirty = false; renderSelection(); }
-  updateCounters();
+  inFrame('tick', () => {
+    if (state.selectionDirty) { state.selectionDirty = false; renderSelection(); }
+    updateCounters();
+  });
 }
+const setText = (id, v) => { const el = $(id); if (el.textContent !== v) el.textContent = v; };
 
 function updateCounters() {
   const now = performance.now(), cut = now - 5000;
@@ -292,7 +306,7 @@ function updateCounters() {
     let j = 0; while (j < arr.length && (arr[j][0] ?? arr[j]) < now - 60000) j++;
     if (j) arr.splice(0, j);
   }
-  $('fix-rate').textContent = (state.fixTimes.length / 5).toFixed(1);
+  setText('fix-rate', (state.fixTimes.length / 5).toFixed(1));
   const rx = [];
   let canvasChanged = false;
   for (const e of state.tags.values()) {
@@ -304,10 +318,10 @@ function updateCounters() {
     const stale = e.vehicle && age > STALE_SECONDS;
     if (stale !== !!e.stale) { e.stale = stale; canvasChanged = true; }
   }
-  if (canvasChanged) markerCanvas.draw();
+  if (canvasChanged) canvasDirty = true;  // drawn by this very pass (tick runs before the canvas)
   const { live, silent } = countTags(rx, now);
   state.counts = { live, silent };
-  $('count-tags').textContent = String(live);
-  $('count-silent').textContent = String(silent);
-  $('count-silent-wrap').hidden = silent === 0;
+  setText('count-tags', String(live));
+  setText('count-silent', String(silent));
+  if ($('count-silent-wrap').hidden !== (silent === 0)) $('count-silent-wrap').hidden = silent === 0;
 }

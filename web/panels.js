@@ -4,7 +4,7 @@
 import { api, authHeaders, params, token } from './api.js';
 import { age, clock, cm, esc, fmt, pct } from './format.js';
 import { K95, covAxes, measuredCdf, rayleighCdf } from './geometry.js';
-import { fitBounds, ll, layers, liveRenderer, map } from './floorplan.js';
+import { fitBounds, historyRenderer, ll, layers, map } from './floorplan.js';
 import { redrawAll, zoneSeenSummary } from './live.js';
 import { ANCHOR_COLOR, STATUS, rgbCss, viridis } from './palette.js';
 import { search } from './search.js';
@@ -71,7 +71,7 @@ export function renderZones(zones) {
     const feedRate = times.length / 10;
     const serverRate = lv.fixes_per_s;
     const X = (v) => `${Math.min(100, (100 * (v || 0)) / xmax).toFixed(1)}%`;
-    card.innerHTML =
+    const html =
       `<div class="zhead"><span class="zstatus z-${r.status}" data-field="status">${MARK[r.status]}</span>` +
       `<span class="zname">${esc(z.name || z.id)}</span><span class="zid">${esc(z.id)}</span>` +
       `<span class="zrate" title="server: fixes per second over the last minute; feed: fixes this page received over the last 10 s">` +
@@ -87,9 +87,28 @@ export function renderZones(zones) {
       `<tr><td class="muted">measured</td><td class="z-meas-rmse">${cm(m.rmse)}</td><td>${cm(m.cep95)}</td>` +
       `<td>${pct(w['0.08'] ?? w['0.080'])}</td><td>${pct(w['0.15'] ?? w['0.150'])}</td><td>${m.n ?? '–'}</td></tr>` +
       `<tr><td class="muted">live</td><td colspan="5" class="small">outliers ${pct(lv.outlier_share)} · residual ${cm(lv.residual_rms)} cm · feed ${fmt(feedRate, 1)} fixes/s</td></tr></table>` +
-      `<canvas width="680" height="150" aria-label="Error CDF for zone ${esc(z.id)}"></canvas>`;
-    drawCdf(card.querySelector('canvas'), s, xmax, r.requirement);
+      `<img class="cdf" width="340" height="75" alt="Error CDF for zone ${esc(z.id)}" src="${cdfImage(s, xmax, r.requirement)}">`;
+    // Rewritten only when a figure changed: the panel is not repainted every refresh.
+    if (card._html !== html) { card.innerHTML = html; card._html = html; }
   });
+}
+
+// The CDF charts are images drawn on one canvas outside the page (a canvas in the page is a composited
+// layer of its own, produced again on every frame's commit: eight of them cost more than the map's),
+// each drawn again only when its figures change.
+const cdfCanvas = document.createElement('canvas');
+cdfCanvas.width = 680; cdfCanvas.height = 150;
+const cdfCache = new Map();  // key of the chart's inputs -> data URL
+function cdfImage(s, xmax, requirement) {
+  const key = JSON.stringify([s.predicted?.rmse, s.measured && s.measured.n !== 0 ? s.measured : null, xmax, requirement]);
+  let url = cdfCache.get(key);
+  if (!url) {
+    drawCdf(cdfCanvas, s, xmax, requirement);
+    url = cdfCanvas.toDataURL('image/png');
+    if (cdfCache.size > 64) cdfCache.clear();
+    cdfCache.set(key, url);
+  }
+  return url;
 }
 
 function drawCdf(canvas, s, xmax, requirement) {
@@ -487,7 +506,7 @@ async function loadHistory() {
     for (const { bin, pts: bp } of timeBins(seg, t0, t1, HIST_BINS)) {
       if (bp.length < 2) continue;
       colours.add(bin);
-      L.polyline(bp.map((p) => ll(p.x, p.y)), { renderer: liveRenderer, color: binColor(bin), weight: 3, opacity: 0.9, interactive: false, className: 'hist-line' }).addTo(layers.history);
+      L.polyline(bp.map((p) => ll(p.x, p.y)), { renderer: historyRenderer, color: binColor(bin), weight: 3, opacity: 0.9, interactive: false, className: 'hist-line' }).addTo(layers.history);
       lines++;
     }
   }
@@ -505,7 +524,7 @@ async function loadHistory() {
     }).catch(() => { if (seq === historySeq) $('hist-status').textContent = `${base}.`; });
   }
   state.history.head = L.marker(ll(pts[0].x, pts[0].y), {
-    icon: L.divIcon({ className: '', html: '<div class="playhead" id="playhead"></div>', iconSize: [14, 14], iconAnchor: [7, 7] }), zIndexOffset: 1000,
+    icon: L.divIcon({ className: '', html: '<div class="playhead" id="playhead"></div>', iconSize: [14, 14], iconAnchor: [7, 7] }), pane: 'playhead',
   }).addTo(layers.history);
   const slider = $('play-slider');
   slider.max = String(Math.max(1, Math.round((t1 - t0) * 10)));  // 0.1 s steps

@@ -257,7 +257,7 @@ try {
   await check('zone panel lists every zone with predicted and measured accuracy and a CDF plot', async () => {
     const zones = await getJson(base, '/api/v1/zones');
     await poll('zone cards', () => page.$$eval('.zone-card', (els, n) => els.length === n, zones.length), 30000, 250);
-    const cards = await page.$$eval('.zone-card', (els) => els.map((e) => ({ id: e.dataset.zoneId, text: e.textContent, canvas: !!e.querySelector('canvas') })));
+    const cards = await page.$$eval('.zone-card', (els) => els.map((e) => ({ id: e.dataset.zoneId, text: e.textContent, canvas: !!e.querySelector('img.cdf[src^="data:image/png"]') })));
     for (const z of zones) {
       const c = cards.find((x) => x.id === z.id);
       assert(c, `no card for zone ${z.id}`);
@@ -471,7 +471,10 @@ try {
     return `${before} items hidden and shown, ${agvs} AGVs kept`;
   });
 
-  await check('follow keeps a moving AGV in view for 20 s at close zoom', async () => {
+  // 60 s of the simulator's (or the fixture's) own clock: both run in real time, so this check takes a
+  // minute; sampled twice a second.
+  const FOLLOW_S = 60;
+  await check(`follow keeps a moving AGV in view for ${FOLLOW_S} s at close zoom`, async () => {
     // The AGV that moved most over 2 s: a parked one would not test following.
     const p0 = new Map((await getJson(base, '/api/v1/positions')).map((f) => [f.tag, f]));
     await new Promise((r) => setTimeout(r, 2000));
@@ -483,32 +486,41 @@ try {
     await page.check('#follow');
     const start = await page.evaluate((t) => window.rtls.tags.get(t).fix, id);
     const c0 = await page.evaluate(() => window.rtls.map.getCenter());
-    let out = 0, samples = 0, maxOff = 0;
-    for (let i = 0; i < 40; i++) {
+    let out = 0, samples = 0, maxOff = 0, travelled = 0, farthest = 0, pans = 0, prev = start, prevC = c0;
+    const t0 = Date.now();
+    while (Date.now() - t0 < FOLLOW_S * 1000) {
       await page.waitForTimeout(500);
       const r = await page.evaluate((t) => {
         const m = document.querySelector('#map').getBoundingClientRect(), e = window.rtls.tags.get(t);
         if (!e || !e.fix) return null;
         const q = window.rtls.map.latLngToContainerPoint([e.fix.y, e.fix.x]), cx = m.x + q.x, cy = m.y + q.y;
-        return { inside: cx >= m.x && cx <= m.x + m.width && cy >= m.y && cy <= m.y + m.height, off: Math.max(Math.abs(cx - (m.x + m.width / 2)) / m.width, Math.abs(cy - (m.y + m.height / 2)) / m.height) };
+        return { fix: e.fix, c: window.rtls.map.getCenter(), inside: cx >= m.x && cx <= m.x + m.width && cy >= m.y && cy <= m.y + m.height,
+          off: Math.max(Math.abs(cx - (m.x + m.width / 2)) / m.width, Math.abs(cy - (m.y + m.height / 2)) / m.height) };
       }, id);
       samples++;
-      if (!r || !r.inside) out++; else maxOff = Math.max(maxOff, r.off);
+      if (!r || !r.inside) { out++; continue; }
+      maxOff = Math.max(maxOff, r.off);
+      travelled += Math.hypot(r.fix.x - prev.x, r.fix.y - prev.y); prev = r.fix;
+      farthest = Math.max(farthest, Math.hypot(r.fix.x - start.x, r.fix.y - start.y));
+      if (Math.hypot(r.c.lng - prevC.lng, r.c.lat - prevC.lat) > 0.01) pans++;
+      prevC = r.c;
     }
+    const followed = (Date.now() - t0) / 1000;
     const end = await page.evaluate((t) => window.rtls.tags.get(t).fix, id);
     const c1 = await page.evaluate(() => window.rtls.map.getCenter());
     const panned = Math.hypot(c1.lng - c0.lng, c1.lat - c0.lat);
-    const moved = Math.hypot(end.x - start.x, end.y - start.y);
     const [viewW, viewH] = await page.evaluate(() => { const b = window.rtls.map.getBounds(); return [b.getEast() - b.getWest(), b.getNorth() - b.getSouth()]; });
     await page.uncheck('#follow');
     await page.evaluate(() => window.rtls.selectTag(null));
     await page.click('#fit-site');
     assert(out === 0, `${id} was out of view in ${out} of ${samples} samples`);
+    assert(end.t - start.t >= FOLLOW_S - 2, `the tag's fixes span ${(end.t - start.t).toFixed(1)} s of the ${FOLLOW_S} s followed`);
+    assert(travelled >= 3, `${id} travelled only ${travelled.toFixed(1)} m in ${FOLLOW_S} s: following was not tested`);
     // Follow pans once the tag leaves the middle 60 % of the view: a tag that got farther than that from
     // where it started must have been followed (a map that did not move: following did nothing).
-    assert(moved >= 3, `${id} moved only ${moved.toFixed(1)} m in 20 s: following was not tested`);
-    if (moved > 0.3 * Math.max(viewW, viewH)) assert(panned > 0.5, `the map panned ${panned.toFixed(1)} m while ${id} moved ${moved.toFixed(1)} m`);
-    return `${id} moved ${moved.toFixed(1)} m, the map panned ${panned.toFixed(1)} m (view ${viewW.toFixed(0)} m wide), in view in ${samples}/${samples} samples, at most ${(maxOff * 100).toFixed(0)} % off centre`;
+    if (farthest > 0.3 * Math.max(viewW, viewH)) assert(pans > 0, `the map never panned while ${id} got ${farthest.toFixed(1)} m from its start`);
+    return `${id} followed ${followed.toFixed(0)} s (its fixes over ${(end.t - start.t).toFixed(0)} s): ${travelled.toFixed(0)} m travelled, at most ${farthest.toFixed(1)} m from its start; ` +
+      `the map panned ${pans} times (${panned.toFixed(1)} m net; view ${viewW.toFixed(0)} x ${viewH.toFixed(0)} m); in view in ${samples}/${samples} samples, at most ${(maxOff * 100).toFixed(0)} % off centre`;
   });
 
   await check('the heatmap draws the server\'s prediction: the value read at a point is the server\'s for that cell', async () => {
@@ -774,13 +786,17 @@ try {
     return `map ${(start * 100).toFixed(0)} % at start, ${(open * 100).toFixed(0)} % with the panel open, ${(collapsed * 100).toFixed(0)} % collapsed; legend ${(leg * 100).toFixed(0)} % of the map`;
   });
 
-  await check('browser CPU over 30 s live with nothing selected (measured, not asserted)', async () => {
+  // 30 s against the server (the figure of docs/map.md and the README); 10 s against the fixture, whose
+  // figure only shows that the measurement works (CI time).
+  const CPU_S = fixture ? 10 : 30;
+  await check(`browser CPU over ${CPU_S} s live with nothing selected (measured, not asserted)`, async () => {
     await page.evaluate(() => window.rtls.selectTag(null));
     await page.click('#fit-site');
+    await page.mouse.move(4, 4);  // off the map, as on a wall display: no hover work
     await page.waitForTimeout(1000);
     const d0 = await page.evaluate(() => window.rtls.draws || 0);
     const c0 = chromiumCpu(), w0 = Date.now();
-    await page.waitForTimeout(30000);
+    await page.waitForTimeout(CPU_S * 1000);
     const c1 = chromiumCpu(), w1 = Date.now();
     const d1 = await page.evaluate(() => window.rtls.draws || 0);
     const wall = (w1 - w0) / 1000, byProc = {};

@@ -79,8 +79,20 @@ function measureStatic() {
   }
   return out;
 }
+// The plan's labels change their visibility at most once a second (and at once when the view changed):
+// each change repaints the map's layer, and vehicles pass labels all the time. In between, a vehicle
+// label that would cover a shown plan label is not drawn, so no two labels overlap at any moment.
+const PLAN_LABELS_MS = 1000;
+let lastFull = -Infinity;
 export function declutterLabels(extra = []) {
+  const now = performance.now();
+  const full = !staticBoxes || now - lastFull >= PLAN_LABELS_MS;
   if (!staticBoxes) staticBoxes = measureStatic();
+  if (!full) {
+    const fixed = staticBoxes.filter((b) => b.el.style.visibility !== 'hidden').map((b) => ({ ...b, prio: 99 }));
+    return declutter(fixed.concat(extra)).slice(fixed.length);
+  }
+  lastFull = now;
   const boxes = staticBoxes.concat(extra);
   const shown = declutter(boxes);
   for (let i = 0; i < staticBoxes.length; i++) {

@@ -6,7 +6,7 @@
 // DOM writes (counters, the liveness pill, the selection's figures) go through the same pass (inFrame),
 // so that a second's changes cost at most DRAW_MS's frames, not a frame per timer.
 import { api } from './api.js';
-import { ellipseXY } from './geometry.js';
+import { K95, covAxes } from './geometry.js';
 import { declutterLabels, ll, map } from './floorplan.js';
 import { countTags, TAG_LIVE_MS } from './liveness.js';
 import { KIND_COLOR } from './palette.js';
@@ -49,41 +49,52 @@ const MarkerCanvas = L.Layer.extend({
     ctx.clearRect(0, 0, c.width, c.height);
     const size = map.getSize();
     this.drawn = 0;
+    // CRS.Simple is linear: the site's metres to container pixels by one scale and offset, instead of a
+    // Leaflet LatLng and Point per marker and trail point.
+    const o = map.latLngToContainerPoint(ll(0, 0)), u = map.latLngToContainerPoint(ll(1, 1));
+    const sx = u.x - o.x, sy = u.y - o.y, ox = o.x, oy = o.y;
     // Vehicles' 20 s trails and 95 % ellipses first, under every marker.
-    const pt = (x, y) => map.latLngToContainerPoint(ll(x, y));
     for (const e of state.tags.values()) {
       if (!e.vehicle || !e.fix || !e.shown || !e.marker._map) continue;
       const color = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
       ctx.globalAlpha = e.stale ? 0.3 : 0.6; ctx.strokeStyle = color; ctx.lineWidth = 2;
       ctx.beginPath();
-      e.trail.forEach(([x, y], i) => { const p = pt(x, y); if (i) ctx.lineTo(p.x, p.y); else ctx.moveTo(p.x, p.y); });
+      e.trail.forEach(([x, y], i) => { const px = ox + x * sx, py = oy + y * sy; if (i) ctx.lineTo(px, py); else ctx.moveTo(px, py); });
       ctx.stroke();
       const f = e.fix;
       if (Array.isArray(f.cov) && f.cov.length === 3) {
-        const ring = ellipseXY(f.x, f.y, f.cov).map(([x, y]) => pt(x, y));
-        const a = ring[0], b = ring[Math.floor(ring.length / 4)];
-        if (Math.max(Math.hypot(a.x - ring[ring.length >> 1].x, a.y - ring[ring.length >> 1].y), Math.hypot(b.x - ring[(3 * ring.length) >> 2].x, b.y - ring[(3 * ring.length) >> 2].y)) > 3) {
-          ctx.beginPath(); ring.forEach((p, i) => (i ? ctx.lineTo(p.x, p.y) : ctx.moveTo(p.x, p.y))); ctx.closePath();
+        const { major, minor, angle } = covAxes(f.cov), k = K95 * Math.abs(sx);
+        if (2 * k * major > 3) {  // drawn once it is more than 3 px across
+          ctx.beginPath(); ctx.ellipse(ox + f.x * sx, oy + f.y * sy, k * major, k * minor, -angle, 0, 2 * Math.PI);
           ctx.globalAlpha = 0.15; ctx.fillStyle = color; ctx.fill(); ctx.globalAlpha = 0.8; ctx.lineWidth = 1; ctx.stroke();
         }
       }
     }
-    const now = performance.now(), vehicles = [];
+    // The resting markers (items, reference tags; ~200 at the demo site), one path per kind and state.
+    const now = performance.now(), vehicles = [], groups = new Map();
     for (const e of state.tags.values()) {
       if (!e.fix || !e.shown || !e.marker._map) continue;
-      const p = map.latLngToContainerPoint(ll(e.fix.x, e.fix.y));
-      if (p.x < -20 || p.y < -20 || p.x > size.x + 20 || p.y > size.y + 20) { e.px = null; continue; }
-      e.px = p;
+      const x = ox + e.fix.x * sx, y = oy + e.fix.y * sy;
+      if (x < -20 || y < -20 || x > size.x + 20 || y > size.y + 20) { e.px = null; continue; }
+      if (e.px) { e.px.x = x; e.px.y = y; } else e.px = { x, y };
       if (e.vehicle) { vehicles.push(e); continue; }
-      ctx.globalAlpha = e.silent ? 0.35 : 1;
-      ctx.fillStyle = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
-      ctx.strokeStyle = '#0e131a'; ctx.lineWidth = 1;
-      ctx.beginPath();
-      if (e.kind === 'reference') { const r = 5.5; ctx.moveTo(p.x, p.y - r); ctx.lineTo(p.x + r, p.y); ctx.lineTo(p.x, p.y + r); ctx.lineTo(p.x - r, p.y); ctx.closePath(); }
-      else if (e.kind === 'item') ctx.rect(p.x - 3.5, p.y - 3.5, 7, 7);
-      else ctx.arc(p.x, p.y, 4, 0, 2 * Math.PI);
-      ctx.fill(); ctx.stroke();
+      const key = `${e.kind}|${e.silent ? 1 : 0}`;
+      let g = groups.get(key); if (!g) groups.set(key, (g = []));
+      g.push(e.px);
       this.drawn++;
+    }
+    ctx.strokeStyle = '#0e131a'; ctx.lineWidth = 1;
+    for (const [key, pts] of groups) {
+      const [kind, silent] = key.split('|');
+      ctx.globalAlpha = silent === '1' ? 0.35 : 1;
+      ctx.fillStyle = KIND_COLOR[kind] || KIND_COLOR.unknown;
+      ctx.beginPath();
+      for (const p of pts) {
+        if (kind === 'reference') { const r = 5.5; ctx.moveTo(p.x, p.y - r); ctx.lineTo(p.x + r, p.y); ctx.lineTo(p.x, p.y + r); ctx.lineTo(p.x - r, p.y); ctx.closePath(); }
+        else if (kind === 'item') ctx.rect(p.x - 3.5, p.y - 3.5, 7, 7);
+        else { ctx.moveTo(p.x + 4, p.y); ctx.arc(p.x, p.y, 4, 0, 2 * Math.PI); }
+      }
+      ctx.fill(); ctx.stroke();
     }
     for (const e of vehicles) {
       const p = e.px, color = KIND_COLOR[e.kind] || KIND_COLOR.unknown;

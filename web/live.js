@@ -26,6 +26,9 @@ const MarkerCanvas = L.Layer.extend({
   onAdd(m) {
     this._canvas = L.DomUtil.create('canvas', 'marker-canvas');
     m.getPane('live').appendChild(this._canvas);
+    // Drawn through an OffscreenCanvas: its frames go to the compositor without a frame of the page's
+    // own (style, layout, paint, commit) per draw, which cost a third of the draw pass here (#20.11).
+    this._off = this._canvas.transferControlToOffscreen ? this._canvas.transferControlToOffscreen() : this._canvas;
     m.on('moveend zoomend resize viewreset', this._reset, this);
     m.on('zoomstart', this._hide, this);
     this._reset();
@@ -36,13 +39,13 @@ const MarkerCanvas = L.Layer.extend({
     const size = map.getSize(), dpr = window.devicePixelRatio || 1;
     this._origin = map.containerPointToLayerPoint([0, 0]);
     L.DomUtil.setPosition(this._canvas, this._origin);
-    this._canvas.width = size.x * dpr; this._canvas.height = size.y * dpr;
+    this._off.width = size.x * dpr; this._off.height = size.y * dpr;
     this._canvas.style.width = `${size.x}px`; this._canvas.style.height = `${size.y}px`;
     this._canvas.style.visibility = '';
     this.draw();
   },
   draw() {
-    const c = this._canvas;
+    const c = this._off;
     if (!c) return;
     const ctx = c.getContext('2d'), dpr = window.devicePixelRatio || 1;
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);

@@ -323,7 +323,7 @@ $('follow').addEventListener('change', (ev) => {
 // ---- selection --------------------------------------------------------------------------------------------
 let infoTimer = null;
 export async function selectTag(id, pan = false) {
-  stopPlayback(); layers.history.clearLayers(); state.history = null;
+  stopPlayback(); clearHistory();
   clearInterval(infoTimer); infoTimer = null;
   state.selected = id; state.selectedInfo = null;
   if (state.highlight) { state.highlight.remove(); state.highlight = null; }
@@ -481,6 +481,13 @@ async function smoothedDistance(id, from, to) {
   return pathLength(splitAtGaps(pts).flat(), 0.02);
 }
 
+// The track's canvas goes with the track: an empty full-size canvas left on the map was one more layer
+// to composite under every draw of the markers (#20.11). Leaflet adds the renderer again with a track.
+function clearHistory() {
+  layers.history.clearLayers(); state.history = null;
+  historyRenderer.remove();
+}
+
 const HIST_BINS = 10;
 const binColor = (b) => rgbCss(viridis(0.2 + (0.8 * b) / Math.max(1, HIST_BINS - 1)));
 let historySeq = 0;
@@ -489,7 +496,7 @@ async function loadHistory() {
   if (!id || from == null || to == null) return;
   updateExportLinks();
   const seq = ++historySeq;
-  stopPlayback(); layers.history.clearLayers(); state.history = null; resetPlaybackUi();
+  stopPlayback(); clearHistory(); resetPlaybackUi();
   $('hist-status').textContent = 'Loading…';
   let pts;
   try { pts = await fetchTrack(id, from, to); } catch (e) { if (seq === historySeq) $('hist-status').textContent = `Failed: ${e.message}`; return; }

@@ -407,11 +407,36 @@ try {
 
 
   // ---- issue #20: the map tells the truth at a glance -------------------------------------------------
+  // #20.4: no distance for a tag at rest (fix noise is not metres); a moving tag's from the smoothed track.
+  const refTag = site.tags.find((t) => t.kind === 'reference');
+  if (refTag) {
+    await check('a tag at rest gets no distance, a moving AGV its distance from the smoothed track', async () => {
+      await page.evaluate((t) => window.rtls.selectTag(t), refTag.id);
+      const rs = await poll(`${refTag.id}'s history`, async () => {
+        const s = await page.textContent('#hist-status');
+        return /^\d+ fixes/.test(s) && !/distance…/.test(s) ? s : null;
+      }, 20000, 250);
+      assert(/at rest, no distance counted/.test(rs) && !/travelled/.test(rs), `${refTag.id}: "${rs}"`);
+      let as = null;
+      if (!fixture) {  // the fixture's export has no smoothed track
+        await page.evaluate((t) => window.rtls.selectTag(t), agv);
+        as = await poll(`${agv}'s distance`, async () => {
+          const s = await page.textContent('#hist-status');
+          return /m travelled \(smoothed track\)|distance unavailable/.test(s) ? s : null;
+        }, 20000, 250);
+        assert(/m travelled \(smoothed track\)/.test(as), `${agv}: "${as}"`);
+      }
+      await page.evaluate(() => window.rtls.selectTag(null));
+      return `${refTag.id}: "${rs.replace(/^.*; /, '')}"${as ? `; ${agv}: "${as.replace(/^.*; /, '')}"` : ''}`;
+    });
+  }
+
   const agvQuery = (id) => id.toUpperCase().replace(/[-_]+/g, ' ').replace(/\b0+(\d)/g, '$1');  // agv-03 -> "AGV 3"
   const spaced = (id) => id.toLowerCase().replace(/^([a-z]+)0*(\d)/, '$1 $2');                 // R12 -> "r 12"
 
   await check('search forgives case, spaces and leading zeros: "AGV 3" style finds the AGV, with suggestions', async () => {
-    const id = agvIds.find((x) => /0\d/.test(x)) || agvIds[0];
+    // agv-03 ("AGV 3", the issue's example) where the site has it, else another with a leading zero.
+    const id = agvIds.find((x) => /^agv[-_ ]?0*3$/i.test(x)) || agvIds.find((x) => /0\d/.test(x)) || agvIds[0];
     const q = agvQuery(id);
     await page.fill('#search', '');
     await page.type('#search', q);
@@ -794,6 +819,16 @@ try {
     await page.click('#fit-site');
     await page.mouse.move(4, 4);  // off the map, as on a wall display: no hover work
     await page.waitForTimeout(1000);
+    // The composited layers (Chromium's layer tree over DevTools), counted before and not during the run.
+    let layerCount = null;
+    try {
+      const cdp = await browserCtx.newCDPSession(page);
+      const got = new Promise((r) => cdp.on('LayerTree.layerTreeDidChange', (e) => { if (e.layers) r(e.layers.length); }));
+      await cdp.send('LayerTree.enable');
+      layerCount = await Promise.race([got, new Promise((r) => setTimeout(() => r(null), 3000))]);
+      await cdp.send('LayerTree.disable');
+      await cdp.detach();
+    } catch { /* no layer tree: the figure is left out */ }
     const d0 = await page.evaluate(() => window.rtls.draws || 0);
     const c0 = chromiumCpu(), w0 = Date.now();
     await page.waitForTimeout(CPU_S * 1000);
@@ -805,7 +840,7 @@ try {
     const hz = 100;  // USER_HZ
     const pctOf = (t) => ((100 * t) / hz / wall).toFixed(1);
     const counts = await page.evaluate(() => window.rtls.counts);
-    log(`# browser CPU over ${wall.toFixed(1)} s live, nothing selected: ${pctOf(total)} % of one core (${Object.entries(byProc).map(([k, v]) => `${k} ${pctOf(v)} %`).join(', ')}); ${d1 - d0} draw passes (${((d1 - d0) / wall).toFixed(1)}/s); ${counts.live} tags live`);
+    log(`# browser CPU over ${wall.toFixed(1)} s live, nothing selected: ${pctOf(total)} % of one core (${Object.entries(byProc).map(([k, v]) => `${k} ${pctOf(v)} %`).join(', ')}); ${d1 - d0} draw passes (${((d1 - d0) / wall).toFixed(1)}/s); ${counts.live} tags live; ${layerCount ?? '?'} composited layers; load average ${os.loadavg()[0].toFixed(1)}`);
     return `${pctOf(total)} % of one core`;
   });
 

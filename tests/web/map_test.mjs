@@ -844,6 +844,26 @@ try {
     return `${pctOf(total)} % of one core`;
   });
 
+  // The views of docs/map.md: the supervisor's (nothing selected), and an AGV's history playing back; before
+  // the paused-server check, after which the anchors read silent until their health is next fetched.
+  if (docsDir) {
+    await page.evaluate(() => window.rtls.selectTag(null));
+    await page.click('#fit-site');
+    await page.waitForTimeout(1500);
+    await page.screenshot({ path: path.join(docsDir, 'map-supervisor.png') });
+    await page.fill('#search', agv);
+    await page.press('#search', 'Enter');
+    await poll('a loaded history', async () => /^\d+ fixes/.test(await page.textContent('#hist-status')), 15000, 200);
+    await page.click('[data-range="900"]');
+    await poll('a loaded history', async () => /^\d+ fixes/.test(await page.textContent('#hist-status')), 15000, 200);
+    await page.click('#fit-site');
+    await page.selectOption('#play-speed', '10');  // slow enough to be still playing when the picture is taken
+    await page.click('#play');
+    await page.waitForTimeout(3000);
+    await page.screenshot({ path: path.join(docsDir, 'map-playback.png') });
+    await page.click('#play');
+  }
+
   await check('anchors view: an anchor opens its detail panel, coloured by the health GET /api/v1/anchors gives (or says it has none)', async () => {
     // The anchor nearest the site's middle: clear of the legend and the map's controls.
     const mid = [(site.bounds.min[0] + site.bounds.max[0]) / 2, (site.bounds.min[1] + site.bounds.max[1]) / 2];
@@ -940,25 +960,6 @@ try {
       !/status of 503/.test(e) && !/status of 404/.test(e));  // 404: GET /api/v1/anchors where a server has none
     assert(errs.length === 0, `page errors: ${errs.slice(0, 5).join(' | ')}`);
   });
-
-  // The views of docs/map.md: the supervisor's (nothing selected), and an AGV's history playing back.
-  if (docsDir) {
-    await page.evaluate(() => window.rtls.selectTag(null));
-    await page.click('#fit-site');
-    await page.waitForTimeout(1500);
-    await page.screenshot({ path: path.join(docsDir, 'map-supervisor.png') });
-    await page.fill('#search', agv);
-    await page.press('#search', 'Enter');
-    await poll('a loaded history', async () => /^\d+ fixes/.test(await page.textContent('#hist-status')), 15000, 200);
-    await page.click('[data-range="900"]');
-    await poll('a loaded history', async () => /^\d+ fixes/.test(await page.textContent('#hist-status')), 15000, 200);
-    await page.click('#fit-site');
-    await page.selectOption('#play-speed', '30');
-    await page.click('#play');
-    await page.waitForTimeout(2500);
-    await page.screenshot({ path: path.join(docsDir, 'map-playback.png') });
-    await page.click('#play');
-  }
 
   // The view for the README: the whole site, an AGV selected with its history loaded.
   await check('screenshot of the dashboard', async () => {

@@ -5,7 +5,7 @@
 //
 //   node tests/web/map_test.mjs --server build/server/rtls-server --site config/demo-warehouse.json [--out DIR]
 //   node tests/web/map_test.mjs --fixture [--out DIR]
-//   options: --screenshot FILE (also save the final view there, e.g. docs/screenshot.png), --docs DIR (the
+//   options: --screenshot FILE (also save the final view there), --docs DIR (the
 //   map-*.png screenshots of docs/map.md), --proposal FILE (the planner overlay's site file, e.g. from
 //   rtls-plan --out; by default the test writes one), --headed
 //   env: RTLS_CHROMIUM (default /usr/bin/chromium)

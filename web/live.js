@@ -2,9 +2,11 @@
 // many markers (items, reference tags, and every vehicle's trail and 95 % ellipse) are drawn by one
 // canvas layer (MarkerCanvas), only when data changed them, never per animation frame; AGVs and people
 // are a few DOM markers (icon, heading, label) moved in 2D (L_DISABLE_3D: no layer per marker).
-// ingest() marks tags dirty and asks for one draw pass, at most every DRAW_MS.
+// ingest() marks tags dirty and asks for one draw pass, at most every DRAW_MS. The page's other periodic
+// DOM writes (counters, the liveness pill, the selection's figures) go through the same pass (inFrame),
+// so that a second's changes cost at most DRAW_MS's frames, not a frame per timer.
 import { api } from './api.js';
-import { ellipseXY } from './geometry.js';
+import { K95, covAxes } from './geometry.js';
 import { declutterLabels, ll, map } from './floorplan.js';
 import { countTags, TAG_LIVE_MS } from './liveness.js';
 import { KIND_COLOR } from './palette.js';
@@ -24,6 +26,9 @@ const MarkerCanvas = L.Layer.extend({
   onAdd(m) {
     this._canvas = L.DomUtil.create('canvas', 'marker-canvas');
     m.getPane('live').appendChild(this._canvas);
+    // Drawn through an OffscreenCanvas: its frames go to the compositor without a frame of the page's
+    // own (style, layout, paint, commit) per draw, which cost a third of the draw pass here (#20.11).
+    this._off = this._canvas.transferControlToOffscreen ? this._canvas.transferControlToOffscreen() : this._canvas;
     m.on('moveend zoomend resize viewreset', this._reset, this);
     m.on('zoomstart', this._hide, this);
     this._reset();
@@ -34,54 +39,65 @@ const MarkerCanvas = L.Layer.extend({
     const size = map.getSize(), dpr = window.devicePixelRatio || 1;
     this._origin = map.containerPointToLayerPoint([0, 0]);
     L.DomUtil.setPosition(this._canvas, this._origin);
-    this._canvas.width = size.x * dpr; this._canvas.height = size.y * dpr;
+    this._off.width = size.x * dpr; this._off.height = size.y * dpr;
     this._canvas.style.width = `${size.x}px`; this._canvas.style.height = `${size.y}px`;
     this._canvas.style.visibility = '';
     this.draw();
   },
   draw() {
-    const c = this._canvas;
+    const c = this._off;
     if (!c) return;
     const ctx = c.getContext('2d'), dpr = window.devicePixelRatio || 1;
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
     ctx.clearRect(0, 0, c.width, c.height);
     const size = map.getSize();
     this.drawn = 0;
+    // CRS.Simple is linear: the site's metres to container pixels by one scale and offset, instead of a
+    // Leaflet LatLng and Point per marker and trail point.
+    const o = map.latLngToContainerPoint(ll(0, 0)), u = map.latLngToContainerPoint(ll(1, 1));
+    const sx = u.x - o.x, sy = u.y - o.y, ox = o.x, oy = o.y;
     // Vehicles' 20 s trails and 95 % ellipses first, under every marker.
-    const pt = (x, y) => map.latLngToContainerPoint(ll(x, y));
     for (const e of state.tags.values()) {
       if (!e.vehicle || !e.fix || !e.shown || !e.marker._map) continue;
       const color = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
       ctx.globalAlpha = e.stale ? 0.3 : 0.6; ctx.strokeStyle = color; ctx.lineWidth = 2;
       ctx.beginPath();
-      e.trail.forEach(([x, y], i) => { const p = pt(x, y); if (i) ctx.lineTo(p.x, p.y); else ctx.moveTo(p.x, p.y); });
+      e.trail.forEach(([x, y], i) => { const px = ox + x * sx, py = oy + y * sy; if (i) ctx.lineTo(px, py); else ctx.moveTo(px, py); });
       ctx.stroke();
       const f = e.fix;
       if (Array.isArray(f.cov) && f.cov.length === 3) {
-        const ring = ellipseXY(f.x, f.y, f.cov).map(([x, y]) => pt(x, y));
-        const a = ring[0], b = ring[Math.floor(ring.length / 4)];
-        if (Math.max(Math.hypot(a.x - ring[ring.length >> 1].x, a.y - ring[ring.length >> 1].y), Math.hypot(b.x - ring[(3 * ring.length) >> 2].x, b.y - ring[(3 * ring.length) >> 2].y)) > 3) {
-          ctx.beginPath(); ring.forEach((p, i) => (i ? ctx.lineTo(p.x, p.y) : ctx.moveTo(p.x, p.y))); ctx.closePath();
+        const { major, minor, angle } = covAxes(f.cov), k = K95 * Math.abs(sx);
+        if (2 * k * major > 3) {  // drawn once it is more than 3 px across
+          ctx.beginPath(); ctx.ellipse(ox + f.x * sx, oy + f.y * sy, k * major, k * minor, -angle, 0, 2 * Math.PI);
           ctx.globalAlpha = 0.15; ctx.fillStyle = color; ctx.fill(); ctx.globalAlpha = 0.8; ctx.lineWidth = 1; ctx.stroke();
         }
       }
     }
-    const now = performance.now(), vehicles = [];
+    // The resting markers (items, reference tags; ~200 at the demo site), one path per kind and state.
+    const now = performance.now(), vehicles = [], groups = new Map();
     for (const e of state.tags.values()) {
       if (!e.fix || !e.shown || !e.marker._map) continue;
-      const p = map.latLngToContainerPoint(ll(e.fix.x, e.fix.y));
-      if (p.x < -20 || p.y < -20 || p.x > size.x + 20 || p.y > size.y + 20) { e.px = null; continue; }
-      e.px = p;
+      const x = ox + e.fix.x * sx, y = oy + e.fix.y * sy;
+      if (x < -20 || y < -20 || x > size.x + 20 || y > size.y + 20) { e.px = null; continue; }
+      if (e.px) { e.px.x = x; e.px.y = y; } else e.px = { x, y };
       if (e.vehicle) { vehicles.push(e); continue; }
-      ctx.globalAlpha = e.silent ? 0.35 : 1;
-      ctx.fillStyle = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
-      ctx.strokeStyle = '#0e131a'; ctx.lineWidth = 1;
-      ctx.beginPath();
-      if (e.kind === 'reference') { const r = 5.5; ctx.moveTo(p.x, p.y - r); ctx.lineTo(p.x + r, p.y); ctx.lineTo(p.x, p.y + r); ctx.lineTo(p.x - r, p.y); ctx.closePath(); }
-      else if (e.kind === 'item') ctx.rect(p.x - 3.5, p.y - 3.5, 7, 7);
-      else ctx.arc(p.x, p.y, 4, 0, 2 * Math.PI);
-      ctx.fill(); ctx.stroke();
+      const key = `${e.kind}|${e.silent ? 1 : 0}`;
+      let g = groups.get(key); if (!g) groups.set(key, (g = []));
+      g.push(e.px);
       this.drawn++;
+    }
+    ctx.strokeStyle = '#0e131a'; ctx.lineWidth = 1;
+    for (const [key, pts] of groups) {
+      const [kind, silent] = key.split('|');
+      ctx.globalAlpha = silent === '1' ? 0.35 : 1;
+      ctx.fillStyle = KIND_COLOR[kind] || KIND_COLOR.unknown;
+      ctx.beginPath();
+      for (const p of pts) {
+        if (kind === 'reference') { const r = 5.5; ctx.moveTo(p.x, p.y - r); ctx.lineTo(p.x + r, p.y); ctx.lineTo(p.x, p.y + r); ctx.lineTo(p.x - r, p.y); ctx.closePath(); }
+        else if (kind === 'item') ctx.rect(p.x - 3.5, p.y - 3.5, 7, 7);
+        else { ctx.moveTo(p.x + 4, p.y); ctx.arc(p.x, p.y, 4, 0, 2 * Math.PI); }
+      }
+      ctx.fill(); ctx.stroke();
     }
     for (const e of vehicles) {
       const p = e.px, color = KIND_COLOR[e.kind] || KIND_COLOR.unknown;
@@ -134,9 +150,10 @@ export const markerCanvas = new MarkerCanvas();
 markerCanvas.addTo(map);
 map.on('click', (ev) => { const e = markerCanvas.pick(ev.containerPoint); if (e) selectTag(e.id); });
 map.on('mousemove', (ev) => {
-  const e = markerCanvas.pick(ev.containerPoint);
-  map.getContainer().style.cursor = e ? 'pointer' : '';
-  map.getContainer().title = e ? `${e.id} (${e.kind})` : '';
+  const e = markerCanvas.pick(ev.containerPoint), c = map.getContainer();
+  const cursor = e ? 'pointer' : '', title = e ? `${e.id} (${e.kind})` : '';
+  if (c.style.cursor !== cursor) c.style.cursor = cursor;
+  if (c.title !== title) c.title = title;
 });
 
 export function kindShown(kind) { return !state.hiddenKinds.has(kind); }
@@ -252,25 +269,32 @@ function follow(pos) {
   if (p.x < 0.2 * s.x || p.x > 0.8 * s.x || p.y < 0.2 * s.y || p.y > 0.8 * s.y) map.panTo(pos, { animate: true, duration: 0.4 });
 }
 
-let drawTimer = null, lastDraw = 0;
+let drawTimer = null, lastDraw = 0, canvasDirty = false;
+const frameTasks = new Map();  // key -> function: DOM writes waiting for the next pass (the last one per key)
 export function requestDraw() {
   if (drawTimer) return;
   const wait = Math.max(0, DRAW_MS - (performance.now() - lastDraw));
   drawTimer = setTimeout(() => requestAnimationFrame(drawPass), wait);
 }
+// Runs fn in the next draw pass (within DRAW_MS), in the same frame as the canvas: a periodic DOM write
+// (a counter, the pill) then costs no frame of its own.
+export function inFrame(key, fn) { frameTasks.set(key, fn); requestDraw(); }
 export function drawPass() {
   drawTimer = null;
-  if (state.play.on) return;  // paused while playing back: the fixes stay dirty until playback stops
   lastDraw = performance.now();
-  state.draws = (state.draws || 0) + 1;
-  const any = state.dirty.size > 0;
+  const tasks = [...frameTasks.values()];
+  frameTasks.clear();
+  for (const fn of tasks) fn();
+  if (state.play.on) return;  // paused while playing back: the fixes stay dirty until playback stops
+  const any = state.dirty.size > 0 || canvasDirty;
   for (const id of state.dirty) {
     const e = state.tags.get(id);
     if (!e || !e.fix) continue;
     drawTag(e);
   }
   state.dirty.clear();
-  if (any) markerCanvas.draw();
+  canvasDirty = false;
+  if (any) { state.draws = (state.draws || 0) + 1; markerCanvas.draw(); }
 }
 // Everything again (a filter changed, playback ended).
 export function redrawAll() {
@@ -278,11 +302,15 @@ export function redrawAll() {
   requestDraw();
 }
 
-// Twice a second: the counters, faded markers, and the selection's figures.
+// Once a second (app.js): the counters, faded markers, and the selection's figures, written in the next
+// draw pass.
 export function tick() {
-  if (state.selectionDirty) { state.selectionDirty = false; renderSelection(); }
-  updateCounters();
+  inFrame('tick', () => {
+    if (state.selectionDirty) { state.selectionDirty = false; renderSelection(); }
+    updateCounters();
+  });
 }
+const setText = (id, v) => { const el = $(id); if (el.textContent !== v) el.textContent = v; };
 
 function updateCounters() {
   const now = performance.now(), cut = now - 5000;
@@ -292,7 +320,7 @@ function updateCounters() {
     let j = 0; while (j < arr.length && (arr[j][0] ?? arr[j]) < now - 60000) j++;
     if (j) arr.splice(0, j);
   }
-  $('fix-rate').textContent = (state.fixTimes.length / 5).toFixed(1);
+  setText('fix-rate', (state.fixTimes.length / 5).toFixed(1));
   const rx = [];
   let canvasChanged = false;
   for (const e of state.tags.values()) {
@@ -304,10 +332,10 @@ function updateCounters() {
     const stale = e.vehicle && age > STALE_SECONDS;
     if (stale !== !!e.stale) { e.stale = stale; canvasChanged = true; }
   }
-  if (canvasChanged) markerCanvas.draw();
+  if (canvasChanged) canvasDirty = true;  // drawn by this very pass (tick runs before the canvas)
   const { live, silent } = countTags(rx, now);
   state.counts = { live, silent };
-  $('count-tags').textContent = String(live);
-  $('count-silent').textContent = String(silent);
-  $('count-silent-wrap').hidden = silent === 0;
+  setText('count-tags', String(live));
+  setText('count-silent', String(silent));
+  if ($('count-silent-wrap').hidden !== (silent === 0)) $('count-silent-wrap').hidden = silent === 0;
 }

@@ -25,6 +25,7 @@ set(RTLS_SERVER_SOURCES
   ingest.cc
   item_records.cc
   json_writer.cc
+  login_routes.cc
   metrics.cc
   omlox_fences.cc
   omlox_hub.cc

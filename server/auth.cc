@@ -54,6 +54,73 @@ std::string_view BearerToken(std::string_view authorization) {
   return token;
 }
 
+namespace {
+
+int Hex(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+// A cookie value may hold neither spaces, quotes, commas, semicolons nor backslashes: every byte
+// outside [A-Za-z0-9._~-] is percent-encoded.
+std::string CookieEncode(std::string_view s) {
+  static constexpr char kDigits[] = "0123456789ABCDEF";
+  std::string out;
+  for (const char ch : s) {
+    const auto c = static_cast<unsigned char>(ch);
+    if ((c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '.' ||
+        c == '_' || c == '~' || c == '-') {
+      out.push_back(ch);
+    } else {
+      out.push_back('%');
+      out.push_back(kDigits[c >> 4]);
+      out.push_back(kDigits[c & 15]);
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::string CookieToken(std::string_view header) {
+  while (!header.empty()) {
+    const std::size_t semi = header.find(';');
+    std::string_view part = header.substr(0, semi);
+    while (!part.empty() && part.front() == ' ') part.remove_prefix(1);
+    const std::size_t eq = part.find('=');
+    if (eq != std::string_view::npos && part.substr(0, eq) == kLoginCookie) {
+      std::string_view value = part.substr(eq + 1);
+      while (!value.empty() && value.back() == ' ') value.remove_suffix(1);
+      std::string out;
+      for (std::size_t i = 0; i < value.size(); ++i) {
+        if (value[i] == '%' && i + 2 < value.size() && Hex(value[i + 1]) >= 0 &&
+            Hex(value[i + 2]) >= 0) {
+          out.push_back(static_cast<char>(Hex(value[i + 1]) * 16 + Hex(value[i + 2])));
+          i += 2;
+        } else {
+          out.push_back(value[i]);
+        }
+      }
+      return out;
+    }
+    if (semi == std::string_view::npos) break;
+    header.remove_prefix(semi + 1);
+  }
+  return {};
+}
+
+std::string LoginSetCookie(std::string_view token, bool secure) {
+  return std::string(kLoginCookie) + "=" + CookieEncode(token) +
+         "; Path=/; HttpOnly; SameSite=Strict" + (secure ? "; Secure" : "");
+}
+
+std::string LogoutSetCookie(bool secure) {
+  return std::string(kLoginCookie) + "=; Path=/; Max-Age=0; HttpOnly; SameSite=Strict" +
+         (secure ? "; Secure" : "");
+}
+
 int AuthStatus(AuthResult result) { return result == AuthResult::kWrongKind ? 403 : 401; }
 
 std::string AuthErrorJson(AuthResult result) {

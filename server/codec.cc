@@ -770,6 +770,120 @@ std::size_t Depth(std::string_view text, std::size_t limit) {
   return max_depth;
 }
 
+// An upper bound of the JSON values in `text` (objects, arrays, scalars: containers + commas + 1
+// outside strings), counted without parsing; stops counting past `limit`.
+std::size_t ValuesIn(std::string_view text, std::size_t limit) {
+  std::size_t values = 1;
+  bool in_string = false;
+  for (std::size_t i = 0; i < text.size() && values <= limit; ++i) {
+    const char c = text[i];
+    if (in_string) {
+      if (c == '\\') {
+        ++i;
+      } else if (c == '"') {
+        in_string = false;
+      }
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '{' || c == '[' || c == ',') {
+      ++values;
+    }
+  }
+  return values;
+}
+
+// A body that is one JSON array, split into its elements' texts without parsing (strings and
+// brackets are followed; each element is parsed on its own afterwards, so a malformed one is
+// found then). False when the text is not one array, bracket for bracket, with only whitespace
+// after it. `count` is every element; `elements` holds the first `keep` of them.
+bool ArrayElements(std::string_view body, std::size_t keep, std::vector<std::string_view>* elements,
+                   std::size_t* count) {
+  std::size_t i = 0;
+  const auto blank = [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n'; };
+  while (i < body.size() && blank(body[i])) ++i;
+  if (i == body.size() || body[i] != '[') return false;
+  std::vector<char> open{'['};
+  std::size_t start = ++i;
+  bool in_string = false;
+  bool any = false;  // a non-blank byte since `start`
+  *count = 0;
+  elements->clear();
+  const auto element = [&](std::size_t end) {
+    ++*count;
+    if (elements->size() < keep) elements->push_back(body.substr(start, end - start));
+  };
+  for (; i < body.size(); ++i) {
+    const char c = body[i];
+    if (in_string) {
+      if (c == '\\') {
+        ++i;
+      } else if (c == '"') {
+        in_string = false;
+      }
+      continue;
+    }
+    if (!blank(c) && !(open.size() == 1 && (c == ',' || c == ']'))) any = true;
+    if (c == '"') {
+      in_string = true;
+    } else if (c == '{' || c == '[') {
+      open.push_back(c);
+    } else if (c == '}' || c == ']') {
+      if (open.back() != (c == '}' ? '{' : '[')) return false;
+      open.pop_back();
+      if (open.empty()) {
+        if (any || *count > 0) element(i);  // "[]" has none; "[1,]" an empty last one
+        break;
+      }
+    } else if (c == ',' && open.size() == 1) {
+      element(i);
+      start = i + 1;
+      any = false;
+    }
+  }
+  if (!open.empty()) return false;
+  for (++i; i < body.size(); ++i) {
+    if (!blank(body[i])) return false;
+  }
+  return true;
+}
+
+// The text is one object, bracket for bracket, with only whitespace around it (its content is
+// not checked).
+bool OneObject(std::string_view text) {
+  const auto blank = [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n'; };
+  std::size_t i = 0;
+  while (i < text.size() && blank(text[i])) ++i;
+  if (i == text.size() || text[i] != '{') return false;
+  std::size_t depth = 0;
+  bool in_string = false;
+  for (; i < text.size(); ++i) {
+    const char c = text[i];
+    if (in_string) {
+      if (c == '\\') {
+        ++i;
+      } else if (c == '"') {
+        in_string = false;
+      }
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '{' || c == '[') {
+      ++depth;
+    } else if ((c == '}' || c == ']') && --depth == 0) {
+      break;
+    }
+  }
+  if (depth != 0 || i == text.size()) return false;
+  for (++i; i < text.size(); ++i) {
+    if (!blank(text[i])) return false;
+  }
+  return true;
+}
+
+std::string TooManyValues(std::size_t index, std::size_t limit) {
+  return "[" + std::to_string(index) + "]: more than " + std::to_string(limit) +
+         " JSON values in one report (limits.max_values_per_report)";
+}
+
 bool IsAnchorRanges(const json& report) {
   if (!report.is_object()) return false;
   const auto it = report.find("type");
@@ -850,6 +964,12 @@ void DecodeNdjson(const std::vector<std::string_view>& lines, const DecodeContex
       ++parsed;
       continue;
     }
+    if (ValuesIn(lines[i], context.limits.max_values_per_report) >
+        context.limits.max_values_per_report) {
+      out->rejected.push_back({i, TooManyValues(i, context.limits.max_values_per_report)});
+      ++parsed;
+      continue;
+    }
     json report = json::parse(lines[i].begin(), lines[i].end(), nullptr, false);
     if (report.is_discarded()) {
       out->rejected.push_back({i, "[" + std::to_string(i) + "]: line is not valid JSON"});
@@ -918,10 +1038,13 @@ DecodeResult DecodeReports(std::string_view body, bool ndjson, const DecodeConte
                   " levels (limits.max_depth)";
     return out;
   }
-  json doc = json::parse(body.begin(), body.end(), nullptr, false);
-  if (doc.is_discarded()) {
+  // Counted before anything is parsed, and each report parsed on its own: the DOM held at a time
+  // is one report's, bounded by max_values_per_report.
+  const std::size_t max_values = context.limits.max_values_per_report;
+  const auto not_json = [&] {
     // Several top-level values, one a line, are NDJSON even without its Content-Type.
     std::vector<std::string_view> lines = Lines(body);
+    out = DecodeResult();
     if (lines.size() > 1) {
       DecodeNdjson(lines, context, recv_time, &out);
       return out;
@@ -929,28 +1052,48 @@ DecodeResult DecodeReports(std::string_view body, bool ndjson, const DecodeConte
     out.error = DecodeError::kNotJson;
     out.message = "body: not JSON";
     return out;
-  }
+  };
   ReportDecoder decoder(context, recv_time);
+  std::vector<std::string_view> elements;
+  std::size_t count = 0;
+  if (ArrayElements(body, context.limits.max_reports, &elements, &count)) {
+    if (count > context.limits.max_reports) {
+      out.error = DecodeError::kTooManyReports;
+      out.message = "body: " + std::to_string(count) + " reports, at most " +
+                    std::to_string(context.limits.max_reports) +
+                    " per body (limits.max_reports_per_body)";
+      return out;
+    }
+    out.total = count;
+    out.measurements.reserve(count);
+    for (std::size_t i = 0; i < elements.size(); ++i) {
+      if (ValuesIn(elements[i], max_values) > max_values) {
+        out.rejected.push_back({i, TooManyValues(i, max_values)});
+        continue;
+      }
+      const json report = json::parse(elements[i].begin(), elements[i].end(), nullptr, false);
+      if (report.is_discarded()) return not_json();  // the body is not JSON after all
+      DecodeOne(&decoder, report, i, context.keep_raw, &out);
+    }
+    return out;
+  }
+  // Not one array: one report object, or NDJSON, or not JSON. A text of more values than a report
+  // may hold is not parsed whole (a line of it may be, as NDJSON).
+  if (ValuesIn(body, max_values) > max_values) {
+    if (!OneObject(body)) return not_json();
+    out.total = 1;
+    out.rejected.push_back({0, TooManyValues(0, max_values)});
+    return out;
+  }
+  json doc = json::parse(body.begin(), body.end(), nullptr, false);
+  if (doc.is_discarded()) return not_json();
   if (doc.is_object()) {
     out.total = 1;
     DecodeOne(&decoder, doc, 0, context.keep_raw, &out);
     return out;
   }
-  if (!doc.is_array()) {
-    out.error = DecodeError::kNotReports;
-    out.message = "body: expected a report object, an array of them, or NDJSON";
-    return out;
-  }
-  if (doc.size() > context.limits.max_reports) {
-    out.error = DecodeError::kTooManyReports;
-    out.message = "body: " + std::to_string(doc.size()) + " reports, at most " +
-                  std::to_string(context.limits.max_reports) + " per body";
-    return out;
-  }
-  out.total = doc.size();
-  out.measurements.reserve(doc.size());
-  for (std::size_t i = 0; i < doc.size(); ++i)
-    DecodeOne(&decoder, doc[i], i, context.keep_raw, &out);
+  out.error = DecodeError::kNotReports;
+  out.message = "body: expected a report object, an array of them, or NDJSON";
   return out;
 }
 

@@ -26,6 +26,10 @@ struct IngestLimits {
   // JSON nesting (a report is 3 deep, a body of them 4): deeper is 400 too_deep for an object or
   // array body, a rejected line for NDJSON. Bounds the DOM parser's memory on hostile bodies.
   std::size_t max_depth = 16;
+  // JSON values (objects, arrays, scalars) in one report, counted on the text before it is parsed:
+  // more rejects the report (a report has ~10 + 8 per entry). Bounds the DOM a hostile report
+  // builds (issue #19: a 4 MB array of `{}` took ~170 MB as one DOM).
+  std::size_t max_values_per_report = 4096;
   double max_distance_m = 1000.0;  // ranges[].d and |pairs[].dd|; UWB reaches ~300 m at most
   double min_power_dbm = -200.0;   // rssi and fp_rssi outside [min, max] are not DW1000 powers
   double max_power_dbm = 30.0;

@@ -1,5 +1,6 @@
 // GET /api/v1/export (CONTRACT.md section 3): the stored tracks as CSV, GeoJSON or NDJSON, streamed
 // chunk by chunk (db/export.h writes the formats), optionally smoothed.
+#include <atomic>
 #include <cstdio>
 #include <exception>
 #include <memory>
@@ -38,7 +39,11 @@ db::TrackTransform SmoothTransform(std::shared_ptr<const core::Site> site) {
 
 void RegisterExportRoutes(const RouteContext& rc) {
   const HttpContext* ctx = rc.ctx;
-  rc.svr->Get("/api/v1/export", [ctx](const httplib::Request& req, httplib::Response& res) {
+  // Exports being sent: each holds a worker (and a read of the store) as long as its client takes
+  // to read it, so at most http.max_exports at a time (issue #19: slow-reading export clients held
+  // every worker); beyond, 503 with Retry-After.
+  auto active = std::make_shared<std::atomic<int>>(0);
+  rc.svr->Get("/api/v1/export", [ctx, active](const httplib::Request& req, httplib::Response& res) {
     ExportQuery query;
     QueryError bad;
     if (!ParseExportQuery(Params(req), &query, &bad)) return SendJson(res, 400, bad.Json());
@@ -51,11 +56,21 @@ void RegisterExportRoutes(const RouteContext& rc) {
     const std::string format = db::ExportFormatName(request.format);
     if (ctx->store == nullptr) return SendError(res, 503, "store: no track store", "no_store");
     db::TrackStore* store = ctx->store;
+    if (active->fetch_add(1) >= ctx->settings->http.max_exports) {
+      active->fetch_sub(1);
+      res.set_header("Retry-After", "5");
+      return SendError(res, 503,
+                       "export: " + std::to_string(ctx->settings->http.max_exports) +
+                           " exports are being sent (http.max_exports); retry later",
+                       "busy");
+    }
+    // Leaves the count when the response (and the provider holding it) is done.
+    std::shared_ptr<void> slot(nullptr, [active](void*) { active->fetch_sub(1); });
     const std::string content_type = db::ExportContentType(request.format);
     const std::string extension = format == "geojson" ? "geojson" : format;
     res.set_header("Content-Disposition", "attachment; filename=\"tracks." + extension + "\"");
     res.set_chunked_content_provider(
-        content_type, [store, request](std::size_t, httplib::DataSink& sink) {
+        content_type, [store, request, slot](std::size_t, httplib::DataSink& sink) {
           try {
             db::ExportTracks(*store, request, [&sink](std::string_view chunk) {
               return sink.write(chunk.data(), chunk.size());

@@ -1,6 +1,7 @@
 #include "server/http_connections.h"
 
 #include <arpa/inet.h>
+#include <malloc.h>
 #include <netdb.h>
 #include <netinet/in.h>
 #include <poll.h>
@@ -367,6 +368,7 @@ class Connection final : public httplib::Stream {
   }
 
   bool in_body() const { return in_body_; }
+  std::size_t request_bytes() const { return head_len_ + body_len_; }
 
   // Called with the owner's stats: a body too slow (the caller answers 408).
   Step BodyTimedOut() {
@@ -837,6 +839,9 @@ void ConnectionServer::Serve(std::shared_ptr<Connection> conn) {
     if (options_.on_request_seconds) {
       options_.on_request_seconds(std::chrono::duration<double>(Clock::now() - started).count());
     }
+    // A large body's copies (httplib's, the decoder's) are freed by now: give the pages back, or
+    // glibc keeps them (issue #19: RSS stayed at its peak after bursts).
+    if (conn->request_bytes() > kTrimAfterBytes) malloc_trim(0);
     conn->EndRequest();
     if (conn->timed_out()) timed_out_.fetch_add(1, std::memory_order_relaxed);
     if (!ok || closed || last || conn->timed_out()) return;

@@ -142,6 +142,8 @@ class ConnectionServer final : public httplib::Server {
 
   static constexpr std::chrono::milliseconds kThreadIdleRetire{10000};
   static constexpr std::chrono::milliseconds kLinger{1000};  // a refused connection, at most
+  // After a request of more bytes than this the freed memory is given back (malloc_trim).
+  static constexpr std::size_t kTrimAfterBytes = std::size_t{1} << 20;
 
  private:
   friend class Connection;

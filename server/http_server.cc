@@ -116,6 +116,8 @@ struct HttpServer::Impl {
   // Which token a request needs; nullopt: open (static files, /healthz, CORS preflight).
   static std::optional<Access> AccessFor(const httplib::Request& req) {
     if (req.method == "OPTIONS") return std::nullopt;
+    // The login checks the token of its body itself; the logout only clears a cookie.
+    if (req.path == "/api/v1/login" || req.path == "/api/v1/logout") return std::nullopt;
     if (req.path == "/api/v1/reports") return Access::kIngest;
     // A candidate site's predicted accuracy changes nothing: a read.
     if (req.path == "/api/v1/accuracy/grid") return Access::kRead;
@@ -150,8 +152,8 @@ struct HttpServer::Impl {
       ctx.metrics->http_requests.fetch_add(1, std::memory_order_relaxed);
       const std::string origin = CorsOrigin(req);
       // CORS only where cors_origins names the request's Origin (or "*"): no Access-Control-*
-      // header otherwise. Tokens travel in the Authorization header, never in cookies, so no
-      // Allow-Credentials.
+      // header otherwise. No Allow-Credentials: the login cookie (SameSite=Strict) is for the
+      // page of this server, never for another origin's scripts.
       if (!origin.empty()) {
         res.set_header("Access-Control-Allow-Origin", origin);
         res.set_header("Access-Control-Expose-Headers", "Retry-After, Content-Disposition");
@@ -164,7 +166,11 @@ struct HttpServer::Impl {
       const std::optional<Access> access = AccessFor(req);
       if (!access) return httplib::Server::HandlerResponse::Unhandled;
       const std::string header = req.get_header_value("Authorization");
-      const AuthResult auth = ctx.auth->Check(*access, BearerToken(header));
+      std::string token(BearerToken(header));
+      // The page's login cookie stands in for the read token, for reads only.
+      if (token.empty() && *access == Access::kRead)
+        token = CookieToken(req.get_header_value("Cookie"));
+      const AuthResult auth = ctx.auth->Check(*access, token);
       if (auth == AuthResult::kOk) return httplib::Server::HandlerResponse::Unhandled;
       ctx.metrics->auth_failures.fetch_add(1, std::memory_order_relaxed);
       if (AuthStatus(auth) == 401) res.set_header("WWW-Authenticate", "Bearer");
@@ -197,6 +203,7 @@ struct HttpServer::Impl {
     RegisterZoneRoutes(rc);
     RegisterExportRoutes(rc);
     RegisterConfigRoutes(rc);
+    RegisterLoginRoutes(rc);
     RegisterHealthRoutes(rc);
     RegisterAccuracyRoutes(rc);
     RegisterAnchorRoutes(rc);

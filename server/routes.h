@@ -45,6 +45,7 @@ void RegisterTagRoutes(const RouteContext& rc);     // /api/v1/positions, /tags,
 void RegisterZoneRoutes(const RouteContext& rc);    // GET /api/v1/zones
 void RegisterExportRoutes(const RouteContext& rc);  // GET /api/v1/export
 void RegisterConfigRoutes(const RouteContext& rc);  // GET /api/v1/config
+void RegisterLoginRoutes(const RouteContext& rc);   // POST /api/v1/login, /api/v1/logout
 void RegisterHealthRoutes(const RouteContext& rc);  // /healthz, /metrics
 void RegisterApiDocRoutes(const RouteContext& rc);  // GET /api/v1/openapi.json
 void RegisterOmloxRoutes(const RouteContext& rc);   // the omlox hub API under /v2 (omlox_routes.cc)

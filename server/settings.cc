@@ -253,6 +253,7 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     h.Integer("max_pending_body_bytes", 1024, std::numeric_limits<std::int64_t>::max(),
               &s->http.max_pending_body_bytes);
     h.Integer("listen_backlog", 1, 65535, &s->http.listen_backlog);
+    h.Integer("max_exports", 1, 4096, &s->http.max_exports);
     h.StringList("allowed_hosts", &s->http.allowed_hosts);
     h.RefuseUnknown();
   }
@@ -268,6 +269,8 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     w.Integer("handshake_timeout_s", 1, 60, &s->ws.handshake_timeout_s);
     w.Integer("max_live_message_bytes", 256, kBig, &s->ws.max_live_message_bytes);
     w.Integer("max_subscribe_tags", 1, 1000000, &s->ws.max_subscribe_tags);
+    w.Integer("ingest_threads", 1, 64, &s->ws.ingest_threads);
+    w.Integer("ingest_queue_bytes", 1024, kBig, &s->ws.ingest_queue_bytes);
     w.RefuseUnknown();
   }
   if (const json* limits = r.Object("limits")) {
@@ -276,6 +279,7 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     l.Integer("max_reports_per_body", 1, kBig, &s->limits.max_reports);
     l.Integer("max_entries_per_report", 1, core::kMaxAnchorsPerEpoch, &s->limits.max_entries);
     l.Integer("max_depth", 4, 1000, &s->limits.max_depth);
+    l.Integer("max_values_per_report", 16, kBig, &s->limits.max_values_per_report);
     l.Number("max_distance_m", 1.0, 1e6, &s->limits.max_distance_m);
     l.Number("max_future_s", 0.0, 1e9, &s->limits.max_future_s);
     l.Number("max_past_s", 0.0, 1e10, &s->limits.max_past_s);

@@ -42,6 +42,7 @@ struct HttpSettings {
   std::size_t min_body_rate_bytes_s = 16384;        // after read_timeout_s; slower bodies are 408
   std::size_t max_pending_body_bytes = 256u << 20;  // bodies being received, in all; then 503
   int listen_backlog = 1024;
+  int max_exports = 8;  // GET /api/v1/export answers being sent at a time; more: 503
   // Host names (no port) both ports answer to; empty: any. Set against DNS rebinding.
   std::vector<std::string> allowed_hosts;
 };
@@ -59,6 +60,9 @@ struct WsSettings {
   int handshake_timeout_s = 3;          // a handshake not complete by then is closed
   std::size_t max_live_message_bytes = 65536;  // /ws/live client messages (subscribe)
   std::size_t max_subscribe_tags = 1024;       // ids in one subscribe
+  // /ws/ingest frames are decoded on threads of their own, not the io threads (ws_server.h).
+  int ingest_threads = 2;
+  std::size_t ingest_queue_bytes = 64u << 20;  // frames waiting for them; beyond: 503 overloaded
 };
 
 // The ingest limits with the server's defaults: a report more than 5 minutes ahead of the

@@ -66,6 +66,13 @@ std::string OverloadedJson(std::string_view message, int retry_after_s) {
   return out;
 }
 
+std::string LoginJson(std::string_view login) {
+  std::string out;
+  JsonWriter w(&out);
+  w.BeginObject().Key("login").String(login).EndObject();
+  return out;
+}
+
 std::string DbUnhealthyJson(std::string_view message, int db_code) {
   std::string out;
   JsonWriter w(&out);

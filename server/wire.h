@@ -30,6 +30,9 @@ std::string ErrorJson(std::string_view message, std::string_view code);
 std::string BadParameterJson(std::string_view message, std::string_view param);
 // {"error", "code": "overloaded", "retry_after_s"}: an ingest body refused whole (503).
 std::string OverloadedJson(std::string_view message, int retry_after_s);
+// {"login": "cookie" | "open" | "none"}: POST /api/v1/login (a cookie set, or reads need no token)
+// and /api/v1/logout ("none").
+std::string LoginJson(std::string_view login);
 // {"error": "db: ...", "code": "db_unhealthy", "db_code"}: /healthz when the store fails.
 std::string DbUnhealthyJson(std::string_view message, int db_code);
 // {"status": "ok", "db": "ok", "queue_depth"}: /healthz.

@@ -1,5 +1,6 @@
 #include "server/ws_server.h"
 
+#include <malloc.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -13,6 +14,7 @@
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 #include <chrono>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <deque>
@@ -146,6 +148,8 @@ class Session : public std::enable_shared_from_this<Session> {
   void DeliverBatch(std::shared_ptr<const LiveBatch> batch);
   void DeliverMessage(Message message);
   void DeliverOmlox(std::shared_ptr<const omlox::Outbound> batch);
+  // The answer of the ingest frame handed to the ingest workers; reads the next frame after it.
+  void IngestReplied(std::string reply);
   void Close();
   Kind kind() const { return kind_.load(); }
 
@@ -224,6 +228,67 @@ struct WsServer::Impl {
 
   omlox::Hub* hub = nullptr;  // /v2/ws/socket served when set
   bool omit_subscription_id = false;
+
+  // /ws/ingest frames are decoded on these threads, not on the io threads (issue #19: an ingest
+  // flood got live clients dropped as slow, their writes waiting behind the decoding). A
+  // connection has one frame here at a time (it reads the next after the answer, so a flooding
+  // client is held back by TCP), and the frames waiting hold at most ws.ingest_queue_bytes: a
+  // frame beyond is answered 503 overloaded at once.
+  struct IngestJob {
+    std::shared_ptr<Session> session;
+    std::string body;
+  };
+  std::mutex ingest_mu;
+  std::condition_variable ingest_cv;
+  std::deque<IngestJob> ingest_jobs;
+  std::size_t ingest_bytes = 0;
+  bool ingest_stop = false;
+  std::vector<std::thread> ingest_threads;
+
+  // False when the queue is full (the caller answers 503).
+  bool SubmitIngest(std::shared_ptr<Session> session, std::string body) {
+    {
+      std::lock_guard<std::mutex> lock(ingest_mu);
+      if (ingest_stop) return false;
+      if (!ingest_jobs.empty() && ingest_bytes + body.size() > options.ws.ingest_queue_bytes)
+        return false;
+      ingest_bytes += body.size();
+      ingest_jobs.push_back({std::move(session), std::move(body)});
+    }
+    ingest_cv.notify_one();
+    return true;
+  }
+
+  void IngestWork() {
+    for (;;) {
+      IngestJob job;
+      {
+        std::unique_lock<std::mutex> lock(ingest_mu);
+        ingest_cv.wait(lock, [this] { return ingest_stop || !ingest_jobs.empty(); });
+        if (ingest_stop) return;  // what still waits is dropped with its connection
+        job = std::move(ingest_jobs.front());
+        ingest_jobs.pop_front();
+        ingest_bytes -= job.body.size();
+      }
+      IngestReply reply = ingestor->Handle(job.body, false);
+      const bool large = job.body.size() > (std::size_t{1} << 20);
+      std::string().swap(job.body);
+      if (large) malloc_trim(0);  // the decoder's memory back to the system, not kept by glibc
+      job.session->IngestReplied(std::move(reply.body));
+    }
+  }
+
+  void StopIngest() {
+    {
+      std::lock_guard<std::mutex> lock(ingest_mu);
+      ingest_stop = true;
+      ingest_jobs.clear();
+      ingest_bytes = 0;
+    }
+    ingest_cv.notify_all();
+    for (auto& t : ingest_threads) t.join();
+    ingest_threads.clear();
+  }
 
   std::mutex pending_mu;
   std::vector<core::Fix> pending_fixes;
@@ -450,6 +515,9 @@ void Session::OnRequest(beast::error_code ec) {
   }
   std::string token(BearerToken(std::string(req_[http::field::authorization])));
   if (token.empty()) token = QueryValue(query, "token");
+  // The page's login cookie (auth.h) stands in for the read token on /ws/live only.
+  if (token.empty() && kind_ == Kind::kLive)
+    token = CookieToken(std::string(req_[http::field::cookie]));
   const AuthResult auth = server_->auth->Check(access, token);
   if (auth != AuthResult::kOk) {
     server_->metrics->auth_failures.fetch_add(1, std::memory_order_relaxed);
@@ -527,9 +595,14 @@ void Session::OnRead(beast::error_code ec) {
     if (!text) {
       Enqueue(std::make_shared<const std::string>(
           ErrorJson("frame: expected a text frame with an ingest body", "invalid_body")));
+    } else if (server_->SubmitIngest(shared_from_this(), std::move(message))) {
+      return;  // IngestReplied reads the next frame
     } else {
-      IngestReply reply = server_->ingestor->Handle(message, false);
-      Enqueue(std::make_shared<const std::string>(std::move(reply.body)));
+      server_->metrics->ingest_overloaded.fetch_add(1, std::memory_order_relaxed);
+      Enqueue(std::make_shared<const std::string>(OverloadedJson(
+          "overloaded: the WebSocket ingest queue is full (ws.ingest_queue_bytes); nothing of "
+          "this frame was accepted, retry it",
+          1)));
     }
   } else if (kind_ == Kind::kOmlox) {
     std::int64_t refused = 0;
@@ -617,6 +690,13 @@ void Session::DeliverOmlox(std::shared_ptr<const omlox::Outbound> batch) {
     for (std::string& m : self->omlox_->Deliver(*batch)) {
       self->Enqueue(std::make_shared<const std::string>(std::move(m)));
     }
+  });
+}
+
+void Session::IngestReplied(std::string reply) {
+  net::post(ws_.get_executor(), [self = shared_from_this(), reply = std::move(reply)]() mutable {
+    self->Enqueue(std::make_shared<const std::string>(std::move(reply)));
+    if (!self->closed_) self->DoRead();
   });
 }
 
@@ -710,6 +790,8 @@ core::Status WsServer::Start() {
   s.ArmBatch();
   s.ArmPing();
   s.started = true;
+  for (int i = 0; i < s.options.ws.ingest_threads; ++i)
+    s.ingest_threads.emplace_back([&s] { s.IngestWork(); });
   for (int i = 0; i < s.options.ws.threads; ++i) s.threads.emplace_back([&s] { s.ioc.run(); });
   return core::Status::Ok();
 }
@@ -730,6 +812,7 @@ void WsServer::Stop() {
     done->set_value();
   });
   closed.wait_for(std::chrono::seconds(2));
+  s.StopIngest();
   s.ioc.stop();
   for (auto& t : s.threads) t.join();
   s.threads.clear();

@@ -5,7 +5,10 @@
 // thread(s); Beast's headers stay in ws_server.cc.
 //
 // A live client that does not read cannot hold up the others: each has a bounded send queue and is
-// dropped when it overflows (counted in metrics).
+// dropped when it overflows (counted in metrics). /ws/ingest frames are decoded on
+// ws.ingest_threads threads of their own, never on the io threads, one frame of a connection at a
+// time (the next is read after the answer), at most ws.ingest_queue_bytes waiting (beyond: 503
+// overloaded), so an ingest flood does not hold up the live clients' writes.
 //
 // The front door (issue #19), checked for every path before the path is looked at, so that a path
 // added later (omlox /v2/ws/socket) has it too: at most ws.max_connections connections (a new one

@@ -106,6 +106,12 @@ if(TARGET server_front_door_probe_test AND TARGET rtls-server)
   target_link_libraries(server_front_door_probe_test PRIVATE ZLIB::ZLIB)
   add_dependencies(server_front_door_probe_test rtls-server)
 endif()
+# front_door_burst_test.cc: the login cookie, an ingest flood beside a live client, bodies counted
+# before their DOM, track buffers after a burst, slow export readers; the same child process.
+if(TARGET server_front_door_burst_test AND TARGET rtls-server)
+  target_compile_definitions(server_front_door_burst_test PRIVATE RTLS_SERVER_BINARY="$<TARGET_FILE:rtls-server>")
+  add_dependencies(server_front_door_burst_test rtls-server)
+endif()
 
 # tests/server/cluster_test.cc runs the built rtls-server as ingest, engine and api processes on a
 # nats-server and a PostgreSQL the test starts, mqtt_ingest_test.cc one node with mosquitto_pub

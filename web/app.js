@@ -12,6 +12,7 @@ import { drawSite } from './floorplan.js';
 import { connectLive, setFeed } from './feed.js';
 import './heatmap.js';
 import { ingest, newestT, tick } from './live.js';
+import { showLogin } from './login.js';
 import { fillSearchList, refreshAnchors, refreshZones, selectTag, setPanel } from './panels.js';
 import { state, $, ZONE_REFRESH_MS } from './state.js';
 
@@ -25,6 +26,7 @@ async function start() {
     for (const t of site.tags || []) state.kinds.set(t.id, t.kind || 'unknown');
     drawSite(site);
   } catch (e) {
+    if (e.status === 401) { showLogin(e.message); setFeed('down', 'Sign in'); return; }
     const box = $('load-error');
     box.hidden = false;
     box.textContent = `Cannot load the site: ${e.message}${/401|403/.test(e.message) ? ' — open the page with ?token=<read token>' : ''}`;

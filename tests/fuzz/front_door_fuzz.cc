@@ -1,12 +1,14 @@
 // Fuzz target: the front door's request head checks (server/front_door.h). Any bytes as a head:
 // the verdict is an accepted request (a method token, a path starting the target, a body length
 // within the limit and only on a path that takes one) or a refusal with a 4xx/5xx status, a
-// message and a code; nothing crashes. HostOf never throws either.
+// message and a code; nothing crashes. HostOf never throws either. The same bytes as a Cookie
+// header and as a token: the login cookie's value reads back as the token it was written for.
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
 #include <string_view>
 
+#include "server/auth.h"
 #include "server/front_door.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
@@ -28,5 +30,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   (void)rtls::server::HostOf(head);
   (void)rtls::server::IsJsonMediaType(head);
+  (void)rtls::server::CookieToken(head);
+  if (rtls::server::CookieToken(rtls::server::LoginSetCookie(head, false)) != head) std::abort();
   return 0;
 }

@@ -44,6 +44,26 @@ TEST(Auth, WithAnyTokenSetAdminAccessNeedsTheAdminTokenEvenWhenNoneIsSet) {
   EXPECT_EQ(auth.Check(Access::kRead, "rd"), AuthResult::kOk);
 }
 
+TEST(Auth, TheLoginCookieCarriesAnyTokenEncodedAndReadsBack) {
+  EXPECT_EQ(CookieToken("rtls_token=abc"), "abc");
+  EXPECT_EQ(CookieToken("theme=dark; rtls_token=abc; x=1"), "abc");
+  EXPECT_EQ(CookieToken("xrtls_token=abc"), "");
+  EXPECT_EQ(CookieToken("rtls_tokenx=abc"), "");
+  EXPECT_EQ(CookieToken(""), "");
+  EXPECT_EQ(CookieToken("rtls_token="), "");
+  // A token with bytes a cookie may not hold goes percent-encoded and comes back as it was.
+  const std::string token = "a b;c,\"d%\\\x01\xff=";
+  const std::string set = LoginSetCookie(token, false);
+  ASSERT_EQ(set.rfind("rtls_token=", 0), 0u);
+  const std::string value = set.substr(11, set.find(';') - 11);
+  EXPECT_EQ(value.find_first_of(" ;,\"\\"), std::string::npos) << value;
+  EXPECT_EQ(CookieToken("rtls_token=" + value), token);
+  EXPECT_NE(set.find("; Path=/; HttpOnly; SameSite=Strict"), std::string::npos) << set;
+  EXPECT_EQ(set.find("Secure"), std::string::npos);
+  EXPECT_NE(LoginSetCookie("t", true).find("; Secure"), std::string::npos);
+  EXPECT_NE(LogoutSetCookie(false).find("Max-Age=0"), std::string::npos);
+}
+
 TEST(Auth, ReadsTheBearerTokenOfAnAuthorizationHeader) {
   EXPECT_EQ(BearerToken("Bearer abc"), "abc");
   EXPECT_EQ(BearerToken("bearer  abc "), "abc");

@@ -204,6 +204,50 @@ TEST(Codec, EnforcesTheBodyAndReportCountLimits) {
   EXPECT_EQ(DecodeReports("{}\n{}\n{}\n", true, context).error, DecodeError::kTooManyReports);
 }
 
+TEST(Codec, CountsReportsAndValuesBeforeBuildingAnyDom) {
+  DecodeContext context;
+  context.limits.max_reports = 3;
+  context.limits.max_values_per_report = 16;
+  DecodeResult r = DecodeReports("[{},{},{},{}]", false, context);
+  EXPECT_EQ(r.error, DecodeError::kTooManyReports);
+  EXPECT_EQ(r.message, "body: 4 reports, at most 3 per body (limits.max_reports_per_body)");
+  // A report of more values than the limit is rejected alone, before it is parsed.
+  std::string big = "{\"type\":\"ranges\",\"x\":[";
+  for (int i = 0; i < 20; ++i) big += i ? ",{}" : "{}";
+  big += "]}";
+  r = DecodeReports("[" + big + ", 1]", false, context);
+  ASSERT_EQ(r.error, DecodeError::kNone) << r.message;
+  EXPECT_EQ(r.total, 2u);
+  ASSERT_EQ(r.rejected.size(), 2u);
+  EXPECT_EQ(r.rejected[0].error,
+            "[0]: more than 16 JSON values in one report (limits.max_values_per_report)");
+  r = DecodeReports(big, false, context);  // the body one report
+  ASSERT_EQ(r.rejected.size(), 1u);
+  EXPECT_EQ(r.total, 1u);
+  std::string pretty = "{\n  \"type\": \"ranges\",\n  \"x\": [";
+  for (int i = 0; i < 20; ++i) pretty += i ? ",\n    {}" : "\n    {}";
+  pretty += "\n  ]\n}\n";
+  r = DecodeReports(pretty, false, context);  // one report, pretty-printed
+  ASSERT_EQ(r.rejected.size(), 1u) << r.message;
+  EXPECT_NE(r.rejected[0].error.find("limits.max_values_per_report"), std::string::npos);
+  r = DecodeReports("{}\n" + big + "\n", true, context);  // an NDJSON line
+  ASSERT_EQ(r.rejected.size(), 2u);
+  EXPECT_EQ(r.rejected[1].error,
+            "[1]: more than 16 JSON values in one report (limits.max_values_per_report)");
+  // Strings hide brackets and commas from the count.
+  r = DecodeReports("[{\"tag\":\"[,,,,,,,,,,,,,,,,,,,,,,,,{\"}]", false, context);
+  ASSERT_EQ(r.rejected.size(), 1u);
+  EXPECT_EQ(r.rejected[0].error.find("max_values_per_report"), std::string::npos);
+  // What is not one array bracket for bracket is not JSON, as before.
+  for (const char* bad : {"[{}}", "[{},]", "[,{}]", "[{} {}]", "[{}] x", "[{\"a\":\"]", "[[{}]"}) {
+    EXPECT_EQ(DecodeReports(bad, false, context).error, DecodeError::kNotJson) << bad;
+  }
+  EXPECT_EQ(DecodeReports("[]", false, context).total, 0u);
+  EXPECT_EQ(DecodeReports(" [ ] ", false, context).error, DecodeError::kNone);
+  EXPECT_EQ(DecodeReports("7", false, context).error, DecodeError::kNotReports);
+  EXPECT_EQ(DecodeReports("[1,2]", false, context).rejected.size(), 2u);
+}
+
 // --- Input limits (issue #7): each names the field, or refuses the whole body with a 4xx code ---
 
 TEST(CodecLimits, RejectsDistancesPowersAndTicksOutsidePlausibleRanges) {

@@ -184,12 +184,30 @@ function accuracyGrid(s) {
     line_of_sight: false, cells: nx * ny, covered, mean_rmse: covered ? sum / 1.73 / covered : 0, mean_cep95: covered ? sum / covered : 0, rmse, cep95 };
 }
 
+const cookieToken = (req) => {
+  const m = /(?:^|;\s*)rtls_token=([^;]*)/.exec(req.headers.cookie || '');
+  return m ? decodeURIComponent(m[1]) : null;
+};
 const server = http.createServer((req, res) => {
   const u = new URL(req.url, 'http://x');
   const p = u.pathname, q = u.searchParams;
+  // The page's login (as rtls-server's POST /api/v1/login): the token in, an HttpOnly cookie out.
+  if (p === '/api/v1/login' && req.method === 'POST') {
+    let body = '';
+    req.on('data', (d) => { body += d; });
+    req.on('end', () => {
+      let t = null;
+      try { t = JSON.parse(body).token; } catch { /* not JSON */ }
+      if (!token) return send(res, 200, { login: 'open' });
+      if (t !== token) return err(res, 401, 'Authorization: the token is not valid', 'unauthorized');
+      res.setHeader('Set-Cookie', `rtls_token=${encodeURIComponent(t)}; Path=/; HttpOnly; SameSite=Strict`);
+      return send(res, 200, { login: 'cookie' });
+    });
+    return;
+  }
   if (p.startsWith('/api/') && token) {
     const auth = req.headers.authorization || '';
-    if (auth !== `Bearer ${token}`) return err(res, 401, 'missing or wrong read token', 'unauthorized');
+    if (auth !== `Bearer ${token}` && cookieToken(req) !== token) return err(res, 401, 'missing or wrong read token', 'unauthorized');
   }
   if (p === '/healthz') return send(res, 200, { ok: true });
   if (p === '/fixture/ws-drop' && req.method === 'POST') {
@@ -282,7 +300,7 @@ wsServer.on('upgrade', (req, socket) => {
   const u = new URL(req.url, 'http://x');
   const reject = (code, text) => { socket.end(`HTTP/1.1 ${code} ${text}\r\nContent-Length: 0\r\n\r\n`); };
   if (u.pathname !== '/ws/live') return reject(404, 'Not Found');
-  if (token && u.searchParams.get('token') !== token) return reject(401, 'Unauthorized');
+  if (token && u.searchParams.get('token') !== token && cookieToken(req) !== token) return reject(401, 'Unauthorized');
   if (Date.now() < wsDropUntil) return reject(503, 'Service Unavailable');
   const key = req.headers['sec-websocket-key'];
   const accept = crypto.createHash('sha1').update(key + '258EAFA5-E914-47DA-95CA-C5AB0DC85B11').digest('base64');

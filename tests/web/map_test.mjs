@@ -864,18 +864,36 @@ try {
       return text.replace(/\s+/g, ' ').slice(0, 80);
     });
 
-    await check('with a read token: ?token= is sent as Bearer on fetches and ?token= on the WebSocket', async () => {
+    await check('with a read token: ?token= is sent as Bearer and on the WebSocket; the login form sets an HttpOnly cookie instead', async () => {
       const tsrv = await startServer(process.execPath, [path.join(here, 'fixture_server.mjs'), '--port', '0', '--ws-port', '0', '--token', 's3cret'], 'fixture-token');
       const p2 = await browserCtx.newPage();
       await p2.goto(`${tsrv.base}/`);
-      await p2.waitForSelector('#load-error:not([hidden])', { timeout: 10000 });
-      const err = await p2.textContent('#load-error');
-      assert(/401/.test(err) && /token/.test(err), `without a token the page says "${err}"`);
+      // Without a token the page asks for one (its login form); a wrong one is refused there.
+      await p2.waitForSelector('#login #login-token', { timeout: 10000 });
+      await p2.fill('#login-token', 'wrong');
+      await p2.click('#login-submit');
+      await p2.waitForFunction(() => /not valid/.test(document.getElementById('login-error')?.textContent || ''), null, { timeout: 10000 });
       await p2.goto(`${tsrv.base}/?token=s3cret`);
       await p2.waitForSelector('body[data-ready="1"]', { timeout: 15000 });
       assert((await p2.$$('path.shelf[data-shelf-id]')).length === site.shelves.length, 'shelves missing with the token');
       await p2.waitForSelector('#conn.conn-live', { timeout: 15000 });
       await p2.close();
+      // The login: the token typed in once, then an HttpOnly cookie carries it (no ?token= in the URL), on
+      // the fetches and on the WebSocket.
+      const p3 = await browserCtx.newPage();
+      await p3.goto(`${tsrv.base}/`);
+      await p3.waitForSelector('#login #login-token', { timeout: 10000 });
+      await p3.fill('#login-token', 's3cret');
+      await p3.click('#login-submit');
+      await p3.waitForSelector('body[data-ready="1"]', { timeout: 15000 });
+      await p3.waitForSelector('#conn.conn-live', { timeout: 15000 });
+      assert(!/token/.test(p3.url()), `the URL after the login carries no token: ${p3.url()}`);
+      const cookies = await browserCtx.cookies(tsrv.base);
+      const c = cookies.find((k) => k.name === 'rtls_token');
+      assert(c && c.httpOnly && c.sameSite === 'Strict', `login cookie: ${JSON.stringify(cookies)}`);
+      assert(await p3.evaluate(() => !document.cookie.includes('rtls_token')), 'the page script can read the cookie');
+      await p3.close();
+      await browserCtx.clearCookies();
       tsrv.child.kill('SIGTERM');
     });
     // The token page's first load logs the 401 on purpose; not a page error of the main page.

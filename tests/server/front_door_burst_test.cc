@@ -291,6 +291,7 @@ TEST(FrontDoor, AnIngestBodyIsCountedBeforeItsDomIsBuilt) {
 // --------------------------------------------------------------
 
 TEST(FrontDoor, TrackBuffersAreGivenBackAfterABurstOfBigTracks) {
+  if (kUnderAsan) GTEST_SKIP() << "RSS after frees is ASan's quarantine under ASan";
   // The default workers (16, up to 64).
   Child child(nlohmann::json{{"http", {{"read_timeout_s", 5}}}});
   REQUIRE_CHILD(child);

@@ -32,8 +32,17 @@ using testing::kServerBinary;
 using testing::RawClient;
 using testing::TempDir;
 
+#if defined(__SANITIZE_ADDRESS__)
+// Under ASan (tools/sanitize.sh: the child is the ASan-built server) freed memory waits in ASan's
+// quarantine (256 MB) and every allocation has redzones: the memory figures are ASan's, the
+// bound only catches the unbounded.
+inline constexpr bool kUnderAsan = true;
+inline constexpr long kRssBoundKb = 400 * 1024;
+#else
+inline constexpr bool kUnderAsan = false;
 inline constexpr long kRssBoundKb = 100 * 1024;  // peak RSS above start
-inline constexpr int kHealthWaitS = 5;           // a /healthz client's patience
+#endif
+inline constexpr int kHealthWaitS = 5;  // a /healthz client's patience
 
 inline long ProcKb(pid_t pid, const char* key) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");

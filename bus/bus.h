@@ -101,12 +101,22 @@ class KeyValue {
   bool Update(const std::string& key, std::string_view value, std::uint64_t revision,
               std::uint64_t* revision_out, core::Status* status);
   core::Status Delete(const std::string& key);
+  // Every key with a live entry (not deleted, not expired), in no particular order.
+  core::Status Keys(std::vector<std::string>* keys);
 
  private:
   friend class Bus;
   KeyValue();
   struct Impl;
   std::unique_ptr<Impl> impl_;
+};
+
+// Where a durable consumer stands (Bus::ConsumerInfo).
+struct ConsumerState {
+  bool exists = false;
+  std::uint64_t ack_floor = 0;    // stream sequence up to which every message is acked
+  std::uint64_t ack_pending = 0;  // delivered, not acked yet (in flight, or a dead holder's)
+  std::uint64_t pending = 0;      // not delivered yet
 };
 
 struct BusOptions {
@@ -137,10 +147,17 @@ class Bus {
   core::Status Subscribe(const std::string& subject, Handler handler,
                          std::unique_ptr<Subscription>* out);
   // A durable pull consumer on `stream` for `filter_subject`, explicit ack: a message not acked
-  // within `ack_wait_s` is delivered again. Created, or bound when it exists.
+  // within `ack_wait_s` is delivered again. Created, or bound when it exists (whatever its start).
+  // `start_sequence` > 0: a consumer created here starts at that stream sequence (the first
+  // message of `filter_subject` at or after it); 0: at the stream's first message.
   core::Status Consumer(const std::string& stream, const std::string& durable,
                         const std::string& filter_subject, double ack_wait_s,
-                        std::unique_ptr<PullConsumer>* out);
+                        std::unique_ptr<PullConsumer>* out, std::uint64_t start_sequence = 0);
+  // The durable's state; `exists` false (and ok) when there is none.
+  core::Status ConsumerInfo(const std::string& stream, const std::string& durable,
+                            ConsumerState* out);
+  // Deletes the durable (its unacked messages are no one's any more); ok when there is none.
+  core::Status DeleteConsumer(const std::string& stream, const std::string& durable);
   // The bucket, created when absent, with `ttl_s` per entry (0: none) and `replicas`.
   core::Status OpenKeyValue(const std::string& bucket, double ttl_s, int replicas,
                             std::unique_ptr<KeyValue>* out);

@@ -268,6 +268,19 @@ core::Status KeyValue::Delete(const std::string& key) {
   return s == NATS_OK ? core::Status::Ok() : NatsError("kv delete " + key, s);
 }
 
+core::Status KeyValue::Keys(std::vector<std::string>* keys) {
+  keys->clear();
+  kvKeysList list{};
+  const natsStatus s = kvStore_Keys(&list, impl_->kv, nullptr);
+  if (s == NATS_NOT_FOUND) return core::Status::Ok();  // no keys
+  if (s != NATS_OK) return NatsError("kv keys", s);
+  for (int i = 0; i < list.Count; ++i) {
+    if (list.Keys[i] != nullptr) keys->emplace_back(list.Keys[i]);
+  }
+  kvKeysList_Destroy(&list);
+  return core::Status::Ok();
+}
+
 // ---------------------------------------------------------------------------------------------
 struct Bus::Impl {
   natsConnection* nc = nullptr;
@@ -335,9 +348,25 @@ core::Status Bus::EnsureStream(const StreamOptions& options) {
   jsStreamInfo* si = nullptr;
   jsErrCode jerr = static_cast<jsErrCode>(0);
   natsStatus s = js_GetStreamInfo(&si, impl_->js, options.name.c_str(), nullptr, &jerr);
+  const bool exists = s == NATS_OK;
+  if (exists && si != nullptr && si->Config != nullptr) {
+    // Already as asked (another node made it): no update, which on a cluster is a round of the
+    // stream's replicas for nothing (and nodes starting together would race with theirs).
+    const jsStreamConfig* c = si->Config;
+    bool same = c->Replicas == options.replicas && c->MaxAge == cfg.MaxAge &&
+                c->Duplicates == cfg.Duplicates &&
+                c->SubjectsLen == static_cast<int>(options.subjects.size());
+    for (int i = 0; same && i < c->SubjectsLen; ++i) {
+      same = c->Subjects[i] != nullptr &&
+             options.subjects[static_cast<std::size_t>(i)] == c->Subjects[i];
+    }
+    if (same) {
+      jsStreamInfo_Destroy(si);
+      return core::Status::Ok();
+    }
+  }
   jsStreamInfo_Destroy(si);
   si = nullptr;
-  const bool exists = s == NATS_OK;
   if (!exists && s != NATS_NOT_FOUND && jerr != JSStreamNotFoundErr) {
     return NatsError("stream " + options.name + ": info", s, jerr);
   }
@@ -385,7 +414,7 @@ core::Status Bus::Subscribe(const std::string& subject, Handler handler,
 
 core::Status Bus::Consumer(const std::string& stream, const std::string& durable,
                            const std::string& filter_subject, double ack_wait_s,
-                           std::unique_ptr<PullConsumer>* out) {
+                           std::unique_ptr<PullConsumer>* out, std::uint64_t start_sequence) {
   std::unique_ptr<PullConsumer> consumer(new PullConsumer());
   consumer->impl_->durable = durable;
   jsSubOptions so;
@@ -393,7 +422,13 @@ core::Status Bus::Consumer(const std::string& stream, const std::string& durable
   so.Stream = stream.c_str();
   so.Config.AckPolicy = js_AckExplicit;
   so.Config.AckWait = Nanos(ack_wait_s);
-  so.Config.DeliverPolicy = js_DeliverAll;
+  // The deliver policy is left unset (-1): a consumer created here starts at the stream's first
+  // message (or at `start_sequence`), and binding to one created with another start passes
+  // libnats' configuration check, which compares every field the caller sets.
+  if (start_sequence > 0) {
+    so.Config.DeliverPolicy = js_DeliverByStartSequence;
+    so.Config.OptStartSeq = start_sequence;
+  }
   so.Config.MaxAckPending = 20000;
   jsErrCode jerr = static_cast<jsErrCode>(0);
   const natsStatus s = js_PullSubscribe(&consumer->impl_->sub, impl_->js, filter_subject.c_str(),
@@ -401,6 +436,36 @@ core::Status Bus::Consumer(const std::string& stream, const std::string& durable
   if (s != NATS_OK) return NatsError("consumer " + durable + " on " + stream, s, jerr);
   *out = std::move(consumer);
   return core::Status::Ok();
+}
+
+core::Status Bus::ConsumerInfo(const std::string& stream, const std::string& durable,
+                               ConsumerState* out) {
+  *out = ConsumerState{};
+  jsConsumerInfo* ci = nullptr;
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  const natsStatus s =
+      js_GetConsumerInfo(&ci, impl_->js, stream.c_str(), durable.c_str(), nullptr, &jerr);
+  if (s == NATS_NOT_FOUND || jerr == JSConsumerNotFoundErr) {
+    jsConsumerInfo_Destroy(ci);
+    return core::Status::Ok();
+  }
+  if (s != NATS_OK) return NatsError("consumer " + durable + " on " + stream + ": info", s, jerr);
+  out->exists = true;
+  out->ack_floor = ci->AckFloor.Stream;
+  out->ack_pending = static_cast<std::uint64_t>(ci->NumAckPending);
+  out->pending = static_cast<std::uint64_t>(ci->NumPending);
+  jsConsumerInfo_Destroy(ci);
+  return core::Status::Ok();
+}
+
+core::Status Bus::DeleteConsumer(const std::string& stream, const std::string& durable) {
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  const natsStatus s =
+      js_DeleteConsumer(impl_->js, stream.c_str(), durable.c_str(), nullptr, &jerr);
+  if (s == NATS_OK || s == NATS_NOT_FOUND || jerr == JSConsumerNotFoundErr) {
+    return core::Status::Ok();
+  }
+  return NatsError("consumer " + durable + " on " + stream + ": delete", s, jerr);
 }
 
 core::Status Bus::OpenKeyValue(const std::string& bucket, double ttl_s, int replicas,

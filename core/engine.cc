@@ -697,6 +697,38 @@ struct Engine::Impl {
     return Status::Ok();
   }
 
+  void Resume(const Fix& last) {
+    if (!Finite(last.t) || !last.pos.allFinite()) return;
+    if (options.strict_tags && tags.find(last.tag) == tags.end()) return;
+    TagState& tag = CreateTag(last.tag);
+    // The track restarts at the fix. A covariance that is not positive definite (a pushed
+    // position's, or zz = 0 for a fix at a known height in a 3D track) gets a plain one.
+    Mat3 cov = last.cov;
+    const double xy_det = cov(0, 0) * cov(1, 1) - cov(0, 1) * cov(1, 0);
+    if (!(cov(0, 0) > 0.0 && cov(1, 1) > 0.0 && xy_det > 0.0) || !cov.allFinite()) {
+      cov = Mat3::Zero();
+      cov(0, 0) = cov(1, 1) = 0.25;
+    }
+    if (!(cov(2, 2) > 0.0)) {
+      const double s = std::max(options.height_prior_sigma, 0.5);
+      cov(2, 2) = s * s;
+    }
+    if (tag.tracker) {
+      tag.tracker->Reset();
+      tag.tracker->UpdateFix(last.t, last.pos, cov);
+    } else if (tag.tracker3d) {
+      tag.tracker3d->Reset();
+      tag.tracker3d->UpdateFix(last.t, last.pos, cov);
+    }
+    if (tag.lane) tag.lane->Reset();
+    tag.zone = -1;
+    for (size_t i = 0; i < site.zones.size(); ++i) {
+      if (!last.zone.empty() && site.zones[i].id == last.zone) tag.zone = static_cast<int>(i);
+    }
+    tag.last = last;
+    tag.has_fix = true;
+  }
+
   void UpdateZoneMembership(TagState& tag, const Fix& fix, EngineOutput* out) {
     const Vec2 xy = fix.pos.head<2>();
     const double margin = options.zone_margin;
@@ -787,6 +819,8 @@ std::vector<AnchorBiasEstimate> Engine::Calibration() const {
   }
   return out;
 }
+
+void Engine::Resume(const Fix& last) { impl_->Resume(last); }
 
 void Engine::CarryOver(const Engine& previous) {
   const Site& before = previous.impl_->site;

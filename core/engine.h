@@ -148,6 +148,14 @@ class Engine {
   ZoneStats Stats(const std::string& zone_id, double t_now) const;
   // What the online calibration learnt per anchor, in the site's order.
   std::vector<AnchorBiasEstimate> Calibration() const;
+  // Takes a tag up where another engine left it (--bus: a shard taken over from a node that died;
+  // `last` is the tag's latest stored fix): the tag's track restarts at `last` (its position,
+  // covariance and time, velocity unknown), its zone membership is `last`'s zone (no second
+  // "enter"), and `last` is its latest fix. What else the other engine had learnt of the tag (its
+  // range offset, an item's dwell, a TWR epoch being assembled) starts again. A measurement older
+  // than `last` afterwards still gives a fix, unfiltered, as any late one does. A tag the site
+  // does not list is ignored with strict_tags; a fix with a non-finite position is ignored.
+  void Resume(const Fix& last);
   // Takes over what `previous` (an engine on an earlier site) learnt of the anchors this site keeps
   // with the same id, position and bias; the others start again.
   void CarryOver(const Engine& previous);

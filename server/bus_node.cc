@@ -9,15 +9,19 @@
 #include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
+#include <deque>
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <random>
+#include <set>
 #include <thread>
 #include <utility>
 
 #include "bus/bus.h"
 #include "core/fix_json.h"
 #include "db/track_chunk.h"
+#include "db/track_store.h"
 #include "server/json_writer.h"
 
 namespace rtls::server {
@@ -25,6 +29,7 @@ namespace {
 
 constexpr const char* kReportStream = "RTLS_REPORTS";
 constexpr const char* kMqttStream = "RTLS_MQTT";
+constexpr const char* kLeaseBucket = "RTLS_LEASES";
 constexpr const char* kReportHeader = "rtls1 ";
 // A shard's fix output is split into messages of about this size (NATS' max_payload is 1 MiB).
 constexpr std::size_t kFixMessageBytes = 256 * 1024;
@@ -149,21 +154,56 @@ bool DecodeFixMessage(std::string_view message, core::EngineOutput* output) {
 }
 
 struct BusNode::Impl {
+  using Clock = std::chrono::steady_clock;
+
+  // A shard this node holds the lease of, and the thread that consumes it. Lease thread only,
+  // except `stop` and `done`.
+  struct Shard {
+    int k = 0;
+    std::uint64_t revision = 0;  // of our lease entry
+    // When the last successful write of it was sent (steady clock, ns): the shard's thread reads
+    // it too, and fetches nothing while it is older than the fence (60 % of the TTL).
+    std::atomic<std::int64_t> renewed_ns{0};
+    Clock::time_point acquired;
+    bool releasing = false;  // given up for balance: the key is deleted once the thread is done
+    std::atomic<bool> stop{false};
+    std::atomic<bool> done{false};
+    std::thread thread;
+  };
+
   BusNodeOptions options;
   std::string site_token;
   std::string fix_subject;
+  std::string node_id;  // in the lease entries: <host>-<pid>-<random>
   std::unique_ptr<bus::Bus> bus;
   Pipeline* pipeline = nullptr;
   db::TrackWriter* writer = nullptr;
+  db::TrackStore* store = nullptr;
   DecodeContext decode;
   Metrics* metrics = nullptr;
   std::unique_ptr<bus::Subscription> fix_sub;
-  std::vector<std::thread> shard_threads;
+  std::unique_ptr<bus::KeyValue> leases;  // engine roles
+  std::thread lease_thread;
+  std::map<int, std::unique_ptr<Shard>> owned;    // lease thread only
+  std::vector<std::unique_ptr<Shard>> abandoned;  // lost leases whose threads still finish
+  std::map<int, std::string> last_holder;         // lease thread only: who held a shard last
   std::atomic<bool> stopping{false};
 
-  // What an engine node has lost (a shard whose consumer fails), for /healthz; under `mu`.
+  // For /healthz, under `mu`: a shard whose consumer fails, the shards owned, what was lost and
+  // taken over.
+  struct Takeover {
+    int shard = 0;
+    std::string from;     // the previous holder, "" when none was seen
+    double at = 0.0;      // wall clock, s
+    double took_s = 0.0;  // from the lease to consuming (the rebuild from the store included)
+  };
   mutable std::mutex mu;
   std::map<int, std::string> shard_errors;
+  std::vector<int> owned_view;
+  int engines_seen = 0;
+  std::deque<std::string> lease_losses;  // newest last, at most 16
+  std::deque<Takeover> takeovers;        // newest last, at most 32
+  std::string lease_error;               // the last lease round's bus error, "" when fine
 
   std::atomic<std::int64_t> published{0};       // report messages acked by JetStream
   std::atomic<std::int64_t> publish_errors{0};  // report publishes that failed (503)
@@ -179,14 +219,31 @@ struct BusNode::Impl {
   std::atomic<std::int64_t> mqtt_rejected{0};  // reports rejected in them (logged)
   std::atomic<std::int64_t> mqtt_refused{0};   // bodies refused whole (4xx; logged, dropped)
   std::atomic<std::int64_t> mqtt_retried{0};   // bodies answered 503 (left for redelivery)
+  std::atomic<std::int64_t> leases_acquired{0};
+  std::atomic<std::int64_t> leases_lost{0};
+  std::atomic<std::int64_t> leases_released{0};
+  std::atomic<std::int64_t> consumer_resets{0};  // a dead holder's in-flight messages taken back
+  std::atomic<std::int64_t> tags_resumed{0};     // tags whose track restarted from the store
   BusNode::BodyHandler mqtt_handler;
   std::thread mqtt_thread;
+
+  static std::int64_t Ns(Clock::time_point t) {
+    return std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
+  }
+  std::int64_t FenceNs() const {
+    return static_cast<std::int64_t>(options.settings.lease_ttl_s * 0.6 * 1e9);
+  }
 
   bool Engines() const { return options.role == Role::kEngine || options.role == Role::kAll; }
 
   std::string ShardSubject(int shard) const {
     return "rtls." + site_token + ".shard." + std::to_string(shard);
   }
+  std::string ShardDurable(int shard) const {
+    return "engine_" + site_token + "_" + std::to_string(shard);
+  }
+  std::string ShardKey(int shard) const { return site_token + ".shard." + std::to_string(shard); }
+  std::string NodeKeyPrefix() const { return site_token + ".node."; }
 
   void SetShardError(int shard, std::string why) {
     std::lock_guard<std::mutex> lock(mu);
@@ -197,41 +254,100 @@ struct BusNode::Impl {
     }
   }
 
-  bool SleepUnlessStopping(std::chrono::milliseconds d) {
-    const auto until = std::chrono::steady_clock::now() + d;
-    while (!stopping.load() && std::chrono::steady_clock::now() < until) {
+  bool SleepUnless(const std::atomic<bool>& flag, std::chrono::milliseconds d) {
+    const auto until = Clock::now() + d;
+    while (!stopping.load() && !flag.load() && Clock::now() < until) {
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
-    return !stopping.load();
+    return !stopping.load() && !flag.load();
+  }
+  bool SleepUnlessStopping(std::chrono::milliseconds d) { return SleepUnless(stopping, d); }
+
+  // Before consuming a shard it has just taken: every tag of the shard restarts from its latest
+  // stored fix (Engine::Resume), and a previous holder's in-flight messages (delivered, never
+  // acked: it died) come again at once, in order, from the consumer's ack floor, instead of
+  // after the ack wait behind newer ones. False when stopping.
+  bool TakeUp(Shard& shard, std::unique_ptr<bus::PullConsumer>* consumer) {
+    const int k = shard.k;
+    while (!stopping.load() && !shard.stop.load()) {
+      std::vector<core::Fix> mine;
+      if (store != nullptr) {
+        try {
+          for (core::Fix& f : store->LatestFixes()) {
+            if (bus::ShardOf(f.tag, options.settings.shards) == k) mine.push_back(std::move(f));
+          }
+        } catch (const std::exception& e) {
+          SetShardError(k, std::string("store: latest fixes: ") + e.what());
+          if (!SleepUnless(shard.stop, std::chrono::milliseconds(500))) return false;
+          continue;
+        }
+      }
+      const std::size_t n = mine.size();
+      if (n > 0 && !pipeline->Resume(std::move(mine), std::chrono::seconds(10))) {
+        SetShardError(k, "engine: the tracks were not resumed within 10 s");
+        if (!SleepUnless(shard.stop, std::chrono::milliseconds(500))) return false;
+        continue;
+      }
+      tags_resumed.fetch_add(static_cast<std::int64_t>(n), std::memory_order_relaxed);
+      bus::ConsumerState state;
+      core::Status s = bus->ConsumerInfo(kReportStream, ShardDurable(k), &state);
+      std::uint64_t start = 0;
+      if (s.ok() && state.exists && state.ack_pending > 0) {
+        s = bus->DeleteConsumer(kReportStream, ShardDurable(k));
+        start = state.ack_floor + 1;
+        if (s.ok()) consumer_resets.fetch_add(1, std::memory_order_relaxed);
+      }
+      if (s.ok()) {
+        s = bus->Consumer(kReportStream, ShardDurable(k), ShardSubject(k),
+                          options.settings.ack_wait_s, consumer, start);
+      }
+      if (!s.ok()) {
+        SetShardError(k, s.message());
+        if (!SleepUnless(shard.stop, std::chrono::milliseconds(500))) return false;
+        continue;
+      }
+      SetShardError(k, "");
+      return true;
+    }
+    return false;
   }
 
   // One shard: fetch, decode, submit in order, wait until the fixes are committed, then ack. A
   // message is acked only after its fixes are in the store, so a crash before that redelivers it
-  // (the store's upsert on (tag, t) keeps a redelivered fix once).
-  void RunShard(int shard) {
-    const std::string durable = "engine_" + site_token + "_" + std::to_string(shard);
+  // (the store's upsert on (tag, t) keeps a redelivered fix once). Runs while this node holds
+  // the shard's lease.
+  void RunShard(Shard& shard) {
+    const int k = shard.k;
     std::unique_ptr<bus::PullConsumer> consumer;
     DecodeContext context = decode;
-    while (!stopping.load()) {
-      if (!consumer) {
-        const core::Status s = bus->Consumer(kReportStream, durable, ShardSubject(shard),
-                                             options.settings.ack_wait_s, &consumer);
-        if (!s.ok()) {
-          SetShardError(shard, s.message());
-          consumer.reset();
-          if (!SleepUnlessStopping(std::chrono::milliseconds(500))) break;
-          continue;
+    if (TakeUp(shard, &consumer)) {
+      const double took = std::chrono::duration<double>(Clock::now() - shard.acquired).count();
+      std::lock_guard<std::mutex> lock(mu);
+      for (auto it = takeovers.rbegin(); it != takeovers.rend(); ++it) {
+        if (it->shard == k) {
+          it->took_s = took;
+          break;
         }
-        SetShardError(shard, "");
+      }
+    }
+    while (consumer && !stopping.load() && !shard.stop.load()) {
+      if (Ns(Clock::now()) - shard.renewed_ns.load() > FenceNs()) {
+        // The lease was not renewed lately (this process was stalled, or the bus is away):
+        // nothing more until the lease thread has renewed it or given the shard up.
+        SleepUnless(shard.stop, std::chrono::milliseconds(50));
+        continue;
       }
       std::vector<bus::Message> messages;
       const core::Status fetched = consumer->Fetch(options.settings.fetch_batch, 250, &messages);
       if (!fetched.ok()) {
-        SetShardError(shard, fetched.message());
-        if (!SleepUnlessStopping(std::chrono::milliseconds(200))) break;
+        // The bus away (libnats reconnects), or the consumer deleted by a node that took the
+        // shard while this one had lost touch: the lease thread then stops this one. Never
+        // created again here (a new consumer would start at the stream's first message).
+        SetShardError(k, fetched.message());
+        SleepUnless(shard.stop, std::chrono::milliseconds(200));
         continue;
       }
-      SetShardError(shard, "");
+      SetShardError(k, "");
       if (messages.empty()) continue;
       bool submitted_all = true;
       for (bus::Message& m : messages) {
@@ -266,7 +382,7 @@ struct BusNode::Impl {
       const auto wait = std::chrono::milliseconds(
           static_cast<std::int64_t>(options.settings.ack_wait_s * 1000.0 / 2.0));
       if (!pipeline->WaitProcessed(wait) || (writer != nullptr && !writer->Flush(wait))) {
-        SetShardError(shard, "fixes not committed within half the ack wait; redelivery follows");
+        SetShardError(k, "fixes not committed within half the ack wait; redelivery follows");
         continue;
       }
       for (bus::Message& m : messages) {
@@ -277,6 +393,212 @@ struct BusNode::Impl {
         }
       }
     }
+    SetShardError(k, "");
+    shard.done.store(true);
+  }
+
+  void NoteLoss(std::string what) {
+    std::fprintf(stderr, "rtls-server: bus: %s\n", what.c_str());
+    leases_lost.fetch_add(1, std::memory_order_relaxed);
+    std::lock_guard<std::mutex> lock(mu);
+    lease_losses.push_back(std::move(what));
+    while (lease_losses.size() > 16) lease_losses.pop_front();
+  }
+
+  void StartShard(int k, std::uint64_t revision, Clock::time_point sent) {
+    auto shard = std::make_unique<Shard>();
+    shard->k = k;
+    shard->revision = revision;
+    shard->renewed_ns.store(Ns(sent));
+    shard->acquired = Clock::now();
+    Shard* raw = shard.get();
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      const auto holder = last_holder.find(k);
+      takeovers.push_back(Takeover{
+          k, holder == last_holder.end() ? "" : holder->second,
+          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+              .count(),
+          0.0});
+      while (takeovers.size() > 32) takeovers.pop_front();
+    }
+    leases_acquired.fetch_add(1, std::memory_order_relaxed);
+    shard->thread = std::thread([this, raw] { RunShard(*raw); });
+    owned[k] = std::move(shard);
+  }
+
+  // Stops consuming `k` now (the lease is gone or no longer safe to hold); its thread finishes
+  // its current batch on its own.
+  void Abandon(int k) {
+    auto it = owned.find(k);
+    if (it == owned.end()) return;
+    it->second->stop.store(true);
+    abandoned.push_back(std::move(it->second));
+    owned.erase(it);
+  }
+
+  // At stop: a lease or the node entry deleted, so that the others need not wait for the TTL
+  // (it expires anyway when this fails).
+  void GiveBack(const std::string& key) {
+    const core::Status s = leases->Delete(key);
+    if (!s.ok()) std::fprintf(stderr, "rtls-server: bus: %s\n", s.message().c_str());
+  }
+
+  void PublishView(int engines) {
+    std::vector<int> view;
+    for (const auto& [k, shard] : owned) {
+      if (!shard->releasing) view.push_back(k);
+    }
+    std::lock_guard<std::mutex> lock(mu);
+    owned_view = std::move(view);
+    engines_seen = engines;
+  }
+
+  // The leases (docs/cluster.md): every third of the TTL this node renews its own entry and its
+  // shards' leases (create/update with revision in the KV bucket, whose TTL expires an entry not
+  // renewed), counts the live engine nodes, gives up shards beyond its fair share (ceil(shards /
+  // engines); after their thread has finished, so that two nodes never consume one shard) and
+  // takes free shards up to it. A lease that another node holds now, or that could not be
+  // renewed for 60 % of the TTL (the bus gone: another may take it at 100 %), is lost: its shard
+  // stops at once.
+  void RunLeases() {
+    const double ttl = options.settings.lease_ttl_s;
+    const auto period = std::chrono::milliseconds(static_cast<std::int64_t>(ttl * 1000.0 / 3.0));
+    const auto fence = std::chrono::milliseconds(static_cast<std::int64_t>(ttl * 600.0));
+    const int n = options.settings.shards;
+    const std::string node_key = NodeKeyPrefix() + node_id;
+    std::uint64_t node_revision = 0;
+    int engines = 1;
+    while (!stopping.load()) {
+      const Clock::time_point round = Clock::now();
+      std::string error;
+      core::Status st;
+      // This node's own entry: how the others count the engines.
+      bool wrote = node_revision > 0 &&
+                   leases->Update(node_key, node_id, node_revision, &node_revision, &st);
+      if (!wrote && st.ok()) wrote = leases->Create(node_key, node_id, &node_revision, &st);
+      if (!st.ok()) error = st.message();
+      // Renew.
+      std::vector<int> lost;
+      for (auto& [k, shard] : owned) {
+        const Clock::time_point sent = Clock::now();
+        std::uint64_t revision = 0;
+        if (leases->Update(ShardKey(k), node_id, shard->revision, &revision, &st)) {
+          shard->revision = revision;
+          shard->renewed_ns.store(Ns(sent));
+          continue;
+        }
+        if (st.ok()) {
+          core::Status gs;
+          const std::optional<bus::KvEntry> now_held = leases->Get(ShardKey(k), &gs);
+          const std::string who = now_held ? now_held->value : "nobody (it expired)";
+          NoteLoss("shard " + std::to_string(k) + ": lease taken by " + who +
+                   "; stopped consuming it");
+          lost.push_back(k);
+        } else {
+          error = st.message();
+          const std::int64_t age_ms = (Ns(sent) - shard->renewed_ns.load()) / 1000000;
+          if (age_ms > fence.count()) {
+            NoteLoss("shard " + std::to_string(k) + ": lease not renewed for " +
+                     std::to_string(age_ms) + " ms (" + st.message() + "); stopped consuming it");
+            lost.push_back(k);
+          }
+        }
+      }
+      for (int k : lost) Abandon(k);
+      // Finished threads: lost ones are joined; released ones also give their lease back.
+      for (auto it = abandoned.begin(); it != abandoned.end();) {
+        if ((*it)->done.load()) {
+          (*it)->thread.join();
+          it = abandoned.erase(it);
+        } else {
+          ++it;
+        }
+      }
+      for (auto it = owned.begin(); it != owned.end();) {
+        Shard& shard = *it->second;
+        if (shard.releasing && shard.done.load()) {
+          shard.thread.join();
+          if (leases->Delete(ShardKey(it->first)).ok()) {
+            leases_released.fetch_add(1, std::memory_order_relaxed);
+          }
+          it = owned.erase(it);
+        } else {
+          ++it;
+        }
+      }
+      // Live engines: this one and every other node entry.
+      std::vector<std::string> keys;
+      if (leases->Keys(&keys).ok()) {
+        int count = 0;
+        bool self = false;
+        for (const std::string& key : keys) {
+          if (key.rfind(NodeKeyPrefix(), 0) != 0) continue;
+          ++count;
+          if (key == node_key) self = true;
+        }
+        engines = std::max(1, count + (self ? 0 : 1));
+      }
+      const int fair = (n + engines - 1) / engines;
+      // Beyond the fair share: give up the highest shards (their threads stop first).
+      int holding = 0;
+      for (const auto& [k, shard] : owned) holding += shard->releasing ? 0 : 1;
+      for (auto it = owned.rbegin(); it != owned.rend() && holding > fair; ++it) {
+        if (it->second->releasing) continue;
+        it->second->releasing = true;
+        it->second->stop.store(true);
+        --holding;
+      }
+      // Below it: free shards, lowest first. Every other shard's holder is read too (/healthz
+      // names whom a shard was taken from).
+      for (int k = 0; k < n && error.empty(); ++k) {
+        if (owned.count(k) > 0) continue;
+        core::Status gs;
+        const std::optional<bus::KvEntry> held = leases->Get(ShardKey(k), &gs);
+        if (!gs.ok()) {
+          error = gs.message();
+          break;
+        }
+        if (held) {
+          last_holder[k] = held->value;
+          continue;
+        }
+        if (static_cast<int>(owned.size()) >= fair) continue;
+        bool busy = false;
+        for (const auto& a : abandoned) busy = busy || a->k == k;
+        if (busy) continue;  // our own old thread still finishing
+        const Clock::time_point sent = Clock::now();
+        std::uint64_t revision = 0;
+        if (leases->Create(ShardKey(k), node_id, &revision, &gs)) {
+          StartShard(k, revision, sent);
+        } else if (!gs.ok()) {
+          error = gs.message();
+        }
+      }
+      PublishView(engines);
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        lease_error = error;
+      }
+      const auto next = round + period;
+      while (!stopping.load() && Clock::now() < next) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+    }
+    // Stop: every shard finishes what it fetched, then its lease goes back at once (the others
+    // need not wait for the TTL), and this node's entry too.
+    for (auto& [k, shard] : owned) shard->stop.store(true);
+    for (auto& [k, shard] : owned) {
+      if (shard->thread.joinable()) shard->thread.join();
+      GiveBack(ShardKey(k));
+    }
+    owned.clear();
+    for (auto& shard : abandoned) {
+      if (shard->thread.joinable()) shard->thread.join();
+    }
+    abandoned.clear();
+    GiveBack(node_key);
+    PublishView(engines);
   }
 
   // MQTT bodies (RTLS_MQTT, rtls.<site>.reports): the ingest path, then ack.
@@ -337,8 +659,9 @@ BusNode::BusNode() : impl_(std::make_unique<Impl>()) {}
 BusNode::~BusNode() { Stop(); }
 
 core::Status BusNode::Create(const BusNodeOptions& options, const core::Site& site,
-                             Pipeline* pipeline, db::TrackWriter* writer, DecodeContext decode,
-                             Metrics* metrics, std::unique_ptr<BusNode>* out) {
+                             Pipeline* pipeline, db::TrackWriter* writer, db::TrackStore* store,
+                             DecodeContext decode, Metrics* metrics,
+                             std::unique_ptr<BusNode>* out) {
   std::unique_ptr<BusNode> node(new BusNode());
   Impl& n = *node->impl_;
   n.options = options;
@@ -347,7 +670,16 @@ core::Status BusNode::Create(const BusNodeOptions& options, const core::Site& si
   n.fix_subject = "rtls." + n.site_token + ".fixes";
   n.pipeline = pipeline;
   n.writer = writer;
+  n.store = store;
   n.decode = decode;
+  {
+    char host[256] = {0};
+    if (gethostname(host, sizeof(host) - 1) != 0) host[0] = '\0';
+    std::random_device rd;
+    char suffix[9];
+    std::snprintf(suffix, sizeof(suffix), "%08x", static_cast<unsigned>(rd()));
+    n.node_id = bus::SubjectToken(host) + "-" + std::to_string(getpid()) + "-" + suffix;
+  }
   n.metrics = metrics;
   bus::BusOptions bus_options;
   bus_options.name = options.node_name.empty() ? std::string("rtls-") + RoleName(options.role) +
@@ -371,6 +703,12 @@ core::Status BusNode::Create(const BusNodeOptions& options, const core::Site& si
   mqtt.max_age_s = options.settings.max_age_s;
   s = n.bus->EnsureStream(mqtt);
   if (!s.ok()) return core::Status::Error("--bus " + options.uri + ": " + s.message());
+  if (n.Engines()) {
+    // The shard leases: entries expire lease_ttl_s after their last write.
+    s = n.bus->OpenKeyValue(kLeaseBucket, options.settings.lease_ttl_s, options.settings.replicas,
+                            &n.leases);
+    if (!s.ok()) return core::Status::Error("--bus " + options.uri + ": " + s.message());
+  }
   *out = std::move(node);
   return core::Status::Ok();
 }
@@ -397,21 +735,14 @@ core::Status BusNode::Run() {
   }
   const bool ingests = n.options.role == Role::kIngest || n.options.role == Role::kAll;
   if (ingests && n.mqtt_handler) n.mqtt_thread = std::thread([impl = &n] { impl->RunMqtt(); });
-  if (n.Engines()) {
-    for (int k = 0; k < n.options.settings.shards; ++k) {
-      n.shard_threads.emplace_back([impl = &n, k] { impl->RunShard(k); });
-    }
-  }
+  if (n.Engines()) n.lease_thread = std::thread([impl = &n] { impl->RunLeases(); });
   return core::Status::Ok();
 }
 
 void BusNode::Stop() {
   Impl& n = *impl_;
   n.stopping.store(true);
-  for (std::thread& t : n.shard_threads) {
-    if (t.joinable()) t.join();
-  }
-  n.shard_threads.clear();
+  if (n.lease_thread.joinable()) n.lease_thread.join();  // it stops and joins the shards
   if (n.mqtt_thread.joinable()) n.mqtt_thread.join();
   n.fix_sub.reset();
 }
@@ -476,29 +807,55 @@ std::string BusNode::HealthJson(bool* ok) const {
   const Impl& n = *impl_;
   const bool connected = n.bus->connected();
   std::map<int, std::string> errors;
+  std::vector<int> owned;
+  std::deque<std::string> losses;
+  std::deque<Impl::Takeover> takeovers;
+  std::string lease_error;
+  int engines = 0;
   {
     std::lock_guard<std::mutex> lock(n.mu);
     errors = n.shard_errors;
+    owned = n.owned_view;
+    losses = n.lease_losses;
+    takeovers = n.takeovers;
+    lease_error = n.lease_error;
+    engines = n.engines_seen;
   }
+  // The store as the writer sees it (an engine commits every fix before its ack).
+  db::StoreHealth store_health;
+  if (n.Engines() && n.writer != nullptr) store_health = n.writer->health();
   *ok = connected;
   std::string out;
   JsonWriter w(&out);
   w.BeginObject().Key("role").String(RoleName(n.options.role));
+  w.Key("id").String(n.node_id);
   w.Key("bus").BeginObject();
   w.Key("connected").Bool(connected).Key("url").String(n.bus->connected_url());
   w.Key("disconnects").Int(n.bus->disconnects()).EndObject();
+  // The shards whose lease this node holds and which it consumes (a failing one is under lost).
   w.Key("shards").BeginArray();
-  if (n.Engines()) {
-    for (int k = 0; k < n.options.settings.shards; ++k) {
-      if (errors.find(k) == errors.end()) w.Int(k);  // (-1, the MQTT consumer, is no shard)
-    }
+  for (int k : owned) {
+    if (errors.find(k) == errors.end()) w.Int(k);
   }
   w.EndArray();
+  if (n.Engines()) {
+    w.Key("engines").Int(engines);  // live engine nodes this one counts (itself included)
+    // Shards this node took (at start, for balance, or from a node that died), newest last.
+    w.Key("taken").BeginArray();
+    for (const Impl::Takeover& t : takeovers) {
+      w.BeginObject().Key("shard").Int(t.shard).Key("from").StringOrNull(t.from);
+      w.Key("at").Number(t.at).Key("ready_s").Number(t.took_s).EndObject();
+    }
+    w.EndArray();
+  }
   w.Key("lost").BeginArray();
   if (!connected) w.String("bus: not connected to any of " + n.options.uri);
+  if (!store_health.ok) w.String("store: " + store_health.message);
+  if (!lease_error.empty() && connected) w.String("leases: " + lease_error);
   for (const auto& [k, why] : errors) {
     w.String((k < 0 ? std::string("mqtt ingest") : "shard " + std::to_string(k)) + ": " + why);
   }
+  for (const std::string& loss : losses) w.String(loss);
   w.EndArray().EndObject();
   return out;
 }
@@ -536,6 +893,21 @@ std::string BusNode::MetricsText() const {
           n.mqtt_refused);
   counter("rtls_mqtt_bodies_retried_total", "MQTT bodies answered 503 (delivered again later).",
           n.mqtt_retried);
+  counter("rtls_bus_leases_acquired_total", "Shard leases this engine took.", n.leases_acquired);
+  counter("rtls_bus_leases_lost_total",
+          "Shard leases lost (taken by another node, or not renewed in time).", n.leases_lost);
+  counter("rtls_bus_leases_released_total", "Shard leases given back for balance.",
+          n.leases_released);
+  counter("rtls_bus_consumer_resets_total",
+          "Shards taken with a previous holder's messages in flight (they come again at once).",
+          n.consumer_resets);
+  counter("rtls_bus_tags_resumed_total", "Tags whose track restarted from the store on a takeover.",
+          n.tags_resumed);
+  {
+    std::lock_guard<std::mutex> lock(n.mu);
+    AppendMetric("rtls_bus_shards_owned", "gauge", "Shards whose lease this engine holds.",
+                 static_cast<double>(n.owned_view.size()), &out);
+  }
   AppendMetric("rtls_bus_connected", "gauge", "1 while connected to a NATS server.",
                n.bus->connected() ? 1.0 : 0.0, &out);
   return out;

@@ -2,9 +2,12 @@
 // One binary, four roles over one NATS JetStream:
 //   ingest  every accepted report is published to rtls.<site>.shard.<k> (k = bus::ShardOf(tag),
 //           so one tag's reports stay in order) and the 202 waits for JetStream's ack;
-//   engine  consumes its shards (durable pull consumers, explicit ack), runs the engine, writes
-//           the fixes to the store, acks a message once its fixes are committed, and publishes
-//           the fixes on rtls.<site>.fixes;
+//   engine  holds leases on its share of the shards (NATS KV RTLS_LEASES, renewed every third of
+//           bus.lease_ttl_s; the engines share the shards out evenly, and a dead one's expire and
+//           are taken by the others, which restart those tags' tracks from the store first),
+//           consumes them (durable pull consumers, explicit ack), runs the engine, writes the
+//           fixes to the store, acks a message once its fixes are committed, and publishes the
+//           fixes on rtls.<site>.fixes;
 //   api     serves REST from the store and /ws/live (and /positions) from rtls.<site>.fixes;
 //   all     engine and api in one process.
 // Every role ingests through the bus when it has one (a report posted to any node goes to its
@@ -21,6 +24,7 @@
 
 #include "core/engine.h"
 #include "core/types.h"
+#include "db/track_store.h"
 #include "db/track_writer.h"
 #include "server/codec.h"
 #include "server/metrics.h"
@@ -47,9 +51,10 @@ class BusNode {
   // outlive the node, `writer` too (engine roles: a message is acked once the writer committed
   // its fixes). `decode` is how an engine node decodes what ingest nodes checked (the same site
   // and limits).
+  // `store` (engine roles; may be null): where a shard taken over reads each tag's latest fix.
   static core::Status Create(const BusNodeOptions& options, const core::Site& site,
-                             Pipeline* pipeline, db::TrackWriter* writer, DecodeContext decode,
-                             Metrics* metrics, std::unique_ptr<BusNode>* out);
+                             Pipeline* pipeline, db::TrackWriter* writer, db::TrackStore* store,
+                             DecodeContext decode, Metrics* metrics, std::unique_ptr<BusNode>* out);
   ~BusNode();  // Stop()
   BusNode(const BusNode&) = delete;
   BusNode& operator=(const BusNode&) = delete;
@@ -80,8 +85,9 @@ class BusNode {
   // store has them). Called on the pipeline's worker thread.
   void PublishFixes(const core::EngineOutput& output);
 
-  // {"role", "bus": {"connected", "url", "disconnects"}, "shards": [...], "lost": [...]} for
-  // /healthz; `ok` false when the node cannot do its role now (no bus connection).
+  // {"role", "id", "bus": {"connected", "url", "disconnects"}, "shards": [the leases held],
+  // "engines", "taken": [{"shard", "from", "at", "ready_s"}], "lost": [...]} for /healthz (docs/
+  // cluster.md); `ok` false when the node cannot do its role now (no bus connection).
   std::string HealthJson(bool* ok) const;
   std::string MetricsText() const;
 

@@ -177,8 +177,16 @@ void RegisterHealthRoutes(const RouteContext& rc) {
   rc.svr->Get("/healthz", [ctx](const httplib::Request&, httplib::Response& res) {
     if (ctx->writer != nullptr) {
       const db::StoreHealth health = ctx->writer->health();
-      if (!health.ok)
-        return SendJson(res, 503, DbUnhealthyJson("db: " + health.message, health.code));
+      if (!health.ok) {
+        std::string body = DbUnhealthyJson("db: " + health.message, health.code);
+        if (ctx->bus != nullptr) {
+          // --bus: what else the node has (its lost list names the store too).
+          bool bus_ok = true;
+          body.pop_back();  // the closing brace
+          body += ",\"node\":" + ctx->bus->HealthJson(&bus_ok) + "}";
+        }
+        return SendJson(res, 503, body);
+      }
     }
     if (ctx->bus != nullptr) {
       // --bus: the node's role, its bus connection, the shards it runs and what it has lost.

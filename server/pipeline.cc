@@ -88,7 +88,7 @@ struct Pipeline::Impl {
   std::size_t queued = 0;  // measurements in `queue`
   // The oldest origin of the slice the worker took and has not handed on yet; kNever: none.
   Clock::time_point busy_origin = kNever;
-  std::vector<std::function<void(const core::Engine&)>> queries;
+  std::vector<std::function<void(core::Engine&)>> queries;  // and Resume's tasks
   // Sites waiting to replace the engine's (ReplaceSite), each with the promise its caller waits on.
   std::vector<std::pair<core::Site, std::shared_ptr<std::promise<void>>>> site_changes;
   bool stopping = false;
@@ -137,7 +137,7 @@ struct Pipeline::Impl {
 
   void Run() {
     std::vector<Batch> batches;
-    std::vector<std::function<void(const core::Engine&)>> pending_queries;
+    std::vector<std::function<void(core::Engine&)>> pending_queries;
     std::vector<std::pair<core::Site, std::shared_ptr<std::promise<void>>>> pending_sites;
     auto last_tick = std::chrono::steady_clock::now();
     while (true) {
@@ -411,14 +411,35 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
   return SubmitResult::kQueued;
 }
 
-bool Pipeline::Post(std::function<void(const core::Engine&)> query) {
+bool Pipeline::Post(std::function<void(core::Engine&)> task) {
   {
     std::lock_guard<std::mutex> lock(impl_->mu);
     if (!impl_->started || !impl_->worker.joinable()) return false;
-    impl_->queries.push_back(std::move(query));
+    impl_->queries.push_back(std::move(task));
   }
   impl_->cv.notify_one();
   return true;
+}
+
+bool Pipeline::Resume(std::vector<core::Fix> latest, std::chrono::milliseconds timeout) {
+  auto done = std::make_shared<std::promise<void>>();
+  std::future<void> finished = done->get_future();
+  auto fixes = std::make_shared<std::vector<core::Fix>>(std::move(latest));
+  Impl* impl = impl_.get();  // the task runs on the worker, which the pipeline outlives
+  const bool posted = Post([fixes, done, impl](core::Engine& engine) {
+    for (const core::Fix& f : *fixes) engine.Resume(f);
+    {
+      std::lock_guard<std::mutex> lock(impl->snap_mu);
+      for (const core::Fix& f : *fixes) {
+        const auto [it, inserted] = impl->latest.try_emplace(f.tag, f);
+        if (!inserted && it->second.t < f.t) it->second = f;
+        impl->latest_t = std::max(impl->latest_t, f.t);
+        if (inserted) impl->kinds.try_emplace(f.tag, engine.KindOf(f.tag));
+      }
+    }
+    done->set_value();
+  });
+  return posted && finished.wait_for(timeout) == std::future_status::ready;
 }
 
 std::vector<core::Fix> Pipeline::LatestFixes() const {

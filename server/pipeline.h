@@ -114,6 +114,12 @@ class Pipeline {
     return result.get();
   }
 
+  // --bus, a shard taken over: each tag's latest stored fix into the engine (Engine::Resume, its
+  // track restarts there) between two slices of measurements, and into the latest-fix snapshot
+  // where it is newer. Blocks until done; false when the pipeline is stopping or the worker did
+  // not get to it within `timeout` (it still will).
+  bool Resume(std::vector<core::Fix> latest, std::chrono::milliseconds timeout);
+
   // Blocks until every measurement submitted before the call has been pushed to the engine and its
   // fixes handed on (to the writer and the sink), or `timeout` passes; true when done.
   bool WaitProcessed(std::chrono::milliseconds timeout);
@@ -134,7 +140,7 @@ class Pipeline {
   bool ReplaceSite(core::Site site, std::chrono::milliseconds timeout);
 
  private:
-  bool Post(std::function<void(const core::Engine&)> query);
+  bool Post(std::function<void(core::Engine&)> task);
 
   struct Impl;
   std::unique_ptr<Impl> impl_;

@@ -291,8 +291,9 @@ core::Status Server::Start(const ServerOptions& options) {
     bus_options.uri = options.bus_uri;
     bus_options.role = options.role;
     bus_options.settings = s.settings.bus;
-    const core::Status started = BusNode::Create(bus_options, *s.pipeline->site(), s.pipeline.get(),
-                                                 s.writer.get(), decode, &s.metrics, &s.bus);
+    const core::Status started =
+        BusNode::Create(bus_options, *s.pipeline->site(), s.pipeline.get(), s.writer.get(),
+                        s.store.get(), decode, &s.metrics, &s.bus);
     if (!started.ok()) {
       s.pipeline.reset();
       s.writer.reset();

@@ -299,6 +299,7 @@ void ReadAll(const json& doc, std::string* error, Settings* s) {
     m.Number("ack_wait_s", 1.0, 3600.0, &s->bus.ack_wait_s);
     m.Number("max_age_s", 60.0, 1e8, &s->bus.max_age_s);
     m.Integer("fetch_batch", 1, 10000, &s->bus.fetch_batch);
+    m.Number("lease_ttl_s", 1.0, 600.0, &s->bus.lease_ttl_s);
     m.RefuseUnknown();
   }
   if (const json* an = r.Object("anchors")) {

@@ -108,6 +108,9 @@ struct BusSettings {
   double ack_wait_s = 30.0;    // a report message not acked (its fixes committed) by then: again
   double max_age_s = 86400.0;  // report messages are kept this long at most
   int fetch_batch = 256;       // messages an engine takes from a shard at once
+  // s: an engine's lease on a shard (JetStream KV) lasts this long unless renewed (every third of
+  // it); a dead engine's shards are taken over about this long after its last renewal.
+  double lease_ttl_s = 3.0;
 };
 
 struct Settings {

@@ -110,12 +110,22 @@ endif()
 # tests/server/cluster_test.cc runs the built rtls-server as ingest, engine and api processes on a
 # nats-server and a PostgreSQL the test starts, mqtt_ingest_test.cc one node with mosquitto_pub
 # (each skips without them).
-foreach(_t server_cluster_test server_mqtt_ingest_test)
+foreach(_t server_cluster_test server_cluster_failover_test server_mqtt_ingest_test)
   if(TARGET ${_t} AND TARGET rtls-server)
     target_compile_definitions(${_t} PRIVATE RTLS_SERVER_BINARY="$<TARGET_FILE:rtls-server>")
     add_dependencies(${_t} rtls-server)
   endif()
 endforeach()
+
+# tools/cluster/up.sh and down.sh (a 3-node NATS cluster, PostgreSQL, 2 engines, ingest, api on
+# loopback): up, a few reports in and back out of the api node, down. Label "cluster"; skips (77)
+# without nats-server, PostgreSQL, curl or python3.
+if(TARGET rtls-server)
+  add_test(NAME tools_cluster_up_down
+           COMMAND ${CMAKE_SOURCE_DIR}/tools/cluster/cluster_up_test.sh $<TARGET_FILE:rtls-server>)
+  set_tests_properties(tools_cluster_up_down PROPERTIES LABELS cluster SKIP_RETURN_CODE 77
+                       TIMEOUT 240)
+endif()
 
 # tests/server/fault_test.cc runs the built rtls-server as a child process (kill -9 during ingest,
 # disk full, a write lock held by another connection) and opens the file with SQLite afterwards.

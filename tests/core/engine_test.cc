@@ -352,3 +352,67 @@ TEST(Engine, NlosRangeIsRejectedAndNamed) {
 
 }  // namespace
 }  // namespace rtls::core
+
+namespace rtls::core {
+namespace {
+
+// --bus, a shard taken over: an engine that resumes a tag from its latest stored fix continues
+// the track (the next fix is fused with it) and its zone membership (no second "enter").
+TEST(Engine, AResumedTagContinuesItsTrackAndZoneWithoutASecondEnter) {
+  std::mt19937_64 rng(7);
+  Engine first(Hall());
+  EngineOutput out;
+  for (int i = 0; i <= 30; ++i) {
+    const double t = 100.0 + 0.1 * i;
+    ASSERT_TRUE(first.Push(Epoch(first.site(), "agv", t, Vec3(3 + 0.1 * i, 5, 1), &rng), t, &out));
+  }
+  ASSERT_NE(first.Latest("agv"), nullptr);
+  const Fix last = *first.Latest("agv");
+  EXPECT_EQ(last.zone, "W");
+  const RangeEpoch next = Epoch(first.site(), "agv", 103.1, Vec3(6.1, 5, 1), &rng);
+
+  Engine resumed(Hall());
+  resumed.Resume(last);
+  ASSERT_NE(resumed.Latest("agv"), nullptr);
+  EXPECT_EQ(resumed.Latest("agv")->t, last.t);
+  EngineOutput a;
+  ASSERT_TRUE(resumed.Push(next, 103.1, &a));
+  ASSERT_EQ(a.fixes.size(), 1u);
+  EXPECT_TRUE(a.events.empty()) << "resumed inside W: no second enter";
+
+  Engine fresh(Hall());
+  EngineOutput b;
+  ASSERT_TRUE(fresh.Push(next, 103.1, &b));
+  ASSERT_EQ(b.fixes.size(), 1u);
+  ASSERT_EQ(b.events.size(), 1u);  // a fresh engine sees the tag enter W
+  // The resumed track fuses the epoch with the fix it resumed from: a smaller covariance than a
+  // track that starts at this epoch.
+  EXPECT_LT(a.fixes[0].cov(0, 0), b.fixes[0].cov(0, 0));
+  EXPECT_NEAR(a.fixes[0].pos.x(), 6.1, 0.2);
+
+  // A measurement older than the resumed fix (a redelivery) still gives its fix.
+  EngineOutput late;
+  ASSERT_TRUE(
+      resumed.Push(Epoch(first.site(), "agv", 102.55, Vec3(5.55, 5, 1), &rng), 103.2, &late));
+  ASSERT_EQ(late.fixes.size(), 1u);
+  EXPECT_EQ(late.fixes[0].t, 102.55);
+}
+
+TEST(Engine, ResumeIgnoresANonFiniteFixAndAnUnlistedTagWhenStrict) {
+  EngineOptions strict;
+  strict.strict_tags = true;
+  Engine engine(Hall(), strict);
+  Fix f;
+  f.tag = "stranger";
+  f.t = 100.0;
+  f.pos = Vec3(5, 5, 1);
+  engine.Resume(f);
+  EXPECT_EQ(engine.Latest("stranger"), nullptr);
+  f.tag = "agv";
+  f.pos.x() = std::nan("");
+  engine.Resume(f);
+  EXPECT_EQ(engine.Latest("agv"), nullptr);
+}
+
+}  // namespace
+}  // namespace rtls::core

@@ -197,5 +197,83 @@ TEST(Bus, KeyValueCreateAndUpdateLetOneWriterWinAndEntriesExpire) {
   EXPECT_TRUE(kv->Create("shard-0", "node-b", &rev, &status)) << status.message();
 }
 
+TEST(Bus, KeyValueListsLiveKeysAndADeletedKeyCanBeCreatedAgain) {
+  NatsServer nats;
+  if (!nats.ok()) GTEST_SKIP() << nats.why();
+  auto bus = ConnectTo(nats);
+  ASSERT_TRUE(bus);
+  std::unique_ptr<KeyValue> kv;
+  ASSERT_TRUE(bus->OpenKeyValue("leases2", 60.0, 1, &kv).ok());
+  std::vector<std::string> keys;
+  ASSERT_TRUE(kv->Keys(&keys).ok());
+  EXPECT_TRUE(keys.empty());
+  core::Status status;
+  std::uint64_t rev = 0;
+  ASSERT_TRUE(kv->Create("site.node.a", "a", &rev, &status)) << status.message();
+  ASSERT_TRUE(kv->Create("site.shard.0", "a", &rev, &status)) << status.message();
+  ASSERT_TRUE(kv->Create("site.shard.1", "a", &rev, &status)) << status.message();
+  ASSERT_TRUE(kv->Delete("site.shard.1").ok());
+  ASSERT_TRUE(kv->Keys(&keys).ok());
+  std::set<std::string> got(keys.begin(), keys.end());
+  EXPECT_EQ(got, (std::set<std::string>{"site.node.a", "site.shard.0"}));  // not the deleted one
+  // A lease given back (deleted) is free: another node creates it.
+  EXPECT_FALSE(kv->Get("site.shard.1", &status).has_value());
+  EXPECT_TRUE(kv->Create("site.shard.1", "b", &rev, &status)) << status.message();
+  EXPECT_EQ(kv->Get("site.shard.1", &status)->value, "b");
+}
+
+TEST(Bus, AConsumerRecreatedAtItsAckFloorRedeliversADeadHoldersMessagesAtOnceInOrder) {
+  NatsServer nats;
+  if (!nats.ok()) GTEST_SKIP() << nats.why();
+  auto bus = ConnectTo(nats);
+  ASSERT_TRUE(bus);
+  StreamOptions stream;
+  stream.name = "R";
+  stream.subjects = {"r.>"};
+  ASSERT_TRUE(bus->EnsureStream(stream).ok());
+  for (int i = 1; i <= 6; ++i) {
+    ASSERT_TRUE(bus->Publish("r.a", "m" + std::to_string(i)).ok());
+    ASSERT_TRUE(bus->Publish("r.b", "other").ok());
+  }
+  ConsumerState state;
+  ASSERT_TRUE(bus->ConsumerInfo("R", "d", &state).ok());
+  EXPECT_FALSE(state.exists);
+  std::unique_ptr<PullConsumer> holder;
+  ASSERT_TRUE(bus->Consumer("R", "d", "r.a", 60.0, &holder).ok());
+  std::vector<Message> got;
+  ASSERT_TRUE(holder->Fetch(4, 5000, &got).ok());
+  ASSERT_EQ(got.size(), 4u);
+  ASSERT_TRUE(got[0].Ack().ok());
+  ASSERT_TRUE(got[1].Ack().ok());
+  // The holder dies with m3 and m4 in flight (60 s ack wait).
+  ASSERT_TRUE(bus->ConsumerInfo("R", "d", &state).ok());
+  EXPECT_TRUE(state.exists);
+  EXPECT_EQ(state.ack_pending, 2u);
+  EXPECT_EQ(state.pending, 2u);
+  // The floor is at m2 or past it over the filtered-out messages after it, short of m3.
+  EXPECT_GE(state.ack_floor, got[1].stream_sequence());
+  EXPECT_LT(state.ack_floor, got[2].stream_sequence());
+  const std::uint64_t start = state.ack_floor + 1;
+  got.clear();
+  holder.reset();
+  ASSERT_TRUE(bus->DeleteConsumer("R", "d").ok());
+  ASSERT_TRUE(bus->DeleteConsumer("R", "d").ok());  // absent: not an error
+  std::unique_ptr<PullConsumer> next;
+  ASSERT_TRUE(bus->Consumer("R", "d", "r.a", 60.0, &next, start).ok());
+  ASSERT_TRUE(next->Fetch(10, 5000, &got).ok());
+  std::vector<std::string> data;
+  for (Message& m : got) data.emplace_back(m.data());
+  EXPECT_EQ(data, (std::vector<std::string>{"m3", "m4", "m5", "m6"}));
+  for (Message& m : got) ASSERT_TRUE(m.Ack().ok());
+  // Bound again later (no start given), it resumes where it is.
+  next.reset();
+  ASSERT_TRUE(bus->Publish("r.a", "m7").ok());
+  ASSERT_TRUE(bus->Consumer("R", "d", "r.a", 60.0, &next).ok());
+  got.clear();
+  ASSERT_TRUE(next->Fetch(10, 5000, &got).ok());
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].data(), "m7");
+}
+
 }  // namespace
 }  // namespace rtls::bus

@@ -9,6 +9,8 @@
 #   RTLS_SERVER   the rtls-server binary (default: build/server/rtls-server)
 #   RTLS_CLUSTER  the state folder to create (default: a new /tmp/rtls-cluster.XXXXXX)
 #   RTLS_SHARDS   report shards (default 8)
+#   RTLS_CLUSTER_CONFIG  the nodes' settings file instead of {"http": {"bind": "127.0.0.1"},
+#                 "bus": {"shards": RTLS_SHARDS, "replicas": 3}} (give its bus.shards as RTLS_SHARDS)
 # Prints the map URL (the api node) and the ingest URL; the state folder's `env` file has every
 # port. Exits 77 (the tests' skip code) when nats-server or PostgreSQL is not installed.
 set -euo pipefail
@@ -126,9 +128,13 @@ pg_port=$(cat "$state/pg/port")
 store="postgresql://rtls@127.0.0.1:$pg_port/rtls"
 
 # --- rtls-server nodes: the same binary, one role each, replicas 3 on the 3-node cluster. ---
-cat >"$state/server.json" <<EOF
+if [[ -n "${RTLS_CLUSTER_CONFIG:-}" ]]; then
+  cp "$RTLS_CLUSTER_CONFIG" "$state/server.json"  # the caller's settings (its "bus" included)
+else
+  cat >"$state/server.json" <<EOF
 {"http": {"bind": "127.0.0.1"}, "bus": {"shards": $shards, "replicas": 3}}
 EOF
+fi
 start_node() {
   local name=$1 role=$2 port=$3 ws=$4
   setsid "$server" --site "$site" --store "$store" --bus "$bus" --role "$role" \
@@ -153,6 +159,18 @@ for name in ingest api; do
   wait_for "$state/$name.log" "HTTP on port" "$(cat "$state/$name.pid")" 60 ||
     fail "$name did not start: $(tail -5 "$state/$name.log")"
 done
+
+# The engines share the shards out (a few seconds: the first gives up half, the second takes it).
+shards_held() {
+  for name in engine1 engine2; do
+    curl -s "http://127.0.0.1:${http[$name]}/healthz" | sed -n 's/.*"shards":\[\([0-9,]*\)\].*/\1/p'
+  done | tr ',' '\n' | grep -c . || true
+}
+for _ in $(seq 1 300); do
+  [[ $(shards_held) == "$shards" ]] && break
+  sleep 0.1
+done
+[[ $(shards_held) == "$shards" ]] || echo "up.sh: the engines hold $(shards_held) of $shards shards so far" >&2
 
 {
   echo "STATE=$state"

@@ -47,7 +47,10 @@ class Message {
   std::uint64_t stream_sequence() const;  // the message's place in its stream
   std::uint64_t deliveries() const;       // 1 the first time, more on redelivery
   core::Status Ack();                     // waits for the server to confirm the ack
-  core::Status Nak();                     // deliver again now (to any consumer of it)
+  // Sends the ack without waiting for the confirmation (one round trip saved a message; an ack
+  // lost on the way only means the message comes again after the ack wait).
+  core::Status AckAsync();
+  core::Status Nak();  // deliver again now (to any consumer of it)
 
  private:
   friend class PullConsumer;
@@ -101,7 +104,7 @@ class KeyValue {
   bool Update(const std::string& key, std::string_view value, std::uint64_t revision,
               std::uint64_t* revision_out, core::Status* status);
   core::Status Delete(const std::string& key);
-  // Every key with a live entry (not deleted, not expired), in no particular order.
+  // Every key with a live entry (not deleted, not expired), each once, sorted.
   core::Status Keys(std::vector<std::string>* keys);
 
  private:
@@ -161,6 +164,9 @@ class Bus {
   // The bucket, created when absent, with `ttl_s` per entry (0: none) and `replicas`.
   core::Status OpenKeyValue(const std::string& bucket, double ttl_s, int replicas,
                             std::unique_ptr<KeyValue>* out);
+
+  // Waits (at most `timeout_ms`) until the server has everything sent so far (async acks).
+  core::Status Flush(int timeout_ms);
 
   bool connected() const;
   std::int64_t disconnects() const;  // since Connect

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cstring>
 #include <mutex>
+#include <set>
 #include <utility>
 
 #include "bus/bus.h"
@@ -143,6 +144,10 @@ core::Status Message::Ack() {
   const natsStatus s = natsMsg_AckSync(impl_->msg, nullptr, &jerr);
   return s == NATS_OK ? core::Status::Ok() : NatsError("ack of " + impl_->subject, s, jerr);
 }
+core::Status Message::AckAsync() {
+  const natsStatus s = natsMsg_Ack(impl_->msg, nullptr);
+  return s == NATS_OK ? core::Status::Ok() : NatsError("ack of " + impl_->subject, s);
+}
 core::Status Message::Nak() {
   const natsStatus s = natsMsg_Nak(impl_->msg, nullptr);
   return s == NATS_OK ? core::Status::Ok() : NatsError("nak of " + impl_->subject, s);
@@ -274,10 +279,13 @@ core::Status KeyValue::Keys(std::vector<std::string>* keys) {
   const natsStatus s = kvStore_Keys(&list, impl_->kv, nullptr);
   if (s == NATS_NOT_FOUND) return core::Status::Ok();  // no keys
   if (s != NATS_OK) return NatsError("kv keys", s);
+  // Once each: the listing is a watch of the bucket, which can hand a key updated during it twice.
+  std::set<std::string> unique;
   for (int i = 0; i < list.Count; ++i) {
-    if (list.Keys[i] != nullptr) keys->emplace_back(list.Keys[i]);
+    if (list.Keys[i] != nullptr) unique.insert(list.Keys[i]);
   }
   kvKeysList_Destroy(&list);
+  keys->assign(unique.begin(), unique.end());
   return core::Status::Ok();
 }
 
@@ -484,6 +492,11 @@ core::Status Bus::OpenKeyValue(const std::string& bucket, double ttl_s, int repl
   if (s != NATS_OK) return NatsError("key-value bucket " + bucket, s);
   *out = std::move(kv);
   return core::Status::Ok();
+}
+
+core::Status Bus::Flush(int timeout_ms) {
+  const natsStatus s = natsConnection_FlushTimeout(impl_->nc, timeout_ms);
+  return s == NATS_OK ? core::Status::Ok() : NatsError("flush", s);
 }
 
 bool Bus::connected() const {

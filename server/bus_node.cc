@@ -349,6 +349,13 @@ struct BusNode::Impl {
       }
       SetShardError(k, "");
       if (messages.empty()) continue;
+      // The engine's receive time is when it took the messages from the bus, not the ingest
+      // node's (which a backlog in the stream makes old): the pipeline admits by the age of what
+      // it holds, and a batch that counts as late on arrival lets no next one in until it has been
+      // committed, one at a time.
+      const double taken =
+          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+              .count();
       bool submitted_all = true;
       for (bus::Message& m : messages) {
         if (m.deliveries() > 1) redelivered.fetch_add(1, std::memory_order_relaxed);
@@ -368,7 +375,7 @@ struct BusNode::Impl {
         // Backpressure: the message waits (unacked) until the pipeline has room.
         while (true) {
           const SubmitResult r =
-              pipeline->Submit(decoded.measurements, recv,
+              pipeline->Submit(decoded.measurements, taken,
                                context.keep_raw ? decoded.raw : std::vector<std::string>{});
           if (r == SubmitResult::kQueued) break;
           if (r == SubmitResult::kStopped || !SleepUnlessStopping(std::chrono::milliseconds(5))) {
@@ -385,14 +392,21 @@ struct BusNode::Impl {
         SetShardError(k, "fixes not committed within half the ack wait; redelivery follows");
         continue;
       }
+      // Acks without waiting for each confirmation (a synchronous ack is a round trip through
+      // the stream's replicas, the engine's bottleneck on a 3-node cluster): an ack lost on the
+      // way redelivers the message after the ack wait, which the store's upsert makes harmless.
       for (bus::Message& m : messages) {
-        if (m.Ack().ok()) {
+        if (m.AckAsync().ok()) {
           consumed.fetch_add(1, std::memory_order_relaxed);
         } else {
           ack_errors.fetch_add(1, std::memory_order_relaxed);
         }
       }
     }
+    // The acks sent (asynchronously) reach the server before the lease goes to another node,
+    // which would otherwise see them in flight and take those messages again.
+    const core::Status flushed = bus->Flush(2000);
+    if (!flushed.ok()) ack_errors.fetch_add(1, std::memory_order_relaxed);
     SetShardError(k, "");
     shard.done.store(true);
   }
@@ -469,6 +483,7 @@ struct BusNode::Impl {
     const std::string node_key = NodeKeyPrefix() + node_id;
     std::uint64_t node_revision = 0;
     int engines = 1;
+    int over_rounds = 0;  // rounds in a row this node held more than its share
     while (!stopping.load()) {
       const Clock::time_point round = Clock::now();
       std::string error;
@@ -540,10 +555,13 @@ struct BusNode::Impl {
         engines = std::max(1, count + (self ? 0 : 1));
       }
       const int fair = (n + engines - 1) / engines;
-      // Beyond the fair share: give up the highest shards (their threads stop first).
+      // Beyond the fair share two rounds in a row (one odd count moves no shard): give up the
+      // highest shards (their threads stop first).
       int holding = 0;
       for (const auto& [k, shard] : owned) holding += shard->releasing ? 0 : 1;
-      for (auto it = owned.rbegin(); it != owned.rend() && holding > fair; ++it) {
+      over_rounds = holding > fair ? over_rounds + 1 : 0;
+      for (auto it = owned.rbegin(); it != owned.rend() && holding > fair && over_rounds >= 2;
+           ++it) {
         if (it->second->releasing) continue;
         it->second->releasing = true;
         it->second->stop.store(true);

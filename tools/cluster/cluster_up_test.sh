@@ -82,11 +82,19 @@ expect_fixes() {
 post 0
 expect_fixes 30
 
-# The two engines hold the 4 shards between them, each once.
-shards=$(for p in "$ENGINE1_PORT" "$ENGINE2_PORT"; do
-  curl -s "http://127.0.0.1:$p/healthz" |
-    "$py" -c 'import json,sys; print(" ".join(map(str, json.load(sys.stdin)["node"]["shards"])))'
-done | tr ' ' '\n' | grep -v '^$' | sort -n | tr '\n' ' ')
+# The two engines hold the 4 shards between them, each once (a moment to settle: a share moves
+# a shard only when seen two lease rounds in a row).
+held() {
+  for p in "$ENGINE1_PORT" "$ENGINE2_PORT"; do
+    curl -s "http://127.0.0.1:$p/healthz" |
+      "$py" -c 'import json,sys; print(" ".join(map(str, json.load(sys.stdin)["node"]["shards"])))'
+  done | tr ' ' '\n' | grep -v '^$' | sort -n | tr '\n' ' '
+}
+for _ in $(seq 1 100); do
+  shards=$(held)
+  [[ "$shards" == "0 1 2 3 " ]] && break
+  sleep 0.1
+done
 echo "engines' shards: $shards"
 [[ "$shards" == "0 1 2 3 " ]] || { echo "FAIL: the engines do not hold the 4 shards once each"; exit 1; }
 curl -sf "http://127.0.0.1:$API_PORT/" >/dev/null || { echo "FAIL: no map page on the api node"; exit 1; }

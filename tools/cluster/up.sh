@@ -161,16 +161,16 @@ for name in ingest api; do
 done
 
 # The engines share the shards out (a few seconds: the first gives up half, the second takes it).
-shards_held() {
-  for name in engine1 engine2; do
+shards_held() {  # NAME...: how many shards these engines hold
+  for name in "$@"; do
     curl -s "http://127.0.0.1:${http[$name]}/healthz" | sed -n 's/.*"shards":\[\([0-9,]*\)\].*/\1/p'
   done | tr ',' '\n' | grep -c . || true
 }
-for _ in $(seq 1 300); do
-  [[ $(shards_held) == "$shards" ]] && break
+for _ in $(seq 1 150); do
+  [[ $(shards_held engine2) -gt 0 ]] && break
   sleep 0.1
 done
-[[ $(shards_held) == "$shards" ]] || echo "up.sh: the engines hold $(shards_held) of $shards shards so far" >&2
+echo "up.sh: the engines hold $(shards_held engine1) and $(shards_held engine2) of $shards shards"
 
 {
   echo "STATE=$state"

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cstring>
 #include <mutex>
+#include <set>
 #include <utility>
 
 #include "bus/bus.h"
@@ -143,6 +144,10 @@ core::Status Message::Ack() {
   const natsStatus s = natsMsg_AckSync(impl_->msg, nullptr, &jerr);
   return s == NATS_OK ? core::Status::Ok() : NatsError("ack of " + impl_->subject, s, jerr);
 }
+core::Status Message::AckAsync() {
+  const natsStatus s = natsMsg_Ack(impl_->msg, nullptr);
+  return s == NATS_OK ? core::Status::Ok() : NatsError("ack of " + impl_->subject, s);
+}
 core::Status Message::Nak() {
   const natsStatus s = natsMsg_Nak(impl_->msg, nullptr);
   return s == NATS_OK ? core::Status::Ok() : NatsError("nak of " + impl_->subject, s);
@@ -268,6 +273,22 @@ core::Status KeyValue::Delete(const std::string& key) {
   return s == NATS_OK ? core::Status::Ok() : NatsError("kv delete " + key, s);
 }
 
+core::Status KeyValue::Keys(std::vector<std::string>* keys) {
+  keys->clear();
+  kvKeysList list{};
+  const natsStatus s = kvStore_Keys(&list, impl_->kv, nullptr);
+  if (s == NATS_NOT_FOUND) return core::Status::Ok();  // no keys
+  if (s != NATS_OK) return NatsError("kv keys", s);
+  // Once each: the listing is a watch of the bucket, which can hand a key updated during it twice.
+  std::set<std::string> unique;
+  for (int i = 0; i < list.Count; ++i) {
+    if (list.Keys[i] != nullptr) unique.insert(list.Keys[i]);
+  }
+  kvKeysList_Destroy(&list);
+  keys->assign(unique.begin(), unique.end());
+  return core::Status::Ok();
+}
+
 // ---------------------------------------------------------------------------------------------
 struct Bus::Impl {
   natsConnection* nc = nullptr;
@@ -335,9 +356,25 @@ core::Status Bus::EnsureStream(const StreamOptions& options) {
   jsStreamInfo* si = nullptr;
   jsErrCode jerr = static_cast<jsErrCode>(0);
   natsStatus s = js_GetStreamInfo(&si, impl_->js, options.name.c_str(), nullptr, &jerr);
+  const bool exists = s == NATS_OK;
+  if (exists && si != nullptr && si->Config != nullptr) {
+    // Already as asked (another node made it): no update, which on a cluster is a round of the
+    // stream's replicas for nothing (and nodes starting together would race with theirs).
+    const jsStreamConfig* c = si->Config;
+    bool same = c->Replicas == options.replicas && c->MaxAge == cfg.MaxAge &&
+                c->Duplicates == cfg.Duplicates &&
+                c->SubjectsLen == static_cast<int>(options.subjects.size());
+    for (int i = 0; same && i < c->SubjectsLen; ++i) {
+      same = c->Subjects[i] != nullptr &&
+             options.subjects[static_cast<std::size_t>(i)] == c->Subjects[i];
+    }
+    if (same) {
+      jsStreamInfo_Destroy(si);
+      return core::Status::Ok();
+    }
+  }
   jsStreamInfo_Destroy(si);
   si = nullptr;
-  const bool exists = s == NATS_OK;
   if (!exists && s != NATS_NOT_FOUND && jerr != JSStreamNotFoundErr) {
     return NatsError("stream " + options.name + ": info", s, jerr);
   }
@@ -385,7 +422,7 @@ core::Status Bus::Subscribe(const std::string& subject, Handler handler,
 
 core::Status Bus::Consumer(const std::string& stream, const std::string& durable,
                            const std::string& filter_subject, double ack_wait_s,
-                           std::unique_ptr<PullConsumer>* out) {
+                           std::unique_ptr<PullConsumer>* out, std::uint64_t start_sequence) {
   std::unique_ptr<PullConsumer> consumer(new PullConsumer());
   consumer->impl_->durable = durable;
   jsSubOptions so;
@@ -393,7 +430,13 @@ core::Status Bus::Consumer(const std::string& stream, const std::string& durable
   so.Stream = stream.c_str();
   so.Config.AckPolicy = js_AckExplicit;
   so.Config.AckWait = Nanos(ack_wait_s);
-  so.Config.DeliverPolicy = js_DeliverAll;
+  // The deliver policy is left unset (-1): a consumer created here starts at the stream's first
+  // message (or at `start_sequence`), and binding to one created with another start passes
+  // libnats' configuration check, which compares every field the caller sets.
+  if (start_sequence > 0) {
+    so.Config.DeliverPolicy = js_DeliverByStartSequence;
+    so.Config.OptStartSeq = start_sequence;
+  }
   so.Config.MaxAckPending = 20000;
   jsErrCode jerr = static_cast<jsErrCode>(0);
   const natsStatus s = js_PullSubscribe(&consumer->impl_->sub, impl_->js, filter_subject.c_str(),
@@ -401,6 +444,36 @@ core::Status Bus::Consumer(const std::string& stream, const std::string& durable
   if (s != NATS_OK) return NatsError("consumer " + durable + " on " + stream, s, jerr);
   *out = std::move(consumer);
   return core::Status::Ok();
+}
+
+core::Status Bus::ConsumerInfo(const std::string& stream, const std::string& durable,
+                               ConsumerState* out) {
+  *out = ConsumerState{};
+  jsConsumerInfo* ci = nullptr;
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  const natsStatus s =
+      js_GetConsumerInfo(&ci, impl_->js, stream.c_str(), durable.c_str(), nullptr, &jerr);
+  if (s == NATS_NOT_FOUND || jerr == JSConsumerNotFoundErr) {
+    jsConsumerInfo_Destroy(ci);
+    return core::Status::Ok();
+  }
+  if (s != NATS_OK) return NatsError("consumer " + durable + " on " + stream + ": info", s, jerr);
+  out->exists = true;
+  out->ack_floor = ci->AckFloor.Stream;
+  out->ack_pending = static_cast<std::uint64_t>(ci->NumAckPending);
+  out->pending = static_cast<std::uint64_t>(ci->NumPending);
+  jsConsumerInfo_Destroy(ci);
+  return core::Status::Ok();
+}
+
+core::Status Bus::DeleteConsumer(const std::string& stream, const std::string& durable) {
+  jsErrCode jerr = static_cast<jsErrCode>(0);
+  const natsStatus s =
+      js_DeleteConsumer(impl_->js, stream.c_str(), durable.c_str(), nullptr, &jerr);
+  if (s == NATS_OK || s == NATS_NOT_FOUND || jerr == JSConsumerNotFoundErr) {
+    return core::Status::Ok();
+  }
+  return NatsError("consumer " + durable + " on " + stream + ": delete", s, jerr);
 }
 
 core::Status Bus::OpenKeyValue(const std::string& bucket, double ttl_s, int replicas,
@@ -419,6 +492,11 @@ core::Status Bus::OpenKeyValue(const std::string& bucket, double ttl_s, int repl
   if (s != NATS_OK) return NatsError("key-value bucket " + bucket, s);
   *out = std::move(kv);
   return core::Status::Ok();
+}
+
+core::Status Bus::Flush(int timeout_ms) {
+  const natsStatus s = natsConnection_FlushTimeout(impl_->nc, timeout_ms);
+  return s == NATS_OK ? core::Status::Ok() : NatsError("flush", s);
 }
 
 bool Bus::connected() const {

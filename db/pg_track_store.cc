@@ -14,7 +14,6 @@
 
 #include <algorithm>
 #include <charconv>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -28,6 +27,7 @@
 #include <utility>
 
 #include "core/fix_json.h"
+#include "core/wall_clock.h"
 #include "db/connection_pool.h"
 #include "db/pg.h"
 #include "db/pg_chunk.h"
@@ -137,10 +137,6 @@ constexpr const char* kUpsertItem =
     "shelf = excluded.shelf, zone = excluded.zone, updated = excluded.updated, state = "
     "excluded.state, level = excluded.level";
 constexpr const char* kCopyRaw = "COPY raw_reports (recv_t, tag, t, type, body) FROM STDIN";
-double WallClockNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
 std::string Num(double v) {
   std::string s;
   pg::AppendCopyDouble(v, &s);
@@ -603,7 +599,7 @@ void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
     w.ExecPrepared(kUpsertTagSpans, {ids.c_str(), firsts.c_str(), lasts.c_str()},
                    "upsert tag spans");
   }
-  const double wall = WallClockNow();
+  const double wall = core::WallClockNow();
   std::string raw;
   for (std::size_t b = 0; b < count; ++b) {
     const WriteBatch& batch = batches[b];

@@ -9,6 +9,7 @@
 #include <string_view>
 #include <vector>
 
+#include "core/wall_clock.h"
 #include "db/track_chunk.h"
 
 namespace rtls::db::sqlite_store {
@@ -38,10 +39,6 @@ constexpr const char* kInsertRaw =
 constexpr const char* kTagIds = "SELECT id FROM tags ORDER BY id";
 constexpr const char* kDeleteOldRaw =
     "DELETE FROM raw_reports WHERE id IN (SELECT id FROM raw_reports WHERE recv_t < ?1 LIMIT ?2)";
-
-double WallClockNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 void BindOptionalText(Statement& s, int i, const std::string& v) {
   if (v.empty()) {
@@ -186,7 +183,7 @@ void WritePath::Write(const WriteBatch* batches, std::size_t count, bool seal_al
     s.Step();
     log_id = writer_->LastInsertRowid();
   }
-  const double wall = WallClockNow();
+  const double wall = core::WallClockNow();
   for (std::size_t b = 0; b < count; ++b) {
     const WriteBatch& batch = batches[b];
     for (const TagRecord& tag : batch.tags) {

@@ -17,6 +17,7 @@
 #include "core/anchor_health.h"
 #include "core/batch/anchor_survey.h"
 #include "core/fix_json.h"
+#include "core/wall_clock.h"
 #include "db/anchor_range_store.h"
 #include "db/error.h"
 #include "server/codec.h"
@@ -26,10 +27,6 @@ namespace rtls::server {
 namespace {
 
 using OrderedJson = nlohmann::ordered_json;
-
-double WallNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 OrderedJson Point(const core::Vec3& p) { return OrderedJson::array({p.x(), p.y(), p.z()}); }
 
@@ -142,7 +139,7 @@ struct AnchorService::Impl {
     std::unique_lock<std::mutex> lock(thread_mu);
     while (!cv.wait_for(lock, interval, [this] { return stopping; })) {
       lock.unlock();
-      Evaluate(WallNow());
+      Evaluate(core::WallClockNow());
       lock.lock();
     }
   }
@@ -245,7 +242,8 @@ AnchorAnswer AnchorService::AnchorsJson(const Calibration* calibration) {
     std::lock_guard<std::mutex> lock(s.mu);
     none = s.last.empty();
   }
-  if (none) s.Evaluate(WallNow());  // before the first evaluation tick (publishes its changes)
+  if (none)
+    s.Evaluate(core::WallClockNow());  // before the first evaluation tick (publishes its changes)
   {
     std::lock_guard<std::mutex> lock(s.mu);
     reports = s.last;

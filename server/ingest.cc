@@ -1,22 +1,14 @@
 #include "server/ingest.h"
 
-#include <chrono>
 #include <memory>
 #include <utility>
 
+#include "core/wall_clock.h"
 #include "server/wire.h"
 
 namespace rtls::server {
-namespace {
-
-double WallNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
-}  // namespace
-
 IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
-  const double recv = WallNow();
+  const double recv = core::WallClockNow();
   metrics_->ingest_bodies.fetch_add(1, std::memory_order_relaxed);
   // Checked against the site the engine runs on now (PUT /api/v1/site may replace it).
   const std::shared_ptr<const core::Site> site = context_.site ? pipeline_->site() : nullptr;

@@ -1,11 +1,11 @@
 // The omlox hub API v2 REST surface under /v2 (OMLOX.md sections 2 and 7, M0): zones (read),
 // providers, trackables and fences (CRUD), locations (read, and pushed by providers). Answers are
 // written by server/omlox_wire.h; errors are omlox Error objects.
-#include <chrono>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "core/wall_clock.h"
 #include "server/omlox_hub.h"
 #include "server/omlox_wire.h"
 #include "server/routes.h"
@@ -20,10 +20,6 @@ void SendOmloxError(httplib::Response& res, int status, std::string message) {
 }
 
 void NoContent(httplib::Response& res) { res.status = 204; }
-
-double WallNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 // 204, or the push's refusal: 400 naming the field, 503 with Retry-After when the engine is busy
 // (nothing was kept).
@@ -83,7 +79,7 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
     std::string error;
     if (!omlox::ParseLocations(req.body, true, &locations, &error))
       return SendOmloxError(res, 400, error);
-    SendPushResult(res, hub->Push(locations, WallNow(), &error), error);
+    SendPushResult(res, hub->Push(locations, core::WallClockNow(), &error), error);
   });
   svr.Delete("/v2/providers/locations", [hub](const httplib::Request&, httplib::Response& res) {
     hub->DeletePushedLocations();
@@ -119,19 +115,19 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
             if (!l) return SendOmloxError(res, 404, "provider_id: no location of this provider");
             SendJson(res, 200, omlox::ObjectJson(*l, omlox::WriteLocation));
           });
-  svr.Put(R"(/v2/providers/([^/]+)/location)",
-          [hub](const httplib::Request& req, httplib::Response& res) {
-            std::vector<omlox::Location> locations;
-            std::string error;
-            if (!omlox::ParseLocations(req.body, false, &locations, &error))
-              return SendOmloxError(res, 400, error);
-            if (locations.front().provider_id != req.matches[1]) {
-              return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
-            }
-            const omlox::Hub::PushResult pushed = hub->Push(locations, WallNow(), &error);
-            if (error.rfind("[0].", 0) == 0) error.erase(0, 4);  // one Location, not an array
-            SendPushResult(res, pushed, error);
-          });
+  svr.Put(R"(/v2/providers/([^/]+)/location)", [hub](const httplib::Request& req,
+                                                     httplib::Response& res) {
+    std::vector<omlox::Location> locations;
+    std::string error;
+    if (!omlox::ParseLocations(req.body, false, &locations, &error))
+      return SendOmloxError(res, 400, error);
+    if (locations.front().provider_id != req.matches[1]) {
+      return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
+    }
+    const omlox::Hub::PushResult pushed = hub->Push(locations, core::WallClockNow(), &error);
+    if (error.rfind("[0].", 0) == 0) error.erase(0, 4);  // one Location, not an array
+    SendPushResult(res, pushed, error);
+  });
   svr.Delete(R"(/v2/providers/([^/]+)/location)",
              [hub](const httplib::Request& req, httplib::Response& res) {
                hub->DeletePushedLocation(req.matches[1]);

@@ -13,16 +13,13 @@
 #include <utility>
 #include <variant>
 
+#include "core/wall_clock.h"
 #include "server/item_records.h"
 
 namespace rtls::server {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-double WallNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 constexpr Clock::time_point kNever = Clock::time_point::max();
 
@@ -187,14 +184,15 @@ struct Pipeline::Impl {
       const auto now_steady = std::chrono::steady_clock::now();
       if (now_steady - last_tick >= options.tick_interval || stop_now) {
         // On stop, close every open TWR epoch: a time beyond any window.
-        const double now = stop_now ? WallNow() + engine->options().twr_window + 3600.0 : WallNow();
+        const double now = stop_now ? core::WallClockNow() + engine->options().twr_window + 3600.0
+                                    : core::WallClockNow();
         engine->Tick(now, &out);
         last_tick = now_steady;
       }
       const bool produced = !out.fixes.empty();
       Emit(&out, std::move(raw_batch), slice_recv, stop_now);
       if (produced) {
-        const double handed = WallNow();
+        const double handed = core::WallClockNow();
         for (const Batch& b : batches) {
           if (b.recv > 0.0) metrics->report_to_fix.Observe(std::max(0.0, handed - b.recv));
         }
@@ -273,7 +271,7 @@ struct Pipeline::Impl {
         }
       }
       batch.fixes = std::move(out->fixes);
-      batch.recv_t = recv > 0.0 ? recv : WallNow();
+      batch.recv_t = recv > 0.0 ? recv : core::WallClockNow();
       if (batch.rows() > 0) Hand(std::move(batch), stopping_now);
     }
   }
@@ -388,7 +386,7 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
   // Without a budget the age is only shown, and a bogus receive time shows as at most 1 s.
   const std::chrono::milliseconds budget = impl_->max_queue_age;
   const double max_lag_s = budget.count() > 0 ? std::chrono::duration<double>(budget).count() : 1.0;
-  const double lag_s = std::clamp(WallNow() - recv_time, 0.0, max_lag_s);
+  const double lag_s = std::clamp(core::WallClockNow() - recv_time, 0.0, max_lag_s);
   const Clock::time_point now = Clock::now();
   const Clock::time_point origin =
       now - std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(lag_s));

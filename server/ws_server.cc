@@ -28,6 +28,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/wall_clock.h"
 #include "server/codec.h"
 #include "server/front_door.h"
 #include "server/omlox_hub.h"
@@ -85,10 +86,6 @@ std::string QueryValue(std::string_view query, std::string_view key) {
     query.remove_prefix(amp + 1);
   }
   return {};
-}
-
-double WallNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
 // One live batch, shared by every session's strand.
@@ -374,7 +371,7 @@ struct WsServer::Impl {
     }
     // The created fences' entries and exits (their deadlines pass without fixes too).
     const std::vector<omlox::FenceEvent> fence_events =
-        hub != nullptr ? hub->TrackFences(batch->fixes, WallNow())
+        hub != nullptr ? hub->TrackFences(batch->fixes, core::WallClockNow())
                        : std::vector<omlox::FenceEvent>{};
     if (batch->fixes.empty() && batch->events.empty() && batch->proximity.empty() &&
         batch->notices.empty() && fence_events.empty()) {
@@ -553,7 +550,8 @@ void Session::OnAccept(beast::error_code ec) {
         o, [server](std::vector<omlox::Location> locations) -> std::string {
           std::string error;
           const auto n = static_cast<std::int64_t>(locations.size());
-          if (server->hub->Push(locations, WallNow(), &error) != omlox::Hub::PushResult::kOk) {
+          if (server->hub->Push(locations, core::WallClockNow(), &error) !=
+              omlox::Hub::PushResult::kOk) {
             return "payload" + error;
           }
           server->metrics->omlox_published.fetch_add(n, std::memory_order_relaxed);

@@ -1,10 +1,10 @@
 // GET /api/v1/zones: the site's zones with their live and predicted statistics.
 #include <algorithm>
-#include <chrono>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "core/wall_clock.h"
 #include "server/routes.h"
 #include "server/wire.h"
 
@@ -22,10 +22,7 @@ void RegisterZoneRoutes(const RouteContext& rc) {
     double t_now = ctx->pipeline->LatestTime();
     const double future = ctx->settings->limits.max_future_s;
     if (future > 0.0) {
-      const double wall =
-          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
-              .count();
-      t_now = std::min(t_now, wall + future);
+      t_now = std::min(t_now, core::WallClockNow() + future);
     }
     auto stats = ctx->pipeline->Query<std::vector<core::ZoneStats>>(
         [ids, t_now](const core::Engine& engine) {

@@ -69,6 +69,9 @@ endif()
 # The C++ sources as .clang-format says (tools/format.sh fixes them); skips without clang-format.
 add_test(NAME repo_format COMMAND bash ${CMAKE_SOURCE_DIR}/tools/format.sh --check)
 set_tests_properties(repo_format PROPERTIES SKIP_RETURN_CODE 77 LABELS tools TIMEOUT 600)
+add_test(NAME repo_contract_copy COMMAND bash ${CMAKE_SOURCE_DIR}/tools/contract_check.sh)
+set_tests_properties(repo_contract_copy PROPERTIES SKIP_RETURN_CODE 77 LABELS tools
+                     ENVIRONMENT "RTLS_SHARED_DIR=${RTLS_SHARED_DIR}")
 if(TARGET rtls-server)
   # Every curl example of README.md (its ```sh blocks) against the demo server.
   add_test(NAME server_readme_examples

@@ -133,6 +133,19 @@ std::shared_ptr<const Outbound> BuildOutbound(const Hub& hub, const std::vector<
     locations.push_back(std::move(item));
   }
   auto& fence_events = out->items[static_cast<std::size_t>(Topic::kFenceEvents)];
+  // A fence event as the socket sends it, with what its subscriptions filter on.
+  const auto fence_item = [&hub](const FenceEvent& f) {
+    Outbound::Item item;
+    item.json = Encode(f, WriteFenceEvent);
+    item.id = f.fence_id;
+    item.foreign_id = f.foreign_id;
+    item.provider_id = f.provider_id;
+    item.trackables = f.trackables;
+    item.event_type = f.event_type;
+    item.object_type = "location_provider";
+    item.floor = hub.zone().floor;
+    return item;
+  };
   for (const core::ZoneEvent& e : events) {
     const std::optional<Fence> fence = hub.FenceOfZone(e.zone);
     if (!fence) continue;
@@ -148,29 +161,9 @@ std::shared_ptr<const Outbound> BuildOutbound(const Hub& hub, const std::vector<
     } else {
       f.exit_time = e.t;
     }
-    Outbound::Item item;
-    item.json = Encode(f, WriteFenceEvent);
-    item.id = f.fence_id;
-    item.foreign_id = f.foreign_id;
-    item.provider_id = e.tag;
-    item.trackables = f.trackables;
-    item.event_type = f.event_type;
-    item.object_type = "location_provider";
-    item.floor = hub.zone().floor;
-    fence_events.push_back(std::move(item));
+    fence_events.push_back(fence_item(f));
   }
-  for (const FenceEvent& f : created_fence_events) {
-    Outbound::Item item;
-    item.json = Encode(f, WriteFenceEvent);
-    item.id = f.fence_id;
-    item.foreign_id = f.foreign_id;
-    item.provider_id = f.provider_id;
-    item.trackables = f.trackables;
-    item.event_type = f.event_type;
-    item.object_type = "location_provider";
-    item.floor = hub.zone().floor;
-    fence_events.push_back(std::move(item));
-  }
+  for (const FenceEvent& f : created_fence_events) fence_events.push_back(fence_item(f));
   auto& collisions = out->items[static_cast<std::size_t>(Topic::kCollisionEvents)];
   for (const core::ProximityEvent& p : proximity) {
     const std::vector<std::string> agv = trackables_of(p.agv);

@@ -44,6 +44,7 @@
 
 #include "core/site.h"
 #include "server/httplib_include.h"
+#include "tools/cli_args.h"
 #include "tools/load/histogram.h"
 #include "tools/load/proc_stats.h"
 #include "tools/load/ws_client.h"
@@ -140,23 +141,17 @@ struct Options {
 }
 
 double ParseNumber(const std::string& name, const std::string& text, double lo, double hi) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || end == nullptr || *end != '\0' || !std::isfinite(v)) {
-    UsageError(name + ": expected a number, got \"" + text + "\"");
-  }
-  if (v < lo || v > hi) {
-    std::ostringstream ss;
-    ss << name << ": " << text << " is out of range [" << lo << ", " << hi << "]";
-    UsageError(ss.str());
-  }
-  return v;
+  std::string error;
+  const std::optional<double> v = rtls::tools::ParseNumberArg(name, text, lo, hi, &error);
+  if (!v) UsageError(error);
+  return *v;
 }
 
 int ParseInt(const std::string& name, const std::string& text, int lo, int hi) {
-  const double v = ParseNumber(name, text, lo, hi);
-  if (v != std::floor(v)) UsageError(name + ": expected a whole number, got \"" + text + "\"");
-  return static_cast<int>(v);
+  std::string error;
+  const std::optional<long long> v = rtls::tools::ParseIntArg(name, text, lo, hi, &error);
+  if (!v) UsageError(error);
+  return static_cast<int>(*v);
 }
 
 Options ParseOptions(int argc, char** argv) {
@@ -738,6 +733,27 @@ bool RecordLatency(Shared& s, std::size_t tag, std::int64_t k, std::int64_t recv
   return true;
 }
 
+// The next `key` (`"field":"<prefix>`) in [*p, end) followed by the number of one of our tags and
+// its closing quote: true with *tag and *p at that quote; false when no more are left.
+bool NextOwnTag(const char** p, const char* end, const std::string& key, long tags,
+                std::size_t* tag) {
+  for (;;) {
+    const void* hit = memmem(*p, static_cast<std::size_t>(end - *p), key.data(), key.size());
+    if (hit == nullptr) return false;
+    const char* q = static_cast<const char*>(hit) + key.size();
+    long j = 0;
+    int digits = 0;
+    while (q < end && *q >= '0' && *q <= '9') {
+      j = j * 10 + (*q++ - '0');
+      ++digits;
+    }
+    *p = q;
+    if (digits == 0 || q >= end || *q != '"' || j >= tags) continue;
+    *tag = static_cast<std::size_t>(j);
+    return true;
+  }
+}
+
 // Scans a {"type":"fixes","fixes":[...]} message for our tags' (tag, t) without a JSON parser: each
 // Fix opens with {"tag":"...","t":... (core's AppendFixJson).
 void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
@@ -746,17 +762,8 @@ void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
   const std::string key = "\"tag\":\"" + s.o.tag_prefix;
   const char* p = text.c_str();
   const char* end = p + text.size();
-  for (;;) {
-    const void* hit = memmem(p, static_cast<std::size_t>(end - p), key.data(), key.size());
-    if (hit == nullptr) break;
-    p = static_cast<const char*>(hit) + key.size();
-    long j = 0;
-    int digits = 0;
-    while (p < end && *p >= '0' && *p <= '9') {
-      j = j * 10 + (*p++ - '0');
-      ++digits;
-    }
-    if (digits == 0 || p >= end || *p != '"' || j >= s.o.tags) continue;
+  std::size_t tag = 0;
+  while (NextOwnTag(&p, end, key, s.o.tags, &tag)) {
     static constexpr char kT[] = "\",\"t\":";
     if (static_cast<std::size_t>(end - p) < sizeof kT || std::strncmp(p, kT, sizeof kT - 1) != 0)
       continue;
@@ -764,7 +771,6 @@ void HandleLive(Shared& s, const std::string& text, std::int64_t recv_ns) {
     char* after = nullptr;
     const double t = std::strtod(p, &after);
     p = after;
-    const auto tag = static_cast<std::size_t>(j);
     const std::int64_t k = EpochOf(s, tag, t);
     s.c.live_fixes.fetch_add(1, std::memory_order_relaxed);
     ++s.tag_live[tag];
@@ -784,17 +790,8 @@ void HandleOmlox(Shared& s, const std::string& text, std::int64_t recv_ns) {
   static constexpr char kTime[] = "\"timestamp_generated\":\"";
   const char* p = text.c_str();
   const char* end = p + text.size();
-  for (;;) {
-    const void* hit = memmem(p, static_cast<std::size_t>(end - p), key.data(), key.size());
-    if (hit == nullptr) break;
-    p = static_cast<const char*>(hit) + key.size();
-    long j = 0;
-    int digits = 0;
-    while (p < end && *p >= '0' && *p <= '9') {
-      j = j * 10 + (*p++ - '0');
-      ++digits;
-    }
-    if (digits == 0 || p >= end || *p != '"' || j >= s.o.tags) continue;
+  std::size_t tag = 0;
+  while (NextOwnTag(&p, end, key, s.o.tags, &tag)) {
     const void* at = memmem(p, static_cast<std::size_t>(end - p), kTime, sizeof kTime - 1);
     if (at == nullptr) break;
     p = static_cast<const char*>(at) + sizeof kTime - 1;
@@ -808,7 +805,6 @@ void HandleOmlox(Shared& s, const std::string& text, std::int64_t recv_ns) {
     tm.tm_year -= 1900;
     tm.tm_mon -= 1;
     const double t = static_cast<double>(timegm(&tm)) + ms * 1e-3;
-    const auto tag = static_cast<std::size_t>(j);
     s.c.omlox_locations.fetch_add(1, std::memory_order_relaxed);
     RecordLatency(s, tag, EpochOf(s, tag, t), recv_ns, &s.omlox_latency);
   }

@@ -31,6 +31,7 @@ endif()
 # The items scenario (issue 14): at-rest accuracy, shelf, level, moves (sim/item_scenario.h).
 if(TARGET rtls_sim)
   add_executable(rtls-items items/main.cc)
+  rtls_layer(rtls-items core sim tools)  # tools/cli_args.h
   target_link_libraries(rtls-items PRIVATE rtls_core rtls_sim rtls_warnings)
   target_compile_definitions(rtls-items PRIVATE RTLS_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
 endif()

@@ -9,11 +9,14 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <sstream>
 #include <string>
+#include <type_traits>
 
 #include "core/site.h"
 #include "sim/item_scenario.h"
+#include "tools/cli_args.h"
 
 namespace {
 
@@ -44,27 +47,39 @@ int main(int argc, char** argv) {
       continue;
     }
     if ((v = next()) == nullptr) return Usage(("missing value for " + a).c_str());
+    std::string error;
+    const auto number = [&](double lo, double hi, double* out) {
+      const std::optional<double> x = rtls::tools::ParseNumberArg(a, v, lo, hi, &error);
+      if (x) *out = *x;
+      return x.has_value();
+    };
+    const auto whole = [&](long long lo, long long hi, auto* out) {
+      const std::optional<long long> x = rtls::tools::ParseIntArg(a, v, lo, hi, &error);
+      if (x) *out = static_cast<std::remove_pointer_t<decltype(out)>>(*x);
+      return x.has_value();
+    };
+    bool ok = true;
     if (a == "--site") {
       site_path = v;
     } else if (a == "--seconds") {
-      o.duration = std::atof(v);
+      ok = number(0.001, 1e7, &o.duration);
     } else if (a == "--seed") {
-      o.seed = std::strtoull(v, nullptr, 10);
+      ok = whole(0, 1LL << 53, &o.seed);
     } else if (a == "--rate") {
-      o.rate_hz = std::atof(v);
+      ok = number(0.001, 1e4, &o.rate_hz);
     } else if (a == "--items") {
-      o.items = std::atoi(v);
+      ok = whole(1, 1000000, &o.items);
     } else if (a == "--moved") {
-      o.moved_share = std::atof(v);
+      ok = number(0.0, 1.0, &o.moved_share);
     } else if (a == "--max-links") {
-      o.max_links = std::atoi(v);
+      ok = whole(0, 1024, &o.max_links);
     } else if (a == "--levels") {
-      level_step = std::atof(v);
+      ok = number(0.01, 100.0, &level_step);
     } else {
       return Usage(("unknown option " + a).c_str());
     }
+    if (!ok) return Usage(error.c_str());
   }
-  if (!(o.duration > 0.0) || !(o.rate_hz > 0.0)) return Usage("--seconds and --rate must be > 0");
   std::ifstream in(site_path);
   if (!in) return Usage(("cannot read " + site_path).c_str());
   std::ostringstream text;

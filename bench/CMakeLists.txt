@@ -12,3 +12,13 @@ endforeach()
 if(TARGET ingest_bench AND TARGET rtls_server_lib)
   target_link_libraries(ingest_bench PRIVATE rtls_server_lib)
 endif()
+# The storage benchmark (db_bench) is a plain program (it prints rows/s and ms; nothing asserts a
+# time) that also talks HTTP to the real server (--server) with cpp-httplib's client and builds the
+# track answer's body as the server does (server/wire.h).
+if(TARGET db_bench AND TARGET rtls_server_lib)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(DB_BENCH_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+  target_link_libraries(db_bench PRIVATE rtls_db rtls_server_lib PkgConfig::DB_BENCH_HTTPLIB)
+elseif(TARGET db_bench)
+  set_target_properties(db_bench PROPERTIES EXCLUDE_FROM_ALL ON)
+endif()

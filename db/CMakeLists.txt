@@ -29,13 +29,3 @@ rtls_layer(rtls_db core db)
 target_link_libraries(rtls_db
   PUBLIC rtls_core Threads::Threads
   PRIVATE SQLite::SQLite3 PkgConfig::LZ4 PkgConfig::LIBPQ rtls_warnings)
-
-# The storage benchmark is a plain program (it prints rows/s and ms; nothing asserts a time). It is
-# defined here rather than in bench/, whose glob links only core and sim.
-if(RTLS_BUILD_BENCH)
-  # It talks HTTP to the real server (--server) with cpp-httplib's client.
-  pkg_check_modules(DB_BENCH_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-  add_executable(db_bench bench/db_bench.cc)
-  # rtls_server_lib: the track answer's body is built as the server builds it (server/wire.h).
-  target_link_libraries(db_bench PRIVATE rtls_db rtls_server_lib rtls_warnings PkgConfig::DB_BENCH_HTTPLIB)
-endif()

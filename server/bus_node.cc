@@ -20,6 +20,7 @@
 
 #include "bus/bus.h"
 #include "core/fix_json.h"
+#include "core/wall_clock.h"
 #include "db/track_chunk.h"
 #include "db/track_store.h"
 #include "server/json_writer.h"
@@ -353,9 +354,7 @@ struct BusNode::Impl {
       // node's (which a backlog in the stream makes old): the pipeline admits by the age of what
       // it holds, and a batch that counts as late on arrival lets no next one in until it has been
       // committed, one at a time.
-      const double taken =
-          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
-              .count();
+      const double taken = core::WallClockNow();
       bool submitted_all = true;
       for (bus::Message& m : messages) {
         if (m.deliveries() > 1) redelivered.fetch_add(1, std::memory_order_relaxed);
@@ -429,11 +428,8 @@ struct BusNode::Impl {
     {
       std::lock_guard<std::mutex> lock(mu);
       const auto holder = last_holder.find(k);
-      takeovers.push_back(Takeover{
-          k, holder == last_holder.end() ? "" : holder->second,
-          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
-              .count(),
-          0.0});
+      takeovers.push_back(Takeover{k, holder == last_holder.end() ? "" : holder->second,
+                                   core::WallClockNow(), 0.0});
       while (takeovers.size() > 32) takeovers.pop_front();
     }
     leases_acquired.fetch_add(1, std::memory_order_relaxed);

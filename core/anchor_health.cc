@@ -138,17 +138,29 @@ void AnchorHealth::InFix(int anchor, bool rejected, const double* residual, doub
   }
 }
 
-void AnchorHealth::ReferenceBias(int anchor, double bias, double now) {
-  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size() || !std::isfinite(bias))
+void AnchorHealth::ReferenceBias(int anchor, double bias, double now, double correction) {
+  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size() || !std::isfinite(bias) ||
+      !std::isfinite(correction))
     return;
-  Bucket& b = At(&anchors_[static_cast<std::size_t>(anchor)].recent, 1.0, now);
+  PerAnchor& a = anchors_[static_cast<std::size_t>(anchor)];
+  Bucket& b = At(&a.recent, 1.0, now);
   ++b.biases;
-  b.bias_sum += bias;
+  b.bias_sum += bias - correction;
+  b.raw_bias_sum += bias;
+  Bucket& s = At(&a.slow, kSlowBucketS, now);
+  ++s.biases;
+  s.raw_bias_sum += bias;
 }
 
-void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n_fixes,
-                           double now) {
+void AnchorHealth::Calibrated(int anchor, bool calibrated) {
+  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size()) return;
+  anchors_[static_cast<std::size_t>(anchor)].calibrated = calibrated;
+}
+
+void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n_fixes, double now,
+                           const OnlineCalibration* calibration) {
   if (start_ < 0.0) start_ = now;
+  if (calibration != nullptr && calibration->anchors() != anchors_.size()) calibration = nullptr;
   const auto index_of = [this](const std::string& id) {
     const auto it = index_.find(id);
     return it == index_.end() ? -1 : it->second;
@@ -162,10 +174,16 @@ void AnchorHealth::Observe(const Measurement& m, const Fix* fixes, std::size_t n
       if (j < 0) continue;
       Heard(j, now);
       const Anchor& a = site_.anchors[static_cast<std::size_t>(j)];
-      if (reference) ReferenceBias(j, r.d - a.bias - (ref->second - a.pos).norm(), now);
+      // What the engine subtracted from this range before the solve (0 when not applied).
+      const bool calibrated = calibration != nullptr && calibration->Applied(j);
+      const double correction = calibrated ? calibration->Correction(j) : 0.0;
+      Calibrated(j, calibrated);
+      if (reference) {
+        ReferenceBias(j, r.d - a.bias - (ref->second - a.pos).norm(), now, correction);
+      }
       if (fix == nullptr) continue;
       const bool rejected = Contains(fix->rejected, r.anchor);
-      const double residual = r.d - a.bias - (fix->pos - a.pos).norm();
+      const double residual = r.d - a.bias - correction - (fix->pos - a.pos).norm();
       InFix(j, rejected, rejected ? nullptr : &residual, now);
     }
   } else if (const auto* x = std::get_if<TwrExchange>(&m)) {
@@ -212,7 +230,7 @@ std::vector<AnchorHealthReport> AnchorHealth::Evaluate(double now,
     r.id = site_.anchors[j].id;
     r.last_heard = a.last_heard;
     int heard = 0, residuals = 0;
-    double residual_sum = 0.0, bias_sum = 0.0;
+    double residual_sum = 0.0, bias_sum = 0.0, raw_bias_sum = 0.0;
     for (const Bucket& b : a.recent) {
       heard += b.heard;
       r.fixes += b.fixes;
@@ -220,20 +238,37 @@ std::vector<AnchorHealthReport> AnchorHealth::Evaluate(double now,
       residual_sum += b.residual_sum;
       r.bias_samples += b.biases;
       bias_sum += b.bias_sum;
+      raw_bias_sum += b.raw_bias_sum;
     }
+    r.calibrated = a.calibrated;
     int rejected = 0;
     for (const Bucket& b : a.recent) rejected += b.rejected;
     r.reports_per_s = heard / span;
     r.rejected_share = r.fixes > 0 ? static_cast<double>(rejected) / r.fixes : 0.0;
     r.residual_mean = residuals > 0 ? residual_sum / residuals : 0.0;
     r.bias = r.bias_samples > 0 ? bias_sum / r.bias_samples : 0.0;
-    int slow_n = 0;
-    double slow_sum = 0.0;
+    r.bias_raw = r.bias_samples > 0 ? raw_bias_sum / r.bias_samples : 0.0;
+    int slow_n = 0, early_n = 0;
+    double slow_sum = 0.0, early_sum = 0.0;
+    const std::int64_t early_end =
+        a.slow.empty() ? 0
+                       : a.slow.front().slot +
+                             static_cast<std::int64_t>(std::ceil(options_.window_s / kSlowBucketS));
     for (const Bucket& b : a.slow) {
       slow_n += b.residuals;
       slow_sum += b.residual_sum;
+      // The raw bias over the drift window's first window_s (or since the anchor was first seen).
+      if (b.slot < early_end) {
+        early_n += b.biases;
+        early_sum += b.raw_bias_sum;
+      }
     }
     r.residual_drift = residuals > 0 && slow_n > 0 ? r.residual_mean - slow_sum / slow_n : 0.0;
+    // Only once the window has moved past the early span, so that it compares two spans.
+    const bool drift_known = r.bias_samples >= options_.min_bias_samples &&
+                             early_n >= options_.min_bias_samples && !a.slow.empty() &&
+                             now - static_cast<double>(early_end) * kSlowBucketS >= 0.0;
+    r.bias_drift = drift_known ? r.bias_raw - early_sum / early_n : 0.0;
 
     // Thresholds: entering suspect at the threshold, leaving below kClearFraction of it.
     const bool was_suspect = a.state == AnchorState::kSuspect;
@@ -253,8 +288,15 @@ std::vector<AnchorHealthReport> AnchorHealth::Evaluate(double now,
     } else if (r.bias_samples >= options_.min_bias_samples &&
                std::abs(r.bias) > k * options_.bias_threshold) {
       r.state = AnchorState::kSuspect;
-      r.reason = Fmt("reference tags see a range bias of %.3f m (bias_threshold %g m)", r.bias,
-                     options_.bias_threshold);
+      r.reason =
+          Fmt(r.calibrated ? "reference tags see a range bias of %.3f m after calibration "
+                             "(bias_threshold %g m)"
+                           : "reference tags see a range bias of %.3f m (bias_threshold %g m)",
+              r.bias, options_.bias_threshold);
+    } else if (drift_known && std::abs(r.bias_drift) > k * options_.bias_threshold) {
+      r.state = AnchorState::kSuspect;
+      r.reason = Fmt("its range bias moved by %.3f m in the drift window (bias_threshold %g m)",
+                     r.bias_drift, options_.bias_threshold);
     } else if (r.bias_samples < options_.min_bias_samples && residuals >= options_.min_residuals &&
                std::abs(r.residual_mean) > k * options_.residual_threshold) {
       r.state = AnchorState::kSuspect;

@@ -6,7 +6,14 @@
 //  - suspect: rejected in more than suspect_rejected_share of the fixes it was in (over window_s,
 //             once min_fixes of them), or its mean bias seen by reference tags beyond
 //             bias_threshold, or, without references, its mean residual beyond residual_threshold;
+//  - suspect also when the bias reference tags see has moved by more than bias_threshold since the
+//             start of drift_window_s (bias_drift: a bias that drifts, which calibration follows
+//             only with a lag);
 //  - ok:      otherwise. A suspect anchor turns ok again below 70 % of the threshold (hysteresis).
+// With online calibration applied to an anchor (core/online_calibration.h, calibration.apply), its
+// residuals and its reference bias are judged on the calibrated ranges (d - bias - learnt bias):
+// a constant bias the calibration has learnt is not a fault; its drift still is (bias_drift is of
+// the raw ranges, so it sees the drift whatever the calibration makes of it).
 // Statistics are kept in 1 s buckets over window_s (and 10 s buckets over drift_window_s for the
 // residual's drift), so memory is bounded per anchor whatever the tag count.
 // Residuals and biases need the ranges: they come from `ranges` reports; `twr` exchanges and
@@ -23,6 +30,7 @@
 
 #include "core/fix.h"
 #include "core/measurement.h"
+#include "core/online_calibration.h"
 #include "core/site.h"
 #include "core/types.h"
 
@@ -55,7 +63,12 @@ struct AnchorHealthReport {
   double residual_drift = 0.0;  // m, residual_mean minus the mean over drift_window_s
   double bias = 0.0;            // m, mean d - |ref - a| (site bias removed) of reference tags
   int bias_samples = 0;         // reference ranges in the window (bias is 0 without any)
-  double last_heard = -1.0;     // s, the latest `now` it was heard; -1: never
+  // Judged on calibrated ranges (the online calibration's bias applied to this anchor): then
+  // residual_mean and bias are of d - bias - learnt bias; bias_raw is without the learnt bias.
+  bool calibrated = false;
+  double bias_raw = 0.0;     // m, as `bias` but never calibrated
+  double bias_drift = 0.0;   // m, bias_raw now minus bias_raw at the start of drift_window_s
+  double last_heard = -1.0;  // s, the latest `now` it was heard; -1: never
 };
 
 struct AnchorHealthEvent {
@@ -70,14 +83,20 @@ class AnchorHealth {
   AnchorHealth(const Site& site, AnchorHealthOptions options = {});
 
   // One measurement the engine took at `now` and the fixes that Push produced (any tag's).
-  void Observe(const Measurement& m, const Fix* fixes, std::size_t n_fixes, double now);
+  // `calibration`: the engine's online calibration, on the same site (the same anchors in the same
+  // order), or null: residuals and biases are then judged on the raw ranges.
+  void Observe(const Measurement& m, const Fix* fixes, std::size_t n_fixes, double now,
+               const OnlineCalibration* calibration = nullptr);
 
   // The building blocks Observe uses (anchor: index into the site's anchors).
   void Heard(int anchor, double now);
   // Anchor `anchor` was in a fix: rejected or used; `residual` (m) when used and known.
   void InFix(int anchor, bool rejected, const double* residual, double now);
-  // A reference tag's range bias (m, measured - true - site bias) to `anchor`.
-  void ReferenceBias(int anchor, double bias, double now);
+  // A reference tag's range bias (m, measured - true - site bias) to `anchor`; `correction` the
+  // online calibration's learnt bias when it is applied to the anchor (0 when not).
+  void ReferenceBias(int anchor, double bias, double now, double correction = 0.0);
+  // Whether the anchor's figures from `now` on are of calibrated ranges (Observe sets it).
+  void Calibrated(int anchor, bool calibrated);
 
   // Every anchor's figures and state at `now`, in the site's order; state changes since the last
   // call go to `events` (may be null).
@@ -94,11 +113,13 @@ class AnchorHealth {
     std::int64_t slot = 0;  // floor(t / bucket width)
     int heard = 0, fixes = 0, rejected = 0, residuals = 0, biases = 0;
     double residual_sum = 0.0, bias_sum = 0.0;
+    double raw_bias_sum = 0.0;  // bias_sum without the calibration's corrections
   };
   struct PerAnchor {
     std::deque<Bucket> recent;  // 1 s buckets over window_s
-    std::deque<Bucket> slow;    // 10 s buckets over drift_window_s (residuals only)
+    std::deque<Bucket> slow;    // 10 s buckets over drift_window_s (residuals, raw biases)
     double last_heard = -1.0;
+    bool calibrated = false;  // the latest Observe applied a calibration to it
     AnchorState state = AnchorState::kOk;
   };
   Bucket& At(std::deque<Bucket>* buckets, double width, double now);

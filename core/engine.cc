@@ -800,6 +800,36 @@ void Engine::CarryOver(const Engine& previous) {
     }
   }
 }
+const OnlineCalibration& Engine::online_calibration() const { return impl_->calibration; }
+
+std::vector<SavedAnchorCalibration> Engine::SaveCalibration() const {
+  std::vector<SavedAnchorCalibration> out;
+  for (size_t j = 0; j < impl_->site.anchors.size(); ++j) {
+    const Anchor& a = impl_->site.anchors[j];
+    SavedAnchorCalibration s;
+    s.anchor = a.id;
+    s.x = a.pos.x();
+    s.y = a.pos.y();
+    s.z = a.pos.z();
+    s.site_bias = a.bias;
+    s.state = impl_->calibration.State(static_cast<int>(j));
+    if (s.state.samples > 0 || s.state.gated > 0) out.push_back(std::move(s));
+  }
+  return out;
+}
+
+int Engine::RestoreCalibration(const std::vector<SavedAnchorCalibration>& saved) {
+  int restored = 0;
+  for (const SavedAnchorCalibration& s : saved) {
+    const int j = impl_->site.AnchorIndex(s.anchor);
+    if (j < 0) continue;
+    const Anchor& a = impl_->site.anchors[static_cast<size_t>(j)];
+    if (a.pos != Vec3(s.x, s.y, s.z) || a.bias != s.site_bias) continue;
+    if (impl_->calibration.Restore(j, s.state)) ++restored;
+  }
+  return restored;
+}
+
 const EngineOptions& Engine::options() const { return impl_->options; }
 
 std::vector<Fix> Engine::Latest() const {

@@ -151,6 +151,13 @@ class Engine {
   // Takes over what `previous` (an engine on an earlier site) learnt of the anchors this site keeps
   // with the same id, position and bias; the others start again.
   void CarryOver(const Engine& previous);
+  // The online calibration itself (its Correction is what a tag's range to an anchor, by the
+  // site's index, loses before the solve) and everything it keeps per anchor, for a restart.
+  const OnlineCalibration& online_calibration() const;
+  std::vector<SavedAnchorCalibration> SaveCalibration() const;
+  // Restores the saved anchors this site has with the same id, position and bias; the number
+  // restored (the others start again, as after CarryOver).
+  int RestoreCalibration(const std::vector<SavedAnchorCalibration>& saved);
 
  private:
   struct Impl;

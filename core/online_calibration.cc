@@ -67,6 +67,11 @@ double OnlineCalibration::Correction(int anchor) const {
   return a.samples >= options_.min_samples ? a.mean : 0.0;
 }
 
+bool OnlineCalibration::Applied(int anchor) const {
+  return options_.apply && anchor >= 0 && static_cast<std::size_t>(anchor) < anchors_.size() &&
+         anchors_[static_cast<std::size_t>(anchor)].samples >= options_.min_samples;
+}
+
 AnchorBiasEstimate OnlineCalibration::Estimate(int anchor) const {
   AnchorBiasEstimate out;
   if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size()) return out;
@@ -87,6 +92,49 @@ void OnlineCalibration::CarryFrom(const OnlineCalibration& other, int from, int 
     return;
   }
   anchors_[static_cast<std::size_t>(to)] = other.anchors_[static_cast<std::size_t>(from)];
+}
+
+AnchorCalibrationState OnlineCalibration::State(int anchor) const {
+  AnchorCalibrationState out;
+  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size()) return out;
+  const PerAnchor& a = anchors_[static_cast<std::size_t>(anchor)];
+  out.weight = a.weight;
+  out.mean = a.mean;
+  out.m2 = a.m2;
+  out.samples = a.samples;
+  out.gated = a.gated;
+  out.last_t = a.last_t;
+  out.next_history_t = a.next_history_t;
+  out.history.assign(a.history.begin(), a.history.end());
+  return out;
+}
+
+bool OnlineCalibration::Restore(int anchor, const AnchorCalibrationState& s) {
+  if (anchor < 0 || static_cast<std::size_t>(anchor) >= anchors_.size()) return false;
+  const auto finite = [](double v) { return std::isfinite(v); };
+  if (!finite(s.weight) || !finite(s.mean) || !finite(s.m2) || !finite(s.last_t) ||
+      !finite(s.next_history_t) || s.weight < 0.0 || s.m2 < 0.0 || s.samples < 0 || s.gated < 0) {
+    return false;
+  }
+  for (std::size_t i = 0; i < s.history.size(); ++i) {
+    const CalibrationPoint& p = s.history[i];
+    if (!finite(p.t) || !finite(p.bias) || !finite(p.sigma) || p.samples < 0) return false;
+    if (i > 0 && p.t < s.history[i - 1].t) return false;
+  }
+  PerAnchor& a = anchors_[static_cast<std::size_t>(anchor)];
+  a.weight = s.weight;
+  a.mean = s.mean;
+  a.m2 = s.m2;
+  a.samples = s.samples;
+  a.gated = s.gated;
+  a.last_t = s.last_t;
+  a.next_history_t = s.next_history_t;
+  a.history.assign(s.history.begin(), s.history.end());
+  while (options_.history_len >= 0 &&
+         a.history.size() > static_cast<std::size_t>(options_.history_len)) {
+    a.history.pop_front();
+  }
+  return true;
 }
 
 }  // namespace rtls::core

@@ -45,6 +45,28 @@ struct AnchorBiasEstimate {
   std::vector<CalibrationPoint> history;  // oldest first
 };
 
+// Everything OnlineCalibration keeps of one anchor: what a restart restores (the server keeps it
+// in its SQLite file, db/calibration_store.h).
+struct AnchorCalibrationState {
+  double weight = 0.0;  // sum of the forgetting weights
+  double mean = 0.0;    // the learnt bias, m
+  double m2 = 0.0;      // weighted sum of squared deviations
+  int samples = 0;
+  int gated = 0;
+  double last_t = -1.0;
+  double next_history_t = -1.0;
+  std::vector<CalibrationPoint> history;  // oldest first
+};
+
+// One anchor's state with what it was learnt for: restored only to an anchor of the same id,
+// position and site bias (as across a PUT /api/v1/site).
+struct SavedAnchorCalibration {
+  std::string anchor;
+  double x = 0.0, y = 0.0, z = 0.0;  // its position, m
+  double site_bias = 0.0;            // its site-file bias, m
+  AnchorCalibrationState state;
+};
+
 class OnlineCalibration {
  public:
   OnlineCalibration(std::size_t anchors, OnlineCalibrationOptions options);
@@ -53,11 +75,16 @@ class OnlineCalibration {
   void Observe(int anchor, double e, double t);
   // What to subtract from a range to `anchor` (m): b_j when applied, else 0.
   double Correction(int anchor) const;
+  bool Applied(int anchor) const;  // corrections use its bias (apply, and min_samples reached)
   AnchorBiasEstimate Estimate(int anchor) const;
   std::size_t anchors() const { return anchors_.size(); }
   const OnlineCalibrationOptions& options() const { return options_; }
   // Takes over anchor `from`'s state of `other` as anchor `to`'s (a new site keeping an anchor).
   void CarryFrom(const OnlineCalibration& other, int from, int to);
+  AnchorCalibrationState State(int anchor) const;
+  // Replaces anchor `anchor`'s state; false (nothing changed) when it is not one a calibration
+  // could have made (negative counts or weight, a non-finite figure, history out of order).
+  bool Restore(int anchor, const AnchorCalibrationState& state);
 
  private:
   struct PerAnchor {

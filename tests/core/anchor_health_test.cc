@@ -43,14 +43,24 @@ constexpr double kBlockedAt = 240.0;
 
 struct SimRun {
   std::map<std::string, std::vector<AnchorHealthEvent>> events;  // by anchor
-  double drift_true_at = 0.0;  // when the drift passed the bias threshold
+  double drift_true_at = 0.0;            // when the drift passed the bias threshold
+  std::vector<AnchorHealthReport> last;  // the last evaluation's
+};
+
+// What else the simulation does: the engine's calibration.apply (health then judges calibrated
+// ranges), and a constant bias on anchor kDrift instead of every fault.
+struct Extra {
+  bool calibrate = false;
+  double constant_bias = 0.0;  // m on every range of anchor kDrift, faults off (when not 0)
 };
 
 // `faults` false: every anchor healthy.
 SimRun Simulate(bool faults, std::uint64_t seed, AnchorHealthOptions options = {},
-                bool references = true) {
+                bool references = true, Extra extra = {}) {
   const Site site = Hall();
-  Engine engine(site);
+  EngineOptions engine_options;
+  engine_options.calibration.apply = extra.calibrate;
+  Engine engine(site, engine_options);
   AnchorHealth health(site, options);
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> noise(0.0, 0.05);
@@ -68,12 +78,14 @@ SimRun Simulate(bool faults, std::uint64_t seed, AnchorHealthOptions options = {
       double d = (p - a.pos).norm() + noise(rng);
       if (faults && j == kDrift) d += 0.30 * t / 600.0;
       if (faults && j == kBlocked && t >= kBlockedAt) d += nlos(rng);
+      if (j == kDrift) d += extra.constant_bias;
       e.ranges.push_back({a.id, d, {}, {}});
     }
     EngineOutput out;
     const Measurement m = e;
     EXPECT_TRUE(engine.Push(m, t0 + t, &out).ok());
-    health.Observe(m, out.fixes.data(), out.fixes.size(), t0 + t);
+    health.Observe(m, out.fixes.data(), out.fixes.size(), t0 + t,
+                   extra.calibrate ? &engine.online_calibration() : nullptr);
   };
   for (int step = 0; step < 1200; ++step) {  // 0.5 s steps, 600 s
     const double t = 0.5 * step;
@@ -88,7 +100,7 @@ SimRun Simulate(bool faults, std::uint64_t seed, AnchorHealthOptions options = {
       ranges("ref-1", Vec3(22, 14, 1.0), t + 0.2);
     }
     std::vector<AnchorHealthEvent> events;
-    health.Evaluate(t0 + t + 0.3, &events);  // the server evaluates about every second
+    run.last = health.Evaluate(t0 + t + 0.3, &events);  // the server evaluates about every second
     for (auto& e : events) {
       e.t -= t0;
       run.events[e.anchor].push_back(e);
@@ -166,6 +178,82 @@ TEST(AnchorHealth, NoHealthyAnchorIsFlaggedInTenMinutesOverSeeds) {
                     << AnchorStateName(events.front().state) << " at " << events.front().t
                     << " s: " << events.front().reason;
     }
+  }
+}
+
+void PrintEvents(const SimRun& run) {
+  for (const auto& [anchor, events] : run.events) {
+    for (const auto& e : events) {
+      std::printf("%6.1f s  %s -> %s: %s\n", e.t, anchor.c_str(), AnchorStateName(e.state),
+                  e.reason.c_str());
+    }
+  }
+}
+
+// With calibration.apply the engine takes a constant bias out of every tag's ranges once it has
+// learnt it from the reference tags: health judges the calibrated ranges, so the anchor is not
+// suspect once learnt (it is, while the raw ranges are judged: the contrast below).
+TEST(AnchorHealth, WithCalibrationAppliedAConstantBiasOnceLearntIsNotSuspect) {
+  Extra extra;
+  extra.constant_bias = 0.30;
+  extra.calibrate = true;
+  const SimRun run = Simulate(false, 21, {}, true, extra);
+  PrintEvents(run);
+  const std::string biased = "A" + std::to_string(kDrift);
+  // Flagged at most while it was being learnt (50 reference ranges: 25 s at 2 a second, then the
+  // window's raw samples age out): ok from 90 s on, to the end.
+  const auto it = run.events.find(biased);
+  if (it != run.events.end()) {
+    EXPECT_EQ(it->second.back().state, AnchorState::kOk) << it->second.back().reason;
+    EXPECT_LT(it->second.back().t, 90.0);
+  }
+  const AnchorHealthReport& r = run.last[static_cast<std::size_t>(kDrift)];
+  EXPECT_EQ(r.state, AnchorState::kOk) << r.reason;
+  EXPECT_TRUE(r.calibrated);
+  EXPECT_NEAR(r.bias_raw, 0.30, 0.03);  // what the reference tags see raw
+  EXPECT_LT(std::abs(r.bias), 0.03);    // and after the learnt bias
+  EXPECT_LT(std::abs(r.residual_mean), 0.05);
+  EXPECT_LT(std::abs(r.bias_drift), 0.05);
+  for (const auto& [anchor, events] : run.events) {
+    if (anchor == biased) continue;
+    ADD_FAILURE() << anchor << " (healthy) was flagged at " << events.front().t
+                  << " s: " << events.front().reason;
+  }
+  // The same anchor judged on its raw ranges (no calibration): suspect to the end.
+  extra.calibrate = false;
+  const SimRun raw = Simulate(false, 21, {}, true, extra);
+  const AnchorHealthReport& r_raw = raw.last[static_cast<std::size_t>(kDrift)];
+  EXPECT_EQ(r_raw.state, AnchorState::kSuspect);
+  EXPECT_FALSE(r_raw.calibrated);
+  EXPECT_NEAR(r_raw.bias, 0.30, 0.03);
+}
+
+// With calibration.apply, a bias that drifts (0 -> 30 cm over 10 min) is still flagged: the
+// calibration follows it only with a lag of rate x time constant (0.15 m, never beyond the
+// threshold), but the raw bias moves by more than bias_threshold within the drift window. The dead
+// and the blocked anchor are flagged as without calibration (the blocked one's NLOS is gated).
+TEST(AnchorHealth, WithCalibrationAppliedADriftingBiasIsStillFlagged) {
+  Extra extra;
+  extra.calibrate = true;
+  const SimRun run = Simulate(true, 42, {}, true, extra);
+  PrintEvents(run);
+  const double dead = FirstFlag(run, kDead, AnchorState::kSilent);
+  const double drift = FirstFlag(run, kDrift, AnchorState::kSuspect);
+  const double blocked = FirstFlag(run, kBlocked, AnchorState::kSuspect);
+  EXPECT_GT(dead, kDeadAt);
+  EXPECT_LE(dead, kDeadAt + 30.0);
+  EXPECT_GT(drift, run.drift_true_at - 60.0);
+  EXPECT_LE(drift, run.drift_true_at + 30.0);
+  EXPECT_GT(blocked, kBlockedAt);
+  EXPECT_LE(blocked, kBlockedAt + 30.0);
+  const AnchorHealthReport& r = run.last[static_cast<std::size_t>(kDrift)];
+  EXPECT_TRUE(r.calibrated);
+  EXPECT_EQ(r.state, AnchorState::kSuspect) << r.reason;
+  EXPECT_GT(r.bias_drift, 0.15);
+  for (const auto& [anchor, events] : run.events) {
+    if (anchor == "A3" || anchor == "A5" || anchor == "A7") continue;
+    ADD_FAILURE() << anchor << " (healthy) was flagged at " << events.front().t
+                  << " s: " << events.front().reason;
   }
 }
 

@@ -203,5 +203,83 @@ TEST(OnlineCalibration, TheEngineCarriesKeptAnchorsOverToANewSite) {
   EXPECT_EQ(kept[4].samples, 0);
 }
 
+// What a restart restores (core::Engine::SaveCalibration / RestoreCalibration): every figure and
+// the history, only to an anchor of the same id, position and bias; nonsense is refused whole.
+TEST(OnlineCalibration, EngineSavesAndRestoresItsStateOnlyForTheSameAnchors) {
+  Site site;
+  site.name = "square";
+  site.bounds_max = Vec2(20, 20);
+  const double xy[4][2] = {{0, 0}, {20, 0}, {20, 20}, {0, 20}};
+  for (int j = 0; j < 4; ++j) {
+    site.anchors.push_back({"A" + std::to_string(j), Vec3(xy[j][0], xy[j][1], 3.0), 0.0});
+  }
+  site.tags.push_back({"ref", TagKind::kReference, 1.0, Vec3(6, 7, 1.0)});
+  site.radio.range_sigma = 0.05;
+  EngineOptions options;
+  options.calibration.apply = true;
+  options.calibration.history_interval_s = 1.0;
+  Engine engine(site, options);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  for (int k = 0; k < 120; ++k) {
+    RangeEpoch e;
+    e.tag = "ref";
+    e.t = 1000.0 + 0.5 * k;
+    for (int j = 0; j < 4; ++j) {
+      const double bias = 0.1 * j;
+      e.ranges.push_back({site.anchors[static_cast<std::size_t>(j)].id,
+                          (Vec3(6, 7, 1) - site.anchors[static_cast<std::size_t>(j)].pos).norm() +
+                              bias + noise(rng)});
+    }
+    EngineOutput out;
+    ASSERT_TRUE(engine.Push(e, e.t, &out).ok());
+  }
+  const std::vector<SavedAnchorCalibration> saved = engine.SaveCalibration();
+  ASSERT_EQ(saved.size(), 4u);
+  EXPECT_EQ(saved[2].anchor, "A2");
+  EXPECT_EQ(saved[2].x, 20.0);
+  EXPECT_GE(saved[2].state.history.size(), 50u);
+
+  // The same site: everything back, to the bit.
+  Engine again(site, options);
+  EXPECT_EQ(again.RestoreCalibration(saved), 4);
+  const auto before = engine.Calibration(), after = again.Calibration();
+  for (std::size_t j = 0; j < 4; ++j) {
+    EXPECT_EQ(after[j].bias, before[j].bias);
+    EXPECT_EQ(after[j].sigma, before[j].sigma);
+    EXPECT_EQ(after[j].samples, before[j].samples);
+    EXPECT_TRUE(after[j].applied);
+    ASSERT_EQ(after[j].history.size(), before[j].history.size());
+    EXPECT_EQ(after[j].history.back().t, before[j].history.back().t);
+    EXPECT_EQ(again.online_calibration().Correction(static_cast<int>(j)),
+              engine.online_calibration().Correction(static_cast<int>(j)));
+  }
+  EXPECT_NEAR(after[3].bias, 0.3, 0.02);
+
+  // A2 moved by 1 cm and A3's site bias changed: those two start again.
+  Site moved = site;
+  moved.anchors[2].pos.x() += 0.01;
+  moved.anchors[3].bias = 0.05;
+  Engine elsewhere(moved, options);
+  EXPECT_EQ(elsewhere.RestoreCalibration(saved), 2);
+  EXPECT_EQ(elsewhere.Calibration()[2].samples, 0);
+  EXPECT_EQ(elsewhere.Calibration()[3].samples, 0);
+  EXPECT_EQ(elsewhere.Calibration()[1].samples, before[1].samples);
+
+  // A state no calibration makes (NaN, a negative count, history out of order) is refused.
+  OnlineCalibration cal(1, options.calibration);
+  AnchorCalibrationState bad = saved[0].state;
+  bad.mean = std::nan("");
+  EXPECT_FALSE(cal.Restore(0, bad));
+  bad = saved[0].state;
+  bad.samples = -1;
+  EXPECT_FALSE(cal.Restore(0, bad));
+  bad = saved[0].state;
+  std::swap(bad.history.front(), bad.history.back());
+  EXPECT_FALSE(cal.Restore(0, bad));
+  EXPECT_EQ(cal.Estimate(0).samples, 0);
+  EXPECT_FALSE(cal.Restore(1, saved[0].state));  // no anchor 1
+}
+
 }  // namespace
 }  // namespace rtls::core

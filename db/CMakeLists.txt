@@ -9,6 +9,7 @@ pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 add_library(rtls_db STATIC
   anchor_range_store.cc
+  calibration_store.cc
   export.cc
   open_track_store.cc
   pg.cc

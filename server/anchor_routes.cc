@@ -16,10 +16,13 @@
 
 #include "core/anchor_health.h"
 #include "core/batch/anchor_survey.h"
+#include "core/engine.h"
 #include "core/fix_json.h"
 #include "db/anchor_range_store.h"
+#include "db/calibration_store.h"
 #include "db/error.h"
 #include "server/codec.h"
+#include "server/pipeline.h"
 #include "server/routes.h"
 
 namespace rtls::server {
@@ -94,11 +97,20 @@ struct AnchorService::Impl {
   Impl(core::Site s, AnchorSettings a, const std::string& db_path)
       : settings(std::move(a)),
         store(db_path.empty() ? nullptr : std::make_unique<db::AnchorRangeStore>(db_path)),
+        calibration_store(db_path.empty() ? nullptr
+                                          : std::make_unique<db::CalibrationStore>(db_path)),
         health(s, settings.health),
         site(std::make_shared<const core::Site>(std::move(s))) {}
 
   const AnchorSettings settings;
   std::unique_ptr<db::AnchorRangeStore> store;  // null: the track store keeps none (PostgreSQL)
+  std::unique_ptr<db::CalibrationStore> calibration_store;  // null likewise
+  Pipeline* pipeline = nullptr;                             // AttachPipeline's
+  int restored = 0;
+  bool started = false, saved_at_stop = false;
+  // The engine whose site was last compared with `site` (Observe), and whether they matched.
+  const core::Engine* checked_engine = nullptr;
+  bool engine_matches = false;
 
   std::mutex mu;  // health, site and last
   core::AnchorHealth health;
@@ -139,12 +151,36 @@ struct AnchorService::Impl {
 
   void EvaluateLoop() {
     const auto interval = std::chrono::duration<double>(settings.evaluate_interval_s);
+    auto next_save = std::chrono::steady_clock::now() +
+                     std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                         std::chrono::duration<double>(kCalibrationSaveS));
     std::unique_lock<std::mutex> lock(thread_mu);
     while (!cv.wait_for(lock, interval, [this] { return stopping; })) {
       lock.unlock();
       Evaluate(WallNow());
+      if (std::chrono::steady_clock::now() >= next_save) {
+        Save();
+        next_save += std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+            std::chrono::duration<double>(kCalibrationSaveS));
+      }
       lock.lock();
     }
+  }
+
+  // The engine's calibration into the store; false when not kept or the engine did not answer.
+  bool Save() {
+    if (pipeline == nullptr || calibration_store == nullptr) return false;
+    const auto saved = pipeline->Query<std::vector<core::SavedAnchorCalibration>>(
+        [](const core::Engine& engine) { return engine.SaveCalibration(); },
+        std::chrono::milliseconds(2000));
+    if (!saved) return false;
+    try {
+      calibration_store->Save(*saved);
+    } catch (const db::DbError& e) {
+      std::fprintf(stderr, "rtls-server: calibration not saved: %s\n", e.what());
+      return false;
+    }
+    return true;
   }
 
   void WebhookLoop() {
@@ -183,8 +219,28 @@ AnchorService::AnchorService(core::Site site, AnchorSettings settings, const std
 
 AnchorService::~AnchorService() { Stop(); }
 
+void AnchorService::AttachPipeline(Pipeline* pipeline) {
+  Impl& s = *impl_;
+  s.pipeline = pipeline;
+  if (s.calibration_store != nullptr) {
+    try {
+      s.restored = pipeline->RestoreCalibration(s.calibration_store->Load());
+    } catch (const db::DbError& e) {
+      std::fprintf(stderr, "rtls-server: calibration not restored: %s\n", e.what());
+    }
+  }
+  pipeline->SetMeasurementObserver(
+      [this](const core::Measurement& m, const core::Fix* f, std::size_t n, double recv,
+             const core::Engine& engine) { Observe(m, f, n, recv, &engine); });
+}
+
+bool AnchorService::SaveCalibration() { return impl_->Save(); }
+
+int AnchorService::restored_calibrations() const { return impl_->restored; }
+
 void AnchorService::Start(std::function<void(std::string)> publish) {
   Impl& s = *impl_;
+  s.started = true;
   s.publish = std::move(publish);
   s.evaluator = std::thread([&s] { s.EvaluateLoop(); });
   if (!s.settings.webhook_url.empty()) s.webhook = std::thread([&s] { s.WebhookLoop(); });
@@ -199,6 +255,11 @@ void AnchorService::Stop() {
   s.cv.notify_all();
   if (s.evaluator.joinable()) s.evaluator.join();
   if (s.webhook.joinable()) s.webhook.join();
+  // Once, while the pipeline still runs (the server stops this before it).
+  if (s.started && !s.saved_at_stop) {
+    s.saved_at_stop = true;
+    s.Save();
+  }
 }
 
 core::Status AnchorService::AddRanges(const std::vector<core::AnchorRangeReport>& reports,
@@ -222,9 +283,22 @@ core::Status AnchorService::AddRanges(const std::vector<core::AnchorRangeReport>
 }
 
 void AnchorService::Observe(const core::Measurement& m, const core::Fix* fixes, std::size_t n,
-                            double recv) {
-  std::lock_guard<std::mutex> lock(impl_->mu);
-  impl_->health.Observe(m, fixes, n, recv);
+                            double recv, const core::Engine* engine) {
+  Impl& s = *impl_;
+  std::lock_guard<std::mutex> lock(s.mu);
+  // The engine's calibration is by its site's anchor order: used only while that is health's
+  // (between a site change reaching the engine and reaching here, it is not).
+  if (engine != s.checked_engine) {
+    s.checked_engine = engine;
+    const auto& mine = s.site->anchors;
+    const auto& theirs = engine != nullptr ? engine->site().anchors : mine;
+    s.engine_matches = engine != nullptr && theirs.size() == mine.size() &&
+                       std::equal(mine.begin(), mine.end(), theirs.begin(),
+                                  [](const core::Anchor& a, const core::Anchor& b) {
+                                    return a.id == b.id && a.pos == b.pos && a.bias == b.bias;
+                                  });
+  }
+  s.health.Observe(m, fixes, n, recv, s.engine_matches ? &engine->online_calibration() : nullptr);
 }
 
 void AnchorService::EvaluateNow(double now) { impl_->Evaluate(now); }
@@ -233,7 +307,8 @@ void AnchorService::SetSite(const core::Site& site) {
   std::lock_guard<std::mutex> lock(impl_->mu);
   impl_->health.Rebase(site);
   impl_->site = std::make_shared<const core::Site>(site);
-  impl_->last.clear();  // the next answer evaluates the new anchors
+  impl_->checked_engine = nullptr;  // compared again at the next Observe
+  impl_->last.clear();              // the next answer evaluates the new anchors
 }
 
 AnchorAnswer AnchorService::AnchorsJson(const Calibration* calibration) {
@@ -267,6 +342,11 @@ AnchorAnswer AnchorService::AnchorsJson(const Calibration* calibration) {
     h["fixes"] = r.fixes;
     h["residual_drift"] = r.residual_drift;
     h["bias_samples"] = r.bias_samples;
+    // Which ranges it was judged on: "calibrated" (the online calibration's bias applied to this
+    // anchor: residual_mean and bias are after it) or "raw"; the raw bias and its drift either way.
+    h["judged"] = r.calibrated ? "calibrated" : "raw";
+    h["bias_raw"] = r.bias_raw;
+    h["bias_drift"] = r.bias_drift;
     OrderedJson o;
     o["id"] = a.id;
     o["pos"] = Point(a.pos);

@@ -9,6 +9,9 @@
 // evaluate_interval_s and publishes state changes ({"type": "anchor", ...}) to /ws/live, and an
 // optional webhook thread (POST with timeout and retries; a full queue drops the oldest event,
 // so nothing here ever waits on the webhook). Thread safe.
+// It also keeps the engine's online calibration across restarts (db/calibration_store.h, in the
+// same SQLite file): restored by AttachPipeline, saved every kCalibrationSaveS by the evaluation
+// thread and once more at Stop.
 #pragma once
 
 #include <cstddef>
@@ -25,7 +28,13 @@
 #include "core/site.h"
 #include "server/settings.h"
 
+namespace rtls::core {
+class Engine;
+}  // namespace rtls::core
+
 namespace rtls::server {
+
+class Pipeline;
 
 struct AnchorAnswer {
   int status = 200;
@@ -42,6 +51,13 @@ class AnchorService {
   AnchorService(const AnchorService&) = delete;
   AnchorService& operator=(const AnchorService&) = delete;
 
+  // s between two saves of the calibration (and one at Stop).
+  static constexpr double kCalibrationSaveS = 60.0;
+
+  // Before Start and before the pipeline starts: restores the calibration a previous run saved
+  // into the pipeline's engine, observes the pipeline's measurements (Observe) and saves its
+  // calibration from then on. The pipeline must outlive Stop.
+  void AttachPipeline(Pipeline* pipeline);
   // `publish`: hands one /ws/live message (JSON text) on; may be empty. Starts the threads.
   void Start(std::function<void(std::string)> publish);
   void Stop();
@@ -49,7 +65,13 @@ class AnchorService {
   // Ingest (connection threads): stores the reports; false with a reason when the store fails.
   core::Status AddRanges(const std::vector<core::AnchorRangeReport>& reports, double recv);
   // The pipeline worker, after each Engine::Push: the measurement and the fixes it produced.
-  void Observe(const core::Measurement& m, const core::Fix* fixes, std::size_t n, double recv);
+  // With `engine`, residuals and biases of anchors its calibration corrects are judged calibrated.
+  void Observe(const core::Measurement& m, const core::Fix* fixes, std::size_t n, double recv,
+               const core::Engine* engine = nullptr);
+  // Saves the attached pipeline's calibration now (the evaluation thread's step); false when there
+  // is nowhere to keep it or the engine did not answer. Anchors restored by AttachPipeline: below.
+  bool SaveCalibration();
+  int restored_calibrations() const;
 
   // `calibration`: the engine's online calibration per anchor id (core::Engine::Calibration), shown
   // as each anchor's `calibration`; null: not shown (the engine was busy).

@@ -178,7 +178,9 @@ struct Pipeline::Impl {
           const std::size_t before = out.fixes.size();
           const core::Status status = engine->Push(m, b.recv, &out);
           if (!status.ok()) metrics->engine_refused.fetch_add(1, std::memory_order_relaxed);
-          if (observer) observer(m, out.fixes.data() + before, out.fixes.size() - before, b.recv);
+          if (observer) {
+            observer(m, out.fixes.data() + before, out.fixes.size() - before, b.recv, *engine);
+          }
           if (i < b.raw.size() && !b.raw[i].empty()) {
             raw_batch.raw.push_back({b.recv, TagOf(m), TimeOf(m), TypeOf(m), b.raw[i]});
           }
@@ -326,6 +328,10 @@ void Pipeline::Restore(const std::vector<core::Fix>& latest,
       impl_->kinds[f.tag] = core::TagKind::kUnknown;
     }
   }
+}
+
+int Pipeline::RestoreCalibration(const std::vector<core::SavedAnchorCalibration>& saved) {
+  return impl_->engine->RestoreCalibration(saved);
 }
 
 void Pipeline::SetOutputSink(OutputSink sink) { impl_->sink = std::move(sink); }

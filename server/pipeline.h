@@ -72,6 +72,9 @@ class Pipeline {
 
   // Seeds the latest-fix snapshot (restart: the store's latest fixes and tag kinds). Before Start.
   void Restore(const std::vector<core::Fix>& latest, const std::vector<db::TagRecord>& tags);
+  // The engine's online calibration as a previous run saved it (core::Engine::RestoreCalibration):
+  // the number of anchors restored. Before Start.
+  int RestoreCalibration(const std::vector<core::SavedAnchorCalibration>& saved);
   // Set before Start.
   void SetOutputSink(OutputSink sink);
   // Fixes and zone events another node's engine produced (--bus, the api role's live feed): into
@@ -79,9 +82,11 @@ class Pipeline {
   // or the writer. From one thread at a time (the bus subscription's), after Start.
   void Observe(const core::EngineOutput& output);
   // Called on the worker thread after each Engine::Push with the measurement, the fixes that push
-  // produced and the batch's receive time (the anchors' health). Set before Start; keep it short.
-  using MeasurementObserver = std::function<void(const core::Measurement& m, const core::Fix* fixes,
-                                                 std::size_t n, double recv)>;
+  // produced, the batch's receive time and the engine (the anchors' health, which judges ranges
+  // as the engine's calibration corrected them). Set before Start; keep it short.
+  using MeasurementObserver =
+      std::function<void(const core::Measurement& m, const core::Fix* fixes, std::size_t n,
+                         double recv, const core::Engine& engine)>;
   void SetMeasurementObserver(MeasurementObserver observer);
   void Start();
   // Refuses new batches, processes every queued one, closes open TWR epochs, hands all fixes to

@@ -326,9 +326,7 @@ core::Status Server::Start(const ServerOptions& options) {
   AnchorService* anchors = s.anchors.get();
   s.ingestor->SetAnchorRangeSink([anchors](const std::vector<core::AnchorRangeReport>& r,
                                            double recv) { return anchors->AddRanges(r, recv); });
-  s.pipeline->SetMeasurementObserver([anchors](const core::Measurement& m, const core::Fix* f,
-                                               std::size_t n,
-                                               double recv) { anchors->Observe(m, f, n, recv); });
+  anchors->AttachPipeline(s.pipeline.get());  // health, and the calibration kept across restarts
 
   // WebSocket port: the HTTP port + 1 by default (a free one when the HTTP port is free).
   WsServerOptions ws_options;

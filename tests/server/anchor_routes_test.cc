@@ -246,5 +246,70 @@ TEST(AnchorRoutes, AnchorsAnswerHealthAndMetricsAndAnnounceASilentAnchor) {
   hook_thread.join();
 }
 
+// The online calibration with calibration.apply: BS2's ranges are 0.3 m long. GET /api/v1/anchors
+// says BS2's health is judged on the calibrated ranges, and after a restart on the same file the
+// learnt bias and its history are back and applied to the first fix at once.
+TEST(AnchorRoutes, CalibrationIsJudgedSaysSoAndSurvivesARestart) {
+  TempDir dir;
+  const std::string db = dir.path() + "/rtls.db";
+  Settings settings;
+  settings.engine.calibration.apply = true;
+  settings.engine.calibration.min_samples = 20;
+  settings.engine.calibration.history_interval_s = 1.0;
+  const double t0 = 1765600000.0;
+  const auto biased = [](json r) {
+    r["ranges"][1]["d"] = r["ranges"][1]["d"].get<double>() + 0.3;
+    return r;
+  };
+  json before;
+  {
+    TestServer server(settings, db);
+    json body = json::array();
+    for (int i = 0; i < 60; ++i) body.push_back(biased(RangesReport("ref-1", t0 + 0.5 * i, 5, 5)));
+    ASSERT_EQ(PostReports(server, body), 202);
+    server.Settle();
+    auto res = server.Client()->Get("/api/v1/anchors");
+    ASSERT_TRUE(res);
+    ASSERT_EQ(res->status, 200);
+    before = json::parse(res->body);
+    ASSERT_EQ(before.size(), 4u);
+    const json& bs2 = before[1];
+    EXPECT_EQ(bs2["id"], "BS2");
+    EXPECT_NEAR(bs2["calibration"]["bias"].get<double>(), 0.3, 1e-3);
+    EXPECT_TRUE(bs2["calibration"]["applied"].get<bool>());
+    EXPECT_EQ(bs2["calibration"]["samples"], 60);
+    EXPECT_GE(bs2["calibration"]["history"].size(), 25u);
+    EXPECT_EQ(bs2["health"]["judged"], "calibrated");
+    EXPECT_NEAR(bs2["health"]["bias_raw"].get<double>(), 0.3, 1e-3);
+    // Its judged bias: the 19 reference ranges before the calibration applied are raw (0.3 m),
+    // the other 41 calibrated (0 m).
+    EXPECT_NEAR(bs2["health"]["bias"].get<double>(), 0.3 * 19.0 / 60.0, 0.01);
+    server.Stop();
+  }
+  TestServer again(settings, db);
+  auto res = again.Client()->Get("/api/v1/anchors");
+  ASSERT_TRUE(res);
+  const json after = json::parse(res->body);
+  for (std::size_t j = 0; j < 4; ++j) {
+    const json &b = before[j]["calibration"], &a = after[j]["calibration"];
+    EXPECT_EQ(a["bias"], b["bias"]) << j;
+    EXPECT_EQ(a["sigma"], b["sigma"]) << j;
+    EXPECT_EQ(a["samples"], b["samples"]) << j;
+    EXPECT_EQ(a["applied"], b["applied"]) << j;
+    EXPECT_EQ(a["history"], b["history"]) << j;
+  }
+  // A tag's first fix after the restart has BS2's 0.3 m taken out (without: about 0.3 m off).
+  ASSERT_EQ(PostReports(again, biased(RangesReport("agv-1", t0 + 100.0, 12, 8))), 202);
+  again.Settle();
+  auto tag = again.Client()->Get("/api/v1/tags/agv-1");
+  ASSERT_TRUE(tag);
+  ASSERT_EQ(tag->status, 200) << tag->body;
+  const json fix = json::parse(tag->body)["last"];
+  EXPECT_NEAR(fix["x"].get<double>(), 12.0, 0.03) << tag->body;
+  EXPECT_NEAR(fix["y"].get<double>(), 8.0, 0.03) << tag->body;
+  EXPECT_EQ(fix["anchors"], 4) << tag->body;  // BS2 used, not rejected as 10 sigma long
+  EXPECT_TRUE(fix["rejected"].empty()) << tag->body;
+}
+
 }  // namespace
 }  // namespace rtls::server::testing

@@ -3,6 +3,8 @@
 // Without `zone` the grid spans the site's bounds at `step` (default 0.5 m); with it, the zone's
 // polygon at the engine's own 1 m step, so that its mean_rmse is the zone's stats.predicted.rmse.
 // Each answer is computed once per site and kept; a new site (PUT /api/v1/site) empties the cache.
+// POST: the same for a candidate site in the body; without `zone` its answer adds "zones": each
+// zone's predicted CEP95 before (the running site) and after (the candidate), at the engine's 1 m.
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -16,6 +18,7 @@
 #include "core/engine.h"
 #include "core/site.h"
 #include "core/site_geometry.h"
+#include "server/json_writer.h"
 #include "server/routes.h"
 
 namespace rtls::server {
@@ -52,6 +55,47 @@ std::string GridJson(const core::Site& site, const core::PredictionOptions& pred
       core::PredictionGridOptions(site, prediction, anchors, los, step);
   const core::AccuracyGrid g = core::PredictAccuracyGrid(anchors, polygon, options);
   return AccuracyGridJson(g, zone, site, prediction);
+}
+
+// One zone's prediction as the engine makes it (1 m cells): into `w` as {"cep95", "rmse", "cells",
+// "covered"}.
+void ZonePrediction(const core::Site& site, const core::PredictionOptions& prediction,
+                    const core::LosIndex& los, const core::Zone& zone, JsonWriter& w) {
+  std::vector<core::Vec3> anchors;
+  anchors.reserve(site.anchors.size());
+  for (const core::Anchor& a : site.anchors) anchors.push_back(a.pos);
+  const core::GridOptions options =
+      core::PredictionGridOptions(site, prediction, anchors, los, 1.0);
+  const core::AccuracyGrid g = core::PredictAccuracyGrid(anchors, zone.polygon, options);
+  w.BeginObject().Key("cep95").Number(g.mean_cep95).Key("rmse").Number(g.mean_rmse);
+  w.Key("cells").Int(g.cells).Key("covered").Int(g.covered).EndObject();
+}
+
+// The candidate's zones, each before (the running site's zone of that id, null where it has none)
+// and after: "zones": [{"id", "name", "before", "after"}], appended to the grid's object `body`.
+void AppendZones(const core::Site& current, const core::Site& candidate,
+                 const core::PredictionOptions& prediction, std::string* body) {
+  const core::LosIndex los_before(current), los_after(candidate);
+  std::string zones;
+  JsonWriter w(&zones);
+  w.BeginArray();
+  for (const core::Zone& z : candidate.zones) {
+    w.BeginObject().Key("id").String(z.id).Key("name").String(z.name).Key("before");
+    const auto it = std::find_if(current.zones.begin(), current.zones.end(),
+                                 [&z](const core::Zone& c) { return c.id == z.id; });
+    if (it == current.zones.end()) {
+      w.Null();
+    } else {
+      ZonePrediction(current, prediction, los_before, *it, w);
+    }
+    w.Key("after");
+    ZonePrediction(candidate, prediction, los_after, z, w);
+    w.EndObject();
+  }
+  w.EndArray();
+  if (body->empty() || body->back() != '}') return;
+  body->pop_back();
+  *body += ",\"zones\":" + zones + "}";
 }
 
 // A candidate site's grid is computed for each request: at most this many cells (the demo site at
@@ -112,9 +156,12 @@ void RegisterAccuracyRoutes(const RouteContext& rc) {
       return SendError(res, 404, "zone: no zone " + query.zone + " in the site", "not_found");
     }
     const core::LosIndex los(site);
-    SendJson(
-        res, 200,
-        GridJson(site, ctx->settings->engine.prediction, los, polygon, query.zone, query.step));
+    std::string body =
+        GridJson(site, ctx->settings->engine.prediction, los, polygon, query.zone, query.step);
+    if (query.zone.empty()) {
+      AppendZones(*ctx->pipeline->site(), site, ctx->settings->engine.prediction, &body);
+    }
+    SendJson(res, 200, std::move(body));
   });
 }
 

@@ -529,11 +529,18 @@ TEST(LiasReplay, OnlineCalibrationFromStaticReferenceTagsCutsTheDynamicErrorByMo
     }
     return e;
   };
-  const auto run = [&](bool apply, std::vector<AnchorBiasEstimate>* learnt) {
+  // `rejection`: the engine's outlier rejection; `sigma`: the site's range sigma; `rejected`: the
+  // share of tag 0's fixes that dropped an anchor.
+  const auto run = [&](bool apply, std::vector<AnchorBiasEstimate>* learnt,
+                       OutlierRejection rejection = DefaultEngineSolverOptions().rejection,
+                       double sigma = kSigma, double* rejected = nullptr) {
     EngineOptions options;
     options.tracking = false;
     options.calibration.apply = apply;
-    Engine engine(site, options);
+    options.solver.rejection = rejection;
+    Site with_sigma = site;
+    with_sigma.radio.range_sigma = sigma;
+    Engine engine(with_sigma, options);
     EngineOutput out;
     for (const lias::UwbRow& row : still) {
       if (row.shifted) continue;
@@ -545,7 +552,7 @@ TEST(LiasReplay, OnlineCalibrationFromStaticReferenceTagsCutsTheDynamicErrorByMo
     }
     *learnt = engine.Calibration();
     std::vector<double> err;
-    int failed = 0;
+    int failed = 0, dropped = 0;
     for (const Epoch& ep : epochs) {
       out = {};
       const RangeEpoch e = epoch_of("tag-0", ep.t, [&](int j) { return ep.d[j]; });
@@ -554,19 +561,41 @@ TEST(LiasReplay, OnlineCalibrationFromStaticReferenceTagsCutsTheDynamicErrorByMo
         ++failed;
         continue;
       }
+      if (!out.fixes.back().rejected.empty()) ++dropped;
       err.push_back((out.fixes.back().pos - ep.truth).head<2>().norm());
     }
+    if (rejected != nullptr) *rejected = err.empty() ? 0.0 : dropped / double(err.size());
     return Summarise(err, failed);
   };
   std::vector<AnchorBiasEstimate> learnt, unused;
   const Errors naive = Replay(epochs, 0, epochs.size(), nullptr, SolverOptions());
-  const Errors engine_off = run(false, &unused);
-  const Errors engine_on = run(true, &learnt);
+  double rejected_off = 0.0, rejected_on = 0.0, rejected_wide = 0.0;
+  const Errors engine_off =
+      run(false, &unused, DefaultEngineSolverOptions().rejection, kSigma, &rejected_off);
+  const Errors engine_on =
+      run(true, &learnt, DefaultEngineSolverOptions().rejection, kSigma, &rejected_on);
+  // Why the Engine without calibration is worse than the naive solve: its outlier rejection. The
+  // anchors' biases (0.11-0.24 m, all long) make every epoch's all-anchor fit fail its chi-square
+  // at the site's sigma (0.1 m), so the rejection drops the anchors that disagree most, and with
+  // them the geometry that averaged the biases out. Without rejection the Engine is the naive
+  // solve at the fixed tag height; at sigma 0.2 m (what rtls-eval's LIAS site says) the test
+  // rarely fires.
+  const Errors engine_plain = run(false, &unused, OutlierRejection::kNone);
+  const Errors engine_wide =
+      run(false, &unused, DefaultEngineSolverOptions().rejection, 0.2, &rejected_wide);
+  const Errors naive_fixed =
+      Replay(epochs, 0, epochs.size(), nullptr, SolverOptions(), site.tag_height);
   std::printf("online calibration from the static pose's 3 reference tags (%zu rows), tag 0:\n",
               still.size());
   Print("naive per-epoch 2D Gauss-Newton, whole run", naive);
+  Print("naive, at the fixed tag height", naive_fixed);
   Print("Engine per epoch, calibration off", engine_off);
+  std::printf("    (an anchor rejected in %.1f %% of its fixes)\n", 100.0 * rejected_off);
+  Print("Engine per epoch, calibration off, no outlier rejection", engine_plain);
+  Print("Engine per epoch, calibration off, site range_sigma 0.2 m", engine_wide);
+  std::printf("    (an anchor rejected in %.1f %% of its fixes)\n", 100.0 * rejected_wide);
   Print("Engine per epoch, calibration.apply", engine_on);
+  std::printf("    (an anchor rejected in %.1f %% of its fixes)\n", 100.0 * rejected_on);
   // For comparison: the batch calibration from the dynamic run's own first 20 % (truth known).
   CalibrationOptions bias_only;
   bias_only.range_sigma = kSigma;
@@ -583,6 +612,15 @@ TEST(LiasReplay, OnlineCalibrationFromStaticReferenceTagsCutsTheDynamicErrorByMo
   EXPECT_EQ(engine_on.failed, 0);
   EXPECT_LT(engine_on.rmse, 0.5 * naive.rmse);
   EXPECT_LT(engine_on.rmse, 0.5 * engine_off.rmse);
+  // The explanation holds: the rejection fires on most epochs at sigma 0.1 m and costs the error;
+  // without it, or at an honest sigma, the Engine is the naive solve (the fixed height costs
+  // nothing here: the trolley's height hardly changes); calibrated ranges no longer trip it.
+  EXPECT_GT(rejected_off, 0.5);
+  EXPECT_GT(engine_off.rmse, engine_plain.rmse + 0.05);
+  EXPECT_NEAR(engine_plain.rmse, naive_fixed.rmse, 0.005);
+  EXPECT_NEAR(engine_wide.rmse, naive.rmse, 0.01);
+  EXPECT_LT(rejected_wide, 0.05);
+  EXPECT_LT(rejected_on, 0.05);
 }
 
 }  // namespace

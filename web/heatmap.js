@@ -8,10 +8,10 @@
 // between the current and the proposed heatmap, with the mean CEP95 of both, and draws the proposal's
 // new and moved anchors (dashed). Nothing is applied: that is PUT /api/v1/site, an admin's decision.
 import { api } from './api.js';
-import { cm } from './format.js';
+import { cm, esc } from './format.js';
 import { ll, layers, map } from './floorplan.js';
 import { HEAT_MAX, heatRgb } from './palette.js';
-import { anchorChanges, compareGrids, parseSiteText } from './proposal.js';
+import { anchorChanges, compareGrids, parseSiteText, zoneComparison } from './proposal.js';
 import { state, $ } from './state.js';
 
 const L = window.L;
@@ -76,6 +76,22 @@ function show(h) {
     `${g.max_links ? `, at most ${g.max_links} a fix` : ''}; best ${cm(h.best)} cm, worst ${cm(h.worst)} cm`;
 }
 
+// The proposal's zones, each with its predicted CEP95 before → after (the POST grid's `zones`), under the
+// note; a table of its own, made here (rows carry data-zone, data-before, data-after).
+function showZones(rows) {
+  let t = $('proposal-zones');
+  if (!t) {
+    t = document.createElement('table');
+    t.id = 'proposal-zones';
+    t.className = 'small proposal-zones';
+    $('proposal-note').after(t);
+  }
+  const v = (x) => (x == null ? '–' : cm(x));
+  t.innerHTML = rows.length ? '<tr><th>zone</th><th>CEP95 cm</th><th></th></tr>' + rows.map((r) =>
+    `<tr data-zone="${esc(r.id)}" data-before="${r.before ?? ''}" data-after="${r.after ?? ''}"><td>${esc(r.id)}${r.name ? ` ${esc(r.name)}` : ''}</td>` +
+    `<td class="mono">${v(r.before)} → ${v(r.after)}</td><td class="mono">${r.change == null ? '' : `${r.change <= 0 ? '' : '+'}${(r.change * 100).toFixed(0)} %`}</td></tr>`).join('') : '';
+}
+
 async function loadProposal(file) {
   const note = $('proposal-note');
   const text = await file.text();
@@ -92,6 +108,7 @@ async function loadProposal(file) {
     const what = [changes.added.length && `+${changes.added.length} anchors`, changes.moved.length && `${changes.moved.length} moved`,
       changes.removed.length && `${changes.removed.length} removed`].filter(Boolean).join(', ') || 'no anchor changed';
     note.textContent = `${file.name} (${what}): mean CEP95 ${cm(c.before)} → ${cm(c.after)} cm (${c.change <= 0 ? '' : '+'}${(c.change * 100).toFixed(0)} %), covered ${(c.coveredBefore * 100).toFixed(0)} → ${(c.coveredAfter * 100).toFixed(0)} %`;
+    showZones(zoneComparison(g.zones));
     document.querySelector('input[name="heat-view"][value="proposal"]').checked = true;
     if ($('heatmap-toggle').checked) show(state.proposal);
   } catch (e) {

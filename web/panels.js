@@ -2,6 +2,7 @@
 // events, search (tags, items, shelves, zones, anchors), the selected tag's or anchor's details, a tag's
 // history with playback, and the export links.
 import { api, authHeaders, params, token } from './api.js';
+import { calibrationRows, historySvg } from './calibration.js';
 import { age, clock, cm, esc, fmt, pct } from './format.js';
 import { K95, covAxes, measuredCdf, rayleighCdf } from './geometry.js';
 import { fitBounds, ll, layers, liveRenderer, map } from './floorplan.js';
@@ -203,6 +204,11 @@ function renderAnchor() {
     add('Health', '<span class="muted">not served (GET /api/v1/anchors)</span>');
   }
   add('Rejected here', `${rej} of the last ${fixes} fixes this page saw (60 s)`);
+  // The online calibration (web/calibration.js): learnt bias, sigma, applied, history.
+  const cal = state.anchorHealth instanceof Map ? state.anchorHealth.get(id)?.calibration : null;
+  for (const [k, v] of calibrationRows(cal, h)) add(k, v);
+  const chart = cal ? historySvg(cal.history) : '';
+  if (chart) add('Bias history', chart);
   $('anchor-details').innerHTML = rows.join('');
 }
 state.onAnchorClick = selectAnchor;

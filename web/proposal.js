@@ -37,3 +37,16 @@ export function parseSiteText(text) {
   if (!Array.isArray(site.anchors)) return { error: 'not a site file (no anchors)' };
   return { site };
 }
+
+// The POST grid's per-zone figures (its `zones`: [{id, name, before: {cep95, covered, cells} | null,
+// after}]) as the overlay lists them: each zone's predicted CEP95 before and after and the change,
+// worst after first (the zones a proposal leaves worst are the ones to look at). [] without any.
+export function zoneComparison(zones) {
+  const out = (zones || []).map((z) => {
+    const before = z.before && z.before.covered > 0 ? z.before.cep95 : null;
+    const after = z.after && z.after.covered > 0 ? z.after.cep95 : null;
+    return { id: z.id, name: z.name || '', before, after,
+      change: before != null && after != null && before > 0 ? after / before - 1 : null };
+  });
+  return out.sort((a, b) => (b.after ?? Infinity) - (a.after ?? Infinity) || (a.id < b.id ? -1 : 1));
+}

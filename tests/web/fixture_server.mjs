@@ -184,6 +184,26 @@ function accuracyGrid(s) {
     line_of_sight: false, cells: nx * ny, covered, mean_rmse: covered ? sum / 1.73 / covered : 0, mean_cep95: covered ? sum / covered : 0, rmse, cep95 };
 }
 
+// A zone's mean CEP95 over its 1 m cells (centre inside the polygon), as the server's POST grid answers it.
+function zonePrediction(s, z) {
+  const p = z.polygon, xs = p.map((v) => v[0]), ys = p.map((v) => v[1]);
+  const inside = (x, y) => {
+    let r = false;
+    for (let i = 0, j = p.length - 1; i < p.length; j = i++) {
+      if ((p[i][1] > y) !== (p[j][1] > y) && x < ((p[j][0] - p[i][0]) * (y - p[i][1])) / (p[j][1] - p[i][1]) + p[i][0]) r = !r;
+    }
+    return r;
+  };
+  let cells = 0, covered = 0, sum = 0, sumR = 0;
+  for (let y = Math.min(...ys) + 0.5; y < Math.max(...ys); y += 1) for (let x = Math.min(...xs) + 0.5; x < Math.max(...xs); x += 1) {
+    if (!inside(x, y)) continue;
+    cells++;
+    const v = crbRmse(s, x, y);
+    if (Number.isFinite(v)) { covered++; sumR += v; sum += v * 1.73; }
+  }
+  return { cep95: covered ? sum / covered : 0, rmse: covered ? sumR / covered : 0, cells, covered };
+}
+
 const server = http.createServer((req, res) => {
   const u = new URL(req.url, 'http://x');
   const p = u.pathname, q = u.searchParams;
@@ -211,7 +231,12 @@ const server = http.createServer((req, res) => {
       let candidate;
       try { candidate = JSON.parse(body); } catch { return err(res, 400, 'site: invalid JSON', 'invalid_site'); }
       if (!candidate || !Array.isArray(candidate.anchors) || !candidate.bounds) return err(res, 400, 'anchors: missing', 'invalid_site');
-      return send(res, 200, accuracyGrid(candidate));
+      // Without ?zone: each of the candidate's zones before (the fixture's site) and after (docs/api-extensions.md).
+      const zones = (candidate.zones || []).map((z) => {
+        const was = site.zones.find((c) => c.id === z.id);
+        return { id: z.id, name: z.name || '', before: was ? zonePrediction(site, was) : null, after: zonePrediction(candidate, z) };
+      });
+      return send(res, 200, { ...accuracyGrid(candidate), zones });
     });
     return;
   }

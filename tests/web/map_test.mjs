@@ -164,7 +164,11 @@ try {
     : await (async () => {
       const dbDir = fs.mkdtempSync(path.join(os.tmpdir(), 'rtls-web-db-'));
       tmpDirs.push(dbDir);
-      return startServer(serverBin, ['--site', siteFile, '--db', path.join(dbDir, 'test.db'), '--port', '0', '--ws-port', '0', '--simulate'], 'rtls-server');
+      // A calibration history point every 2 s of the reference tags' time (60 s by default), so that the
+      // anchor panel's history chart has points within the test.
+      const config = path.join(dbDir, 'server.json');
+      fs.writeFileSync(config, JSON.stringify({ calibration: { history_interval_s: 2 } }));
+      return startServer(serverBin, ['--site', siteFile, '--db', path.join(dbDir, 'test.db'), '--config', config, '--port', '0', '--ws-port', '0', '--simulate'], 'rtls-server');
     })();
   const base = srv.base;
   log(`# server at ${base} (${fixture ? 'fixture' : serverBin}); artifacts in ${outDir}`);
@@ -595,6 +599,17 @@ try {
     assert(Math.abs(Number(shown.before) - before.mean_cep95) < 1e-9 && Math.abs(Number(shown.after) - after.mean_cep95) < 1e-9,
       `the note says ${shown.before} -> ${shown.after}, the server ${before.mean_cep95} -> ${after.mean_cep95}`);
     assert(await page.getAttribute('img.heatmap', 'src') !== srcBefore, 'the heatmap did not change to the proposal');
+    // Per zone: the server's predicted CEP95 before and after, every zone listed with the answer's figures.
+    assert(Array.isArray(after.zones) && after.zones.length === proposal.zones.length, `the POST grid answers ${after.zones?.length} zones for ${proposal.zones.length}`);
+    const zoneRows = await page.$$eval('#proposal-zones tr[data-zone]', (els) => els.map((e) => ({ id: e.dataset.zone, before: e.dataset.before, after: e.dataset.after, text: e.textContent })));
+    assert(zoneRows.length === after.zones.length, `${zoneRows.length} zones listed, ${after.zones.length} answered`);
+    for (const z of after.zones) {
+      const row = zoneRows.find((x) => x.id === z.id);
+      assert(row, `zone ${z.id} not listed`);
+      const want = (f) => (f && f.covered > 0 ? String(f.cep95) : '');
+      assert(row.before === want(z.before) && row.after === want(z.after), `zone ${z.id}: listed ${row.before} -> ${row.after}, answered ${want(z.before)} -> ${want(z.after)}`);
+    }
+    const better = after.zones.filter((z) => z.before && z.after.cep95 < z.before.cep95 - 1e-6).length;
     const markers = await page.$$('path.proposed-anchor');
     assert(markers.length === worst.length, `${markers.length} proposed anchors drawn, ${worst.length} added`);
     // The readout at a new anchor where the two predictions differ is the proposal's, not the current one.
@@ -621,7 +636,7 @@ try {
     await page.check('input[name="heat-view"][value="current"]');
     await poll('the current heatmap back', async () => (await page.getAttribute('img.heatmap', 'src')) === srcBefore, 5000);
     assert((await page.$$('path.proposed-anchor')).length === 0, 'the proposed anchors stay drawn on the current heatmap');
-    return `${proposalFile ? path.basename(proposalFile) : 'the test\'s proposal'}: mean CEP95 ${(before.mean_cep95 * 100).toFixed(1)} -> ${(after.mean_cep95 * 100).toFixed(1)} cm with ${worst.length} anchors more; at (${ax}, ${ay}) ${(cellOf(before) * 100).toFixed(1)} -> ${read} cm`;
+    return `${proposalFile ? path.basename(proposalFile) : 'the test\'s proposal'}: mean CEP95 ${(before.mean_cep95 * 100).toFixed(1)} -> ${(after.mean_cep95 * 100).toFixed(1)} cm with ${worst.length} anchors more; at (${ax}, ${ay}) ${(cellOf(before) * 100).toFixed(1)} -> ${read} cm; ${zoneRows.length} zones listed, ${better} better`;
   });
   await page.uncheck('#heatmap-toggle');
 
@@ -818,6 +833,51 @@ try {
     }
     await page.click('#anchor-close');
     return note;
+  });
+
+  await check('anchor panel: the learnt range bias, its sigma, whether applied, what health judged and the bias history, as GET /api/v1/anchors says', async () => {
+    const r = await fetch(`${base}/api/v1/anchors`);
+    if (!r.ok) {
+      assert(r.status === 404, `GET /api/v1/anchors answered ${r.status}`);
+      return 'the server has no GET /api/v1/anchors (404): no calibration to show';
+    }
+    // The anchor the reference tags taught most, once its history has a few points (one every 2 s).
+    const list = await poll('an anchor with a calibration history', async () => {
+      const l = await getJson(base, '/api/v1/anchors');
+      return l.some((x) => (x.calibration?.history?.length || 0) >= 4) ? l : null;
+    }, 60000, 1000);
+    const a = list.filter((x) => x.calibration).sort((p, q) => q.calibration.samples - p.calibration.samples)[0];
+    await page.fill('#search', a.id);
+    await page.press('#search', 'Enter');
+    await page.waitForSelector('#anchor-sel:not([hidden])', { timeout: 5000 });
+    assert((await page.textContent('#anchor-id')) === a.id, 'the panel shows another anchor');
+    // The page refreshes the anchors every 10 s: wait for a refresh that has the history points.
+    const shown = await poll('the calibration in the panel', async () => page.evaluate((id) => {
+      const c = window.rtls.anchorHealth instanceof Map ? window.rtls.anchorHealth.get(id)?.calibration : null;
+      const q = (f) => document.querySelector(`#anchor-details [data-field="${f}"]`)?.textContent || null;
+      const svg = document.querySelector('#anchor-details svg.cal-history');
+      if (!c || !svg || c.history.length < 4) return null;
+      return { c, bias: q('Learnt bias'), applied: q('Applied'), samples: q('Samples'), judged: q('Judged on'),
+        points: Number(svg.dataset.points), dots: svg.querySelectorAll('circle').length,
+        health: window.rtls.anchorHealth.get(id).health };
+    }, a.id), 30000, 500);
+    const c = shown.c;
+    assert(shown.bias === `${(c.bias * 100).toFixed(1)} ± ${(c.sigma * 100).toFixed(1)} cm`, `bias "${shown.bias}", data ${c.bias} +- ${c.sigma}`);
+    assert(/^yes/.test(shown.applied) === c.applied, `applied "${shown.applied}", data ${c.applied}`);
+    assert(shown.samples.startsWith(String(c.samples)), `samples "${shown.samples}", data ${c.samples}`);
+    assert(shown.judged === (shown.health.judged === 'calibrated' ? 'calibrated ranges' : 'raw ranges'), `judged "${shown.judged}", data ${shown.health.judged}`);
+    assert(shown.points === c.history.length && shown.dots === c.history.length, `${shown.dots} dots for ${c.history.length} history points`);
+    // What the page holds is the server's: the same anchor's figures a moment later have at least as many samples,
+    // and a history that starts the same.
+    const now = (await getJson(base, '/api/v1/anchors')).find((x) => x.id === a.id).calibration;
+    assert(now.samples >= c.samples && now.history[0].t === c.history[0].t, `the server has ${now.samples} samples from ${now.history[0].t}, the page ${c.samples} from ${c.history[0].t}`);
+    if (docsDir) {
+      await page.evaluate(() => { const b = window.rtls.site.bounds; window.rtls.map.fitBounds([[b.min[1], b.min[0]], [b.max[1], b.max[0]]], { animate: false }); });
+      await page.waitForTimeout(400);  // the fit settles for the picture (not a readiness wait)
+      await page.screenshot({ path: path.join(docsDir, 'map-anchors.png') });
+    }
+    await page.click('#anchor-close');
+    return `${a.id}: learnt ${shown.bias}, applied ${c.applied}, ${c.samples} samples, judged ${shown.health.judged}, ${shown.dots} history points`;
   });
 
   await check('a paused server (SIGSTOP) turns the page stale within 5 s, the count falls to 0 live with every tag silent, and it recovers', async () => {

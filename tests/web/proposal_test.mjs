@@ -1,7 +1,7 @@
 // Unit tests of web/proposal.js: a planner's proposal against the running site.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { anchorChanges, compareGrids, parseSiteText } from '../../web/proposal.js';
+import { anchorChanges, compareGrids, parseSiteText, zoneComparison } from '../../web/proposal.js';
 
 const current = { anchors: [{ id: 'A1', pos: [0, 0, 3] }, { id: 'A2', pos: [10, 0, 3] }, { id: 'A3', pos: [10, 10, 3] }] };
 
@@ -32,4 +32,22 @@ test('a file that is not a site is named, not thrown', () => {
   assert.match(parseSiteText('[1, 2]').error, /expected a JSON object/);
   assert.match(parseSiteText('{"name": "x"}').error, /no anchors/);
   assert.equal(parseSiteText(JSON.stringify(current)).site.anchors.length, 3);
+});
+
+test('zones compare before and after, worst after first; a new zone or an uncovered one has no figure', () => {
+  const rows = zoneComparison([
+    { id: 'Z1', name: 'Dock', before: { cep95: 0.10, covered: 50, cells: 50 }, after: { cep95: 0.09, covered: 50, cells: 50 } },
+    { id: 'Z4', name: 'Aisles', before: { cep95: 0.44, covered: 90, cells: 100 }, after: { cep95: 0.25, covered: 100, cells: 100 } },
+    { id: 'Z9', name: 'New', before: null, after: { cep95: 0.2, covered: 10, cells: 10 } },
+    { id: 'Z5', name: 'Dark', before: { cep95: 0, covered: 0, cells: 10 }, after: { cep95: 0, covered: 0, cells: 10 } },
+  ]);
+  assert.deepEqual(rows.map((r) => r.id), ['Z5', 'Z4', 'Z9', 'Z1']);  // no figure after: first
+  const z4 = rows[1];
+  assert.equal(z4.before, 0.44);
+  assert.equal(z4.after, 0.25);
+  assert.ok(Math.abs(z4.change - (0.25 / 0.44 - 1)) < 1e-12);
+  assert.equal(rows[2].before, null);
+  assert.equal(rows[2].change, null);
+  assert.equal(rows[0].after, null);
+  assert.deepEqual(zoneComparison(undefined), []);
 });

@@ -2,6 +2,8 @@
 #include <nats/nats.h>
 
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <cstring>
 #include <mutex>
 #include <set>
@@ -291,19 +293,42 @@ core::Status KeyValue::Keys(std::vector<std::string>* keys) {
 
 // ---------------------------------------------------------------------------------------------
 struct Bus::Impl {
+  // What libnats's callbacks touch. They run on libnats's own thread, and closing the connection
+  // queues a disconnected and a closed callback that may run after natsConnection_Destroy has
+  // returned (seen under ASan: a heap-use-after-free in OnDisconnected at exit), so this state is
+  // freed only once the closed callback, the connection's last, has run.
+  struct Callbacks {
+    std::atomic<std::int64_t> disconnects{0};
+    std::mutex mu;
+    std::condition_variable cv;
+    bool closed = false;
+  };
   natsConnection* nc = nullptr;
   jsCtx* js = nullptr;
   BusOptions options;
-  std::atomic<std::int64_t> disconnects{0};
+  Callbacks* callbacks = new Callbacks;
   ~Impl() {
     jsCtx_Destroy(js);
+    bool closed = true;
     if (nc != nullptr) {
       natsConnection_Close(nc);
+      std::unique_lock<std::mutex> lock(callbacks->mu);
+      closed = callbacks->cv.wait_for(lock, std::chrono::seconds(10),
+                                      [this] { return callbacks->closed; });
+      lock.unlock();
       natsConnection_Destroy(nc);
     }
+    // No closed callback within 10 s: keep the few bytes rather than free them under a late one.
+    if (closed) delete callbacks;
   }
   static void OnDisconnected(natsConnection*, void* closure) {
-    static_cast<Impl*>(closure)->disconnects.fetch_add(1, std::memory_order_relaxed);
+    static_cast<Callbacks*>(closure)->disconnects.fetch_add(1, std::memory_order_relaxed);
+  }
+  static void OnClosed(natsConnection*, void* closure) {
+    auto* c = static_cast<Callbacks*>(closure);
+    std::lock_guard<std::mutex> lock(c->mu);
+    c->closed = true;
+    c->cv.notify_all();
   }
 };
 
@@ -328,7 +353,8 @@ core::Status Bus::Connect(std::string_view uri, const BusOptions& options,
   if (s == NATS_OK) s = natsOptions_SetReconnectWait(opts, options.reconnect_wait_ms);
   if (s == NATS_OK) s = natsOptions_SetNoRandomize(opts, false);
   if (s == NATS_OK)
-    s = natsOptions_SetDisconnectedCB(opts, &Impl::OnDisconnected, bus->impl_.get());
+    s = natsOptions_SetDisconnectedCB(opts, &Impl::OnDisconnected, bus->impl_->callbacks);
+  if (s == NATS_OK) s = natsOptions_SetClosedCB(opts, &Impl::OnClosed, bus->impl_->callbacks);
   if (s == NATS_OK) s = natsConnection_Connect(&bus->impl_->nc, opts);
   natsOptions_Destroy(opts);
   if (s != NATS_OK) return NatsError("--bus " + std::string(uri) + ": connect", s);
@@ -502,7 +528,9 @@ core::Status Bus::Flush(int timeout_ms) {
 bool Bus::connected() const {
   return natsConnection_Status(impl_->nc) == NATS_CONN_STATUS_CONNECTED;
 }
-std::int64_t Bus::disconnects() const { return impl_->disconnects.load(std::memory_order_relaxed); }
+std::int64_t Bus::disconnects() const {
+  return impl_->callbacks->disconnects.load(std::memory_order_relaxed);
+}
 std::string Bus::connected_url() const {
   char buf[256] = {0};
   if (natsConnection_GetConnectedUrl(impl_->nc, buf, sizeof(buf)) != NATS_OK) return "";

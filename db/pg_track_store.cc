@@ -27,11 +27,11 @@
 #include <utility>
 
 #include "core/fix_json.h"
-#include "core/wall_clock.h"
 #include "db/connection_pool.h"
 #include "db/pg.h"
 #include "db/pg_chunk.h"
 #include "db/track_chunk.h"
+#include "db/wall_clock.h"
 
 namespace rtls::db {
 namespace {
@@ -599,7 +599,7 @@ void PgTrackStore::WriteLocked(const WriteBatch* batches, std::size_t count) {
     w.ExecPrepared(kUpsertTagSpans, {ids.c_str(), firsts.c_str(), lasts.c_str()},
                    "upsert tag spans");
   }
-  const double wall = core::WallClockNow();
+  const double wall = db::WallClockNow();
   std::string raw;
   for (std::size_t b = 0; b < count; ++b) {
     const WriteBatch& batch = batches[b];

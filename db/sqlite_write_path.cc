@@ -9,8 +9,8 @@
 #include <string_view>
 #include <vector>
 
-#include "core/wall_clock.h"
 #include "db/track_chunk.h"
+#include "db/wall_clock.h"
 
 namespace rtls::db::sqlite_store {
 namespace {
@@ -183,7 +183,7 @@ void WritePath::Write(const WriteBatch* batches, std::size_t count, bool seal_al
     s.Step();
     log_id = writer_->LastInsertRowid();
   }
-  const double wall = core::WallClockNow();
+  const double wall = db::WallClockNow();
   for (std::size_t b = 0; b < count; ++b) {
     const WriteBatch& batch = batches[b];
     for (const TagRecord& tag : batch.tags) {

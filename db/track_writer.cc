@@ -8,7 +8,7 @@
 #include <thread>
 #include <utility>
 
-#include "core/wall_clock.h"
+#include "db/wall_clock.h"
 
 namespace rtls::db {
 namespace {
@@ -193,7 +193,7 @@ void TrackWriter::Impl::Run() {
     if (stopping && queue.empty()) break;
     if (retention_on && (retention_active || Clock::now() >= next_retention)) {
       // One small delete per loop turn, so writes due meanwhile go first.
-      const double cutoff = core::WallClockNow() - options.retention_days * 86400.0;
+      const double cutoff = db::WallClockNow() - options.retention_days * 86400.0;
       lock.unlock();
       std::int64_t deleted = 0;
       bool failed = false;
@@ -236,7 +236,7 @@ TrackWriter::~TrackWriter() { Stop(); }
 bool TrackWriter::TryEnqueue(WriteBatch batch) {
   Impl& im = *impl_;
   const std::size_t rows = batch.rows();
-  const double wall_now = core::WallClockNow();
+  const double wall_now = db::WallClockNow();
   if (batch.recv_t == 0.0) batch.recv_t = wall_now;  // the time it was accepted
   // Aged by its receive time: the time it spent upstream (the engine queue) counts against its
   // flush interval. Clamped, so a batch from a skewed or replayed clock is merely due at once.

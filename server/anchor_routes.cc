@@ -18,10 +18,10 @@
 #include "core/batch/anchor_survey.h"
 #include "core/engine.h"
 #include "core/fix_json.h"
-#include "core/wall_clock.h"
 #include "db/anchor_range_store.h"
 #include "db/calibration_store.h"
 #include "db/error.h"
+#include "db/wall_clock.h"
 #include "server/codec.h"
 #include "server/pipeline.h"
 #include "server/routes.h"
@@ -154,7 +154,7 @@ struct AnchorService::Impl {
     std::unique_lock<std::mutex> lock(thread_mu);
     while (!cv.wait_for(lock, interval, [this] { return stopping; })) {
       lock.unlock();
-      Evaluate(core::WallClockNow());
+      Evaluate(db::WallClockNow());
       if (std::chrono::steady_clock::now() >= next_save) {
         Save();
         next_save += std::chrono::duration_cast<std::chrono::steady_clock::duration>(
@@ -318,7 +318,7 @@ AnchorAnswer AnchorService::AnchorsJson(const Calibration* calibration) {
     none = s.last.empty();
   }
   if (none)
-    s.Evaluate(core::WallClockNow());  // before the first evaluation tick (publishes its changes)
+    s.Evaluate(db::WallClockNow());  // before the first evaluation tick (publishes its changes)
   {
     std::lock_guard<std::mutex> lock(s.mu);
     reports = s.last;

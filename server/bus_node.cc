@@ -20,9 +20,9 @@
 
 #include "bus/bus.h"
 #include "core/fix_json.h"
-#include "core/wall_clock.h"
 #include "db/track_chunk.h"
 #include "db/track_store.h"
+#include "db/wall_clock.h"
 #include "server/json_writer.h"
 
 namespace rtls::server {
@@ -354,7 +354,7 @@ struct BusNode::Impl {
       // node's (which a backlog in the stream makes old): the pipeline admits by the age of what
       // it holds, and a batch that counts as late on arrival lets no next one in until it has been
       // committed, one at a time.
-      const double taken = core::WallClockNow();
+      const double taken = db::WallClockNow();
       bool submitted_all = true;
       for (bus::Message& m : messages) {
         if (m.deliveries() > 1) redelivered.fetch_add(1, std::memory_order_relaxed);
@@ -428,8 +428,8 @@ struct BusNode::Impl {
     {
       std::lock_guard<std::mutex> lock(mu);
       const auto holder = last_holder.find(k);
-      takeovers.push_back(Takeover{k, holder == last_holder.end() ? "" : holder->second,
-                                   core::WallClockNow(), 0.0});
+      takeovers.push_back(
+          Takeover{k, holder == last_holder.end() ? "" : holder->second, db::WallClockNow(), 0.0});
       while (takeovers.size() > 32) takeovers.pop_front();
     }
     leases_acquired.fetch_add(1, std::memory_order_relaxed);

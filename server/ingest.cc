@@ -3,12 +3,12 @@
 #include <memory>
 #include <utility>
 
-#include "core/wall_clock.h"
+#include "db/wall_clock.h"
 #include "server/wire.h"
 
 namespace rtls::server {
 IngestReply Ingestor::Handle(std::string_view body, bool ndjson) const {
-  const double recv = core::WallClockNow();
+  const double recv = db::WallClockNow();
   metrics_->ingest_bodies.fetch_add(1, std::memory_order_relaxed);
   // Checked against the site the engine runs on now (PUT /api/v1/site may replace it).
   const std::shared_ptr<const core::Site> site = context_.site ? pipeline_->site() : nullptr;

@@ -5,7 +5,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/wall_clock.h"
+#include "db/wall_clock.h"
 #include "server/omlox_hub.h"
 #include "server/omlox_wire.h"
 #include "server/routes.h"
@@ -79,7 +79,7 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
     std::string error;
     if (!omlox::ParseLocations(req.body, true, &locations, &error))
       return SendOmloxError(res, 400, error);
-    SendPushResult(res, hub->Push(locations, core::WallClockNow(), &error), error);
+    SendPushResult(res, hub->Push(locations, db::WallClockNow(), &error), error);
   });
   svr.Delete("/v2/providers/locations", [hub](const httplib::Request&, httplib::Response& res) {
     hub->DeletePushedLocations();
@@ -115,19 +115,19 @@ void RegisterProviders(httplib::Server& svr, Hub* hub) {
             if (!l) return SendOmloxError(res, 404, "provider_id: no location of this provider");
             SendJson(res, 200, omlox::ObjectJson(*l, omlox::WriteLocation));
           });
-  svr.Put(R"(/v2/providers/([^/]+)/location)", [hub](const httplib::Request& req,
-                                                     httplib::Response& res) {
-    std::vector<omlox::Location> locations;
-    std::string error;
-    if (!omlox::ParseLocations(req.body, false, &locations, &error))
-      return SendOmloxError(res, 400, error);
-    if (locations.front().provider_id != req.matches[1]) {
-      return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
-    }
-    const omlox::Hub::PushResult pushed = hub->Push(locations, core::WallClockNow(), &error);
-    if (error.rfind("[0].", 0) == 0) error.erase(0, 4);  // one Location, not an array
-    SendPushResult(res, pushed, error);
-  });
+  svr.Put(R"(/v2/providers/([^/]+)/location)",
+          [hub](const httplib::Request& req, httplib::Response& res) {
+            std::vector<omlox::Location> locations;
+            std::string error;
+            if (!omlox::ParseLocations(req.body, false, &locations, &error))
+              return SendOmloxError(res, 400, error);
+            if (locations.front().provider_id != req.matches[1]) {
+              return SendOmloxError(res, 400, "provider_id: differs from the path's provider_id");
+            }
+            const omlox::Hub::PushResult pushed = hub->Push(locations, db::WallClockNow(), &error);
+            if (error.rfind("[0].", 0) == 0) error.erase(0, 4);  // one Location, not an array
+            SendPushResult(res, pushed, error);
+          });
   svr.Delete(R"(/v2/providers/([^/]+)/location)",
              [hub](const httplib::Request& req, httplib::Response& res) {
                hub->DeletePushedLocation(req.matches[1]);

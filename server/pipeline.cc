@@ -13,7 +13,7 @@
 #include <utility>
 #include <variant>
 
-#include "core/wall_clock.h"
+#include "db/wall_clock.h"
 #include "server/item_records.h"
 
 namespace rtls::server {
@@ -186,15 +186,15 @@ struct Pipeline::Impl {
       const auto now_steady = std::chrono::steady_clock::now();
       if (now_steady - last_tick >= options.tick_interval || stop_now) {
         // On stop, close every open TWR epoch: a time beyond any window.
-        const double now = stop_now ? core::WallClockNow() + engine->options().twr_window + 3600.0
-                                    : core::WallClockNow();
+        const double now = stop_now ? db::WallClockNow() + engine->options().twr_window + 3600.0
+                                    : db::WallClockNow();
         engine->Tick(now, &out);
         last_tick = now_steady;
       }
       const bool produced = !out.fixes.empty();
       Emit(&out, std::move(raw_batch), slice_recv, stop_now);
       if (produced) {
-        const double handed = core::WallClockNow();
+        const double handed = db::WallClockNow();
         for (const Batch& b : batches) {
           if (b.recv > 0.0) metrics->report_to_fix.Observe(std::max(0.0, handed - b.recv));
         }
@@ -273,7 +273,7 @@ struct Pipeline::Impl {
         }
       }
       batch.fixes = std::move(out->fixes);
-      batch.recv_t = recv > 0.0 ? recv : core::WallClockNow();
+      batch.recv_t = recv > 0.0 ? recv : db::WallClockNow();
       if (batch.rows() > 0) Hand(std::move(batch), stopping_now);
     }
   }
@@ -392,7 +392,7 @@ SubmitResult Pipeline::Submit(std::vector<core::Measurement> batch, double recv_
   // Without a budget the age is only shown, and a bogus receive time shows as at most 1 s.
   const std::chrono::milliseconds budget = impl_->max_queue_age;
   const double max_lag_s = budget.count() > 0 ? std::chrono::duration<double>(budget).count() : 1.0;
-  const double lag_s = std::clamp(core::WallClockNow() - recv_time, 0.0, max_lag_s);
+  const double lag_s = std::clamp(db::WallClockNow() - recv_time, 0.0, max_lag_s);
   const Clock::time_point now = Clock::now();
   const Clock::time_point origin =
       now - std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(lag_s));

@@ -17,10 +17,10 @@
 #include <utility>
 #include <vector>
 
-#include "core/wall_clock.h"
 #include "db/error.h"
 #include "db/open_track_store.h"
 #include "db/track_writer.h"
+#include "db/wall_clock.h"
 #include "server/anchor_routes.h"
 #include "server/auth.h"
 #include "server/bus_node.h"
@@ -156,7 +156,7 @@ struct Server::Impl {
     options.rate_hz = settings.simulate.rate_hz;
     options.item_rate_hz = settings.simulate.item_rate_hz;
     options.reference_rate_hz = settings.simulate.reference_rate_hz;
-    options.start_time = core::WallClockNow();
+    options.start_time = db::WallClockNow();
     sim::Simulator simulator(site, options);
     std::vector<sim::SimReport> reports;
     std::vector<core::Measurement> batch;
@@ -166,7 +166,7 @@ struct Server::Impl {
         if (sim_cv.wait_for(lock, std::chrono::milliseconds(50), [&] { return sim_stop; })) return;
       }
       reports.clear();
-      simulator.Step(core::WallClockNow(), &reports);
+      simulator.Step(db::WallClockNow(), &reports);
       if (reports.empty()) continue;
       const auto n = static_cast<std::int64_t>(reports.size());
       if (pipeline->queue_depth() > settings.simulate.max_queue_depth) {
@@ -175,7 +175,7 @@ struct Server::Impl {
       }
       batch.clear();
       for (sim::SimReport& r : reports) batch.push_back(std::move(r.m));
-      if (pipeline->Submit(std::move(batch), core::WallClockNow()) == SubmitResult::kQueued) {
+      if (pipeline->Submit(std::move(batch), db::WallClockNow()) == SubmitResult::kQueued) {
         metrics.sim_reports.fetch_add(n, std::memory_order_relaxed);
       } else {
         metrics.sim_skipped.fetch_add(n, std::memory_order_relaxed);

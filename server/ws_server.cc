@@ -28,7 +28,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/wall_clock.h"
+#include "db/wall_clock.h"
 #include "server/codec.h"
 #include "server/front_door.h"
 #include "server/omlox_hub.h"
@@ -371,7 +371,7 @@ struct WsServer::Impl {
     }
     // The created fences' entries and exits (their deadlines pass without fixes too).
     const std::vector<omlox::FenceEvent> fence_events =
-        hub != nullptr ? hub->TrackFences(batch->fixes, core::WallClockNow())
+        hub != nullptr ? hub->TrackFences(batch->fixes, db::WallClockNow())
                        : std::vector<omlox::FenceEvent>{};
     if (batch->fixes.empty() && batch->events.empty() && batch->proximity.empty() &&
         batch->notices.empty() && fence_events.empty()) {
@@ -550,7 +550,7 @@ void Session::OnAccept(beast::error_code ec) {
         o, [server](std::vector<omlox::Location> locations) -> std::string {
           std::string error;
           const auto n = static_cast<std::int64_t>(locations.size());
-          if (server->hub->Push(locations, core::WallClockNow(), &error) !=
+          if (server->hub->Push(locations, db::WallClockNow(), &error) !=
               omlox::Hub::PushResult::kOk) {
             return "payload" + error;
           }

@@ -4,7 +4,7 @@
 #include <string>
 #include <vector>
 
-#include "core/wall_clock.h"
+#include "db/wall_clock.h"
 #include "server/routes.h"
 #include "server/wire.h"
 
@@ -22,7 +22,7 @@ void RegisterZoneRoutes(const RouteContext& rc) {
     double t_now = ctx->pipeline->LatestTime();
     const double future = ctx->settings->limits.max_future_s;
     if (future > 0.0) {
-      t_now = std::min(t_now, core::WallClockNow() + future);
+      t_now = std::min(t_now, db::WallClockNow() + future);
     }
     auto stats = ctx->pipeline->Query<std::vector<core::ZoneStats>>(
         [ids, t_now](const core::Engine& engine) {

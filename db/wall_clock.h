@@ -5,10 +5,10 @@
 
 #include <chrono>
 
-namespace rtls::core {
+namespace rtls::db {
 
 inline double WallClockNow() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-}  // namespace rtls::core
+}  // namespace rtls::db
